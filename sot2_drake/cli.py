@@ -1,0 +1,183 @@
+"""The ``sot2-drake`` command.
+
+Exit codes: 0 success, 1 a simulation that failed (diverged), 2 bad input (a missing file, an
+unknown key, a value out of range); errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sot2_drake.arm import ArmError
+from sot2_drake.scenario import (
+    RunResult,
+    ScenarioError,
+    SimulationError,
+    build_diagram,
+    load_scenario,
+    simulate,
+    with_overrides,
+)
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A bad command-line argument."""
+
+
+def _nonnegative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not (value > 0.0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return value
+
+
+def format_rmse_table(result: RunResult) -> str:
+    """The per-joint RMSE table printed by ``sot2-drake run``."""
+    m = result.metrics
+    lines = [
+        f"{'joint':>5}  {'RMSE (rad)':>12}  {f'RMSE t>={m.transient:g}s':>14}  {'max |e|':>12}",
+    ]
+    for j in range(m.rmse.size):
+        lines.append(
+            f"{j + 1:>5}  {m.rmse[j]:>12.6f}  {m.rmse_after_transient[j]:>14.6f}  "
+            f"{m.max_abs_error[j]:>12.6f}"
+        )
+    return "\n".join(lines)
+
+
+def _load(args: argparse.Namespace):
+    scenario = load_scenario(args.scenario)
+    return with_overrides(
+        scenario,
+        controller=getattr(args, "controller", None),
+        seed=getattr(args, "seed", None),
+        duration=getattr(args, "duration", None),
+    )
+
+
+def command_run(args: argparse.Namespace) -> int:
+    scenario = _load(args)
+    result = simulate(scenario)
+    summary = result.summary()
+    print(
+        f"{summary['scenario']}: controller {scenario.controller}, seed {scenario.seed}, "
+        f"{scenario.duration:g} s simulated in {result.wall_time_s:.2f} s "
+        f"({result.realtime_factor:.1f}x real time)"
+    )
+    print(format_rmse_table(result))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"{summary['scenario']}_{scenario.controller}_seed{scenario.seed}"
+        arrays = {}
+        for name, (times, data) in result.logs.items():
+            arrays[f"{name}/times"] = times
+            arrays[f"{name}/data"] = data
+        np.savez_compressed(out / f"{stem}_logs.npz", **arrays)
+        from sot2_drake.plots import plot_tracking_errors
+
+        times, error = result.logs["tracking_error"]
+        n = result.metrics.rmse.size
+        plot_tracking_errors(
+            [(scenario.controller, times, error[:n])],
+            out / f"{stem}_error.png",
+            title=f"{summary['scenario']}: tracking error",
+            transient=scenario.metrics.transient,
+        )
+        print(f"wrote {out / (stem + '_logs.npz')} and {out / (stem + '_error.png')}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+    return EXIT_OK
+
+
+def export_graph(scenario_path: str | Path, out: str | Path, controller: str | None = None) -> list[Path]:
+    """Writes the scenario's diagram as ``NAME.dot`` (and ``NAME.svg`` when ``dot`` exists)."""
+    scenario = with_overrides(load_scenario(scenario_path), controller=controller)
+    built = build_diagram(scenario)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = Path(scenario_path).stem
+    dot_path = out / f"{stem}.dot"
+    dot_path.write_text(built.diagram.GetGraphvizString(max_depth=1))
+    written = [dot_path]
+    dot = shutil.which("dot")
+    if dot:
+        svg_path = out / f"{stem}.svg"
+        subprocess.run([dot, "-Tsvg", str(dot_path), "-o", str(svg_path)], check=True)
+        written.append(svg_path)
+    return written
+
+
+def command_graph(args: argparse.Namespace) -> int:
+    written = export_graph(args.scenario, args.out, args.controller)
+    for path in written:
+        print(f"wrote {path}")
+    if len(written) == 1:
+        print(
+            "note: no SVG, the Graphviz 'dot' program is not installed "
+            "(Debian/Ubuntu: apt-get install graphviz)"
+        )
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sot2-drake",
+        description="SOT2-FNNEC (Sun, Zhao & Liu, Entropy 2023) on Drake: run the experiments.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    run = commands.add_parser("run", help="simulate one scenario and print per-joint RMSE")
+    run.add_argument("scenario", help="scenario YAML file")
+    run.add_argument("--controller", help="controller name (overrides the scenario's)")
+    run.add_argument("--seed", type=_nonnegative_int, help="random seed (overrides)")
+    run.add_argument("--duration", type=_positive_float, help="simulated seconds (overrides)")
+    run.add_argument("--out", help="directory for the logs (.npz) and the error plot (.png)")
+    run.add_argument("--json", help="write a JSON summary of the run to this file")
+    run.set_defaults(handler=command_run)
+
+    graph = commands.add_parser("graph", help="export the scenario's diagram as Graphviz")
+    graph.add_argument("scenario", help="scenario YAML file")
+    graph.add_argument("--out", required=True, help="output directory")
+    graph.add_argument("--controller", help="controller name (overrides the scenario's)")
+    graph.set_defaults(handler=command_graph)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Callable[[argparse.Namespace], int] = args.handler
+    try:
+        return handler(args)
+    except (ScenarioError, ArmError, UsageError, ValueError) as error:
+        print(f"sot2-drake: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SimulationError as error:
+        print(f"sot2-drake: simulation failed: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("sot2-drake: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

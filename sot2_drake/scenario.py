@@ -1,0 +1,660 @@
+"""Scenarios: dataclass schemas loaded from YAML, the one place where diagrams are wired.
+
+A scenario file is read by :func:`load_scenario` with Drake's ``yaml_load_typed``; every key is
+checked against the schema first, so a misspelt key is an error that names its path. A
+scenario is then turned into a Drake Diagram by :func:`build_diagram` and simulated by
+:func:`simulate`, which returns the logs (from named ``VectorLogSink`` s) and the metrics.
+
+The diagram (see ``DESIGN.md``)::
+
+    reference ──► controller ──► generalized_force ──► [torque path] ──► plant.actuation
+        (desired_state,   ▲                                                   │
+         desired_accel.)  └──────────── plant.state (estimated_state) ◄───────┘
+    plant.applied_generalized_force ◄── Adder ◄── Coulomb friction (+ disturbances)
+
+Controllers are registered by name in :data:`CONTROLLERS`; each is a function that adds its
+systems to the builder and returns its torque port and its diagnostic ports.
+"""
+
+import dataclasses
+import math
+import time
+import typing
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.common.yaml import yaml_load_data, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.primitives import Adder, Gain, LogVectorOutput, MatrixGain, VectorLogSink
+
+from sot2_drake.arm import (
+    ArmError,
+    ArmFile,
+    ArmRecipe,
+    CoulombFriction,
+    PaperArm,
+    SerialChain,
+    add_arm,
+    coulomb_friction_vector,
+    make_arm_plant,
+    serial_chain_links,
+)
+from sot2_drake.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.metrics import TrackingMetrics, tracking_metrics
+from sot2_drake.paper_model import PaperArmParameters
+from sot2_drake.reference import SinusoidReference
+from sot2_drake.smc import ArmModel, SlidingModeController
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be loaded or built; the message names the file and the field."""
+
+
+# --------------------------------------------------------------------------------------------
+# Schema
+
+
+@dataclass
+class PaperArmConfig:
+    """The paper's arm, Table 1 (SPEC §1). Each field overrides one column of the table."""
+
+    link_masses: list[float] = field(default_factory=lambda: [34.0, 30.0, 26.0])
+    link_lengths: list[float] = field(default_factory=lambda: [0.0, 1.0, 1.0])
+    centroid_distances: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.5])
+    rotor_inertias: list[float] = field(default_factory=lambda: [3.62, 2.35, 1.95])
+    coulomb_friction: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
+    gravity: float = 9.8
+    effort_limits: list[float] = field(default_factory=lambda: [2000.0, 2000.0, 2000.0])
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        return PaperArm(PaperArmParameters(**dataclasses.asdict(self)))
+
+
+@dataclass
+class SerialChainConfig:
+    """A generated n-link serial revolute chain; each list is one value or one per link."""
+
+    num_links: int = 7
+    mass: list[float] = field(default_factory=lambda: [5.0])
+    length: list[float] = field(default_factory=lambda: [0.4])
+    centroid: list[float] = field(default_factory=lambda: [0.2])
+    rotor_inertia: list[float] = field(default_factory=lambda: [0.5])
+    axes: list[str] = field(default_factory=list)
+    coulomb_friction: list[float] = field(default_factory=lambda: [1.0])
+    effort_limit: list[float] = field(default_factory=lambda: [1000.0])
+    gravity: float = 9.81
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        links = serial_chain_links(
+            self.num_links,
+            mass=self.mass,
+            length=self.length,
+            centroid=self.centroid,
+            rotor_inertia=self.rotor_inertia,
+            axes=self.axes or None,
+            coulomb_friction=self.coulomb_friction,
+            effort_limit=self.effort_limit,
+        )
+        return SerialChain(tuple(links), gravity=self.gravity)
+
+
+@dataclass
+class ArmFileConfig:
+    """A fully actuated serial arm from a URDF/SDFormat file (path relative to the scenario)."""
+
+    path: str = ""
+    coulomb_friction: list[float] = field(default_factory=list)
+    gravity: float = 9.81
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        if not self.path:
+            raise ArmError("path is empty; give the URDF or SDFormat file of the arm")
+        path = Path(self.path)
+        if not path.is_absolute():
+            path = base / path
+        return ArmFile(str(path), tuple(self.coulomb_friction), self.gravity)
+
+
+ArmConfig = PaperArmConfig | SerialChainConfig | ArmFileConfig
+
+
+@dataclass
+class ReferenceConfig:
+    """Per-joint sinusoids q_d = amplitude sin(angular_frequency t + phase) + offset (rad, s)."""
+
+    amplitude: list[float] = field(default_factory=lambda: [1.0])
+    angular_frequency: list[float] = field(default_factory=lambda: [1.0])
+    phase: list[float] = field(default_factory=lambda: [0.0])
+    offset: list[float] = field(default_factory=lambda: [0.0])
+
+
+@dataclass
+class InitialStateConfig:
+    """The arm's state at t = 0: on the reference, or the given positions and velocities."""
+
+    on_reference: bool = True
+    positions: list[float] = field(default_factory=list)
+    velocities: list[float] = field(default_factory=list)
+
+
+@dataclass
+class SmcConfig:
+    """Gains and model of the sliding-mode controller (SPEC §2)."""
+
+    surface_gain: list[float] = field(default_factory=lambda: [5.0])
+    """Λ in s = Λe + ė, per joint (1/s)."""
+    feedback_gain: list[float] = field(default_factory=lambda: [50.0])
+    """P in τ = … + P s, per joint (N·m·s/rad)."""
+    model_mass_scale: float = 1.0
+    """The controller's model has every body's mass scaled by this (1 = exact model)."""
+    model_friction: list[float] = field(default_factory=list)
+    """λ of F(q̇) in the model; empty means the arm's own Coulomb friction."""
+    friction_smoothing: float = 0.0
+    """ε of the model's F = λ tanh(q̇/ε); 0 means the exact sign."""
+
+
+@dataclass
+class MetricsConfig:
+    """How the logged error is summarised."""
+
+    transient: float = 2.0
+    """RMSE 'after transient' uses t >= transient (s)."""
+
+
+@dataclass
+class LoggingConfig:
+    """How often the VectorLogSinks sample; 0 means once per control period."""
+
+    period: float = 0.0
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    """Third-order Runge–Kutta with a fixed 1 ms step (the control period of the paper's runs).
+
+    A fixed step that divides the control period never straddles a zero-order-hold switch; with
+    error control (accuracy 1e-6) the RMSE of ``diagrams/smc_sine.yaml`` changes by < 2e-6 rad
+    and the run is ~20 % slower.
+    """
+    return SimulatorConfig(
+        integration_scheme="runge_kutta3", max_step_size=0.001, use_error_control=False
+    )
+
+
+@dataclass
+class Scenario:
+    """One experiment: the arm, the reference, the controller, the run."""
+
+    name: str = ""
+    description: str = ""
+    arm: ArmConfig = field(default_factory=PaperArmConfig)
+    plant_time_step: float = 0.0
+    """0 for a continuous plant (integrated by ``simulator``), > 0 for Drake's discrete plant."""
+    friction_smoothing: float = 0.0
+    """ε of the simulated friction λ tanh(q̇/ε); 0 means the exact sign (SPEC (18))."""
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
+    controller: str = "smc"
+    control_period: float = 0.001
+    smc: SmcConfig = field(default_factory=SmcConfig)
+    duration: float = 20.0
+    seed: int = 0
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+    simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
+
+    source: str = field(default="", metadata={"yaml": False})
+    """The file the scenario came from (not a YAML key); paths resolve relative to it."""
+
+    @property
+    def base_directory(self) -> Path:
+        return Path(self.source).parent if self.source else Path.cwd()
+
+
+# --------------------------------------------------------------------------------------------
+# Loading
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and checks a scenario YAML file; raises :class:`ScenarioError` naming the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: scenario file not found")
+    return scenario_from_text(path.read_text(), source=str(path))
+
+
+def scenario_from_text(text: str, source: str = "") -> Scenario:
+    """Parses and checks scenario YAML text; ``source`` names it in errors and anchors paths."""
+    label = source or "<scenario>"
+    try:
+        raw = yaml_load_data(text)
+    except Exception as error:
+        raise ScenarioError(f"{label}: not valid YAML: {_first_line(error)}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{label}: expected a mapping of scenario keys at the top level")
+    check_keys(raw, Scenario, "", label)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
+    except Exception as error:
+        raise ScenarioError(f"{label}: {_first_line(error)}") from None
+    scenario.source = source
+    validate_scenario(scenario)
+    return scenario
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def _yaml_fields(schema: type) -> dict[str, typing.Any]:
+    hints = typing.get_type_hints(schema)
+    return {
+        f.name: hints[f.name]
+        for f in dataclasses.fields(schema)
+        if f.metadata.get("yaml", True)
+    }
+
+
+def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> None:
+    """Checks a raw YAML tree against a schema: unknown keys, wrong tags, lists vs scalars."""
+    label = where or "the top level"
+    origin = typing.get_origin(schema)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        options = typing.get_args(schema)
+        tag = raw.get("_tag") if isinstance(raw, dict) else None
+        names = [option.__name__ for option in options]
+        if tag is None:
+            chosen = options[0]
+        else:
+            matches = [option for option in options if f"!{option.__name__}" == tag]
+            if not matches:
+                raise ScenarioError(
+                    f"{source}: {label}: unknown type {tag}; expected one of "
+                    + ", ".join(f"!{name}" for name in names)
+                )
+            chosen = matches[0]
+        check_keys(raw, chosen, where, source)
+        return
+    if origin is list:
+        if not isinstance(raw, list):
+            raise ScenarioError(
+                f"{source}: {label}: expected a list (e.g. [{raw!r}]), got {raw!r}"
+            )
+        (item_type,) = typing.get_args(schema) or (typing.Any,)
+        for index, item in enumerate(raw):
+            check_keys(item, item_type, f"{where}[{index}]", source)
+        return
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(raw, dict):
+            raise ScenarioError(f"{source}: {label}: expected a mapping, got {raw!r}")
+        fields = _yaml_fields(schema)
+        for key, value in raw.items():
+            if key == "_tag":
+                continue
+            if key not in fields:
+                raise ScenarioError(
+                    f"{source}: {_join(where, key)}: unknown key; expected one of "
+                    + ", ".join(sorted(fields))
+                )
+            check_keys(value, fields[key], _join(where, key), source)
+        return
+    if schema in (float, int) and (isinstance(raw, bool) or not isinstance(raw, int | float)):
+        raise ScenarioError(f"{source}: {label}: expected a number, got {raw!r}")
+    if schema is str and not isinstance(raw, str):
+        raise ScenarioError(f"{source}: {label}: expected a string, got {raw!r}")
+    if schema is bool and not isinstance(raw, bool):
+        raise ScenarioError(f"{source}: {label}: expected true or false, got {raw!r}")
+
+
+def _join(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
+def validate_scenario(scenario: Scenario) -> None:
+    """Checks what can be checked without building the arm (sizes come from the plant later)."""
+    source = scenario.source or "<scenario>"
+    checks: list[tuple[str, Callable[[], object]]] = [
+        ("control_period", lambda: positive_scalar("control_period", scenario.control_period)),
+        ("duration", lambda: positive_scalar("duration", scenario.duration)),
+        ("plant_time_step", lambda: nonnegative_scalar("plant_time_step", scenario.plant_time_step)),
+        ("friction_smoothing", lambda: nonnegative_scalar(
+            "friction_smoothing", scenario.friction_smoothing)),
+        ("metrics.transient", lambda: nonnegative_scalar(
+            "metrics.transient", scenario.metrics.transient)),
+        ("logging.period", lambda: nonnegative_scalar("logging.period", scenario.logging.period)),
+        ("smc.model_mass_scale", lambda: positive_scalar(
+            "smc.model_mass_scale", scenario.smc.model_mass_scale)),
+        ("smc.friction_smoothing", lambda: nonnegative_scalar(
+            "smc.friction_smoothing", scenario.smc.friction_smoothing)),
+    ]
+    for _, check in checks:
+        try:
+            check()
+        except ValueError as error:
+            raise ScenarioError(f"{source}: {error}") from None
+    if scenario.seed < 0:
+        raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
+    if scenario.controller not in CONTROLLERS:
+        raise ScenarioError(
+            f"{source}: controller: unknown controller {scenario.controller!r}; expected one of "
+            + ", ".join(CONTROLLERS)
+        )
+    if scenario.metrics.transient >= scenario.duration:
+        raise ScenarioError(
+            f"{source}: metrics.transient ({scenario.metrics.transient} s) must be shorter than "
+            f"duration ({scenario.duration} s)"
+        )
+
+
+def with_overrides(
+    scenario: Scenario,
+    *,
+    controller: str | None = None,
+    seed: int | None = None,
+    duration: float | None = None,
+) -> Scenario:
+    """A copy of ``scenario`` with command-line overrides applied and checked."""
+    changes: dict[str, object] = {}
+    if controller is not None:
+        changes["controller"] = controller
+    if seed is not None:
+        changes["seed"] = seed
+    if duration is not None:
+        changes["duration"] = duration
+    updated = dataclasses.replace(scenario, **changes)
+    validate_scenario(updated)
+    return updated
+
+
+# --------------------------------------------------------------------------------------------
+# Building
+
+
+@dataclass
+class Wiring:
+    """What a controller builder gets: the builder, the arm and the signals it may read."""
+
+    builder: DiagramBuilder
+    scenario: Scenario
+    recipe: ArmRecipe
+    plant: MultibodyPlant
+    estimated_state: OutputPort
+    desired_state: OutputPort
+    desired_acceleration: OutputPort
+
+    @property
+    def num_joints(self) -> int:
+        return self.plant.num_velocities()
+
+    def section(self, name: str) -> "_Section":
+        return _Section(self.scenario.source or "<scenario>", name)
+
+
+@dataclass
+class ControllerPorts:
+    """A controller's torque output (joint order) and its diagnostics, to be logged by name."""
+
+    generalized_force: OutputPort
+    diagnostics: dict[str, OutputPort] = field(default_factory=dict)
+
+
+ControllerBuilder = Callable[[Wiring], ControllerPorts]
+
+
+class _Section:
+    """Turns a ``ValueError``/``ArmError`` raised while building into a ScenarioError."""
+
+    def __init__(self, source: str, name: str) -> None:
+        self.source, self.name = source, name
+
+    def __enter__(self) -> "_Section":
+        return self
+
+    def __exit__(self, kind, error, traceback) -> bool:
+        if error is not None and isinstance(error, ValueError) and not isinstance(
+            error, ScenarioError
+        ):
+            raise ScenarioError(f"{self.source}: {self.name}: {error}") from None
+        return False
+
+
+def add_sliding_mode_controller(wiring: Wiring) -> SlidingModeController:
+    """Adds the scenario's SMC, with its own model plant, wired to the reference and state."""
+    config = wiring.scenario.smc
+    builder = wiring.builder
+    with wiring.section("smc"):
+        model_plant = make_arm_plant(wiring.recipe)
+        friction = (
+            config.model_friction
+            if config.model_friction
+            else coulomb_friction_vector(wiring.recipe, wiring.num_joints)
+        )
+        model = ArmModel(
+            model_plant,
+            coulomb_friction=friction,
+            friction_smoothing=config.friction_smoothing,
+            mass_scale=config.model_mass_scale,
+        )
+        smc = SlidingModeController(
+            model,
+            surface_gain=config.surface_gain,
+            feedback_gain=config.feedback_gain,
+            period=wiring.scenario.control_period,
+        )
+    builder.AddNamedSystem("smc", smc)
+    builder.Connect(wiring.estimated_state, smc.GetInputPort("estimated_state"))
+    builder.Connect(wiring.desired_state, smc.GetInputPort("desired_state"))
+    builder.Connect(wiring.desired_acceleration, smc.GetInputPort("desired_acceleration"))
+    return smc
+
+
+def _build_smc(wiring: Wiring) -> ControllerPorts:
+    smc = add_sliding_mode_controller(wiring)
+    return ControllerPorts(
+        smc.GetOutputPort("generalized_force"),
+        {"sliding_surface": smc.GetOutputPort("sliding_surface")},
+    )
+
+
+CONTROLLERS: dict[str, ControllerBuilder] = {"smc": _build_smc}
+"""Controller name → builder. Other modules register theirs here."""
+
+
+@dataclass
+class BuiltDiagram:
+    """A built scenario: the diagram, its plant and reference, and the loggers by name."""
+
+    scenario: Scenario
+    diagram: Diagram
+    plant: MultibodyPlant
+    reference: SinusoidReference
+    loggers: dict[str, VectorLogSink]
+
+    @property
+    def num_joints(self) -> int:
+        return self.plant.num_velocities()
+
+    def initial_state(self) -> np.ndarray:
+        """[q(0), q̇(0)] as the scenario states it."""
+        n, config = self.num_joints, self.scenario.initial_state
+        source = self.scenario.source or "<scenario>"
+        if config.on_reference:
+            q0, v0 = self.reference.state_at(0.0)
+            return np.concatenate([q0, v0])
+        try:
+            q0 = per_joint("initial_state.positions", config.positions or [0.0], n)
+            v0 = per_joint("initial_state.velocities", config.velocities or [0.0], n)
+        except ValueError as error:
+            raise ScenarioError(f"{source}: {error}") from None
+        return np.concatenate([q0, v0])
+
+
+def build_diagram(scenario: Scenario) -> BuiltDiagram:
+    """Wires ``scenario`` into a Diagram with named loggers (the only wiring in the project)."""
+    source = scenario.source or "<scenario>"
+    builder = DiagramBuilder()
+    with _Section(source, "arm"):
+        recipe = scenario.arm.recipe(scenario.base_directory)
+        plant, _ = add_arm(builder, recipe, scenario.plant_time_step)
+    n = plant.num_velocities()
+    with _Section(source, "reference"):
+        reference = SinusoidReference(
+            n,
+            amplitude=scenario.reference.amplitude,
+            angular_frequency=scenario.reference.angular_frequency,
+            phase=scenario.reference.phase,
+            offset=scenario.reference.offset,
+        )
+    builder.AddSystem(reference)
+
+    with _Section(source, "arm"):
+        friction = builder.AddNamedSystem(
+            "coulomb_friction",
+            CoulombFriction(coulomb_friction_vector(recipe, n), scenario.friction_smoothing),
+        )
+    builder.Connect(plant.get_state_output_port(), friction.GetInputPort("state"))
+
+    wiring = Wiring(
+        builder=builder,
+        scenario=scenario,
+        recipe=recipe,
+        plant=plant,
+        estimated_state=plant.get_state_output_port(),
+        desired_state=reference.GetOutputPort("desired_state"),
+        desired_acceleration=reference.GetOutputPort("desired_acceleration"),
+    )
+    controller = CONTROLLERS[scenario.controller](wiring)
+    actuation = _connect_actuation(builder, plant, controller.generalized_force)
+    _connect_applied_forces(builder, plant, [friction.GetOutputPort("generalized_force")])
+
+    error = builder.AddNamedSystem("tracking_error", Adder(2, 2 * n))
+    negate = builder.AddNamedSystem("negate_state", Gain(-1.0, 2 * n))
+    builder.Connect(plant.get_state_output_port(), negate.get_input_port())
+    builder.Connect(negate.get_output_port(), error.get_input_port(0))
+    builder.Connect(wiring.desired_state, error.get_input_port(1))
+
+    period = scenario.logging.period or scenario.control_period
+    signals = {
+        "state": plant.get_state_output_port(),
+        "desired_state": wiring.desired_state,
+        "tracking_error": error.get_output_port(),
+        "controller_torque": controller.generalized_force,
+        "actuation": actuation,
+        **controller.diagnostics,
+    }
+    loggers = {}
+    for name, port in signals.items():
+        logger = LogVectorOutput(port, builder, period)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+    diagram = builder.Build()
+    diagram.set_name(scenario.name or "sot2_drake")
+    return BuiltDiagram(scenario, diagram, plant, reference, loggers)
+
+
+def _connect_actuation(
+    builder: DiagramBuilder, plant: MultibodyPlant, generalized_force: OutputPort
+) -> OutputPort:
+    """Feeds a joint-order torque to the plant's actuation port (actuator order)."""
+    B = plant.MakeActuationMatrix()
+    port = generalized_force
+    if not np.array_equal(B, np.eye(B.shape[0])):
+        to_actuators = builder.AddNamedSystem("joint_to_actuator_order", MatrixGain(B.T))
+        builder.Connect(port, to_actuators.get_input_port())
+        port = to_actuators.get_output_port()
+    builder.Connect(port, plant.get_actuation_input_port())
+    return port
+
+
+def _connect_applied_forces(
+    builder: DiagramBuilder, plant: MultibodyPlant, forces: list[OutputPort]
+) -> None:
+    """Sums every joint-space force (friction, disturbances) into applied_generalized_force."""
+    if len(forces) == 1:
+        builder.Connect(forces[0], plant.get_applied_generalized_force_input_port())
+        return
+    total = builder.AddNamedSystem(
+        "applied_forces", Adder(len(forces), plant.num_velocities())
+    )
+    for index, port in enumerate(forces):
+        builder.Connect(port, total.get_input_port(index))
+    builder.Connect(total.get_output_port(), plant.get_applied_generalized_force_input_port())
+
+
+# --------------------------------------------------------------------------------------------
+# Simulating
+
+
+class SimulationError(RuntimeError):
+    """The simulation failed (diverged, non-finite state); the message says when."""
+
+
+@dataclass
+class RunResult:
+    """What one simulated run produced: logs by name, metrics, timing."""
+
+    scenario: Scenario
+    logs: dict[str, tuple[np.ndarray, np.ndarray]]
+    metrics: TrackingMetrics
+    wall_time_s: float
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.scenario.duration / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def summary(self) -> dict[str, object]:
+        """The JSON summary of the run (the ``--json`` output)."""
+        s = self.scenario
+        return {
+            "scenario": s.name or Path(s.source).stem,
+            "source": s.source,
+            "controller": s.controller,
+            "seed": s.seed,
+            "duration": s.duration,
+            "transient": s.metrics.transient,
+            "rmse": self.metrics.rmse.tolist(),
+            "rmse_after_transient": self.metrics.rmse_after_transient.tolist(),
+            "max_abs_error": self.metrics.max_abs_error.tolist(),
+            "wall_time_s": self.wall_time_s,
+            "realtime_factor": self.realtime_factor,
+        }
+
+
+def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult:
+    """Builds (unless given) and simulates ``scenario``; returns its logs and metrics."""
+    built = built or build_diagram(scenario)
+    diagram, plant = built.diagram, built.plant
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    context = simulator.get_mutable_context()
+    diagram.SetRandomContext(context, RandomGenerator(scenario.seed))
+    plant.SetPositionsAndVelocities(
+        plant.GetMyMutableContextFromRoot(context), built.initial_state()
+    )
+    start = time.perf_counter()
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(scenario.duration)
+    except RuntimeError as error:
+        raise SimulationError(
+            f"{scenario.source or '<scenario>'}: simulation failed at t = "
+            f"{context.get_time():.4f} s: {_first_line(error)}"
+        ) from None
+    wall = time.perf_counter() - start
+    logs = {}
+    for name, logger in built.loggers.items():
+        log = logger.FindLog(context)
+        logs[name] = (log.sample_times().copy(), log.data().copy())
+    times, error = logs["tracking_error"]
+    if not np.all(np.isfinite(error)):
+        raise SimulationError(f"{scenario.source or '<scenario>'}: the logged error is not finite")
+    n = built.num_joints
+    metrics = tracking_metrics(times, error[:n], scenario.metrics.transient)
+    return RunResult(scenario, logs, metrics, wall)
