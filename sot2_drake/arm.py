@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import xml.etree.ElementTree as ElementTree
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,9 +113,12 @@ def populate_serial_arm(
     parent_frame = plant.world_frame()
     parent_length = 0.0
     for i, link in enumerate(links, start=1):
-        inertia = SpatialInertia.MakeFromCentralInertia(
-            link.mass, [link.centroid, 0.0, 0.0], RotationalInertia(0.0, 0.0, 0.0)
-        )
+        if link.mass > 0.0:
+            inertia = SpatialInertia.MakeFromCentralInertia(
+                link.mass, [link.centroid, 0.0, 0.0], RotationalInertia(0.0, 0.0, 0.0)
+            )
+        else:  # A massless link (only its rotor moves); MakeFromCentralInertia needs mass > 0.
+            inertia = SpatialInertia.Zero()
         body = plant.AddRigidBody(f"link{i}", instance, inertia)
         X_PJ = RigidTransform([parent_length, 0.0, 0.0])
         joint_frame = parent_frame
@@ -345,12 +349,18 @@ class ArmFile:
             raise ArmError(f"{self.path}: arm file not found")
         if path.suffix.lower() not in (".urdf", ".sdf", ".xml"):
             raise ArmError(f"{self.path}: expected a .urdf or .sdf file")
+        floating = _floating_joints(path)
+        if floating:  # Drake drops a floating joint and leaves a free body, which we would weld.
+            raise ArmError(
+                f"{self.path}: joint {floating[0]!r} is a floating joint (a floating base); "
+                "expected an arm fixed to the world"
+            )
         try:
             instances = Parser(plant).AddModels(str(path))
         except Exception as error:  # Drake's parser reports with its own exception types.
             first_line = str(error).strip().splitlines()[0] if str(error).strip() else "error"
             raise ArmError(f"{self.path}: cannot parse the arm: {first_line}") from None
-        if not plant.HasBodyNamed("base") and instances:
+        if instances:
             _weld_root_to_world(plant, instances[0])
         set_gravity(plant, self.gravity)
 
@@ -359,6 +369,15 @@ class ArmFile:
 
     def describe(self) -> str:
         return f"arm file {self.path}"
+
+
+def _floating_joints(path: Path) -> list[str]:
+    """Names of the joints the file declares ``type="floating"`` (a URDF floating base)."""
+    try:
+        root = ElementTree.parse(path).getroot()
+    except ElementTree.ParseError:
+        return []  # Drake's parser reports the syntax error.
+    return [j.get("name", "?") for j in root.iter("joint") if j.get("type") == "floating"]
 
 
 def _weld_root_to_world(plant: MultibodyPlant, instance: ModelInstanceIndex) -> None:

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
-import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -17,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.arm import ArmError
+from sot2_drake.graphviz import write_graph
 from sot2_drake.scenario import (
     RunResult,
     ScenarioError,
@@ -108,22 +107,12 @@ def command_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def export_graph(scenario_path: str | Path, out: str | Path, controller: str | None = None) -> list[Path]:
+def export_graph(
+    scenario_path: str | Path, out: str | Path, controller: str | None = None
+) -> list[Path]:
     """Writes the scenario's diagram as ``NAME.dot`` (and ``NAME.svg`` when ``dot`` exists)."""
     scenario = with_overrides(load_scenario(scenario_path), controller=controller)
-    built = build_diagram(scenario)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = Path(scenario_path).stem
-    dot_path = out / f"{stem}.dot"
-    dot_path.write_text(built.diagram.GetGraphvizString(max_depth=1))
-    written = [dot_path]
-    dot = shutil.which("dot")
-    if dot:
-        svg_path = out / f"{stem}.svg"
-        subprocess.run([dot, "-Tsvg", str(dot_path), "-o", str(svg_path)], check=True)
-        written.append(svg_path)
-    return written
+    return write_graph(build_diagram(scenario).diagram, out, Path(scenario_path).stem)
 
 
 def command_graph(args: argparse.Namespace) -> int:

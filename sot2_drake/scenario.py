@@ -320,25 +320,25 @@ def _join(where: str, key: str) -> str:
 def validate_scenario(scenario: Scenario) -> None:
     """Checks what can be checked without building the arm (sizes come from the plant later)."""
     source = scenario.source or "<scenario>"
-    checks: list[tuple[str, Callable[[], object]]] = [
-        ("control_period", lambda: positive_scalar("control_period", scenario.control_period)),
-        ("duration", lambda: positive_scalar("duration", scenario.duration)),
-        ("plant_time_step", lambda: nonnegative_scalar("plant_time_step", scenario.plant_time_step)),
-        ("friction_smoothing", lambda: nonnegative_scalar(
-            "friction_smoothing", scenario.friction_smoothing)),
-        ("metrics.transient", lambda: nonnegative_scalar(
-            "metrics.transient", scenario.metrics.transient)),
-        ("logging.period", lambda: nonnegative_scalar("logging.period", scenario.logging.period)),
-        ("smc.model_mass_scale", lambda: positive_scalar(
-            "smc.model_mass_scale", scenario.smc.model_mass_scale)),
-        ("smc.friction_smoothing", lambda: nonnegative_scalar(
-            "smc.friction_smoothing", scenario.smc.friction_smoothing)),
-    ]
-    for _, check in checks:
-        try:
-            check()
-        except ValueError as error:
-            raise ScenarioError(f"{source}: {error}") from None
+    positive = {
+        "control_period": scenario.control_period,
+        "duration": scenario.duration,
+        "smc.model_mass_scale": scenario.smc.model_mass_scale,
+    }
+    nonnegative = {
+        "plant_time_step": scenario.plant_time_step,
+        "friction_smoothing": scenario.friction_smoothing,
+        "metrics.transient": scenario.metrics.transient,
+        "logging.period": scenario.logging.period,
+        "smc.friction_smoothing": scenario.smc.friction_smoothing,
+    }
+    try:
+        for name, value in positive.items():
+            positive_scalar(name, value)
+        for name, value in nonnegative.items():
+            nonnegative_scalar(name, value)
+    except ValueError as error:
+        raise ScenarioError(f"{source}: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     if scenario.controller not in CONTROLLERS:

@@ -1,0 +1,165 @@
+"""The `sot2-drake` command, scenario loading, and bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sot2_drake.cli import main
+from sot2_drake.graphviz import stable_graphviz
+from sot2_drake.scenario import build_diagram, load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+DIAGRAMS = ROOT / "diagrams"
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def write(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_run_prints_the_table_and_writes_json_logs_and_plot(tmp_path, capsys):
+    scenario = write(tmp_path, "name: short\nduration: 1.0\nmetrics: {transient: 0.5}\n")
+    code, out, err = run_cli(
+        capsys, "run", scenario, "--seed", 3, "--out", tmp_path / "out", "--json",
+        tmp_path / "r.json",
+    )
+    assert code == 0, err
+    assert "RMSE (rad)" in out and out.count("\n") >= 5
+    summary = json.loads((tmp_path / "r.json").read_text())
+    for key in ("scenario", "controller", "seed", "duration", "rmse", "rmse_after_transient",
+                "max_abs_error", "wall_time_s", "realtime_factor"):
+        assert key in summary
+    assert summary["seed"] == 3 and summary["controller"] == "smc" and len(summary["rmse"]) == 3
+    logs = np.load(tmp_path / "out" / "short_smc_seed3_logs.npz")
+    error = logs["tracking_error/data"]
+    rmse = np.sqrt(np.mean(error[:3] ** 2, axis=1))
+    np.testing.assert_allclose(rmse, summary["rmse"])
+    assert (tmp_path / "out" / "short_smc_seed3_error.png").stat().st_size > 10_000
+
+
+def test_duration_override(tmp_path, capsys):
+    scenario = write(tmp_path, "duration: 20.0\nmetrics: {transient: 0.2}\n")
+    code, _, err = run_cli(capsys, "run", scenario, "--duration", 0.5, "--json",
+                           tmp_path / "r.json")
+    assert code == 0, err
+    assert json.loads((tmp_path / "r.json").read_text())["duration"] == 0.5
+
+
+def test_checked_in_graph_matches_the_yaml(tmp_path, capsys):
+    for scenario in sorted(DIAGRAMS.glob("*.yaml")):
+        checked_in = scenario.with_suffix(".dot")
+        assert checked_in.is_file(), f"{checked_in} missing: run sot2-drake graph {scenario}"
+        exported = stable_graphviz(build_diagram(load_scenario(scenario)).diagram)
+        assert exported == checked_in.read_text(), (
+            f"{checked_in} is stale: run `sot2-drake graph {scenario} --out diagrams`"
+        )
+        assert scenario.with_suffix(".svg").is_file()
+
+
+def test_graph_writes_dot_and_svg(tmp_path, capsys):
+    code, out, err = run_cli(capsys, "graph", DIAGRAMS / "smc_sine.yaml", "--out", tmp_path)
+    assert code == 0, err
+    dot = (tmp_path / "smc_sine.dot").read_text()
+    assert "SlidingModeController" in dot and "MultibodyPlant" in dot
+    if shutil.which("dot"):
+        assert (tmp_path / "smc_sine.svg").read_text().lstrip().startswith("<?xml")
+    else:
+        assert "apt-get install graphviz" in out
+
+
+def test_graph_without_dot_says_how_to_get_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    code, out, _ = run_cli(capsys, "graph", DIAGRAMS / "smc_sine.yaml", "--out", tmp_path)
+    assert code == 0
+    assert "apt-get install graphviz" in out
+    assert not (tmp_path / "smc_sine.svg").exists()
+
+
+BAD_INPUTS = [
+    ("durration: 5.0\n", "durration: unknown key"),
+    ("smc: {surface_gian: [5.0]}\n", "smc.surface_gian: unknown key"),
+    ("arm: !SerialChainConfig {num_links: 3, masss: [1.0]}\n", "arm.masss: unknown key"),
+    ("arm: !RobotArm {}\n", "arm: unknown type !RobotArm"),
+    ("control_period: 0.0\n", "control_period must be finite and > 0"),
+    ("control_period: -0.001\n", "control_period must be finite and > 0"),
+    ("duration: 0\n", "duration must be finite and > 0"),
+    ("duration: .nan\n", "duration must be finite and > 0"),
+    ("smc: {surface_gain: [.inf]}\n", "smc: surface_gain (Λ) must be finite"),
+    ("smc: {feedback_gain: [-50.0]}\n", "smc: feedback_gain (P) must be > 0"),
+    ("smc: {surface_gain: [0.0]}\n", "smc: surface_gain (Λ) must be > 0"),
+    ("smc: {surface_gain: [5.0, 5.0]}\n", "smc: surface_gain (Λ) has 2 entries; expected 1 or 3"),
+    ("smc: {surface_gain: 5.0}\n", "smc.surface_gain: expected a list"),
+    ("reference: {amplitude: [1, 2, 3, 4]}\n", "reference: reference amplitude has 4 entries"),
+    ("controller: pid_magic\n", "controller: unknown controller 'pid_magic'"),
+    ("duration: abc\n", "duration: expected a number"),
+    ("arm: !ArmFileConfig {path: nowhere.urdf}\n", "nowhere.urdf: arm file not found"),
+    ("initial_state: {on_reference: false, positions: [1, 2]}\n",
+     "initial_state.positions has 2 entries"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD_INPUTS)
+def test_bad_input_gives_one_line_naming_file_and_field(tmp_path, capsys, text, message):
+    scenario = write(tmp_path, text + "metrics: {transient: 0.0}\n")
+    code, out, err = run_cli(capsys, "run", scenario, "--duration", 0.01)
+    assert code == 2
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert str(scenario) in lines[0] or "nowhere.urdf" in lines[0]
+    assert message in lines[0], lines[0]
+    assert "RMSE" not in out
+
+
+def test_missing_scenario_file(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "run", tmp_path / "absent.yaml")
+    assert code == 2 and "absent.yaml: scenario file not found" in err
+
+
+def test_urdf_that_is_not_a_serial_actuated_arm(tmp_path, capsys):
+    (tmp_path / "bad.urdf").write_text(
+        '<?xml version="1.0"?><robot name="r">'
+        '<link name="a"><inertial><mass value="1"/>'
+        '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'
+        '<link name="b"><inertial><mass value="1"/>'
+        '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>'
+        '<joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="10"/></joint>'
+        "</robot>"
+    )
+    scenario = write(tmp_path, "arm: !ArmFileConfig {path: bad.urdf}\nduration: 0.01\n"
+                     "metrics: {transient: 0.0}\n")
+    code, _, err = run_cli(capsys, "run", scenario)
+    assert code == 2 and "Traceback" not in err
+    assert "actuators for 1 degrees of freedom" in err and "bad.urdf" in err
+
+
+def test_negative_seed_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["run", str(DIAGRAMS / "smc_sine.yaml"), "--seed", "-1"])
+    assert exit_info.value.code == 2
+
+
+def test_console_script_runs(tmp_path):
+    scenario = write(tmp_path, "duration: 0.2\nmetrics: {transient: 0.1}\n")
+    command = [sys.executable, "-m", "sot2_drake.cli", "run", str(scenario)]
+    completed = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert completed.returncode == 0, completed.stderr
+    assert "RMSE" in completed.stdout
+    bad = subprocess.run(command[:-1] + [str(tmp_path / "nope.yaml")], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr

@@ -1,0 +1,170 @@
+"""The sliding-mode controller: its torque law against the closed form, and closed-loop runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sot2_drake import paper_model as pm
+from sot2_drake.arm import paper_arm_plant, serial_arm_urdf, serial_chain_links
+from sot2_drake.scenario import load_scenario, scenario_from_text, simulate
+from sot2_drake.smc import ArmModel, SlidingModeController
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+
+
+def make_smc(mass_scale: float = 1.0) -> SlidingModeController:
+    model = ArmModel(paper_arm_plant(), coulomb_friction=5.0, mass_scale=mass_scale)
+    return SlidingModeController(model, surface_gain=[4.0, 5.0, 6.0], feedback_gain=[40, 50, 60],
+                                 period=0.001)
+
+
+def closed_form_torque(x, x_d, a_d, lam, P, params=pm.DEFAULT_PARAMETERS):
+    q, v = x[:3], x[3:]
+    e, e_dot = x_d[:3] - q, x_d[3:] - v
+    s = lam * e + e_dot
+    v_r = x_d[3:] + lam * e
+    a_r = a_d + lam * e_dot
+    H = pm.mass_matrix(q, params)
+    C = pm.coriolis_matrix(q, v, params)
+    return H @ a_r + C @ v_r + pm.gravity_vector(q, params) + pm.friction_torque(v, params) + P * s
+
+
+def test_torque_law_matches_the_closed_form_with_the_christoffel_term():
+    smc = make_smc()
+    rng = np.random.default_rng(7)
+    lam, P = np.array([4.0, 5.0, 6.0]), np.array([40.0, 50.0, 60.0])
+    for _ in range(100):
+        x = np.concatenate([rng.uniform(-np.pi, np.pi, 3), rng.uniform(-3, 3, 3)])
+        x_d = np.concatenate([rng.uniform(-np.pi, np.pi, 3), rng.uniform(-3, 3, 3)])
+        a_d = rng.uniform(-3, 3, 3)
+        torque, s = smc.compute(x, x_d, a_d)
+        expected = closed_form_torque(x, x_d, a_d, lam, P)
+        np.testing.assert_allclose(torque, expected, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(s, lam * (x_d[:3] - x[:3]) + x_d[3:] - x[3:], atol=1e-12)
+
+
+def test_the_christoffel_term_is_not_the_plain_coriolis_product():
+    """C(q,q̇)q̇_r differs from C(q,q̇)q̇ when q̇_r ≠ q̇: the test above would catch the swap."""
+    q, v, v_r = np.array([0.1, 0.4, -0.3]), np.array([1.0, -2.0, 0.5]), np.array([0.2, 1.0, -1.0])
+    C = pm.coriolis_matrix(q, v)
+    assert np.linalg.norm(C @ v_r - C @ v) > 1.0
+
+
+def test_model_mass_scale_scales_the_model():
+    heavy = make_smc(mass_scale=1.1)
+    params = pm.DEFAULT_PARAMETERS.scaled(1.1)
+    x = np.array([0.3, 0.2, -0.4, 0.5, -0.2, 0.1])
+    x_d = np.array([0.35, 0.1, -0.3, 0.4, 0.0, 0.2])
+    a_d = np.array([0.2, -0.1, 0.3])
+    torque, _ = heavy.compute(x, x_d, a_d)
+    expected = closed_form_torque(x, x_d, a_d, np.array([4.0, 5, 6]), np.array([40.0, 50, 60]),
+                                  params)
+    np.testing.assert_allclose(torque, expected, rtol=1e-10, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"surface_gain": [5.0, 5.0]}, "surface_gain (Λ) has 2 entries; expected 1 or 3"),
+        ({"surface_gain": [-1.0]}, "surface_gain (Λ) must be > 0"),
+        ({"feedback_gain": [float("nan")]}, "feedback_gain (P) must be finite"),
+        ({"period": 0.0}, "control_period must be finite and > 0"),
+        ({"period": -1e-3}, "control_period must be finite and > 0"),
+    ],
+)
+def test_bad_gains_are_rejected_with_their_name(kwargs, message):
+    arguments = {"surface_gain": 5.0, "feedback_gain": 50.0, "period": 1e-3, **kwargs}
+    with pytest.raises(ValueError) as error:
+        SlidingModeController(ArmModel(paper_arm_plant()), **arguments)
+    assert message in str(error.value)
+
+
+@pytest.fixture(scope="module")
+def on_reference_run():
+    return simulate(load_scenario(DIAGRAMS / "smc_sine.yaml"))
+
+
+def test_exact_model_on_the_reference_tracks_within_a_milliradian(on_reference_run):
+    result = on_reference_run
+    times, error = result.logs["tracking_error"]
+    assert times[-1] == pytest.approx(20.0)
+    rmse = np.sqrt(np.mean(error[:3] ** 2, axis=1))
+    assert np.all(rmse < 1e-3), rmse
+    np.testing.assert_allclose(result.metrics.rmse, rmse)
+    # The logged state really is the arm following sin t, not a trivially zero error.
+    _, state = result.logs["state"]
+    assert np.max(state[0]) > 0.99 and np.min(state[0]) < -0.99
+
+
+def test_the_plant_receives_the_controller_torque(on_reference_run):
+    _, controller = on_reference_run.logs["controller_torque"]
+    _, actuation = on_reference_run.logs["actuation"]
+    np.testing.assert_array_equal(controller, actuation)
+    _, s = on_reference_run.logs["sliding_surface"]
+    _, error = on_reference_run.logs["tracking_error"]
+    # s = Λe + ė is computed from the state held at the last update: within one period of it.
+    np.testing.assert_allclose(s, 5.0 * error[:3] + error[3:], atol=5e-2)
+
+
+def test_from_rest_the_error_converges():
+    """From rest s obeys H ṡ + (C + P) s = 0: it decays at about P/h22 ≈ 0.7 /s on joint 2."""
+    result = simulate(scenario_from_text("initial_state: {on_reference: false}\nduration: 8.0"))
+    times, error = result.logs["tracking_error"]
+    assert np.max(np.abs(error[3:, 0])) == pytest.approx(1.0)  # ė(0) = q̇_d(0) = 1 rad/s
+    window_max = [
+        np.abs(error[:3, (times >= start) & (times < start + 1.0)]).max(axis=1)
+        for start in range(0, 8, 2)
+    ]
+    for earlier, later in zip(window_max, window_max[1:], strict=False):
+        assert np.all(later < earlier), window_max
+    assert np.all(window_max[-1] < 0.02 * window_max[0]), window_max
+    assert np.all(np.abs(error[:3, -1]) < 1e-3)
+
+
+def test_ten_percent_model_error_stays_bounded():
+    exact = simulate(scenario_from_text("duration: 10.0"))
+    wrong = simulate(scenario_from_text("duration: 10.0\nsmc: {model_mass_scale: 1.1}"))
+    print("RMSE with a 10 % mass error:", wrong.metrics.rmse, "exact model:", exact.metrics.rmse)
+    # No integral action: a 10 % gravity error ΔG leaves s ≈ ΔG/P, so |e| ≈ ΔG/(PΛ); on joint 2
+    # ΔG ≤ 0.1 (b1 + b2) ≈ 56 N·m gives |e2| ≲ 0.23 rad.
+    bound = 0.1 * (431.2 + 127.4) / (50.0 * 5.0)
+    assert np.all(wrong.metrics.max_abs_error < 1.2 * bound), wrong.metrics.max_abs_error
+    assert np.all(wrong.metrics.rmse > exact.metrics.rmse)  # the model error is felt
+    _, error = wrong.logs["tracking_error"]
+    times = wrong.logs["tracking_error"][0]
+    # Bounded: the last seconds are no worse than the middle of the run.
+    assert np.all(np.abs(error[:3, times > 8]).max(axis=1)
+                  <= 1.5 * np.abs(error[:3, (times > 2) & (times < 8)]).max(axis=1))
+
+
+def test_same_seed_gives_identical_logs():
+    text = "duration: 1.0\nmetrics: {transient: 0.5}\ninitial_state: {on_reference: false}"
+    first, second = simulate(scenario_from_text(text)), simulate(scenario_from_text(text))
+    for name in first.logs:
+        np.testing.assert_array_equal(first.logs[name][1], second.logs[name][1])
+
+
+def test_seven_link_chain_under_smc_has_bounded_error():
+    text = """
+arm: !SerialChainConfig {num_links: 7}
+reference: {amplitude: [0.5]}
+duration: 4.0
+"""
+    result = simulate(scenario_from_text(text))
+    assert result.metrics.rmse.shape == (7,)
+    assert np.all(result.metrics.max_abs_error < 5e-3), result.metrics.max_abs_error
+
+
+def test_urdf_arm_under_smc_has_bounded_error(tmp_path):
+    urdf = tmp_path / "arm4.urdf"
+    urdf.write_text(serial_arm_urdf(serial_chain_links(4, mass=[4.0, 3.0, 2.0, 1.0])))
+    (tmp_path / "scenario.yaml").write_text(
+        "arm: !ArmFileConfig {path: arm4.urdf, coulomb_friction: [1.0]}\n"
+        "reference: {amplitude: [0.5]}\nduration: 4.0\n"
+    )
+    result = simulate(load_scenario(tmp_path / "scenario.yaml"))
+    assert result.metrics.rmse.shape == (4,)
+    assert np.all(result.metrics.max_abs_error < 5e-3), result.metrics.max_abs_error
