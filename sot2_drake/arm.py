@@ -272,7 +272,8 @@ def validate_serial_arm(plant: MultibodyPlant, source: str = "arm") -> None:
     if nu != nv:
         raise ArmError(
             f"{source}: {nu} actuators for {nv} degrees of freedom; expected a fully actuated arm "
-            "(in SDFormat a joint is actuated only with <limit><effort> > 0)"
+            "(a URDF joint is actuated through a <transmission>; in URDF and SDFormat a joint "
+            "whose effort limit is 0 gets no actuator)"
         )
     children: dict[int, int] = {}
     for index in range(plant.num_joints()):

@@ -45,6 +45,8 @@ from sot2_drake.arm import (
     serial_chain_links,
 )
 from sot2_drake.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.compensator import INPUT_KINDS, FuzzyCompensator, network_shape
+from sot2_drake.fuzzy import FuzzyParameters
 from sot2_drake.metrics import TrackingMetrics, tracking_metrics
 from sot2_drake.paper_model import PaperArmParameters
 from sot2_drake.reference import SinusoidReference
@@ -159,6 +161,88 @@ class SmcConfig:
 
 
 @dataclass
+class FuzzyConfig:
+    """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
+
+    ``t2`` (T2-SOFNNEC) uses Δσ = footprint_ratio · θ_M; ``t1`` (T1-SOFNNEC) the same pipeline
+    with Δσ = 0. None of these values is printed in the paper: see README "Fuzzy defaults".
+    """
+
+    structure: str = "whole_arm"
+    """"whole_arm": one network, x = [e, ė, q, q̇] ∈ R^{4n}; "per_joint": n networks."""
+    max_rules: int = 20
+    """Capacity R of the rule bank."""
+    initial_width: list[float] = field(default_factory=lambda: [0.05, 0.5, 1.0, 1.0])
+    """θ_M of (35) per input kind [e, ė, q, q̇] (rad, rad/s), or one per input (4n)."""
+    footprint_ratio: float = 0.2
+    """Δσ / θ_M of (27) for t2 (0 ≤ ratio < 1)."""
+    q: float = 0.5
+    """q of (30), in [0, 1]."""
+    type_reducer: str = "q_factor"
+    """"q_factor" (29)–(30), "nie_tan" or "karnik_mendel"."""
+    index: str = "ratio"
+    """Reading of (33): "ratio" k_d = ρ1/(ρ1 + ρ2 + ε) or "literal"."""
+    alpha_grow: float = 0.25
+    """α1: grow a rule when k_d < α1 (34)."""
+    alpha_prune: float = 0.75
+    """α2: prune the least active rule when k_d > α2 (36)."""
+    eta_center: float = 1e-3
+    """η_c of (37)–(38), per control cycle."""
+    eta_width: float = 1e-3
+    """η_θ of (37)–(38), per control cycle."""
+    eta_weight: float = 1e-2
+    """η_ω of (38), per control cycle (an integral gain: too large diverges)."""
+    gradient: str = "paper"
+    """"paper" (38) or "exact" (the exact gradient of the output)."""
+    new_rule_width: str = "preset"
+    """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
+    at_capacity: str = "skip"
+    """Growth at max_rules: "skip" or "replace_least_active"."""
+    min_width_margin: float = 1e-3
+    """σ ≥ Δσ + margin · θ_M after every update."""
+    adapt_q: bool = False
+    eta_q: float = 0.0
+
+    def parameters(self, num_joints: int, type2: bool) -> tuple[FuzzyParameters, str]:
+        """The core's parameters for an arm of ``num_joints`` joints, and the structure."""
+        batch, inputs, outputs = network_shape(num_joints, self.structure)
+        widths = np.asarray(self.initial_width, dtype=float)
+        if widths.size == len(INPUT_KINDS):
+            widths = np.repeat(widths, inputs // len(INPUT_KINDS))
+        elif widths.size != inputs:
+            raise ValueError(
+                f"initial_width has {widths.size} entries; expected 4 (one per input kind "
+                f"e, ė, q, q̇) or {inputs} (one per input)"
+            )
+        if not 0.0 <= self.footprint_ratio < 1.0:
+            raise ValueError(f"footprint_ratio must be in [0, 1), got {self.footprint_ratio}")
+        footprint = self.footprint_ratio * widths if type2 else np.zeros_like(widths)
+        params = FuzzyParameters(
+            n_inputs=inputs,
+            n_outputs=outputs,
+            batch=batch,
+            initial_width=widths,
+            footprint=footprint,
+            max_rules=self.max_rules,
+            min_width_margin=self.min_width_margin,
+            q=self.q,
+            type_reducer=self.type_reducer,
+            index=self.index,
+            alpha_grow=self.alpha_grow,
+            alpha_prune=self.alpha_prune,
+            eta_center=self.eta_center,
+            eta_width=self.eta_width,
+            eta_weight=self.eta_weight,
+            gradient=self.gradient,
+            new_rule_width=self.new_rule_width,
+            at_capacity=self.at_capacity,
+            adapt_q=self.adapt_q,
+            eta_q=self.eta_q,
+        )
+        return params, self.structure
+
+
+@dataclass
 class MetricsConfig:
     """How the logged error is summarised."""
 
@@ -201,6 +285,7 @@ class Scenario:
     controller: str = "smc"
     control_period: float = 0.001
     smc: SmcConfig = field(default_factory=SmcConfig)
+    fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
     duration: float = 20.0
     seed: int = 0
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
@@ -463,7 +548,42 @@ def _build_smc(wiring: Wiring) -> ControllerPorts:
     )
 
 
-CONTROLLERS: dict[str, ControllerBuilder] = {"smc": _build_smc}
+def _fuzzy_controller(type2: bool) -> ControllerBuilder:
+    """SMC + self-organizing fuzzy compensation: τ = τ_smc + u_c (SPEC §2–§3)."""
+
+    def build(wiring: Wiring) -> ControllerPorts:
+        builder, n = wiring.builder, wiring.num_joints
+        smc = add_sliding_mode_controller(wiring)
+        with wiring.section("fuzzy"):
+            params, structure = wiring.scenario.fuzzy.parameters(n, type2)
+            compensator = FuzzyCompensator(
+                n, params, wiring.scenario.control_period, structure
+            )
+        builder.AddNamedSystem("t2_compensator" if type2 else "t1_compensator", compensator)
+        builder.Connect(wiring.estimated_state, compensator.GetInputPort("estimated_state"))
+        builder.Connect(wiring.desired_state, compensator.GetInputPort("desired_state"))
+        total = builder.AddNamedSystem("smc_plus_compensation", Adder(2, n))
+        builder.Connect(smc.GetOutputPort("generalized_force"), total.get_input_port(0))
+        builder.Connect(compensator.GetOutputPort("compensation"), total.get_input_port(1))
+        return ControllerPorts(
+            total.get_output_port(),
+            {
+                "sliding_surface": smc.GetOutputPort("sliding_surface"),
+                "smc_torque": smc.GetOutputPort("generalized_force"),
+                "compensation": compensator.GetOutputPort("compensation"),
+                "num_rules": compensator.GetOutputPort("num_rules"),
+                "index": compensator.GetOutputPort("index"),
+            },
+        )
+
+    return build
+
+
+CONTROLLERS: dict[str, ControllerBuilder] = {
+    "smc": _build_smc,
+    "t1": _fuzzy_controller(type2=False),
+    "t2": _fuzzy_controller(type2=True),
+}
 """Controller name → builder. Other modules register theirs here."""
 
 
