@@ -46,6 +46,12 @@ from sot2_drake.arm import (
 )
 from sot2_drake.checks import nonnegative_scalar, per_joint, positive_scalar
 from sot2_drake.compensator import INPUT_KINDS, FuzzyCompensator, network_shape
+from sot2_drake.disturbances import (
+    ControlOutage,
+    MeasurementNoise,
+    UniformTorqueNoise,
+    add_command_delay,
+)
 from sot2_drake.fuzzy import FuzzyParameters
 from sot2_drake.metrics import TrackingMetrics, tracking_metrics
 from sot2_drake.paper_model import PaperArmParameters
@@ -243,6 +249,47 @@ class FuzzyConfig:
 
 
 @dataclass
+class UniformNoiseConfig:
+    """A joint-torque disturbance U[low, high] per joint, resampled every control period.
+
+    ``sign`` is how the sample enters the joint torque: -1 subtracts it (the paper's λ sits on
+    the left of (15), opposing τ), +1 adds it.
+    """
+
+    enabled: bool = False
+    low: list[float] = field(default_factory=lambda: [0.0])
+    high: list[float] = field(default_factory=lambda: [10.0])
+    sign: float = -1.0
+
+
+@dataclass
+class MeasurementNoiseConfig:
+    """Gaussian noise on the state the controllers see (std per joint; 0 = none)."""
+
+    position_std: list[float] = field(default_factory=lambda: [0.0])
+    velocity_std: list[float] = field(default_factory=lambda: [0.0])
+
+
+@dataclass
+class DisturbancesConfig:
+    """The experiments' disturbances (SPEC §4); everything off by default.
+
+    By default base jitter and signal interference both subtract from the torque ("push the
+    same way", SPEC §4), so their means add up to 10 N·m instead of cancelling.
+    """
+
+    base_jitter: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)
+    """5.1: λ(t) into the plant's applied_generalized_force, with friction."""
+    signal_interference: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)
+    """5.2: d_s(t) added to the controller's output torque."""
+    outage_until: float = 0.0
+    """5.3: no control signal at the plant for t < outage_until (s); 0 = none."""
+    command_delay_periods: int = 0
+    """Transport delay of the command, in control periods (before the outage gate)."""
+    measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
+
+
+@dataclass
 class MetricsConfig:
     """How the logged error is summarised."""
 
@@ -286,6 +333,7 @@ class Scenario:
     control_period: float = 0.001
     smc: SmcConfig = field(default_factory=SmcConfig)
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
+    disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
     duration: float = 20.0
     seed: int = 0
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
@@ -390,12 +438,23 @@ def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> 
                 )
             check_keys(value, fields[key], _join(where, key), source)
         return
-    if schema in (float, int) and (isinstance(raw, bool) or not isinstance(raw, int | float)):
+    if schema in (float, int) and (isinstance(raw, bool) or not _is_number(raw)):
         raise ScenarioError(f"{source}: {label}: expected a number, got {raw!r}")
     if schema is str and not isinstance(raw, str):
         raise ScenarioError(f"{source}: {label}: expected a string, got {raw!r}")
     if schema is bool and not isinstance(raw, bool):
         raise ScenarioError(f"{source}: {label}: expected true or false, got {raw!r}")
+
+
+def _is_number(raw: typing.Any) -> bool:
+    """YAML 1.1 reads ``1e-4`` (no dot) as a string; Drake's loader converts it, so do we."""
+    if isinstance(raw, int | float):
+        return True
+    try:
+        float(raw)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _join(where: str, key: str) -> str:
@@ -640,19 +699,43 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
             CoulombFriction(coulomb_friction_vector(recipe, n), scenario.friction_smoothing),
         )
     builder.Connect(plant.get_state_output_port(), friction.GetInputPort("state"))
+    applied_forces = [friction.GetOutputPort("generalized_force")]
+    disturbance_signals: dict[str, OutputPort] = {}
+    config = scenario.disturbances
+    period = scenario.control_period
+    with _Section(source, "disturbances.base_jitter"):
+        jitter = _add_uniform_noise(builder, "base_jitter", config.base_jitter, n, period)
+    if jitter is not None:
+        applied_forces.append(jitter)
+        disturbance_signals["base_jitter"] = jitter
+
+    estimated_state = plant.get_state_output_port()
+    noise = config.measurement_noise
+    if any(noise.position_std) or any(noise.velocity_std):
+        with _Section(source, "disturbances.measurement_noise"):
+            sensor = builder.AddNamedSystem(
+                "measurement_noise",
+                MeasurementNoise(n, noise.position_std, noise.velocity_std, period),
+            )
+        builder.Connect(plant.get_state_output_port(), sensor.GetInputPort("state"))
+        estimated_state = sensor.GetOutputPort("estimated_state")
+        disturbance_signals["estimated_state"] = estimated_state
 
     wiring = Wiring(
         builder=builder,
         scenario=scenario,
         recipe=recipe,
         plant=plant,
-        estimated_state=plant.get_state_output_port(),
+        estimated_state=estimated_state,
         desired_state=reference.GetOutputPort("desired_state"),
         desired_acceleration=reference.GetOutputPort("desired_acceleration"),
     )
     controller = CONTROLLERS[scenario.controller](wiring)
-    actuation = _connect_actuation(builder, plant, controller.generalized_force)
-    _connect_applied_forces(builder, plant, [friction.GetOutputPort("generalized_force")])
+    with _Section(source, "disturbances"):
+        command = _add_torque_path(builder, controller.generalized_force, scenario, n,
+                                   disturbance_signals)
+    actuation = _connect_actuation(builder, plant, command)
+    _connect_applied_forces(builder, plant, applied_forces)
 
     error = builder.AddNamedSystem("tracking_error", Adder(2, 2 * n))
     negate = builder.AddNamedSystem("negate_state", Gain(-1.0, 2 * n))
@@ -668,6 +751,7 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         "controller_torque": controller.generalized_force,
         "actuation": actuation,
         **controller.diagnostics,
+        **disturbance_signals,
     }
     loggers = {}
     for name, port in signals.items():
@@ -677,6 +761,52 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     diagram = builder.Build()
     diagram.set_name(scenario.name or "sot2_drake")
     return BuiltDiagram(scenario, diagram, plant, reference, loggers)
+
+
+def _add_uniform_noise(
+    builder: DiagramBuilder, name: str, config: UniformNoiseConfig, n: int, period: float
+) -> OutputPort | None:
+    """Adds a U[low, high] torque source (or nothing when disabled); returns its output."""
+    if not config.enabled:
+        return None
+    noise = builder.AddNamedSystem(
+        name, UniformTorqueNoise(n, config.low, config.high, config.sign, period)
+    )
+    return noise.GetOutputPort("generalized_force")
+
+
+def _add_torque_path(
+    builder: DiagramBuilder,
+    torque: OutputPort,
+    scenario: Scenario,
+    n: int,
+    signals: dict[str, OutputPort],
+) -> OutputPort:
+    """Controller torque → + signal interference → command delay → outage gate (SPEC §4).
+
+    The delay comes before the gate, so after the outage the plant gets exactly the delayed
+    command u(t − Nh) and nothing at all before it (the §5.4 wording).
+    """
+    config = scenario.disturbances
+    period = scenario.control_period
+    with _Section(scenario.source or "<scenario>", "disturbances.signal_interference"):
+        interference = _add_uniform_noise(
+            builder, "signal_interference", config.signal_interference, n, period
+        )
+    if interference is not None:
+        signals["signal_interference"] = interference
+        total = builder.AddNamedSystem("add_interference", Adder(2, n))
+        builder.Connect(torque, total.get_input_port(0))
+        builder.Connect(interference, total.get_input_port(1))
+        torque = total.get_output_port()
+    torque = add_command_delay(
+        builder, torque, config.command_delay_periods, period, name="command_delay"
+    )
+    if config.outage_until > 0.0:
+        gate = builder.AddNamedSystem("control_outage", ControlOutage(n, config.outage_until))
+        builder.Connect(torque, gate.GetInputPort("generalized_force"))
+        torque = gate.GetOutputPort("generalized_force")
+    return torque
 
 
 def _connect_actuation(
