@@ -8,6 +8,11 @@ from typing import Literal
 
 import numpy as np
 
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be loaded or built; the message names the file and the field."""
+
+
 Bound = Literal["any", "positive", "nonnegative"]
 
 

@@ -360,6 +360,7 @@ class FuzzyParameters:
         inv_k = np.full(r + 1, np.nan)
         inv_k[1:] = 1.0 / np.arange(1, r + 1)
         cache["inv_k"] = inv_k
+        cache["log_k_list"] = [math.nan] + [math.log(kk) for kk in range(1, r + 1)]
         no_change = np.zeros(b, dtype=np.int8)
         no_change.flags.writeable = False
         cache["no_change"] = no_change
@@ -570,6 +571,31 @@ class _Forward(NamedTuple):
 
 
 _ONE_ZERO = np.array([1.0, 0.0])
+# Below this, a firing sum could lose precision (subnormal numbers): then apply the max shift.
+_TINY_SUM = 1e-250
+
+
+def _q_weights(q: np.ndarray, cache: dict[str, Any]) -> np.ndarray:
+    """``(B, 2)`` read-only ``(1-q, q)``; the last one is cached (q rarely changes)."""
+    key = q.tolist()
+    last = cache.get("q_weights")
+    if last is not None and last[0] == key:
+        return last[1]
+    qw = np.abs(q[:, None] - _ONE_ZERO)
+    qw.flags.writeable = False
+    cache["q_weights"] = (key, qw)
+    return qw
+
+
+def _shifted_exp(logf: np.ndarray, common: bool) -> np.ndarray:
+    """``exp(logf - max)``: per branch, or ``common`` (the upper branch's max) for both."""
+    mx = logf[:, :1] if common else logf
+    mx = mx.max(axis=-1, keepdims=True)
+    return np.exp(logf - np.where(np.isfinite(mx), mx, 0.0))
+
+
+def _safe_reciprocal(a: np.ndarray) -> np.ndarray:
+    return np.divide(1.0, a, out=np.zeros_like(a), where=a > 0)
 
 
 def _forward(
@@ -581,19 +607,31 @@ def _forward(
     x: np.ndarray,
     params: FuzzyParameters,
 ) -> _Forward:
-    logf, diff, d2, sb = _log_firing(x, c, s, active, params._cache["pm"])
+    """Eqs. (27)-(30) on raw arrays. Every exponent is <= 0, so the unshifted ``exp`` cannot
+    overflow; the softmax-style max shift is applied whenever a firing sum is small enough to
+    lose precision (far-away inputs), which gives the same result to round-off otherwise. A
+    network without any active rule outputs 0."""
+    cache = params._cache
+    logf, diff, d2, sb = _log_firing(x, c, s, active, cache["pm"])
     reducer = params.type_reducer
+    f = np.exp(logf)
     if reducer == "q_factor":
-        # Each branch is normalised on its own, so each gets its own max shift.
-        f = np.exp(logf - logf.max(axis=-1, keepdims=True))
-        coef = np.abs(q[:, None] - _ONE_ZERO) / f.sum(axis=-1)  # ((1-q)/S̄, q/S)
+        # Each branch is normalised on its own (and, if needed, shifted on its own).
+        ssum = f.sum(axis=-1)  # (B, 2)
+        if min(ssum.ravel().tolist()) >= _TINY_SUM:
+            coef = _q_weights(q, cache) / ssum  # ((1-q)/S̄, q/S)
+        else:
+            f = _shifted_exp(logf, common=False)
+            coef = _q_weights(q, cache) * _safe_reciprocal(f.sum(axis=-1))
         psi = np.vecmat(coef, f)  # (1-q)φ̄ + qφ
         y = np.vecmat(psi, w)
         return _Forward(logf, diff, d2, sb, f, psi, y, coef, None)
-    f = np.exp(logf - logf[:, 0].max(axis=-1)[:, None, None])  # common shift (upper max)
+    # Nie-Tan and KM combine both branches: one common shift (the upper maximum).
+    if min(f[:, 0].sum(axis=-1).tolist()) < _TINY_SUM:
+        f = _shifted_exp(logf, common=True)
     if reducer == "nie_tan":
         fs = f[:, 0] + f[:, 1]
-        inv_s = 1.0 / fs.sum(axis=-1)
+        inv_s = _safe_reciprocal(fs.sum(axis=-1))
         psi = fs * inv_s[:, None]
         y = np.vecmat(psi, w)
         return _Forward(logf, diff, d2, sb, f, psi, y, inv_s, None)
@@ -602,8 +640,9 @@ def _forward(
     fu, fl = f[:, 0, :, None], f[:, 1, :, None]
     theta_l = np.where(up_l, fu, fl)
     theta_r = np.where(up_r, fu, fl)
-    psi = 0.5 * (theta_l / dl[:, None, :] + theta_r / dr[:, None, :])  # (B, R, m)
-    y = 0.5 * (y_l + y_r)
+    inv_l, inv_r = _safe_reciprocal(dl)[:, None, :], _safe_reciprocal(dr)[:, None, :]
+    psi = 0.5 * (theta_l * inv_l + theta_r * inv_r)  # (B, R, m)
+    y = np.where(np.isfinite(y_l), 0.5 * (y_l + y_r), 0.0)
     return _Forward(logf, diff, d2, sb, f, psi, y, None, km)
 
 
@@ -713,19 +752,6 @@ def rule_index(
             kd = (k - 1.0) ** 2 * math.log(tg) ** 2 / (2.0 * k * tg)
         return np.where(k > 0, kd, np.nan)
     raise ValueError(f"index must be one of {INDEX_READINGS} or a callable, got {index!r}")
-
-
-def _index_fast(k: np.ndarray, tg: float, e: np.ndarray, params: FuzzyParameters) -> np.ndarray:
-    """``rule_index`` for the hot path (table look-ups instead of guarded logs)."""
-    index = params.index
-    if index == "ratio":
-        l2 = math.log(tg) ** 2
-        a = k * l2 - params._cache["log_k"][k]  # T_g ρ1 (NaN at K = 0)
-        return a / (a + (0.5 * tg) * np.vecdot(e, e) + tg * params.epsilon)
-    if index == "literal":
-        km1 = k - 1
-        return (km1 * km1) * params._cache["inv_k"][k] * (math.log(tg) ** 2 / (2.0 * tg))
-    return rule_index(k, tg, 0.5 * np.vecdot(e, e), index, params.epsilon)
 
 
 # --------------------------------------------------------------------------------------------
@@ -920,29 +946,40 @@ def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) 
         _check_shapes(bank, x, params)
         raise ValueError(f"e must have shape {(b, params.n_outputs)}, got {e.shape}")
     act = bank.active
-    k = act.sum(axis=1)
     cycle = bank.cycle
     tg = float(cycle) if cycle > 2 else 2.0
-    kd = _index_fast(k, tg, e, params)
-
-    # Structural decision on Python scalars (per network; cheap for small B).
-    a1, a2 = params.alpha_grow, params.alpha_prune
-    can_grow = params.at_capacity != "skip"
-    restructure = False
-    for kk, v in zip(k.tolist(), kd.tolist(), strict=True):
-        if kk == 0 or (v < a1 and (kk < r or can_grow)) or (v > a2 and kk > 1):
-            restructure = True
-            break
-    if restructure:
-        c, s, w, act, change = _restructure(bank, x, e, k, kd, params)
+    # Eqs. (31)-(33) and the structural decision, on Python scalars per network (for small B
+    # this is several times faster than NumPy; `rule_index` is the vectorized equivalent).
+    k_list = [sum(row) for row in act.tolist()]
+    ee = np.vecdot(e, e).tolist()
+    index = params.index
+    if index == "ratio":
+        l2 = math.log(tg) ** 2
+        log_k = cache["log_k_list"]
+        half_tg, eps_tg = 0.5 * tg, tg * params.epsilon
+        kd_list = [
+            (a := kk * l2 - log_k[kk]) / (a + half_tg * ee_b + eps_tg) if kk else math.nan
+            for kk, ee_b in zip(k_list, ee)  # noqa: B905 (lengths equal by construction)
+        ]
+    elif index == "literal":
+        c2 = math.log(tg) ** 2 / (2.0 * tg)
+        kd_list = [(kk - 1) ** 2 * c2 / kk if kk else math.nan for kk in k_list]
     else:
-        c, s, w, act, change = (
-            bank.centers,
-            bank.widths,
-            bank.weights,
-            act.copy(),
-            cache["no_change"],
-        )
+        kd_list = rule_index(
+            np.array(k_list), tg, 0.5 * np.array(ee), index, params.epsilon
+        ).tolist()
+    kd = np.array(kd_list)
+    a1, a2 = params.alpha_grow, params.alpha_prune
+    r_grow = r if params.at_capacity == "skip" else r + 1  # growth possible while K < r_grow
+    restructure = any(
+        kk == 0 or (v < a1 and kk < r_grow) or (v > a2 and kk > 1)
+        for kk, v in zip(k_list, kd_list)  # noqa: B905
+    )
+    if restructure:
+        c, s, w, act, change = _restructure(bank, x, e, np.array(k_list), kd, params)
+    else:
+        c, s, w, act = bank.centers, bank.widths, bank.weights, act.copy()
+        change = cache["no_change"]
     q = bank.q
     fw = _forward(c, s, w, act, q, x, params)
 

@@ -20,7 +20,6 @@ import dataclasses
 import math
 import time
 import typing
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,11 +40,11 @@ from sot2_drake.arm import (
     SerialChain,
     add_arm,
     coulomb_friction_vector,
-    make_arm_plant,
     serial_chain_links,
 )
-from sot2_drake.checks import nonnegative_scalar, per_joint, positive_scalar
-from sot2_drake.compensator import INPUT_KINDS, FuzzyCompensator, network_shape
+from sot2_drake.checks import ScenarioError, nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.compensator import INPUT_KINDS, network_shape
+from sot2_drake.controllers import CONTROLLERS, Section, Wiring
 from sot2_drake.disturbances import (
     ControlOutage,
     MeasurementNoise,
@@ -56,12 +55,6 @@ from sot2_drake.fuzzy import FuzzyParameters
 from sot2_drake.metrics import TrackingMetrics, tracking_metrics
 from sot2_drake.paper_model import PaperArmParameters
 from sot2_drake.reference import SinusoidReference
-from sot2_drake.smc import ArmModel, SlidingModeController
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be loaded or built; the message names the file and the field."""
-
 
 # --------------------------------------------------------------------------------------------
 # Schema
@@ -522,131 +515,6 @@ def with_overrides(
 
 
 @dataclass
-class Wiring:
-    """What a controller builder gets: the builder, the arm and the signals it may read."""
-
-    builder: DiagramBuilder
-    scenario: Scenario
-    recipe: ArmRecipe
-    plant: MultibodyPlant
-    estimated_state: OutputPort
-    desired_state: OutputPort
-    desired_acceleration: OutputPort
-
-    @property
-    def num_joints(self) -> int:
-        return self.plant.num_velocities()
-
-    def section(self, name: str) -> "_Section":
-        return _Section(self.scenario.source or "<scenario>", name)
-
-
-@dataclass
-class ControllerPorts:
-    """A controller's torque output (joint order) and its diagnostics, to be logged by name."""
-
-    generalized_force: OutputPort
-    diagnostics: dict[str, OutputPort] = field(default_factory=dict)
-
-
-ControllerBuilder = Callable[[Wiring], ControllerPorts]
-
-
-class _Section:
-    """Turns a ``ValueError``/``ArmError`` raised while building into a ScenarioError."""
-
-    def __init__(self, source: str, name: str) -> None:
-        self.source, self.name = source, name
-
-    def __enter__(self) -> "_Section":
-        return self
-
-    def __exit__(self, kind, error, traceback) -> bool:
-        if error is not None and isinstance(error, ValueError) and not isinstance(
-            error, ScenarioError
-        ):
-            raise ScenarioError(f"{self.source}: {self.name}: {error}") from None
-        return False
-
-
-def add_sliding_mode_controller(wiring: Wiring) -> SlidingModeController:
-    """Adds the scenario's SMC, with its own model plant, wired to the reference and state."""
-    config = wiring.scenario.smc
-    builder = wiring.builder
-    with wiring.section("smc"):
-        model_plant = make_arm_plant(wiring.recipe)
-        friction = (
-            config.model_friction
-            if config.model_friction
-            else coulomb_friction_vector(wiring.recipe, wiring.num_joints)
-        )
-        model = ArmModel(
-            model_plant,
-            coulomb_friction=friction,
-            friction_smoothing=config.friction_smoothing,
-            mass_scale=config.model_mass_scale,
-        )
-        smc = SlidingModeController(
-            model,
-            surface_gain=config.surface_gain,
-            feedback_gain=config.feedback_gain,
-            period=wiring.scenario.control_period,
-        )
-    builder.AddNamedSystem("smc", smc)
-    builder.Connect(wiring.estimated_state, smc.GetInputPort("estimated_state"))
-    builder.Connect(wiring.desired_state, smc.GetInputPort("desired_state"))
-    builder.Connect(wiring.desired_acceleration, smc.GetInputPort("desired_acceleration"))
-    return smc
-
-
-def _build_smc(wiring: Wiring) -> ControllerPorts:
-    smc = add_sliding_mode_controller(wiring)
-    return ControllerPorts(
-        smc.GetOutputPort("generalized_force"),
-        {"sliding_surface": smc.GetOutputPort("sliding_surface")},
-    )
-
-
-def _fuzzy_controller(type2: bool) -> ControllerBuilder:
-    """SMC + self-organizing fuzzy compensation: τ = τ_smc + u_c (SPEC §2–§3)."""
-
-    def build(wiring: Wiring) -> ControllerPorts:
-        builder, n = wiring.builder, wiring.num_joints
-        smc = add_sliding_mode_controller(wiring)
-        with wiring.section("fuzzy"):
-            params, structure = wiring.scenario.fuzzy.parameters(n, type2)
-            compensator = FuzzyCompensator(
-                n, params, wiring.scenario.control_period, structure
-            )
-        builder.AddNamedSystem("t2_compensator" if type2 else "t1_compensator", compensator)
-        builder.Connect(wiring.estimated_state, compensator.GetInputPort("estimated_state"))
-        builder.Connect(wiring.desired_state, compensator.GetInputPort("desired_state"))
-        total = builder.AddNamedSystem("smc_plus_compensation", Adder(2, n))
-        builder.Connect(smc.GetOutputPort("generalized_force"), total.get_input_port(0))
-        builder.Connect(compensator.GetOutputPort("compensation"), total.get_input_port(1))
-        return ControllerPorts(
-            total.get_output_port(),
-            {
-                "sliding_surface": smc.GetOutputPort("sliding_surface"),
-                "smc_torque": smc.GetOutputPort("generalized_force"),
-                "compensation": compensator.GetOutputPort("compensation"),
-                "num_rules": compensator.GetOutputPort("num_rules"),
-                "index": compensator.GetOutputPort("index"),
-            },
-        )
-
-    return build
-
-
-CONTROLLERS: dict[str, ControllerBuilder] = {
-    "smc": _build_smc,
-    "t1": _fuzzy_controller(type2=False),
-    "t2": _fuzzy_controller(type2=True),
-}
-"""Controller name → builder. Other modules register theirs here."""
-
-
-@dataclass
 class BuiltDiagram:
     """A built scenario: the diagram, its plant and reference, and the loggers by name."""
 
@@ -679,11 +547,11 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     """Wires ``scenario`` into a Diagram with named loggers (the only wiring in the project)."""
     source = scenario.source or "<scenario>"
     builder = DiagramBuilder()
-    with _Section(source, "arm"):
+    with Section(source, "arm"):
         recipe = scenario.arm.recipe(scenario.base_directory)
         plant, _ = add_arm(builder, recipe, scenario.plant_time_step)
     n = plant.num_velocities()
-    with _Section(source, "reference"):
+    with Section(source, "reference"):
         reference = SinusoidReference(
             n,
             amplitude=scenario.reference.amplitude,
@@ -693,7 +561,7 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         )
     builder.AddSystem(reference)
 
-    with _Section(source, "arm"):
+    with Section(source, "arm"):
         friction = builder.AddNamedSystem(
             "coulomb_friction",
             CoulombFriction(coulomb_friction_vector(recipe, n), scenario.friction_smoothing),
@@ -703,7 +571,7 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     disturbance_signals: dict[str, OutputPort] = {}
     config = scenario.disturbances
     period = scenario.control_period
-    with _Section(source, "disturbances.base_jitter"):
+    with Section(source, "disturbances.base_jitter"):
         jitter = _add_uniform_noise(builder, "base_jitter", config.base_jitter, n, period)
     if jitter is not None:
         applied_forces.append(jitter)
@@ -712,7 +580,7 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     estimated_state = plant.get_state_output_port()
     noise = config.measurement_noise
     if any(noise.position_std) or any(noise.velocity_std):
-        with _Section(source, "disturbances.measurement_noise"):
+        with Section(source, "disturbances.measurement_noise"):
             sensor = builder.AddNamedSystem(
                 "measurement_noise",
                 MeasurementNoise(n, noise.position_std, noise.velocity_std, period),
@@ -731,7 +599,7 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         desired_acceleration=reference.GetOutputPort("desired_acceleration"),
     )
     controller = CONTROLLERS[scenario.controller](wiring)
-    with _Section(source, "disturbances"):
+    with Section(source, "disturbances"):
         command = _add_torque_path(builder, controller.generalized_force, scenario, n,
                                    disturbance_signals)
     actuation = _connect_actuation(builder, plant, command)
@@ -789,7 +657,7 @@ def _add_torque_path(
     """
     config = scenario.disturbances
     period = scenario.control_period
-    with _Section(scenario.source or "<scenario>", "disturbances.signal_interference"):
+    with Section(scenario.source or "<scenario>", "disturbances.signal_interference"):
         interference = _add_uniform_noise(
             builder, "signal_interference", config.signal_interference, n, period
         )
