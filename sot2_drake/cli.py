@@ -40,6 +40,13 @@ def _nonnegative_int(text: str) -> int:
     return value
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    return value
+
+
 def _positive_float(text: str) -> float:
     value = float(text)
     if not (value > 0.0 and np.isfinite(value)):
@@ -127,6 +134,18 @@ def command_graph(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def command_paper(args: argparse.Namespace) -> int:
+    from sot2_drake.paper import run_paper
+
+    records, table = run_paper(
+        Path(args.diagrams), Path(args.out), seeds=args.seeds, jobs=args.jobs, quick=args.quick
+    )
+    print(table)
+    print(f"wrote {Path(args.out) / 'table2.md'}, results.json and fig7-fig11.png "
+          f"({len(records)} runs)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sot2-drake",
@@ -148,6 +167,18 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--out", required=True, help="output directory")
     graph.add_argument("--controller", help="controller name (overrides the scenario's)")
     graph.set_defaults(handler=command_graph)
+
+    paper = commands.add_parser(
+        "paper", help="the paper's Section 5: every scenario x controller x seed, table, figures"
+    )
+    paper.add_argument("--seeds", type=_positive_int, default=5, help="seeds per run (5)")
+    paper.add_argument("--jobs", type=_positive_int, default=None,
+                       help="worker processes (default: the number of cores)")
+    paper.add_argument("--out", default="out/paper", help="output directory (out/paper)")
+    paper.add_argument("--quick", action="store_true", help="one seed, 4 s runs: a smoke test")
+    paper.add_argument("--diagrams", default="diagrams",
+                       help="folder with the paper_5_*.yaml scenarios (diagrams)")
+    paper.set_defaults(handler=command_paper)
     return parser
 
 

@@ -43,3 +43,53 @@ def plot_tracking_errors(
     figure.savefig(path, dpi=120)
     plt.close(figure)
     return path
+
+
+def plot_rule_counts(
+    runs: Sequence[tuple[str, np.ndarray, np.ndarray]], path: str | Path, title: str = ""
+) -> Path:
+    """Rule count K against time (summed over networks), one step curve per labelled run."""
+    path = Path(path)
+    figure, axis = plt.subplots(figsize=(8, 3.2))
+    for label, times, rules in runs:
+        axis.step(times, np.asarray(rules).sum(axis=0), where="post", label=label)
+    axis.set_xlabel("time (s)")
+    axis.set_ylabel("number of rules")
+    axis.grid(True, alpha=0.3)
+    axis.legend(loc="upper right", fontsize="small")
+    if title:
+        axis.set_title(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def plot_index(
+    times: np.ndarray,
+    index: np.ndarray,
+    alpha_grow: float,
+    alpha_prune: float,
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """The rule index k_d of (33) against time, with the growth and pruning thresholds."""
+    path = Path(path)
+    figure, axis = plt.subplots(figsize=(8, 3.2))
+    values = np.asarray(index)
+    for row, series in enumerate(values):
+        label = "k_d" if values.shape[0] == 1 else f"k_d, network {row + 1}"
+        axis.plot(times, series, linewidth=0.8, label=label)
+    axis.axhline(alpha_grow, color="tab:green", linestyle="--", label=f"α1 = {alpha_grow:g}, grow")
+    axis.axhline(alpha_prune, color="tab:red", linestyle="--", label=f"α2 = {alpha_prune:g}, prune")
+    axis.set_xlabel("time (s)")
+    axis.set_ylabel("index k_d")
+    axis.set_ylim(-0.02, 1.02)
+    axis.grid(True, alpha=0.3)
+    axis.legend(loc="lower right", fontsize="small")
+    if title:
+        axis.set_title(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path

@@ -742,7 +742,15 @@ class RunResult:
             "max_abs_error": self.metrics.max_abs_error.tolist(),
             "wall_time_s": self.wall_time_s,
             "realtime_factor": self.realtime_factor,
+            **self.rule_counts(),
         }
+
+    def rule_counts(self) -> dict[str, int]:
+        """``final_rules`` and ``max_rules_seen`` (summed over networks), for fuzzy controllers."""
+        if "num_rules" not in self.logs:
+            return {}
+        rules = self.logs["num_rules"][1].sum(axis=0)
+        return {"final_rules": int(rules[-1]), "max_rules_seen": int(rules.max())}
 
 
 def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult:

@@ -1,0 +1,325 @@
+"""The paper's Section 5 experiments: every scenario × controller × seed, tables and figures.
+
+``sot2-drake paper`` runs the checked-in ``diagrams/paper_5_*.yaml`` scenarios with each
+controller over several seeds, in parallel worker processes (each builds its own diagram:
+Drake's MonteCarloSimulation runs Python systems serially), and writes ``table2.md``,
+``results.json`` and the figures ``fig7.png`` … ``fig11.png`` in the paper's numbering.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sot2_drake.controllers import CONTROLLERS
+from sot2_drake.scenario import ScenarioError, load_scenario, simulate, with_overrides
+
+SCENARIOS: tuple[str, ...] = (
+    "paper_5_1_base_jitter",
+    "paper_5_2_jitter_interference",
+    "paper_5_3_outage",
+)
+SECTION_TITLES = {
+    "paper_5_1_base_jitter": "5.1 base jitter",
+    "paper_5_2_jitter_interference": "5.2 base jitter + signal interference (Table 2)",
+    "paper_5_3_outage": "5.3 base jitter + signal interference + 1 s control outage",
+}
+PAPER_CONTROLLERS: tuple[str, ...] = ("smc", "t1", "t2", "idc", "pid")
+"""The comparison, in table order; names not registered in CONTROLLERS are skipped."""
+
+TABLE2: dict[str, tuple[float, float, float]] = {
+    "smc": (0.026075, 0.029306, 0.024777),
+    "t1": (0.021213, 0.024071, 0.020316),
+    "t2": (0.004734, 0.004022, 0.003727),
+}
+"""The paper's Table 2: RMSE per joint in scenario 5.2 (units not printed; rad assumed)."""
+
+LABELS = {"smc": "SMC", "t1": "T1-SOFNNEC", "t2": "T2-SOFNNEC", "idc": "Drake IDC", "pid": "PID"}
+FIGURE_SAMPLE_STRIDE = 5
+"""Figures keep every 5th logged sample (5 ms): enough for the curves, small to pickle."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the experiment grid."""
+
+    scenario_path: str
+    controller: str
+    seed: int
+    duration: float | None
+    keep_logs: bool
+
+
+@dataclass
+class RunRecord:
+    """What a worker sends back: the summary, and thinned logs for the figures if asked."""
+
+    scenario: str
+    controller: str
+    seed: int
+    summary: dict[str, object]
+    final_rules: int | None = None
+    max_rules_seen: int | None = None
+    logs: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+
+def run_one(spec: RunSpec) -> RunRecord:
+    """Simulates one (scenario, controller, seed); runs in a worker process."""
+    scenario = with_overrides(
+        load_scenario(spec.scenario_path),
+        controller=spec.controller,
+        seed=spec.seed,
+        duration=spec.duration,
+    )
+    result = simulate(scenario)
+    summary = result.summary()
+    record = RunRecord(
+        scenario=str(summary["scenario"]),
+        controller=spec.controller,
+        seed=spec.seed,
+        summary=summary,
+        final_rules=summary.get("final_rules"),  # type: ignore[arg-type]
+        max_rules_seen=summary.get("max_rules_seen"),  # type: ignore[arg-type]
+    )
+    if spec.keep_logs:
+        for name in ("tracking_error", "num_rules", "index"):
+            if name in result.logs:
+                times, data = result.logs[name]
+                record.logs[name] = (
+                    times[::FIGURE_SAMPLE_STRIDE].copy(),
+                    data[:, ::FIGURE_SAMPLE_STRIDE].copy(),
+                )
+    return record
+
+
+def experiment_grid(
+    diagrams: Path,
+    controllers: Sequence[str],
+    seeds: int,
+    duration: float | None,
+) -> list[RunSpec]:
+    """Every scenario × controller × seed; the logs of seed 0 are kept for the figures."""
+    specs = []
+    for name in SCENARIOS:
+        path = diagrams / f"{name}.yaml"
+        if not path.is_file():
+            raise ScenarioError(
+                f"{path}: scenario file not found (run from the project's folder, or pass "
+                "--diagrams DIR)"
+            )
+        load_scenario(path)  # fail early, in the parent, on a bad file
+        for controller in controllers:
+            for seed in range(seeds):
+                specs.append(RunSpec(str(path), controller, seed, duration, seed == 0))
+    return specs
+
+
+def run_grid(
+    specs: Sequence[RunSpec],
+    jobs: int,
+    progress: Callable[[int, int, RunSpec, float], None] | None = None,
+) -> list[RunRecord]:
+    """Runs every spec (in ``jobs`` worker processes when > 1), results in spec order."""
+    start = time.perf_counter()
+    records: list[RunRecord] = []
+    if jobs <= 1:
+        for index, spec in enumerate(specs):
+            records.append(run_one(spec))
+            if progress:
+                progress(index + 1, len(specs), spec, time.perf_counter() - start)
+        return records
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for index, record in enumerate(pool.map(run_one, specs)):
+            records.append(record)
+            if progress:
+                progress(index + 1, len(specs), specs[index], time.perf_counter() - start)
+    return records
+
+
+def terminal_progress(done: int, total: int, spec: RunSpec, elapsed: float) -> None:
+    """A one-line progress display on stderr (rewritten in place on a terminal)."""
+    width = 24
+    filled = int(width * done / total)
+    bar = "#" * filled + "." * (width - filled)
+    line = (
+        f"[{bar}] {done}/{total}  {Path(spec.scenario_path).stem} {spec.controller} "
+        f"seed {spec.seed}  {elapsed:.0f} s"
+    )
+    if sys.stderr.isatty():
+        end = "\n" if done == total else ""
+        sys.stderr.write("\r" + line.ljust(100) + end)
+    else:
+        sys.stderr.write(line + "\n")
+    sys.stderr.flush()
+
+
+def _stats(records: Sequence[RunRecord], key: str) -> tuple[np.ndarray, np.ndarray]:
+    values = np.array([record.summary[key] for record in records], dtype=float)
+    std = values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros(values.shape[1])
+    return values.mean(axis=0), std
+
+
+def group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
+    """Records by (scenario, controller), each list in seed order."""
+    groups: dict[tuple[str, str], list[RunRecord]] = {}
+    for record in records:
+        groups.setdefault((record.scenario, record.controller), []).append(record)
+    return groups
+
+
+def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> str:
+    """``table2.md``: per scenario and window, mean ± std over seeds, the paper's beside 5.2."""
+    groups = group(records)
+    seeds = max(len(v) for v in groups.values())
+    any_record = records[0].summary
+    lines = [
+        "# RMSE per joint (rad): the paper's Table 2 and ours",
+        "",
+        f"Ours: mean ± std over {seeds} seed(s), {any_record['duration']:g} s runs, q_d = sin t, "
+        "starting on the reference; the paper's numbers are Table 2 (scenario 5.2 only, "
+        "window not stated). Produced by `sot2-drake paper`.",
+    ]
+    for scenario in SCENARIOS:
+        present = [c for c in controllers if (scenario, c) in groups]
+        if not present:
+            continue
+        transient = groups[(scenario, present[0])][0].summary["transient"]
+        for key, window in (
+            ("rmse", "whole run"),
+            ("rmse_after_transient", f"after the transient, t ≥ {transient:g} s"),
+        ):
+            lines += ["", f"## {SECTION_TITLES[scenario]}: {window}", ""]
+            header = ["joint"]
+            for controller in present:
+                if scenario == "paper_5_2_jitter_interference" and controller in TABLE2:
+                    header.append(f"{LABELS[controller]} (paper)")
+                header.append(f"{LABELS[controller]} (ours)")
+            lines.append("| " + " | ".join(header) + " |")
+            lines.append("|" + "---|" * len(header))
+            stats = {c: _stats(groups[(scenario, c)], key) for c in present}
+            num_joints = len(next(iter(stats.values()))[0])
+            for joint in range(num_joints):
+                row = [str(joint + 1)]
+                for controller in present:
+                    if scenario == "paper_5_2_jitter_interference" and controller in TABLE2:
+                        row.append(f"{TABLE2[controller][joint]:.6f}")
+                    mean, std = stats[controller]
+                    row.append(f"{mean[joint]:.6f} ± {std[joint]:.6f}")
+                lines.append("| " + " | ".join(row) + " |")
+        rules = [
+            f"{LABELS[c]}: final {np.mean([r.final_rules for r in groups[(scenario, c)]]):.1f}, "
+            f"max {max(r.max_rules_seen for r in groups[(scenario, c)])}"
+            for c in present
+            if groups[(scenario, c)][0].final_rules is not None
+        ]
+        if rules:
+            lines += ["", "Rule counts (mean final, max over seeds): " + "; ".join(rules)]
+    return "\n".join(lines) + "\n"
+
+
+def write_figures(
+    records: Sequence[RunRecord], controllers: Sequence[str], out: Path
+) -> list[Path]:
+    """fig7 (5.1 errors), fig8 (5.2 errors), fig9 (rules), fig10 (k_d), fig11 (5.3 errors)."""
+    from sot2_drake.plots import plot_index, plot_rule_counts, plot_tracking_errors
+
+    groups = group(records)
+    written = []
+
+    def seed0(scenario: str, controller: str) -> RunRecord | None:
+        runs = groups.get((scenario, controller))
+        return runs[0] if runs and runs[0].logs else None
+
+    for number, scenario in (
+        (7, "paper_5_1_base_jitter"),
+        (8, "paper_5_2_jitter_interference"),
+        (11, "paper_5_3_outage"),
+    ):
+        runs = []
+        for controller in controllers:
+            record = seed0(scenario, controller)
+            if record:
+                times, error = record.logs["tracking_error"]
+                runs.append((LABELS[controller], times, error[: error.shape[0] // 2]))
+        if runs:
+            title = f"Figure {number}: tracking error, {SECTION_TITLES[scenario]}"
+            written.append(plot_tracking_errors(runs, out / f"fig{number}.png", title=title))
+    scenario = "paper_5_2_jitter_interference"
+    rule_runs = [
+        (LABELS[c], *record.logs["num_rules"])
+        for c in ("t1", "t2")
+        if (record := seed0(scenario, c)) and "num_rules" in record.logs
+    ]
+    if rule_runs:
+        written.append(
+            plot_rule_counts(rule_runs, out / "fig9.png",
+                             title="Figure 9: rule number of the two self-organizing networks")
+        )
+    record = seed0(scenario, "t2")
+    if record and "index" in record.logs:
+        scenario_config = load_scenario(Path(groups[(scenario, "t2")][0].summary["source"]))
+        fuzzy = scenario_config.fuzzy
+        written.append(
+            plot_index(
+                *record.logs["index"],
+                fuzzy.alpha_grow,
+                fuzzy.alpha_prune,
+                out / "fig10.png",
+                title="Figure 10: index function k_d of T2-SOFNNEC",
+            )
+        )
+    return written
+
+
+def run_paper(
+    diagrams: Path,
+    out: Path,
+    seeds: int = 5,
+    jobs: int | None = None,
+    quick: bool = False,
+    progress: Callable[[int, int, RunSpec, float], None] | None = terminal_progress,
+) -> tuple[list[RunRecord], str]:
+    """Runs the grid and writes ``table2.md``, ``results.json`` and the figures into ``out``."""
+    if seeds < 1:
+        raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
+    jobs = jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise ScenarioError(f"--jobs must be >= 1, got {jobs}")
+    duration = 4.0 if quick else None
+    if quick:
+        seeds = min(seeds, 1)
+    controllers = [c for c in PAPER_CONTROLLERS if c in CONTROLLERS]
+    specs = experiment_grid(diagrams, controllers, seeds, duration)
+    start = time.perf_counter()
+    records = run_grid(specs, jobs, progress)
+    wall = time.perf_counter() - start
+    out.mkdir(parents=True, exist_ok=True)
+    table = format_tables(records, controllers)
+    (out / "table2.md").write_text(table)
+    (out / "results.json").write_text(
+        json.dumps(
+            {
+                "seeds": seeds,
+                "jobs": jobs,
+                "quick": quick,
+                "wall_time_s": wall,
+                "paper_table2": TABLE2,
+                "runs": [
+                    {**r.summary, "final_rules": r.final_rules, "max_rules_seen": r.max_rules_seen}
+                    for r in records
+                ],
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+    write_figures(records, controllers, out)
+    return records, table
