@@ -346,25 +346,22 @@ class FuzzyParameters:
         if self.adapt_q and self.type_reducer != "q_factor":
             raise ValueError("adapt_q requires type_reducer='q_factor' (q is unused otherwise)")
 
+        # Derived constants for the hot path (read-only; pre-broadcast to full shapes because
+        # same-shape NumPy operations are much cheaper than broadcasting ones on tiny arrays).
         b, r = int(self.batch), int(self.max_rules)
-        cache = self._cache
-        cache["theta"] = theta
-        cache["footprint"] = dsig
-        cache["floor"] = np.ascontiguousarray(np.broadcast_to(floor, (b, r, d)))
-        # ±Δσ for the (upper, lower) branches, pre-broadcast to the full (B, 2, R, d) shape.
-        pm = np.stack((dsig, -dsig))[:, None, :]
-        cache["pm"] = np.ascontiguousarray(np.broadcast_to(pm, (b, 2, r, d)))
-        log_k = np.full(r + 1, np.nan)
-        log_k[1:] = np.log(np.arange(1, r + 1))
-        cache["log_k"] = log_k
-        inv_k = np.full(r + 1, np.nan)
-        inv_k[1:] = 1.0 / np.arange(1, r + 1)
-        cache["inv_k"] = inv_k
-        cache["log_k_list"] = [math.nan] + [math.log(kk) for kk in range(1, r + 1)]
-        no_change = np.zeros(b, dtype=np.int8)
-        no_change.flags.writeable = False
-        cache["no_change"] = no_change
-        cache["shape"] = (b, r, d)
+        pm = np.stack((dsig, -dsig))[:, None, :]  # ±Δσ for the (upper, lower) branches
+        constants = {
+            "theta": theta,
+            "footprint": dsig,
+            "floor": np.ascontiguousarray(np.broadcast_to(floor, (b, r, d))),
+            "pm": np.ascontiguousarray(np.broadcast_to(pm, (b, 2, r, d))),
+            "no_change": np.zeros(b, dtype=np.int8),
+        }
+        for arr in constants.values():
+            arr.flags.writeable = False
+        self._cache.update(constants)
+        self._cache["log_k_list"] = [math.nan] + [math.log(kk) for kk in range(1, r + 1)]
+        self._cache["shape"] = (b, r, d)
 
     @property
     def footprint_vector(self) -> np.ndarray:

@@ -160,6 +160,56 @@ class SmcConfig:
 
 
 @dataclass
+class IdcConfig:
+    """Drake's InverseDynamicsController with integral action (the ``idc`` baseline).
+
+    It commands q̈ = q̈_d + kp e + kd ė + ki ∫e through its own model plant (τ = H q̈ + C q̇ + G),
+    so each joint's error obeys e⃛ + kd ë + kp ė + ki e = 0. Empty lists mean the defaults
+    matched to the SMC (``smc.surface_gain`` Λ, ``smc.feedback_gain`` P): the SMC with an exact
+    model has H ṡ + (C + P)s = 0, s = Λe + ė, i.e. poles −Λ and −p with p = P/h_ii (h_ii the
+    model's mass-matrix diagonal at q = 0); the default places the poles at −Λ, −p and a
+    slower integral pole −c, c = ½ min(Λ, p): kd = Λ + p + c, kp = Λp + (Λ + p)c, ki = Λpc
+    (ki → 0 gives kd = Λ + P/h_ii, kp = ΛP/h_ii exactly). A list of one value broadcasts; a
+    gain given alone keeps the others at their matched defaults. The torque is sampled by a
+    zero-order hold at ``control_period``, like every other controller.
+    """
+
+    kp: list[float] = field(default_factory=list)
+    """Position gain per joint (1/s², > 0); empty = matched to the SMC."""
+    ki: list[float] = field(default_factory=list)
+    """Integral gain per joint (1/s³, >= 0); empty = matched to the SMC."""
+    kd: list[float] = field(default_factory=list)
+    """Velocity gain per joint (1/s, > 0); empty = matched to the SMC."""
+    friction_feedforward: bool = True
+    """Add the arm's Coulomb friction λ sgn(q̇) (which the SMC's model has and Drake's IDC
+    does not) to the torque; false = Drake's IDC as it comes."""
+
+
+@dataclass
+class PidConfig:
+    """Drake's PidController on the state error plus gravity compensation (the ``pid`` baseline).
+
+    τ = Kp e + Kd ė + Ki ∫e + G(q) (+ λ sgn(q̇)), with G(q) from a private model plant; no
+    inertia or Coriolis model. Empty lists mean the defaults matched to the SMC: the IDC gains
+    of :class:`IdcConfig` times the nominal inertia h_ii (mass-matrix diagonal at q = 0), so
+    near q = 0 the decoupled loop h_ii ë + Kd ė + Kp e + Ki ∫e = 0 has the same poles −Λ, −p,
+    −c (p = P/h_ii, c = ½ min(Λ, p)): Kd = h_ii(Λ + p + c), Kp = h_ii(Λp + (Λ + p)c),
+    Ki = h_ii Λpc (Ki → 0 gives Kd = h_ii Λ + P, Kp = ΛP exactly). A list of one value
+    broadcasts; a gain given alone keeps the others at their matched defaults. The torque is
+    sampled by a zero-order hold at ``control_period``, like every other controller.
+    """
+
+    kp: list[float] = field(default_factory=list)
+    """Position gain per joint (N·m/rad, > 0); empty = matched to the SMC."""
+    ki: list[float] = field(default_factory=list)
+    """Integral gain per joint (N·m/(rad·s), >= 0); empty = matched to the SMC."""
+    kd: list[float] = field(default_factory=list)
+    """Velocity gain per joint (N·m·s/rad, > 0); empty = matched to the SMC."""
+    friction_feedforward: bool = True
+    """Add the arm's Coulomb friction λ sgn(q̇) to the torque, as the SMC's model does."""
+
+
+@dataclass
 class FuzzyConfig:
     """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
 
@@ -325,6 +375,8 @@ class Scenario:
     controller: str = "smc"
     control_period: float = 0.001
     smc: SmcConfig = field(default_factory=SmcConfig)
+    idc: IdcConfig = field(default_factory=IdcConfig)
+    pid: PidConfig = field(default_factory=PidConfig)
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
     disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
     duration: float = 20.0

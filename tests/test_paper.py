@@ -1,0 +1,71 @@
+"""`sot2-drake paper`: the experiment grid, its tables and figures, and its determinism."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sot2_drake.cli import main
+from sot2_drake.paper import SCENARIOS, RunSpec, run_grid, run_one
+
+ROOT = Path(__file__).resolve().parents[1]
+DIAGRAMS = ROOT / "diagrams"
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    code = main(["paper", "--quick", "--jobs", "2", "--out", str(out),
+                 "--diagrams", str(DIAGRAMS)])
+    assert code == 0
+    return out
+
+
+def test_quick_paper_writes_tables_results_and_figures(quick_run):
+    table = (quick_run / "table2.md").read_text()
+    for scenario_title in ("5.1 base jitter", "5.2 base jitter + signal interference",
+                           "5.3 base jitter"):
+        assert scenario_title in table
+    assert "0.026075" in table and "0.004734" in table  # the paper's Table 2 beside ours
+    assert "whole run" in table and "after the transient" in table
+    results = json.loads((quick_run / "results.json").read_text())
+    runs = results["runs"]
+    controllers = {run["controller"] for run in runs}
+    assert {"smc", "t1", "t2"} <= controllers
+    assert {run["scenario"] for run in runs} == set(SCENARIOS)
+    for run in runs:
+        assert len(run["rmse"]) == 3 and all(np.isfinite(run["rmse"]))
+        if run["controller"] in ("t1", "t2"):
+            assert 1 <= run["final_rules"] <= run["max_rules_seen"]
+    for number in (7, 8, 9, 10, 11):
+        assert (quick_run / f"fig{number}.png").stat().st_size > 20_000
+
+
+def test_jobs_do_not_change_the_numbers():
+    specs = [
+        RunSpec(str(DIAGRAMS / "paper_5_2_jitter_interference.yaml"), controller, seed, 2.5, False)
+        for controller in ("smc", "t2")
+        for seed in (0, 1)
+    ]
+    serial = run_grid(specs, jobs=1)
+    parallel = run_grid(specs, jobs=2)
+    for a, b in zip(serial, parallel, strict=True):
+        assert a.summary["rmse"] == b.summary["rmse"]
+    # different seeds, different noise
+    assert serial[0].summary["rmse"] != serial[1].summary["rmse"]
+
+
+def test_missing_diagrams_folder_is_a_clear_error(tmp_path, capsys):
+    code = main(["paper", "--quick", "--out", str(tmp_path / "o"), "--diagrams", str(tmp_path)])
+    assert code == 2
+    assert "paper_5_1_base_jitter.yaml: scenario file not found" in capsys.readouterr().err
+
+
+def test_run_one_keeps_thinned_logs_for_figures():
+    record = run_one(RunSpec(str(DIAGRAMS / "paper_5_1_base_jitter.yaml"), "t2", 0, 2.5, True))
+    times, error = record.logs["tracking_error"]
+    assert error.shape == (6, times.size) and times[1] - times[0] == pytest.approx(0.005)
+    assert "num_rules" in record.logs and "index" in record.logs
