@@ -202,14 +202,20 @@ def matched_torque_gains(
     return inertias * kp, inertias * ki, inertias * kd
 
 
-def _baseline_gains(
+def baseline_gains(
     config: Any,
-    wiring: Wiring,
+    smc: Any,
     inertias: np.ndarray,
     matched: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The config's (kp, ki, kd), each empty list replaced by its value matched to the SMC."""
-    n, smc = wiring.num_joints, wiring.scenario.smc
+    """``config``'s (kp, ki, kd), each empty list replaced by its value matched to ``smc``.
+
+    ``config`` is an ``IdcConfig`` or ``PidConfig``, ``smc`` the scenario's ``SmcConfig`` (its Λ
+    and P), ``inertias`` the h_ii of :func:`nominal_inertias` and ``matched`` one of
+    :func:`matched_acceleration_gains`, :func:`matched_torque_gains`. Raises ``ValueError``
+    naming the field for a wrong length, a non-finite value, kp or kd <= 0, or ki < 0.
+    """
+    n = inertias.size
     lam = per_joint("smc.surface_gain", smc.surface_gain, n, bound="positive")
     P = per_joint("smc.feedback_gain", smc.feedback_gain, n, bound="positive")
     defaults = dict(zip(("kp", "ki", "kd"), matched(lam, P, inertias), strict=True))
@@ -223,19 +229,21 @@ def _baseline_gains(
     return gains[0], gains[1], gains[2]
 
 
-def idc_gains(wiring: Wiring, plant: MultibodyPlant | None = None):
-    """The ``idc`` gains (kp, ki, kd) of the scenario (matched defaults for empty lists)."""
-    plant = plant or make_arm_plant(wiring.recipe)
-    return _baseline_gains(
-        wiring.scenario.idc, wiring, nominal_inertias(plant), matched_acceleration_gains
+def idc_gains(
+    scenario: Any, model_plant: MultibodyPlant
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``idc`` gains (kp, ki, kd) of ``scenario`` for its arm's model plant."""
+    return baseline_gains(
+        scenario.idc, scenario.smc, nominal_inertias(model_plant), matched_acceleration_gains
     )
 
 
-def pid_gains(wiring: Wiring, plant: MultibodyPlant | None = None):
-    """The ``pid`` gains (Kp, Ki, Kd) of the scenario (matched defaults for empty lists)."""
-    plant = plant or make_arm_plant(wiring.recipe)
-    return _baseline_gains(
-        wiring.scenario.pid, wiring, nominal_inertias(plant), matched_torque_gains
+def pid_gains(
+    scenario: Any, model_plant: MultibodyPlant
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``pid`` gains (Kp, Ki, Kd) of ``scenario`` for its arm's model plant."""
+    return baseline_gains(
+        scenario.pid, scenario.smc, nominal_inertias(model_plant), matched_torque_gains
     )
 
 
@@ -315,11 +323,9 @@ def _build_idc(wiring: Wiring) -> ControllerPorts:
     builder = wiring.builder
     with wiring.section("idc"):
         model_plant = make_arm_plant(wiring.recipe)
-        kp, ki, kd = idc_gains(wiring, model_plant)
+        kp, ki, kd = idc_gains(wiring.scenario, model_plant)
         idc = InverseDynamicsController(model_plant, kp, ki, kd, True)
-    idc.set_name("idc")
-    builder.AddSystem(idc)
-    idc._sot2_model_plant = model_plant  # the controller holds a reference: keep it alive
+    builder.AddNamedSystem("idc", idc)  # pydrake keeps model_plant alive with idc
     builder.Connect(wiring.estimated_state, idc.get_input_port_estimated_state())
     builder.Connect(wiring.desired_state, idc.get_input_port_desired_state())
     builder.Connect(wiring.desired_acceleration, idc.get_input_port_desired_acceleration())
@@ -336,7 +342,7 @@ def _build_pid(wiring: Wiring) -> ControllerPorts:
     builder = wiring.builder
     with wiring.section("pid"):
         model_plant = make_arm_plant(wiring.recipe)
-        kp, ki, kd = pid_gains(wiring, model_plant)
+        kp, ki, kd = pid_gains(wiring.scenario, model_plant)
         pid = builder.AddNamedSystem("pid", PidController(kp, ki, kd))
         gravity = builder.AddNamedSystem(
             "pid_gravity_compensation", GravityCompensation(model_plant)

@@ -31,6 +31,11 @@ Choices this module makes (the paper leaves them open; see SPEC section 3)
 * The output ``y`` returned by :func:`step` is computed with the post-structure, pre-gradient
   parameters: it is the compensation fed forward in this cycle. The gradient step then uses the
   same forward pass, and ``σ`` is clamped afterwards.
+* Normalisation (28) is softmax-like. Every log-firing is ``<= 0``, so the unshifted ``exp``
+  cannot overflow; the max shift (per branch for the q-factor, the upper maximum for Nie-Tan and
+  KM) is applied whenever a firing sum falls below ``1e-250`` (far-away inputs), where the
+  unshifted sum could underflow to 0/0. Elsewhere both give the same result to round-off, and
+  skipping the shift saves two NumPy calls per cycle.
 * The width floor is ``Δσ_i + min_width_margin · θ_M,i`` (the margin is relative to the preset
   width of each input dimension, because input scales differ by ~50x).
 * Rules are kept compacted: active rules occupy the first ``K`` slots in creation order (growth
@@ -51,8 +56,9 @@ Choices this module makes (the paper leaves them open; see SPEC section 3)
 * ``adapt_q`` (q-factor only): ``q += η_q (y̲ - ȳ)·e``, clipped to ``[0, 1]``.
 
 Contract of :func:`step`: it never mutates its input bank; the returned bank shares no array
-with it. Structural decisions (grow/prune) are per-network scalars and are taken on Python
-floats; all numerical work is vectorized across batch, rules and inputs.
+with it (``StepResult.change`` may be a shared read-only zero array). Structural decisions
+(grow/prune) are per-network scalars and are taken on Python floats; all numerical work is
+vectorized across batch, rules and inputs (no Python loop over rules).
 """
 
 from __future__ import annotations
@@ -883,6 +889,7 @@ def _restructure(
     c, s, w, act = bank.centers.copy(), bank.widths.copy(), bank.weights.copy(), bank.active.copy()
     r = act.shape[1]
     theta = params._cache["theta"]
+    s[~act] = theta  # inactive rows hold the preset width (RuleBank.empty may have used 1.0)
     with np.errstate(invalid="ignore"):
         grow = (k == 0) | (kd < params.alpha_grow)
         prune = ~grow & (kd > params.alpha_prune) & (k > 1)
@@ -895,8 +902,10 @@ def _restructure(
     change = grow.astype(np.int8) - prune.astype(np.int8)
     remove = prune | replace
     if remove.any():
-        psi = activations(bank, x, params)
-        victims = np.argmin(np.where(bank.active, psi, np.inf), axis=1)
+        psi = _forward(c, s, w, act, bank.q, x, params).psi  # the pre-change activations
+        if psi.ndim == 3:
+            psi = psi.mean(axis=-1)
+        victims = np.argmin(np.where(act, psi, np.inf), axis=1)
         rows = np.flatnonzero(remove)
         _remove_rows((c, s, w, act), rows, victims[rows], theta)
     if grow.any():
@@ -947,7 +956,7 @@ def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) 
     tg = float(cycle) if cycle > 2 else 2.0
     # Eqs. (31)-(33) and the structural decision, on Python scalars per network (for small B
     # this is several times faster than NumPy; `rule_index` is the vectorized equivalent).
-    k_list = [sum(row) for row in act.tolist()]
+    k_list = [row.count(True) for row in act.tolist()]
     ee = np.vecdot(e, e).tolist()
     index = params.index
     if index == "ratio":

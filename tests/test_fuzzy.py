@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -371,6 +372,19 @@ def test_first_cycle_creates_a_rule_from_the_data():
     np.testing.assert_array_equal(res.bank.widths[:, 0], np.ones((2, 4)))
     np.testing.assert_allclose(res.y, e)  # one rule: φ ≡ 1, y = ω
     assert res.bank.cycle == 1
+
+
+def test_empty_bank_with_unit_widths_and_a_wide_footprint_is_safe():
+    """RuleBank.empty fills width 1.0; with Δσ >= 1 the inactive rows must still be harmless."""
+    p = make_params(initial_width=3.0, footprint=1.0, gradient="exact")
+    bank = RuleBank.empty(1, 6, 4, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for t in range(5):
+            res = step(bank, np.full((1, 4), float(t)), np.full((1, 2), 0.5), p)
+            assert np.all(np.isfinite(res.bank.pack())) and np.all(np.isfinite(res.y))
+            bank = res.bank
+    np.testing.assert_array_equal(bank.widths[~bank.active], 3.0)
 
 
 @pytest.mark.parametrize("new_rule_width", ["preset", "newest"])
