@@ -95,6 +95,7 @@ INDEX_READINGS = ("ratio", "literal")
 GRADIENTS = ("paper", "exact")
 NEW_RULE_WIDTHS = ("preset", "newest")
 AT_CAPACITY = ("skip", "replace_least_active")
+NEW_RULE_WEIGHTS = ("error", "output_plus_error")
 
 IndexFunction = Callable[[np.ndarray, float, np.ndarray], Any]
 
@@ -266,6 +267,18 @@ class FuzzyParameters:
         at_capacity: ``"skip"`` or ``"replace_least_active"`` (see the module docstring).
         adapt_q: adapt q by gradient (q-factor reducer only).
         eta_q: learning rate of q.
+        new_rule_weight: consequent of a new rule, eq. (35): ``"error"`` ``ω_new = e(t)`` (the
+            paper) or ``"output_plus_error"`` ``ω_new = y(x(t)) + e(t)`` (the network's current
+            output plus the error: a new rule, which dominates the firing at its own centre,
+            then does not erase what the other rules have learnt there).
+        experience_scale: ``e_s > 0``: the index sees ``ρ2 = ½ Σ (e/e_s)²``. ρ1 (31) is a pure
+            number while ρ2 (32) is in rad², so the balance that (33) strikes between them
+            depends on the unit of e; ``e_s = 1`` is the paper's literal ρ2. Affects only the
+            index, not the learning.
+        weight_limit: ``|ω| <= weight_limit`` after every update (a projection, as adaptive
+            controllers use against windup: while no torque reaches the arm, e.g. during the
+            outage of 5.3, (38) would integrate the error without bound). ``inf``: none, the
+            paper's form.
     """
 
     n_inputs: int
@@ -287,6 +300,9 @@ class FuzzyParameters:
     new_rule_width: str = "preset"
     epsilon: float = 1e-12
     at_capacity: str = "skip"
+    new_rule_weight: str = "error"
+    experience_scale: float = 1.0
+    weight_limit: float = math.inf
     adapt_q: bool = False
     eta_q: float = 0.0
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
@@ -347,6 +363,16 @@ class FuzzyParameters:
             raise ValueError(f"epsilon must be a finite number > 0, got {eps!r}")
         if self.at_capacity not in AT_CAPACITY:
             raise ValueError(f"at_capacity must be one of {AT_CAPACITY}, got {self.at_capacity!r}")
+        if self.new_rule_weight not in NEW_RULE_WEIGHTS:
+            raise ValueError(
+                f"new_rule_weight must be one of {NEW_RULE_WEIGHTS}, got {self.new_rule_weight!r}"
+            )
+        limit = self.weight_limit
+        if not (isinstance(limit, int | float) and limit > 0 and not math.isnan(limit)):
+            raise ValueError(f"weight_limit must be > 0 (inf for none), got {limit!r}")
+        scale = self.experience_scale
+        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
+            raise ValueError(f"experience_scale must be a finite number > 0, got {scale!r}")
         if not isinstance(self.adapt_q, bool):
             raise ValueError(f"adapt_q must be a bool, got {self.adapt_q!r}")
         if self.adapt_q and self.type_reducer != "q_factor":
@@ -917,9 +943,14 @@ def _restructure(
             width = np.where(has[:, None], s[rows, newest], theta)
         else:
             width = theta
+        weight = e[rows]
+        if params.new_rule_weight == "output_plus_error":
+            had_rules = act[rows].any(axis=1)
+            current = _forward(c, s, w, act, bank.q, x, params).y[rows]
+            weight = weight + np.where(had_rules[:, None], current, 0.0)
         c[rows, slot] = x[rows]
         s[rows, slot] = width
-        w[rows, slot] = e[rows]
+        w[rows, slot] = weight
         act[rows, slot] = True
     return c, s, w, act, change
 
@@ -957,7 +988,10 @@ def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) 
     # Eqs. (31)-(33) and the structural decision, on Python scalars per network (for small B
     # this is several times faster than NumPy; `rule_index` is the vectorized equivalent).
     k_list = [row.count(True) for row in act.tolist()]
-    ee = np.vecdot(e, e).tolist()
+    ee = np.vecdot(e, e)
+    if params.experience_scale != 1.0:
+        ee = ee / (params.experience_scale * params.experience_scale)
+    ee = ee.tolist()
     index = params.index
     if index == "ratio":
         l2 = math.log(tg) ** 2
@@ -1017,6 +1051,8 @@ def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) 
         w_new = w + psi[:, :, None] * (eta_w * e)[:, None, :]
     else:
         w_new = w + psi * (eta_w * e)[:, None, :]
+    if params.weight_limit != math.inf:
+        np.clip(w_new, -params.weight_limit, params.weight_limit, out=w_new)
     if params.adapt_q:
         phi = fw.f / fw.f.sum(axis=-1, keepdims=True)
         y_branch = phi @ w

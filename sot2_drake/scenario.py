@@ -239,8 +239,8 @@ class FuzzyConfig:
     """η_c of (37)–(38), per control cycle."""
     eta_width: float = 1e-3
     """η_θ of (37)–(38), per control cycle."""
-    eta_weight: float = 1e-2
-    """η_ω of (38), per control cycle (an integral gain: too large diverges)."""
+    eta_weight: float = 0.5
+    """η_ω of (38), per control cycle: an integral gain. Works in [0.2, 1] (README sweep)."""
     gradient: str = "paper"
     """"paper" (38) or "exact" (the exact gradient of the output)."""
     new_rule_width: str = "preset"
@@ -249,6 +249,12 @@ class FuzzyConfig:
     """Growth at max_rules: "skip" or "replace_least_active"."""
     min_width_margin: float = 1e-3
     """σ ≥ Δσ + margin · θ_M after every update."""
+    new_rule_weight: str = "error"
+    """ω of a new rule (35): "error" ω = e(t) (the paper) or "output_plus_error" ω = y + e."""
+    experience_scale: float = 0.1
+    """e_s (rad): the index (33) sees ρ2 = ½ Σ (e/e_s)²; 1 is the paper's literal ρ2."""
+    weight_limit: float = 30.0
+    """|ω| ≤ weight_limit (N·m) after every update: anti-windup projection; .inf = none."""
     adapt_q: bool = False
     eta_q: float = 0.0
 
@@ -287,6 +293,9 @@ class FuzzyConfig:
             at_capacity=self.at_capacity,
             adapt_q=self.adapt_q,
             eta_q=self.eta_q,
+            new_rule_weight=self.new_rule_weight,
+            experience_scale=self.experience_scale,
+            weight_limit=self.weight_limit,
         )
         return params, self.structure
 
