@@ -705,6 +705,9 @@ def test_per_joint_batch_uses_own_error():
         (dict(at_capacity="grow"), "at_capacity"),
         (dict(epsilon=0.0), "epsilon"),
         (dict(adapt_q=True, type_reducer="nie_tan"), "adapt_q"),
+        (dict(new_rule_weight="zero"), "new_rule_weight"),
+        (dict(experience_scale=0.0), "experience_scale"),
+        (dict(weight_limit=0.0), "weight_limit"),
     ],
 )
 def test_parameter_validation_names_the_field(kw, field):
@@ -721,3 +724,38 @@ def test_step_rejects_wrong_shapes():
         step(bank, np.zeros((1, 4)), np.zeros((1, 3)), p)
     with pytest.raises(ValueError, match="bank shape"):
         step(RuleBank.empty(1, 5, 4, 2), np.zeros((1, 4)), np.zeros((1, 2)), p)
+
+
+def test_new_rule_weight_output_plus_error_keeps_the_learnt_output():
+    rng = np.random.default_rng(21)
+    p = make_params(index=constant_index(0.0), new_rule_weight="output_plus_error",
+                    eta_weight=0.0, eta_center=0.0, eta_width=0.0)
+    bank = random_bank(p, rng, k=3)
+    x, e = rng.normal(size=(1, 4)), rng.normal(size=(1, 2))
+    before = network_output(bank, x, p)
+    res = step(bank, x, e, p)
+    assert res.change[0] == 1
+    np.testing.assert_allclose(res.bank.weights[0, 3], before[0] + e[0], rtol=1e-12)
+
+
+def test_experience_scale_moves_the_ratio_index():
+    rng = np.random.default_rng(22)
+    x, e = rng.normal(size=(1, 4)), np.full((1, 2), 0.05)
+    kd = {}
+    for scale in (1.0, 0.01):
+        p = make_params(experience_scale=scale, eta_weight=0.0)
+        bank = random_bank(p, rng, k=2)
+        kd[scale] = step(bank, x, e, p).k_d[0]
+        rho1 = estimation_error(np.array([2]), 100.0)[0]
+        rho2 = 0.5 * float(np.sum(e * e)) / scale**2
+        assert kd[scale] == pytest.approx(rho1 / (rho1 + rho2 + 1e-12), rel=1e-12)
+    assert kd[0.01] < kd[1.0]
+
+
+def test_weight_limit_projects_the_weights():
+    rng = np.random.default_rng(23)
+    p = make_params(index=constant_index(0.5), weight_limit=0.5, eta_weight=100.0)
+    bank = random_bank(p, rng, k=3)
+    res = step(bank, rng.normal(size=(1, 4)), np.full((1, 2), 3.0), p)
+    assert np.max(np.abs(res.bank.weights)) <= 0.5
+    assert np.any(np.abs(res.bank.weights[0, :3]) == 0.5)
