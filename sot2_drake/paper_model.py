@@ -145,6 +145,11 @@ class PaperArmParameters:
                 f"link_lengths[1] and link_lengths[2] (the arm segments) must be > 0, "
                 f"got {self.link_lengths!r}"
             )
+        if self.link_lengths[0] != 0.0 or self.centroid_distances[0] != 0.0:
+            raise ValueError(
+                "link_lengths[0] and centroid_distances[0] must be 0: in (16)-(19) link 1 sits on "
+                f"the base axis, got {self.link_lengths[0]!r} and {self.centroid_distances[0]!r}"
+            )
         try:
             g = float(self.gravity)
         except (TypeError, ValueError) as exc:

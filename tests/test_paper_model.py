@@ -89,6 +89,8 @@ def test_scaled_scales_masses_only() -> None:
         ("link_lengths", (0.0, 1.0, 0.0)),
         ("link_lengths", (-1.0, 1.0, 1.0)),
         ("centroid_distances", (0.0, -0.6, 0.5)),
+        ("centroid_distances", (0.2, 0.6, 0.5)),
+        ("link_lengths", (0.3, 1.0, 1.0)),
         ("centroid_distances", (0.0, 0.6, math.inf)),
         ("rotor_inertias", (3.62, 0.0, 1.95)),
         ("rotor_inertias", (1.0, 2.0, 3.0, 4.0)),
