@@ -252,17 +252,21 @@ def write_figures(
         if runs:
             title = f"Figure {number}: tracking error, {SECTION_TITLES[scenario]}"
             written.append(plot_tracking_errors(runs, out / f"fig{number}.png", title=title))
-    scenario = "paper_5_2_jitter_interference"
-    rule_runs = [
-        (LABELS[c], *record.logs["num_rules"])
-        for c in ("t1", "t2")
-        if (record := seed0(scenario, c)) and "num_rules" in record.logs
-    ]
-    if rule_runs:
+    panels = []
+    for scenario in ("paper_5_2_jitter_interference", "paper_5_3_outage"):
+        runs = [
+            (LABELS[c], *record.logs["num_rules"])
+            for c in ("t1", "t2")
+            if (record := seed0(scenario, c)) and "num_rules" in record.logs
+        ]
+        if runs:
+            panels.append((SECTION_TITLES[scenario], runs))
+    if panels:
         written.append(
-            plot_rule_counts(rule_runs, out / "fig9.png",
+            plot_rule_counts(panels, out / "fig9.png",
                              title="Figure 9: rule number of the two self-organizing networks")
         )
+    scenario = "paper_5_2_jitter_interference"
     record = seed0(scenario, "t2")
     if record and "index" in record.logs:
         scenario_config = load_scenario(Path(groups[(scenario, "t2")][0].summary["source"]))

@@ -46,19 +46,26 @@ def plot_tracking_errors(
 
 
 def plot_rule_counts(
-    runs: Sequence[tuple[str, np.ndarray, np.ndarray]], path: str | Path, title: str = ""
+    panels: Sequence[tuple[str, Sequence[tuple[str, np.ndarray, np.ndarray]]]],
+    path: str | Path,
+    title: str = "",
 ) -> Path:
-    """Rule count K against time (summed over networks), one step curve per labelled run."""
+    """Rule count K against time (summed over networks): one panel per (subtitle, runs),
+    one step curve per labelled run (label, times, rules)."""
     path = Path(path)
-    figure, axis = plt.subplots(figsize=(8, 3.2))
-    for label, times, rules in runs:
-        axis.step(times, np.asarray(rules).sum(axis=0), where="post", label=label)
-    axis.set_xlabel("time (s)")
-    axis.set_ylabel("number of rules")
-    axis.grid(True, alpha=0.3)
-    axis.legend(loc="upper right", fontsize="small")
+    figure, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels) + 0.6),
+                                sharex=True)
+    axes = np.atleast_1d(axes)
+    for axis, (subtitle, runs) in zip(axes, panels, strict=True):
+        for label, times, rules in runs:
+            axis.step(times, np.asarray(rules).sum(axis=0), where="post", label=label)
+        axis.set_ylabel("number of rules")
+        axis.set_title(subtitle, fontsize="medium")
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("time (s)")
     if title:
-        axis.set_title(title)
+        figure.suptitle(title)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
