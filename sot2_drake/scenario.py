@@ -537,6 +537,24 @@ def validate_scenario(scenario: Scenario) -> None:
             nonnegative_scalar(name, value)
     except ValueError as error:
         raise ScenarioError(f"{source}: {error}") from None
+    disturbances = scenario.disturbances
+    for name in ("base_jitter", "signal_interference"):
+        noise = getattr(disturbances, name)
+        low, high = np.atleast_1d(noise.low), np.atleast_1d(noise.high)
+        if low.shape == high.shape and np.any(low > high):
+            raise ScenarioError(
+                f"{source}: disturbances.{name}: low {low.tolist()} must be <= high "
+                f"{high.tolist()}"
+            )
+    if disturbances.command_delay_periods < 0:
+        raise ScenarioError(
+            f"{source}: disturbances.command_delay_periods (num_periods) must be an integer "
+            f">= 0, got {disturbances.command_delay_periods}"
+        )
+    try:
+        nonnegative_scalar("disturbances.outage_until", disturbances.outage_until)
+    except ValueError as error:
+        raise ScenarioError(f"{source}: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     if scenario.controller not in CONTROLLERS:

@@ -69,3 +69,53 @@ def test_run_one_keeps_thinned_logs_for_figures():
     times, error = record.logs["tracking_error"]
     assert error.shape == (6, times.size) and times[1] - times[0] == pytest.approx(0.005)
     assert "num_rules" in record.logs and "index" in record.logs
+
+
+def test_t2_beats_smc_on_every_joint_in_5_2_over_five_seeds():
+    path = str(DIAGRAMS / "paper_5_2_jitter_interference.yaml")
+    specs = [RunSpec(path, c, seed, 8.0, False) for c in ("smc", "t2") for seed in range(5)]
+    records = run_grid(specs, jobs=2)
+    smc = np.array([r.summary["rmse_after_transient"] for r in records[:5]])
+    t2 = np.array([r.summary["rmse_after_transient"] for r in records[5:]])
+    print("5.2 after transient, smc:", smc.mean(axis=0), "t2:", t2.mean(axis=0))
+    assert np.all(t2 < smc), (smc, t2)
+    assert np.all(t2.mean(axis=0) < 0.3 * smc.mean(axis=0))
+
+
+def test_every_checked_in_scenario_loads():
+    from sot2_drake.scenario import load_scenario
+
+    paths = sorted(DIAGRAMS.glob("*.yaml"))
+    assert len(paths) >= 4
+    for path in paths:
+        scenario = load_scenario(path)
+        assert scenario.duration > scenario.metrics.transient
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (("seed: 0", "seed: 0\nsead: 1"), "sead: unknown key"),
+        (("low: [0.0], high: [10.0], sign: -1.0}\n  signal",
+          "low: [20.0], high: [10.0], sign: -1.0}\n  signal"), "must be <= high"),
+    ],
+)
+def test_bad_paper_yaml_fails_with_exit_code_2(tmp_path, capsys, edit, message):
+    text = (DIAGRAMS / "paper_5_2_jitter_interference.yaml").read_text()
+    old, new = edit
+    assert old in text
+    path = tmp_path / "bad.yaml"
+    path.write_text(text.replace(old, new, 1))
+    code = main(["run", str(path), "--duration", "0.05"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert str(path) in err
+
+
+def test_negative_delay_fails_with_exit_code_2(tmp_path, capsys):
+    text = (DIAGRAMS / "paper_5_3_outage.yaml").read_text()
+    path = tmp_path / "bad_delay.yaml"
+    path.write_text(text.replace("command_delay_periods: 0", "command_delay_periods: -1"))
+    code = main(["run", str(path), "--duration", "0.05"])
+    err = capsys.readouterr().err
+    assert code == 2 and "num_periods" in err and "Traceback" not in err
