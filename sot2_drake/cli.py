@@ -146,6 +146,25 @@ def command_paper(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def command_bench(args: argparse.Namespace) -> int:
+    from sot2_drake.bench import format_table, run_bench, write_outputs
+
+    results = run_bench(
+        quick=args.quick,
+        diagrams=Path(args.diagrams),
+        log=lambda message: print(message, file=sys.stderr, flush=True),
+    )
+    print(format_table(results))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    if args.out:
+        written = write_outputs(results, Path(args.out))
+        print("wrote " + " and ".join(str(path) for path in written))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sot2-drake",
@@ -179,6 +198,17 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--diagrams", default="diagrams",
                        help="folder with the paper_5_*.yaml scenarios (diagrams)")
     paper.set_defaults(handler=command_paper)
+
+    bench = commands.add_parser(
+        "bench", help="timing: controller updates, scenario 5.2 real-time factor, pyit2fls, scaling"
+    )
+    bench.add_argument("--quick", action="store_true",
+                       help="few repetitions, 2 s runs: a smoke test (numbers only indicative)")
+    bench.add_argument("--json", help="write every measurement to this JSON file")
+    bench.add_argument("--out", help="directory for bench.md (the table) and bench_scaling.png")
+    bench.add_argument("--diagrams", default="diagrams",
+                       help="folder with paper_5_2_jitter_interference.yaml (diagrams)")
+    bench.set_defaults(handler=command_bench)
     return parser
 
 

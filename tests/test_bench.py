@@ -1,0 +1,165 @@
+"""`sot2-drake bench`: the shape of its output (speed is benchmarked, never asserted here)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sot2_drake import bench
+from sot2_drake.cli import main
+from sot2_drake.controllers import CONTROLLERS
+from sot2_drake.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+DIAGRAMS = ROOT / "diagrams"
+HAVE_PYIT2FLS = importlib.util.find_spec("pyit2fls") is not None
+
+
+def positive(value) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value) and value > 0
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """One `bench --quick` run, shared by the tests of this module."""
+    out = tmp_path_factory.mktemp("bench")
+    code = main([
+        "bench", "--quick", "--json", str(out / "bench.json"), "--out", str(out / "report"),
+        "--diagrams", str(DIAGRAMS),
+    ])
+    results = json.loads((out / "bench.json").read_text()) if code == 0 else None
+    return code, out, results
+
+
+def test_quick_bench_json_has_every_part(quick):
+    code, _, results = quick
+    assert code == 0
+    for key in ("meta", "updates", "update_ratios", "breakdown", "closed_loop", "pyit2fls",
+                "scaling", "targets"):
+        assert key in results
+    assert results["meta"]["quick"] is True
+
+
+def test_quick_bench_update_costs(quick):
+    _, _, results = quick
+    records = results["updates"]
+    seen = {(r["controller"], r["arm"], r["active_rules"], r["path"]) for r in records}
+    for arm in bench.ARMS:
+        for path in ("simulator", "core"):
+            assert ("smc", arm, None, path) in seen
+            for controller in ("t2", "t1"):
+                for k in bench.ACTIVE_RULES:
+                    assert (controller, arm, k, path) in seen
+    for r in records:
+        assert positive(r["median_us"]) and positive(r["p99_us"]) and r["samples"] > 0
+        assert r["p99_us"] >= r["median_us"]
+        if r["controller"] != "smc":
+            assert r["max_rules"] >= r["active_rules"]
+    for row in results["update_ratios"]:
+        assert all(positive(v) for k, v in row.items() if k not in ("arm", "active_rules"))
+    for name in ("t2", "smc"):
+        part = results["breakdown"][name]
+        assert positive(part["whole_median_us"]) and positive(part["direct_call_median_us"])
+        assert all(p["median_us"] >= 0 and math.isfinite(p["share"]) for p in part["parts"])
+
+
+def test_quick_bench_closed_loop(quick):
+    _, _, results = quick
+    loop = results["closed_loop"]
+    expected = [c for c in bench.CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
+    assert list(loop["controllers"]) == expected
+    for row in loop["controllers"].values():
+        assert len(row["wall_s"]) == loop["rounds"]
+        assert positive(row["median_wall_s"]) and positive(row["realtime_factor"])
+    if "idc" in expected:
+        assert positive(loop["t2_over_idc"]["median"])
+    longest = loop["longest_update"]
+    for name in ("smc", "compensator", "smc_plus_compensator"):
+        stats = longest[name]
+        assert stats["updates"] >= loop["duration_s"] / 0.001
+        assert positive(stats["max_us"]) and stats["max_us"] >= stats["median_us"] > 0
+    assert longest["gc"]["total_ms"] >= 0
+    for rows in longest["longest_updates"].values():
+        assert rows and all(positive(r["wall_us"]) and r["gc_us"] >= 0 for r in rows)
+    idle = loop["t2_diagram_with_idle_controllers"]
+    assert positive(idle["wall_per_period_us"]) and positive(idle["realtime_factor"])
+
+
+def test_quick_bench_scaling_and_targets(quick):
+    _, _, results = quick
+    scaling = results["scaling"]
+    assert [r["dof"] for r in scaling["dof"]["rows"]] == list(bench.SCALING_DOF)
+    assert [r["rules"] for r in scaling["rules"]["rows"]] == list(bench.SCALING_RULES)
+    for sweep in ("dof", "rules"):
+        for row in scaling[sweep]["rows"]:
+            assert positive(row["core_median_us"]) and positive(row["simulator_median_us"])
+        for fit in ("fit_core", "fit_simulator"):
+            assert math.isfinite(scaling[sweep][fit]["exponent"])
+    targets = results["targets"]
+    assert len(targets) >= 8
+    for target in targets:
+        assert target["met"] in (True, False, None)
+        assert target["met"] is None or positive(target["measured"])
+
+
+def test_quick_bench_writes_the_table_and_the_plot(quick):
+    _, out, results = quick
+    table = (out / "report" / "bench.md").read_text()
+    assert table.strip() == bench.format_table(results).strip()
+    for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## Targets"):
+        assert heading in table
+    png = (out / "report" / "bench_scaling.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 10_000
+
+
+@pytest.mark.skipif(not HAVE_PYIT2FLS, reason="pyit2fls not installed (the bench extra)")
+def test_pyit2fls_agrees_where_the_type_reduction_is_the_same(quick):
+    _, _, results = quick
+    it2 = results["pyit2fls"]
+    assert it2["available"] is True
+    agreement = it2["agreement_max_abs_diff"]
+    assert agreement["karnik_mendel_vs_eiasc"] < 1e-9
+    assert agreement["nie_tan_vs_nt"] < 1e-9
+    # the q-factor is another type reduction: it must not agree by accident
+    assert agreement["q_factor_vs_eiasc_not_same_reduction"] > 1e-6
+    assert it2["agreement_inputs"] > 0
+    for row in it2["cases"]:
+        for key in ("pyit2fls_median_us", "q_factor_speedup", "karnik_mendel_speedup"):
+            assert positive(row[key])
+
+
+def test_without_pyit2fls_the_comparison_is_skipped_with_one_line(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyit2fls", None)  # import raises ImportError
+    scenario = load_scenario(DIAGRAMS / bench.SCENARIO_FILE)
+    result = bench.bench_pyit2fls(scenario, bench.BenchSettings.make(quick=True))
+    assert result["available"] is False
+    assert "\n" not in result["message"] and "pip install" in result["message"]
+
+
+def test_benchmark_banks_keep_their_structure():
+    scenario = load_scenario(DIAGRAMS / bench.SCENARIO_FILE)
+    for type2 in (True, False):
+        case = bench.compensator_case(scenario, 3, type2, 10, 20, seed=0)
+        assert int(case.bank.num_rules[0]) == 10
+        case.check_structure()
+        assert case.params.alpha_grow < case.core_update().k_d[0] < case.params.alpha_prune
+
+
+def test_interleaved_times_every_case_and_power_law_fit():
+    calls = {"a": 0, "b": 0}
+
+    def bump(name):
+        calls[name] += 1
+
+    times = bench.interleaved({"a": lambda: bump("a"), "b": lambda: bump("b")}, 7, 3, warmup=2)
+    assert {k: v.shape for k, v in times.items()} == {"a": (7,), "b": (7,)}
+    assert calls == {"a": 9, "b": 9}
+    fit = bench._power_law([2.0, 4.0, 8.0], [3.0 * 2.0**1.5, 3.0 * 4.0**1.5, 3.0 * 8.0**1.5])
+    assert fit["exponent"] == pytest.approx(1.5) and fit["coefficient_us"] == pytest.approx(3.0)
+    assert np.isfinite(fit["linear_slope_us"])
