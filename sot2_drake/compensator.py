@@ -9,6 +9,7 @@ its discrete state, forms the network input from the arm's state and the referen
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -120,13 +121,13 @@ class FuzzyCompensator(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):
             raise RuntimeError(
                 f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}"
             )
         features, error = self.network_input(x, self._desired_state.Eval(context))
         bank = RuleBank.unpack(
-            context.get_discrete_state(self._bank_index).get_value(), *self._shape
+            context.get_discrete_state(self._bank_index).get_value(), *self._shape, copy=False
         )
         result = step(bank, features, error, self.params)
         discrete_state.set_value(self._bank_index, result.bank.pack())

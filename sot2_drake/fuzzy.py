@@ -185,23 +185,43 @@ class RuleBank:
 
     @classmethod
     def unpack(
-        cls, vector: np.ndarray, batch: int, max_rules: int, n_inputs: int, n_outputs: int
+        cls,
+        vector: np.ndarray,
+        batch: int,
+        max_rules: int,
+        n_inputs: int,
+        n_outputs: int,
+        copy: bool = True,
     ) -> RuleBank:
-        """Inverse of :meth:`pack` (copies; the result shares no memory with ``vector``)."""
+        """Inverse of :meth:`pack`.
+
+        With ``copy=True`` (the default) the result shares no memory with ``vector``; with
+        ``copy=False`` the float matrices are read-only views into it (no copy: the fast path
+        for :func:`step`, which never writes into its input bank).
+        """
         v = np.asarray(vector, dtype=float).ravel()
-        size = cls.state_size(batch, max_rules, n_inputs, n_outputs)
+        b, r, d, m = batch, max_rules, n_inputs, n_outputs
+        brd, brm, br = b * r * d, b * r * m, b * r
+        size = 2 * brd + brm + br + b + 1
         if v.size != size:
             raise ValueError(f"vector must have length {size}, got {v.size}")
-        b, r, d, m = batch, max_rules, n_inputs, n_outputs
-        cuts = np.cumsum([b * r * d, b * r * d, b * r * m, b * r, b])
-        c, s, w, a, q, cyc = np.split(v, cuts)
+        if not copy:
+            v = v.view()
+            v.flags.writeable = False
+        c = v[:brd].reshape(b, r, d)
+        s = v[brd : 2 * brd].reshape(b, r, d)
+        w = v[2 * brd : 2 * brd + brm].reshape(b, r, m)
+        tail = 2 * brd + brm
+        q = v[tail + br : tail + br + b]
+        if copy:
+            c, s, w, q = c.copy(), s.copy(), w.copy(), q.copy()
         return cls(
-            centers=c.reshape(b, r, d).copy(),
-            widths=s.reshape(b, r, d).copy(),
-            weights=w.reshape(b, r, m).copy(),
-            active=a.reshape(b, r) > 0.5,
-            q=q.copy(),
-            cycle=int(round(float(cyc[0]))),
+            centers=c,
+            widths=s,
+            weights=w,
+            active=v[tail : tail + br].reshape(b, r) > 0.5,
+            q=q,
+            cycle=int(round(float(v[-1]))),
         )
 
 

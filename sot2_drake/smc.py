@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -149,7 +150,7 @@ class SlidingModeController(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):
             raise RuntimeError(
                 f"SlidingModeController: non-finite estimated_state at t = {context.get_time()}"
             )
