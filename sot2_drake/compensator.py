@@ -1,10 +1,12 @@
 """The self-organizing fuzzy compensator (SPEC §3) as a discrete Drake LeafSystem.
 
-A thin adapter over :mod:`sot2_drake.fuzzy`: each control period it unpacks the rule bank from
-its discrete state, forms the network input from the arm's state and the reference, calls
-:func:`sot2_drake.fuzzy.step` (structure change (33)–(36), output (27)–(30), one gradient step
-(37)–(38)) and packs the bank back. With ``footprint`` Δσ = 0 it is the type-1 network
-(T1-SOFNNEC); with Δσ > 0 the interval type-2 network (T2-SOFNNEC).
+A thin adapter over :mod:`sot2_drake.fuzzy`: each control period it forms the network input
+from the arm's state and the reference and runs one cycle of :func:`sot2_drake.fuzzy.step`
+(structure change (33)–(36), output (27)–(30), one gradient step (37)–(38)) on the rule bank
+held in its discrete state, through :func:`sot2_drake.fuzzy_kernel.step_packed` (the compiled
+kernel where it applies, the NumPy reference otherwise; bitwise the same result). With
+``footprint`` Δσ = 0 it is the type-1 network (T1-SOFNNEC); with Δσ > 0 the interval type-2
+network (T2-SOFNNEC).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sot2_drake.checks import positive_scalar
-from sot2_drake.fuzzy import FuzzyParameters, RuleBank, step
+from sot2_drake.fuzzy import FuzzyParameters, RuleBank
+from sot2_drake.fuzzy_kernel import step_packed, warm_up
 
 Structure = Literal["whole_arm", "per_joint"]
 STRUCTURES: tuple[str, ...] = ("whole_arm", "per_joint")
@@ -96,6 +99,7 @@ class FuzzyCompensator(LeafSystem):
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
+        warm_up(params, bank=False)  # compile (or load) the kernel now, not in the first period
 
     @property
     def num_joints(self) -> int:
@@ -126,11 +130,11 @@ class FuzzyCompensator(LeafSystem):
                 f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}"
             )
         features, error = self.network_input(x, self._desired_state.Eval(context))
-        bank = RuleBank.unpack(
-            context.get_discrete_state(self._bank_index).get_value(), *self._shape, copy=False
+        result = step_packed(
+            context.get_discrete_state(self._bank_index).get_value(), features, error,
+            self.params,
         )
-        result = step(bank, features, error, self.params)
-        discrete_state.set_value(self._bank_index, result.bank.pack())
+        discrete_state.set_value(self._bank_index, result.vector)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
-        discrete_state.set_value(self._rules_index, result.bank.num_rules.astype(float))
+        discrete_state.set_value(self._rules_index, result.num_rules)
         discrete_state.set_value(self._kd_index, result.k_d)

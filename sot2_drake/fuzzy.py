@@ -96,6 +96,7 @@ GRADIENTS = ("paper", "exact")
 NEW_RULE_WIDTHS = ("preset", "newest")
 AT_CAPACITY = ("skip", "replace_least_active")
 NEW_RULE_WEIGHTS = ("error", "output_plus_error")
+KERNELS = ("auto", "numpy", "numba")
 
 IndexFunction = Callable[[np.ndarray, float, np.ndarray], Any]
 
@@ -299,6 +300,11 @@ class FuzzyParameters:
             controllers use against windup: while no torque reaches the arm, e.g. during the
             outage of 5.3, (38) would integrate the error without bound). ``inf``: none, the
             paper's form.
+        kernel: implementation of :func:`step`: ``"auto"`` (the compiled numba kernel of
+            :mod:`sot2_drake.fuzzy_kernel` when numba is importable and the configuration is
+            supported, else NumPy), ``"numpy"`` (always the NumPy reference) or ``"numba"``
+            (the kernel; ``ValueError`` if numba is missing or the configuration unsupported).
+            Both give the same results to round-off.
     """
 
     n_inputs: int
@@ -325,6 +331,7 @@ class FuzzyParameters:
     weight_limit: float = math.inf
     adapt_q: bool = False
     eta_q: float = 0.0
+    kernel: str = "auto"
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -397,6 +404,14 @@ class FuzzyParameters:
             raise ValueError(f"adapt_q must be a bool, got {self.adapt_q!r}")
         if self.adapt_q and self.type_reducer != "q_factor":
             raise ValueError("adapt_q requires type_reducer='q_factor' (q is unused otherwise)")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
+        if self.kernel == "numba":
+            from sot2_drake import fuzzy_kernel
+
+            reason = fuzzy_kernel.unsupported_reason(self)
+            if reason is not None:
+                raise ValueError(f"kernel='numba' cannot be used: {reason}")
 
         # Derived constants for the hot path (read-only; pre-broadcast to full shapes because
         # same-shape NumPy operations are much cheaper than broadcasting ones on tiny arrays).
@@ -975,6 +990,21 @@ def _restructure(
     return c, s, w, act, change
 
 
+def _resolve_kernel(params: FuzzyParameters) -> Callable[..., StepResult] | None:
+    """The compiled kernel's step for ``params`` (``None``: the NumPy path), cached."""
+    impl = None
+    if params.kernel != "numpy":
+        from sot2_drake import fuzzy_kernel
+
+        if fuzzy_kernel.unsupported_reason(params) is None:
+            impl = fuzzy_kernel._step_checked
+    params._cache["kernel_step"] = impl
+    return impl
+
+
+_UNRESOLVED = object()
+
+
 def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) -> StepResult:
     """One control cycle of the self-organizing network (SPEC section 3, Fig. 4).
 
@@ -989,7 +1019,8 @@ def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) 
         bank: current rule bank (not modified).
         x: ``(B, d)`` network inputs.
         e: ``(B, m)`` tracking errors (the teaching signal and the new rules' consequents).
-        params: configuration.
+        params: configuration. ``params.kernel`` selects the implementation: this NumPy code
+            (the reference) or the compiled kernel of :mod:`sot2_drake.fuzzy_kernel`.
     """
     x = np.asarray(x, dtype=float)
     e = np.asarray(e, dtype=float)
@@ -1002,6 +1033,11 @@ def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) 
     ):
         _check_shapes(bank, x, params)
         raise ValueError(f"e must have shape {(b, params.n_outputs)}, got {e.shape}")
+    kernel_step = cache.get("kernel_step", _UNRESOLVED)
+    if kernel_step is _UNRESOLVED:
+        kernel_step = _resolve_kernel(params)
+    if kernel_step is not None:  # the compiled kernel (sot2_drake.fuzzy_kernel), same result
+        return kernel_step(bank, x, e, params)
     act = bank.active
     cycle = bank.cycle
     tg = float(cycle) if cycle > 2 else 2.0
