@@ -111,6 +111,11 @@ def command_run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+    if args.html:
+        from sot2_drake.visualize import write_state_replay
+
+        recipe = scenario.arm.recipe(scenario.base_directory)
+        print(f"wrote {write_state_replay(args.html, recipe, *result.logs['state'])}")
     return EXIT_OK
 
 
@@ -165,6 +170,27 @@ def command_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def command_cosim(args: argparse.Namespace) -> int:
+    from sot2_drake.cosim import CosimOptions, check_lcm_url, format_summary, run_cosim
+
+    scenario = _load(args)
+    options = CosimOptions(
+        lcm_url=check_lcm_url(args.lcm), command_timeout=args.command_timeout,
+        meshcat=args.meshcat,
+    )
+    result = run_cosim(scenario, options)
+    print(format_summary(result.summary))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result.summary, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    if args.html:
+        from sot2_drake.visualize import write_state_replay
+
+        print(f"wrote {write_state_replay(args.html, result.recipe, *result.logs['state'])}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sot2-drake",
@@ -179,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_positive_float, help="simulated seconds (overrides)")
     run.add_argument("--out", help="directory for the logs (.npz) and the error plot (.png)")
     run.add_argument("--json", help="write a JSON summary of the run to this file")
+    run.add_argument("--html", help="write a self-contained 3-D replay (Meshcat) to this file")
     run.set_defaults(handler=command_run)
 
     graph = commands.add_parser("graph", help="export the scenario's diagram as Graphviz")
@@ -209,6 +236,27 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--diagrams", default="diagrams",
                        help="folder with paper_5_2_jitter_interference.yaml (diagrams)")
     bench.set_defaults(handler=command_bench)
+
+    from sot2_drake.cosim import DEFAULT_COMMAND_TIMEOUT, DEFAULT_LCM_URL
+
+    cosim = commands.add_parser(
+        "cosim", help="co-simulate the arm and the controller as two processes over LCM"
+    )
+    cosim.add_argument("scenario", help="scenario YAML file")
+    cosim.add_argument("--controller", help="controller name (overrides the scenario's)")
+    cosim.add_argument("--seed", type=_nonnegative_int, help="random seed (overrides)")
+    cosim.add_argument("--duration", type=_positive_float, help="simulated seconds (overrides)")
+    cosim.add_argument("--lcm", default=DEFAULT_LCM_URL,
+                       help=f"LCM URL ({DEFAULT_LCM_URL}); memq:// runs both in one process")
+    cosim.add_argument("--command-timeout", type=_positive_float,
+                       default=DEFAULT_COMMAND_TIMEOUT,
+                       help="seconds without a valid command before the arm applies zero "
+                            f"torque ({DEFAULT_COMMAND_TIMEOUT:g})")
+    cosim.add_argument("--json", help="write the summary and the measurements to this file")
+    cosim.add_argument("--html", help="write a self-contained 3-D replay (Meshcat) to this file")
+    cosim.add_argument("--meshcat", action="store_true",
+                       help="show the arm live in Meshcat on localhost (the URL is printed)")
+    cosim.set_defaults(handler=command_cosim)
     return parser
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
+from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
@@ -40,11 +41,12 @@ from sot2_drake.arm import (
     SerialChain,
     add_arm,
     coulomb_friction_vector,
+    make_arm_plant,
     serial_chain_links,
 )
 from sot2_drake.checks import ScenarioError, nonnegative_scalar, per_joint, positive_scalar
 from sot2_drake.compensator import INPUT_KINDS, network_shape
-from sot2_drake.controllers import CONTROLLERS, Section, Wiring
+from sot2_drake.controllers import CONTROLLERS, ControllerPorts, Section, Wiring
 from sot2_drake.disturbances import (
     ControlOutage,
     MeasurementNoise,
@@ -609,80 +611,25 @@ class BuiltDiagram:
 
     def initial_state(self) -> np.ndarray:
         """[q(0), q̇(0)] as the scenario states it."""
-        n, config = self.num_joints, self.scenario.initial_state
-        source = self.scenario.source or "<scenario>"
-        if config.on_reference:
-            q0, v0 = self.reference.state_at(0.0)
-            return np.concatenate([q0, v0])
-        try:
-            q0 = per_joint("initial_state.positions", config.positions or [0.0], n)
-            v0 = per_joint("initial_state.velocities", config.velocities or [0.0], n)
-        except ValueError as error:
-            raise ScenarioError(f"{source}: {error}") from None
-        return np.concatenate([q0, v0])
+        return _initial_state(self.scenario, self.reference, self.num_joints)
 
 
 def build_diagram(scenario: Scenario) -> BuiltDiagram:
     """Wires ``scenario`` into a Diagram with named loggers (the only wiring in the project)."""
     source = scenario.source or "<scenario>"
     builder = DiagramBuilder()
-    with Section(source, "arm"):
-        recipe = scenario.arm.recipe(scenario.base_directory)
-        plant, _ = add_arm(builder, recipe, scenario.plant_time_step)
+    recipe, plant, _ = _add_plant(builder, scenario)
     n = plant.num_velocities()
-    with Section(source, "reference"):
-        reference = SinusoidReference(
-            n,
-            amplitude=scenario.reference.amplitude,
-            angular_frequency=scenario.reference.angular_frequency,
-            phase=scenario.reference.phase,
-            offset=scenario.reference.offset,
-        )
-    builder.AddSystem(reference)
-
-    with Section(source, "arm"):
-        friction = builder.AddNamedSystem(
-            "coulomb_friction",
-            CoulombFriction(coulomb_friction_vector(recipe, n), scenario.friction_smoothing),
-        )
-    builder.Connect(plant.get_state_output_port(), friction.GetInputPort("state"))
-    applied_forces = [friction.GetOutputPort("generalized_force")]
-    disturbance_signals: dict[str, OutputPort] = {}
-    config = scenario.disturbances
-    period = scenario.control_period
-    with Section(source, "disturbances.base_jitter"):
-        jitter = _add_uniform_noise(builder, "base_jitter", config.base_jitter, n, period)
-    if jitter is not None:
-        applied_forces.append(jitter)
-        disturbance_signals["base_jitter"] = jitter
-
-    estimated_state = plant.get_state_output_port()
-    noise = config.measurement_noise
-    if any(noise.position_std) or any(noise.velocity_std):
-        with Section(source, "disturbances.measurement_noise"):
-            sensor = builder.AddNamedSystem(
-                "measurement_noise",
-                MeasurementNoise(n, noise.position_std, noise.velocity_std, period),
-            )
-        builder.Connect(plant.get_state_output_port(), sensor.GetInputPort("state"))
-        estimated_state = sensor.GetOutputPort("estimated_state")
-        disturbance_signals["estimated_state"] = estimated_state
-
-    wiring = Wiring(
-        builder=builder,
-        scenario=scenario,
-        recipe=recipe,
-        plant=plant,
-        estimated_state=estimated_state,
-        desired_state=reference.GetOutputPort("desired_state"),
-        desired_acceleration=reference.GetOutputPort("desired_acceleration"),
-    )
-    controller = CONTROLLERS[scenario.controller](wiring)
+    reference = builder.AddSystem(_make_reference(scenario, n))
+    arm = _add_arm_forces(builder, scenario, recipe, plant)
+    disturbance_signals = arm.signals
+    wiring, controller = _add_controller(builder, scenario, recipe, plant, arm.estimated_state,
+                                         reference)
     with Section(source, "disturbances"):
         command = _add_torque_path(builder, controller.generalized_force, scenario, n,
                                    disturbance_signals)
     actuation = _connect_actuation(builder, plant, command)
-    _connect_applied_forces(builder, plant, applied_forces)
+    _connect_applied_forces(builder, plant, arm.applied_forces)
 
     error = builder.AddNamedSystem("tracking_error", Adder(2, 2 * n))
     negate = builder.AddNamedSystem("negate_state", Gain(-1.0, 2 * n))
@@ -710,6 +657,194 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     return BuiltDiagram(scenario, diagram, plant, reference, loggers)
 
 
+@dataclass
+class LoopSide:
+    """One side of a scenario's control loop, added by :func:`add_loop_side` (co-simulation).
+
+    ``signals`` are the side's named ports worth logging. The arm side has ``state`` (the
+    plant's), ``estimated_state`` (what a controller may read: the state, or the state with
+    measurement noise), ``actuation`` and its disturbances; the controller side has
+    ``desired_state``, ``controller_torque``, ``command`` (the torque after the signal
+    interference and the command delay, joint order), the controller's diagnostics and
+    ``signal_interference``.
+    """
+
+    scenario: Scenario
+    recipe: ArmRecipe
+    num_joints: int
+    reference: SinusoidReference
+    """The scenario's reference (added to the builder on the controller side only)."""
+    signals: dict[str, OutputPort]
+    plant: MultibodyPlant | None = None
+    """The simulated plant (arm side only)."""
+    scene_graph: SceneGraph | None = None
+    """The plant's SceneGraph (arm side only), for visualization."""
+
+    def initial_state(self) -> np.ndarray:
+        """[q(0), q̇(0)] as the scenario states it."""
+        return _initial_state(self.scenario, self.reference, self.num_joints)
+
+
+def add_loop_side(
+    builder: DiagramBuilder, scenario: Scenario, side: str, port: OutputPort
+) -> LoopSide:
+    """Adds one side of ``scenario``'s loop to ``builder``, wired as :func:`build_diagram` does.
+
+    The loop is cut where the controller reads the arm (``estimated_state``) and where the
+    torque reaches the arm. ``side = "arm"``: the plant (with its SceneGraph), its Coulomb
+    friction, base jitter and measurement noise; ``port`` is the joint-order torque to apply
+    (it goes to ``actuation`` through the actuator map). ``side = "controller"``: the
+    reference, the controller and its torque path (signal interference, command delay) but no
+    outage gate, which the caller realizes by not sending commands; ``port`` is the arm's
+    ``estimated_state``. The caller bridges the two sides (e.g. over LCM). Use
+    :func:`arm_joint_count` to size ``port`` before calling.
+    """
+    source = scenario.source or "<scenario>"
+    if side == "arm":
+        recipe, plant, scene_graph = _add_plant(builder, scenario)
+        n = plant.num_velocities()
+        arm = _add_arm_forces(builder, scenario, recipe, plant)
+        actuation = _connect_actuation(builder, plant, port)
+        _connect_applied_forces(builder, plant, arm.applied_forces)
+        signals = {
+            "state": plant.get_state_output_port(),
+            "estimated_state": arm.estimated_state,
+            "actuation": actuation,
+            **arm.signals,
+        }
+        return LoopSide(scenario, recipe, n, _make_reference(scenario, n), signals, plant,
+                        scene_graph)
+    if side == "controller":
+        with Section(source, "arm"):
+            recipe = scenario.arm.recipe(scenario.base_directory)
+            model = make_arm_plant(recipe, scenario.plant_time_step)
+        n = model.num_velocities()
+        reference = builder.AddSystem(_make_reference(scenario, n))
+        wiring, controller = _add_controller(builder, scenario, recipe, model, port, reference)
+        interference: dict[str, OutputPort] = {}
+        with Section(source, "disturbances"):
+            command = _add_torque_path(builder, controller.generalized_force, scenario, n,
+                                       interference, outage=False)
+        signals = {
+            "desired_state": wiring.desired_state,
+            "controller_torque": controller.generalized_force,
+            "command": command,
+            **controller.diagnostics,
+            **interference,
+        }
+        return LoopSide(scenario, recipe, n, reference, signals)
+    raise ValueError(f"side must be 'arm' or 'controller', got {side!r}")
+
+
+def arm_joint_count(scenario: Scenario) -> int:
+    """The number of joints of ``scenario``'s arm (builds a standalone plant of it)."""
+    with Section(scenario.source or "<scenario>", "arm"):
+        recipe = scenario.arm.recipe(scenario.base_directory)
+        return make_arm_plant(recipe, scenario.plant_time_step).num_velocities()
+
+
+def _initial_state(scenario: Scenario, reference: SinusoidReference, n: int) -> np.ndarray:
+    config = scenario.initial_state
+    source = scenario.source or "<scenario>"
+    if config.on_reference:
+        q0, v0 = reference.state_at(0.0)
+        return np.concatenate([q0, v0])
+    try:
+        q0 = per_joint("initial_state.positions", config.positions or [0.0], n)
+        v0 = per_joint("initial_state.velocities", config.velocities or [0.0], n)
+    except ValueError as error:
+        raise ScenarioError(f"{source}: {error}") from None
+    return np.concatenate([q0, v0])
+
+
+def _add_plant(
+    builder: DiagramBuilder, scenario: Scenario
+) -> tuple[ArmRecipe, MultibodyPlant, SceneGraph]:
+    """The scenario's arm as a plant with a SceneGraph (and visual geometry)."""
+    with Section(scenario.source or "<scenario>", "arm"):
+        recipe = scenario.arm.recipe(scenario.base_directory)
+        plant, scene_graph = add_arm(builder, recipe, scenario.plant_time_step)
+    return recipe, plant, scene_graph
+
+
+def _make_reference(scenario: Scenario, n: int) -> SinusoidReference:
+    """The scenario's reference trajectory for ``n`` joints (not yet added to a builder)."""
+    with Section(scenario.source or "<scenario>", "reference"):
+        return SinusoidReference(
+            n,
+            amplitude=scenario.reference.amplitude,
+            angular_frequency=scenario.reference.angular_frequency,
+            phase=scenario.reference.phase,
+            offset=scenario.reference.offset,
+        )
+
+
+@dataclass
+class _ArmForces:
+    """What the arm side adds around the plant: joint forces, logged signals, the sensor."""
+
+    applied_forces: list[OutputPort]
+    signals: dict[str, OutputPort]
+    estimated_state: OutputPort
+
+
+def _add_arm_forces(
+    builder: DiagramBuilder, scenario: Scenario, recipe: ArmRecipe, plant: MultibodyPlant
+) -> _ArmForces:
+    """Coulomb friction, base jitter (5.1) and measurement noise around ``plant``."""
+    source = scenario.source or "<scenario>"
+    n = plant.num_velocities()
+    with Section(source, "arm"):
+        friction = builder.AddNamedSystem(
+            "coulomb_friction",
+            CoulombFriction(coulomb_friction_vector(recipe, n), scenario.friction_smoothing),
+        )
+    builder.Connect(plant.get_state_output_port(), friction.GetInputPort("state"))
+    applied_forces = [friction.GetOutputPort("generalized_force")]
+    disturbance_signals: dict[str, OutputPort] = {}
+    config = scenario.disturbances
+    period = scenario.control_period
+    with Section(source, "disturbances.base_jitter"):
+        jitter = _add_uniform_noise(builder, "base_jitter", config.base_jitter, n, period)
+    if jitter is not None:
+        applied_forces.append(jitter)
+        disturbance_signals["base_jitter"] = jitter
+
+    estimated_state = plant.get_state_output_port()
+    noise = config.measurement_noise
+    if any(noise.position_std) or any(noise.velocity_std):
+        with Section(source, "disturbances.measurement_noise"):
+            sensor = builder.AddNamedSystem(
+                "measurement_noise",
+                MeasurementNoise(n, noise.position_std, noise.velocity_std, period),
+            )
+        builder.Connect(plant.get_state_output_port(), sensor.GetInputPort("state"))
+        estimated_state = sensor.GetOutputPort("estimated_state")
+        disturbance_signals["estimated_state"] = estimated_state
+    return _ArmForces(applied_forces, disturbance_signals, estimated_state)
+
+
+def _add_controller(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    recipe: ArmRecipe,
+    plant: MultibodyPlant,
+    estimated_state: OutputPort,
+    reference: SinusoidReference,
+) -> tuple[Wiring, ControllerPorts]:
+    """The scenario's controller (from :data:`CONTROLLERS`), reading the reference and state."""
+    wiring = Wiring(
+        builder=builder,
+        scenario=scenario,
+        recipe=recipe,
+        plant=plant,
+        estimated_state=estimated_state,
+        desired_state=reference.GetOutputPort("desired_state"),
+        desired_acceleration=reference.GetOutputPort("desired_acceleration"),
+    )
+    return wiring, CONTROLLERS[scenario.controller](wiring)
+
+
 def _add_uniform_noise(
     builder: DiagramBuilder, name: str, config: UniformNoiseConfig, n: int, period: float
 ) -> OutputPort | None:
@@ -728,11 +863,13 @@ def _add_torque_path(
     scenario: Scenario,
     n: int,
     signals: dict[str, OutputPort],
+    outage: bool = True,
 ) -> OutputPort:
     """Controller torque → + signal interference → command delay → outage gate (SPEC §4).
 
     The delay comes before the gate, so after the outage the plant gets exactly the delayed
-    command u(t − Nh) and nothing at all before it (the §5.4 wording).
+    command u(t − Nh) and nothing at all before it (the §5.4 wording). ``outage=False`` leaves
+    the gate out (co-simulation: the controller side sends nothing during the outage).
     """
     config = scenario.disturbances
     period = scenario.control_period
@@ -749,7 +886,7 @@ def _add_torque_path(
     torque = add_command_delay(
         builder, torque, config.command_delay_periods, period, name="command_delay"
     )
-    if config.outage_until > 0.0:
+    if outage and config.outage_until > 0.0:
         gate = builder.AddNamedSystem("control_outage", ControlOutage(n, config.outage_until))
         builder.Connect(torque, gate.GetInputPort("generalized_force"))
         torque = gate.GetOutputPort("generalized_force")
