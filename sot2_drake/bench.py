@@ -14,8 +14,10 @@ machine hit all cases alike, and ratios are taken between cases of the same run)
      Simulator (Diagram → LeafSystem → the Python callback, its input-port ``Eval`` s through the
      diagram and its ``DiscreteValues`` writes). The update is computed, not applied, so the
      context, and with it the rule bank, is the same at every repetition.
-   * ``core``: the NumPy step alone, ``fuzzy.step`` on arrays (``SlidingModeController.compute``
-     for the SMC).
+   * ``core``: the step alone, ``fuzzy.step`` on arrays (``SlidingModeController.compute``
+     for the SMC). ``t1``/``t2`` use the compiled kernel (``kernel: auto``); ``t2_numpy`` is
+     the same T2 network on the NumPy reference path (``kernel: numpy``), measured in the same
+     run: the before/after of the kernel.
 
    Banks hold exactly K active rules (filled directly: centres near the input, widths near
    θ_M, random consequents, ``cycle`` = 5000) in a capacity R = max(K, the scenario's
@@ -76,6 +78,7 @@ from sot2_drake.fuzzy import (
     network_output,
     step,
 )
+from sot2_drake.fuzzy_kernel import step_packed
 from sot2_drake.scenario import (
     MetricsConfig,
     PaperArmConfig,
@@ -378,8 +381,12 @@ def bench_updates(
             labels[key] = ("smc", arm, n, None, None, path)
         for k in ACTIVE_RULES:
             capacity = max(k, scenario.fuzzy.max_rules)
-            for controller, type2 in (("t2", True), ("t1", False)):
-                case = compensator_case(scenario, n, type2, k, capacity, seed=100 + k + arm_index)
+            for controller, type2, options in (
+                ("t2", True, {}), ("t1", False, {}), ("t2_numpy", True, {"kernel": "numpy"})
+            ):
+                case = compensator_case(
+                    scenario, n, type2, k, capacity, seed=100 + k + arm_index, **options
+                )
                 fuzzy_cases.append(case)
                 for path, fn in (("simulator", case.simulator_update), ("core", case.core_update)):
                     key = f"{controller}/{arm}/{k}/{path}"
@@ -400,10 +407,9 @@ T2_PARTS: tuple[str, ...] = (
     "input Eval (2 ports)",
     "finite check of the state",
     "network_input",
-    "read state + RuleBank.unpack",
-    "fuzzy.step",
-    "RuleBank.pack + set_value",
-    "write y, num_rules, k_d",
+    "fuzzy_kernel.step_packed (read state, one cycle)",
+    "set_value: rule bank",
+    "set_value: y, num_rules, k_d",
 )
 SMC_PARTS: tuple[str, ...] = (
     "input Eval (3 ports)",
@@ -422,29 +428,26 @@ def _compensator_pass(
     comp, params = case.compensator, case.params
     context = comp.GetMyContextFromRoot(case.context)
     est, des = comp.GetInputPort("estimated_state"), comp.GetInputPort("desired_state")
-    shape = (params.batch, params.max_rules, params.n_inputs, params.n_outputs)
     clock = time.perf_counter_ns
 
     def run() -> None:
         t0 = clock()
         x, x_d = est.Eval(context), des.Eval(context)
         t1 = clock()
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):
             raise RuntimeError("non-finite state")
         t2 = clock()
         features, error = comp.network_input(x, x_d)
         t3 = clock()
-        bank = RuleBank.unpack(context.get_discrete_state(0).get_value(), *shape)
+        result = step_packed(context.get_discrete_state(0).get_value(), features, error, params)
         t4 = clock()
-        result = step(bank, features, error, params)
+        values.set_value(0, result.vector)
         t5 = clock()
-        values.set_value(0, result.bank.pack())
-        t6 = clock()
         values.set_value(1, result.y.reshape(-1))
-        values.set_value(2, result.bank.num_rules.astype(float))
+        values.set_value(2, result.num_rules)
         values.set_value(3, result.k_d)
-        t7 = clock()
-        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6))
+        t6 = clock()
+        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5))
 
     return run
 
@@ -462,7 +465,7 @@ def _smc_pass(case: SmcCase, values: Any, log: list) -> Callable[[], None]:
         t0 = clock()
         x, x_d, a_d = (port.Eval(context) for port in ports)
         t1 = clock()
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):
             raise RuntimeError("non-finite state")
         t2 = clock()
         q, v = x[:n], x[n:]
@@ -1115,13 +1118,14 @@ def format_table(results: dict[str, Any]) -> str:
         "",
         "simulator: Drake-dispatched periodic update (EvalUniquePeriodicDiscreteUpdate in a "
         "diagram with constant inputs); core: `fuzzy.step` / `SlidingModeController.compute`. "
-        "R = capacity, K = active rules; thresholds around k_d, no structural change (checked).",
+        "R = capacity, K = active rules; thresholds around k_d, no structural change (checked). "
+        "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after).",
         "",
         "| controller | arm | K | R | simulator median | simulator p99 | core median | core p99 |",
         "|---|---|--:|--:|--:|--:|--:|--:|",
     ]
     updates = results["updates"]
-    for controller in ("smc", "t2", "t1"):
+    for controller in ("smc", "t2", "t1", "t2_numpy"):
         for arm in ARMS:
             for k in ((None,) if controller == "smc" else ACTIVE_RULES):
                 sim = _find(updates, controller=controller, arm=arm, active_rules=k,

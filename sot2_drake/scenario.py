@@ -257,6 +257,8 @@ class FuzzyConfig:
     """e_s (rad): the index (33) sees ρ2 = ½ Σ (e/e_s)²; 1 is the paper's literal ρ2."""
     weight_limit: float = 30.0
     """|ω| ≤ weight_limit (N·m) after every update: anti-windup projection; .inf = none."""
+    kernel: str = "auto"
+    """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
     adapt_q: bool = False
     eta_q: float = 0.0
 
@@ -298,6 +300,7 @@ class FuzzyConfig:
             new_rule_weight=self.new_rule_weight,
             experience_scale=self.experience_scale,
             weight_limit=self.weight_limit,
+            kernel=self.kernel,
         )
         return params, self.structure
 
