@@ -110,6 +110,7 @@ from sot2_drake.scenario import (
     add_loop_side,
     arm_joint_count,
     load_scenario,
+    run_header,
     with_overrides,
 )
 
@@ -754,13 +755,8 @@ def _summary(
 ) -> dict[str, object]:
     controller = controller or {"controller_cycle_us": _stats([])}
     return {
-        "scenario": scenario.name or Path(scenario.source).stem,
-        "source": scenario.source,
-        "controller": scenario.controller,
-        "seed": scenario.seed,
-        "duration": scenario.duration,
+        **run_header(scenario),
         "outage_until": scenario.disturbances.outage_until,
-        "transient": scenario.metrics.transient,
         **mode,
         **arm["tracking"],
         "controller_cycle_us": controller["controller_cycle_us"],

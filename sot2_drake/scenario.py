@@ -933,6 +933,18 @@ class SimulationError(RuntimeError):
     """The simulation failed (diverged, non-finite state); the message says when."""
 
 
+def run_header(scenario: Scenario) -> dict[str, object]:
+    """What every JSON summary of a run starts with: which scenario, controller, seed, window."""
+    return {
+        "scenario": scenario.name or Path(scenario.source).stem,
+        "source": scenario.source,
+        "controller": scenario.controller,
+        "seed": scenario.seed,
+        "duration": scenario.duration,
+        "transient": scenario.metrics.transient,
+    }
+
+
 @dataclass
 class RunResult:
     """What one simulated run produced: logs by name, metrics, timing."""
@@ -948,14 +960,8 @@ class RunResult:
 
     def summary(self) -> dict[str, object]:
         """The JSON summary of the run (the ``--json`` output)."""
-        s = self.scenario
         return {
-            "scenario": s.name or Path(s.source).stem,
-            "source": s.source,
-            "controller": s.controller,
-            "seed": s.seed,
-            "duration": s.duration,
-            "transient": s.metrics.transient,
+            **run_header(self.scenario),
             "rmse": self.metrics.rmse.tolist(),
             "rmse_after_transient": self.metrics.rmse_after_transient.tolist(),
             "max_abs_error": self.metrics.max_abs_error.tolist(),
