@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.controllers import CONTROLLERS
+from sot2_drake.fuzzy_kernel import warm_up
 from sot2_drake.scenario import ScenarioError, load_scenario, simulate, with_overrides
 
 SCENARIOS: tuple[str, ...] = (
@@ -302,6 +303,7 @@ def run_paper(
         seeds = min(seeds, 1)
     controllers = [c for c in PAPER_CONTROLLERS if c in CONTROLLERS]
     specs = experiment_grid(diagrams, controllers, seeds, duration)
+    warm_up()  # compile the fuzzy kernel once here, not in every worker (a no-op when cached)
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress)
     wall = time.perf_counter() - start
