@@ -743,6 +743,13 @@ def network_output(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np
     """Eqs. (27)-(30): the network output ``y(t)``, ``(B, m)``, for the bank as it is."""
     x = np.asarray(x, dtype=float)
     _check_shapes(bank, x, params)
+    kernel_step = params._cache.get("kernel_step", _UNRESOLVED)
+    if kernel_step is _UNRESOLVED:
+        kernel_step = _resolve_kernel(params)
+    if kernel_step is not None:  # the compiled forward pass, the same arithmetic
+        from sot2_drake import fuzzy_kernel
+
+        return fuzzy_kernel._output_checked(bank, x, params)
     return _forward(
         bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params
     ).y.copy()

@@ -534,6 +534,25 @@ def _packed_kernel(vector, x, e, cfg):
     return out, change
 
 
+@_jit
+def _output_kernel(c, s, w, act, q, x, cfg):
+    """Eqs. (27)-(30) alone: the network output ``y`` ``(B, m)`` for the bank as it is."""
+    nb, nr, nd = c.shape
+    nm = w.shape[2]
+    if int(cfg[_C_B]) != nb or int(cfg[_C_R]) != nr or int(cfg[_C_D]) != nd or (
+        int(cfg[_C_M]) != nm or x.shape[0] != nb or x.shape[1] != nd
+    ):
+        raise ValueError("fuzzy_kernel: the configuration does not match the rule bank")
+    dsig = cfg[_C_HEAD + nd : _C_HEAD + 2 * nd]
+    logf = np.empty((nb, 2, nr))
+    f = np.empty((nb, 2, nr))
+    coef = np.empty((nb, 2))
+    psi = np.empty((nb, nr))
+    y = np.empty((nb, nm))
+    _forward(c, s, w, act, q, x, dsig, cfg[_C_NIE_TAN] != 0.0, logf, f, coef, psi, y)
+    return y
+
+
 # --------------------------------------------------------------------------------------------
 # Compilation (explicit signatures: read-only C arrays accept writable ones too, so one
 # specialisation serves Drake's read-only state vectors and ordinary arrays alike)
@@ -547,9 +566,11 @@ def _signatures() -> dict[str, tuple[Any, ...]]:
         return _types.Array(dtype, ndim, "C", readonly=True)
 
     tail = (ro(2), ro(2), ro(1))  # x, e, cfg
+    bank = (ro(3), ro(3), ro(3), ro(2, _types.boolean), ro(1))
     return {
-        "bank": (ro(3), ro(3), ro(3), ro(2, _types.boolean), ro(1), _types.int64) + tail,
+        "bank": bank + (_types.int64,) + tail,
         "packed": (ro(1),) + tail,
+        "output": bank + (ro(2), ro(1)),  # x, cfg
     }
 
 
@@ -558,7 +579,7 @@ def _ensure_compiled(name: str) -> None:
         return
     if not AVAILABLE:
         raise RuntimeError("fuzzy_kernel: numba is not installed")
-    dispatcher = _bank_kernel if name == "bank" else _packed_kernel
+    dispatcher = {"bank": _bank_kernel, "packed": _packed_kernel, "output": _output_kernel}[name]
     t0 = time.perf_counter()
     dispatcher.compile(_signatures()[name])
     dispatcher.disable_compile()
@@ -566,7 +587,10 @@ def _ensure_compiled(name: str) -> None:
 
 
 def warm_up(
-    params: FuzzyParameters | None = None, packed: bool = True, bank: bool = True
+    params: FuzzyParameters | None = None,
+    packed: bool = True,
+    bank: bool = True,
+    output: bool = False,
 ) -> dict[str, float]:
     """Compiles (or loads from the on-disk cache) the kernels now, instead of on first use.
 
@@ -578,7 +602,7 @@ def warm_up(
     times: dict[str, float] = {}
     if params is not None and (params.kernel == "numpy" or unsupported_reason(params)):
         return times
-    for name, wanted in (("packed", packed), ("bank", bank)):
+    for name, wanted in (("packed", packed), ("bank", bank), ("output", output)):
         if wanted:
             ready = name in _compiled
             _ensure_compiled(name)
@@ -673,6 +697,17 @@ def _step_checked(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyPar
     except TypeError:  # non-contiguous or non-float64 arrays: convert once and retry
         c, s, w, act, q, y, kd, change = _bank_kernel(*_contiguous(args))
     return StepResult(RuleBank(c, s, w, act, q, cycle + 1), y, kd, change)
+
+
+def _output_checked(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.ndarray:
+    """:func:`sot2_drake.fuzzy.network_output` on the kernel (what that function calls)."""
+    if "output" not in _compiled:
+        _ensure_compiled("output")
+    args = (bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, _config(params))
+    try:
+        return _output_kernel(*args)
+    except TypeError:  # non-contiguous or non-float64 arrays: convert once and retry
+        return _output_kernel(*_contiguous(args))
 
 
 def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters) -> StepResult:

@@ -454,3 +454,23 @@ def test_everything_works_without_numba():
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+@needs_numba
+@pytest.mark.parametrize("batch", [1, 7])
+def test_network_output_on_the_kernel_matches_numpy(batch):
+    from sot2_drake.fuzzy import network_output
+
+    rng = np.random.default_rng(4242 + batch)
+    for trial in range(120):
+        options = OPTIONS[trial % len(OPTIONS)]
+        ref, fast = pair(**random_config(rng, batch, options))
+        bank = random_bank(ref, rng)
+        if not bank.active.any(axis=1).all():
+            bank.active[:, 0] = True
+        x, _ = random_input(ref, rng, far=trial % 5 == 0)
+        snap = snapshot(bank)
+        want = network_output(bank, x, ref)
+        got = network_output(bank, x, fast)
+        assert_close(got, want, "y")
+        assert_bank_unchanged(bank, snap)
