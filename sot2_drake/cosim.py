@@ -99,7 +99,7 @@ from pydrake.systems.framework import (
     LeafSystem,
     State,
 )
-from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem, SerializerInterface
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer
 
 from sot2_drake.metrics import rmse, tracking_metrics
@@ -354,6 +354,36 @@ def _refresh(subscriber: LcmSubscriberSystem, root: Context) -> None:
     subscriber.ExecuteForcedEvents(subscriber.GetMyMutableContextFromRoot(root), publish=False)
 
 
+class TolerantSerializer(SerializerInterface):
+    """Drake's LCM serializer for a Python message type, except that bytes which do not decode
+    leave the previous message in place instead of raising.
+
+    Garbage on a channel (a foreign publisher, a corrupted datagram) is then ignored — and
+    counted by the sides' raw probes — rather than a crash of the arm or controller process.
+    """
+
+    def __init__(self, lcm_type: type) -> None:
+        SerializerInterface.__init__(self)
+        self._type = lcm_type
+
+    def CreateDefaultValue(self) -> AbstractValue:
+        return AbstractValue.Make(self._type())
+
+    def Deserialize(self, message_bytes: bytes, abstract_value: AbstractValue) -> None:
+        try:
+            message = self._type.decode(message_bytes)
+        except ValueError:  # the LCM types' "Decode error": keep the last good message
+            return
+        abstract_value.set_value(message)
+
+    def Serialize(self, abstract_value: AbstractValue) -> bytes:
+        return abstract_value.get_value().encode()
+
+
+def _subscriber(channel: str, lcm_type: type, lcm: DrakeLcm) -> LcmSubscriberSystem:
+    return LcmSubscriberSystem(channel=channel, serializer=TolerantSerializer(lcm_type), lcm=lcm)
+
+
 def _stats(values: Sequence[float], scale: float = 1.0) -> dict[str, float | int | None]:
     """``median``, ``p99``, ``max`` (and ``count``) of ``values`` times ``scale``."""
     data = np.asarray(values, dtype=float) * scale
@@ -396,7 +426,7 @@ class ArmSide:
         n = arm_joint_count(scenario)
         builder = DiagramBuilder()
         self._subscriber = builder.AddNamedSystem(
-            "command_subscriber", LcmSubscriberSystem.Make(command_channel, lcmt_iiwa_command, lcm)
+            "command_subscriber", _subscriber(command_channel, lcmt_iiwa_command, lcm)
         )
         self.receiver = builder.AddNamedSystem(
             "command_receiver", TorqueCommandReceiver(n, h, command_timeout)
@@ -463,7 +493,7 @@ class ArmSide:
         self.commands_received += 1
         try:
             utime = lcmt_iiwa_command.decode(data).utime
-        except Exception:  # a garbled message: counted here (the subscriber will fail on it)
+        except Exception:  # a garbled message: counted (TolerantSerializer keeps the last one)
             self.undecodable += 1
             return
         tick = self.receiver.tick(utime)
@@ -648,7 +678,7 @@ class ControllerSide:
     def _on_status(self, data: bytes) -> None:
         try:
             message = lcmt_iiwa_status.decode(data)
-        except Exception:  # a garbled message: ignored here (the subscriber will fail on it)
+        except Exception:  # a garbled message: ignored here and by TolerantSerializer
             return
         if message.num_joints == 0:
             return  # the arm has not sampled yet

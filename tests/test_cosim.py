@@ -159,6 +159,26 @@ def test_malformed_commands_are_rejected_and_counted_never_applied(tmp_path):
         assert not np.any(np.all(actuation.T == torque, axis=1))
 
 
+def test_garbage_bytes_on_the_command_channel_are_counted_not_a_crash(tmp_path):
+    path = short_5_4(tmp_path, outage=0.1, duration=0.5, transient=0.2)
+    sent = {"garbage": 0}
+
+    def inject(arm, controller):
+        if arm.k >= 150 and arm.k % 11 == 0:
+            lcm.Publish(COMMAND_CHANNEL, b"not an lcmt_iiwa_command")
+            sent["garbage"] += 1
+            arm.poll()  # the newest bytes on the channel are now the garbage
+
+    lcm = DrakeLcm("memq://")
+    result = run_in_process(load_scenario(path), lcm=lcm, before_arm_step=inject)
+    arm = result.summary["arm"]
+    assert sent["garbage"] > 10
+    assert arm["commands_undecodable"] == sent["garbage"]
+    _, actuation = result.logs["actuation"]
+    assert np.all(np.isfinite(actuation))
+    assert arm["command_losses"] == []  # the last valid command keeps the link alive
+
+
 def test_command_problem_reasons():
     good = lcmt_iiwa_command()
     good.utime, good.num_torques, good.joint_torque = 5000, 2, [1.0, 2.0]
