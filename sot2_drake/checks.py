@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Literal
 
@@ -52,3 +53,20 @@ def nonnegative_scalar(name: str, value: float) -> float:
     if not (math.isfinite(value) and value >= 0.0):
         raise ValueError(f"{name} must be finite and >= 0, got {value}")
     return value
+
+
+def integer_at_least(name: str, value: object, minimum: int) -> int:
+    """``value`` as an int, or ``ValueError`` naming ``name`` unless an integer >= ``minimum``.
+
+    Integral floats (``3.0``) are accepted; ``1.5``, ``nan`` and booleans are not.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if not isinstance(value, numbers.Integral) and not (
+        math.isfinite(float(value)) and float(value).is_integer()
+    ):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    count = int(value)
+    if count < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return count

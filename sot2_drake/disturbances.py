@@ -22,8 +22,6 @@ t_k. Without ``SetRandomContext`` each RandomSource instance gets a different de
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -49,28 +47,19 @@ from pydrake.systems.primitives import (
     ZeroOrderHold,
 )
 
-from sot2_drake.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.checks import integer_at_least, nonnegative_scalar, per_joint, positive_scalar
 
 _LATCH_PERIOD = 1.0e9
 """Period of the outage latch's event: it fires at ``off_until`` and never again in practice."""
 
 
-def _count(name: str, value: object, minimum: int) -> int:
-    """``value`` as an int, or ``ValueError`` naming ``name`` unless an integer >= ``minimum``.
-
-    Integral floats (``3.0``) are accepted; ``1.5``, ``nan`` and booleans are not.
-    """
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if isinstance(value, numbers.Integral):
-        count = int(value)
-    elif math.isfinite(float(value)) and float(value).is_integer():
-        count = int(value)
-    else:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if count < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return count
+def check_range(low: np.ndarray, high: np.ndarray) -> None:
+    """``ValueError`` unless ``low <= high`` joint by joint (the range of U[low, high])."""
+    if np.any(np.asarray(low) > np.asarray(high)):
+        raise ValueError(
+            f"low {np.asarray(low).tolist()} must be <= high {np.asarray(high).tolist()} "
+            "(joint by joint)"
+        )
 
 
 def _add_latched_switch(
@@ -139,13 +128,10 @@ class UniformTorqueNoise(Diagram):
         period: float,
     ) -> None:
         super().__init__()
-        n = _count("num_joints", num_joints, 1)
+        n = integer_at_least("num_joints", num_joints, 1)
         self.low = per_joint("low", low, n)
         self.high = per_joint("high", high, n)
-        if np.any(self.low > self.high):
-            raise ValueError(
-                f"low {self.low.tolist()} must be <= high {self.high.tolist()} (joint by joint)"
-            )
+        check_range(self.low, self.high)
         sign = float(sign)
         if sign not in (1.0, -1.0):
             raise ValueError(f"sign must be +1 or -1, got {sign}")
@@ -209,7 +195,7 @@ class ControlOutage(Diagram):
 
     def __init__(self, num_joints: int, off_until: float) -> None:
         super().__init__()
-        n = _count("num_joints", num_joints, 1)
+        n = integer_at_least("num_joints", num_joints, 1)
         self.off_until = nonnegative_scalar("off_until", off_until)
         self._n = n
 
@@ -265,8 +251,8 @@ class CommandDelay(Diagram):
 
     def __init__(self, num_joints: int, num_periods: int, period: float) -> None:
         super().__init__()
-        n = _count("num_joints", num_joints, 1)
-        self.num_periods = _count("num_periods", num_periods, 0)
+        n = integer_at_least("num_joints", num_joints, 1)
+        self.num_periods = integer_at_least("num_periods", num_periods, 0)
         self.period = positive_scalar("period", period)
         self._n = n
 
@@ -307,7 +293,7 @@ def add_command_delay(
     Adds a :class:`CommandDelay` (named ``name`` if given), connects ``port`` to it and returns
     its output; for ``num_periods = 0`` adds nothing and returns ``port`` itself.
     """
-    count = _count("num_periods", num_periods, 0)
+    count = integer_at_least("num_periods", num_periods, 0)
     positive_scalar("period", period)
     if count == 0:
         return port
@@ -346,7 +332,7 @@ class MeasurementNoise(Diagram):
         period: float,
     ) -> None:
         super().__init__()
-        n = _count("num_joints", num_joints, 1)
+        n = integer_at_least("num_joints", num_joints, 1)
         self.position_std = per_joint("position_std", position_std, n, bound="nonnegative")
         self.velocity_std = per_joint("velocity_std", velocity_std, n, bound="nonnegative")
         self.period = positive_scalar("period", period)

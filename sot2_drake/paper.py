@@ -67,8 +67,6 @@ class RunRecord:
     controller: str
     seed: int
     summary: dict[str, object]
-    final_rules: int | None = None
-    max_rules_seen: int | None = None
     logs: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
@@ -87,8 +85,6 @@ def run_one(spec: RunSpec) -> RunRecord:
         controller=spec.controller,
         seed=spec.seed,
         summary=summary,
-        final_rules=summary.get("final_rules"),  # type: ignore[arg-type]
-        max_rules_seen=summary.get("max_rules_seen"),  # type: ignore[arg-type]
     )
     if spec.keep_logs:
         for name in ("tracking_error", "num_rules", "index"):
@@ -216,10 +212,11 @@ def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> s
                     row.append(f"{mean[joint]:.6f} ± {std[joint]:.6f}")
                 lines.append("| " + " | ".join(row) + " |")
         rules = [
-            f"{LABELS[c]}: final {np.mean([r.final_rules for r in groups[(scenario, c)]]):.1f}, "
-            f"max {max(r.max_rules_seen for r in groups[(scenario, c)])}"
+            f"{LABELS[c]}: final "
+            f"{np.mean([r.summary['final_rules'] for r in groups[(scenario, c)]]):.1f}, "
+            f"max {max(r.summary['max_rules_seen'] for r in groups[(scenario, c)])}"
             for c in present
-            if groups[(scenario, c)][0].final_rules is not None
+            if "final_rules" in groups[(scenario, c)][0].summary
         ]
         if rules:
             lines += ["", "Rule counts (mean final, max over seeds): " + "; ".join(rules)]
@@ -319,7 +316,8 @@ def run_paper(
                 "wall_time_s": wall,
                 "paper_table2": TABLE2,
                 "runs": [
-                    {**r.summary, "final_rules": r.final_rules, "max_rules_seen": r.max_rules_seen}
+                    {**r.summary, "final_rules": r.summary.get("final_rules"),
+                     "max_rules_seen": r.summary.get("max_rules_seen")}
                     for r in records
                 ],
             },

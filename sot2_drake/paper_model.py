@@ -466,12 +466,7 @@ def inverse_kinematics(
         ValueError: naming the point if it is outside the workspace, or for a bad branch.
     """
     q1, a, b, cos_q3, sin_q3 = _planar_solution(point, p, elbow, base_branch)
-    l2, l3 = p.link_lengths[1], p.link_lengths[2]
-    k1 = l2 + l3 * cos_q3
-    k2 = l3 * sin_q3
-    q2 = math.atan2(b, a) - math.atan2(k2, k1)
-    q3 = math.atan2(sin_q3, cos_q3)
-    return np.array([_wrap(q1), _wrap(q2), _wrap(q3)])
+    return _two_link_angles(q1, math.atan2(b, a), cos_q3, sin_q3, p)
 
 
 def paper_inverse_kinematics(
@@ -494,9 +489,15 @@ def paper_inverse_kinematics(
         ValueError: naming the point if it is outside the workspace, or for a bad branch.
     """
     q1, a, b, cos_q3p, sin_q3p = _planar_solution(point, p, elbow, base_branch)
+    return _two_link_angles(q1, math.atan2(a, b), cos_q3p, sin_q3p, p)
+
+
+def _two_link_angles(
+    q1: float, reach_angle: float, cos_elbow: float, sin_elbow: float, p: PaperArmParameters
+) -> FloatArray:
+    """(q1, shoulder, elbow) wrapped to [-pi, pi): shoulder = reach_angle − atan2(k2, k1),
+    k1 = l2 + l3 cos(elbow), k2 = l3 sin(elbow) (the shared step of both inverse forms)."""
     l2, l3 = p.link_lengths[1], p.link_lengths[2]
-    k1 = l2 + l3 * cos_q3p
-    k2 = l3 * sin_q3p
-    theta2 = math.atan2(a, b) - math.atan2(k2, k1)
-    q3p = math.atan2(sin_q3p, cos_q3p)
-    return np.array([_wrap(q1), _wrap(theta2), _wrap(q3p)])
+    shoulder = reach_angle - math.atan2(l3 * sin_elbow, l2 + l3 * cos_elbow)
+    elbow = math.atan2(sin_elbow, cos_elbow)
+    return np.array([_wrap(q1), _wrap(shoulder), _wrap(elbow)])

@@ -13,6 +13,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _save(figure: plt.Figure, path: Path) -> Path:
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
 def plot_tracking_errors(
     runs: Sequence[tuple[str, np.ndarray, np.ndarray]],
     path: str | Path,
@@ -39,10 +46,7 @@ def plot_tracking_errors(
     axes[0].legend(loc="upper right", fontsize="small")
     if title:
         axes[0].set_title(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def plot_rule_counts(
@@ -66,10 +70,7 @@ def plot_rule_counts(
     axes[-1].set_xlabel("time (s)")
     if title:
         figure.suptitle(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def plot_index(
@@ -96,7 +97,4 @@ def plot_index(
     axis.legend(loc="lower right", fontsize="small")
     if title:
         axis.set_title(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return _save(figure, path)

@@ -44,7 +44,13 @@ from sot2_drake.arm import (
     make_arm_plant,
     serial_chain_links,
 )
-from sot2_drake.checks import ScenarioError, nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.checks import (
+    ScenarioError,
+    integer_at_least,
+    nonnegative_scalar,
+    per_joint,
+    positive_scalar,
+)
 from sot2_drake.compensator import INPUT_KINDS, network_shape
 from sot2_drake.controllers import CONTROLLERS, ControllerPorts, Section, Wiring
 from sot2_drake.disturbances import (
@@ -52,6 +58,7 @@ from sot2_drake.disturbances import (
     MeasurementNoise,
     UniformTorqueNoise,
     add_command_delay,
+    check_range,
 )
 from sot2_drake.fuzzy import FuzzyParameters
 from sot2_drake.metrics import TrackingMetrics, tracking_metrics
@@ -543,23 +550,20 @@ def validate_scenario(scenario: Scenario) -> None:
     except ValueError as error:
         raise ScenarioError(f"{source}: {error}") from None
     disturbances = scenario.disturbances
-    for name in ("base_jitter", "signal_interference"):
-        noise = getattr(disturbances, name)
-        low, high = np.atleast_1d(noise.low), np.atleast_1d(noise.high)
-        if low.shape == high.shape and np.any(low > high):
-            raise ScenarioError(
-                f"{source}: disturbances.{name}: low {low.tolist()} must be <= high "
-                f"{high.tolist()}"
-            )
-    if disturbances.command_delay_periods < 0:
-        raise ScenarioError(
-            f"{source}: disturbances.command_delay_periods (num_periods) must be an integer "
-            f">= 0, got {disturbances.command_delay_periods}"
-        )
+    field_name = "disturbances"
     try:
-        nonnegative_scalar("disturbances.outage_until", disturbances.outage_until)
+        integer_at_least(
+            "command_delay_periods (num_periods)", disturbances.command_delay_periods, 0
+        )
+        nonnegative_scalar("outage_until", disturbances.outage_until)
+        for name in ("base_jitter", "signal_interference"):
+            field_name = f"disturbances.{name}"
+            noise = getattr(disturbances, name)
+            sizes = {len(noise.low), len(noise.high)}
+            if len(sizes) == 1 or 1 in sizes:  # other mismatches: per_joint, when built
+                check_range(*np.broadcast_arrays(noise.low, noise.high))
     except ValueError as error:
-        raise ScenarioError(f"{source}: {error}") from None
+        raise ScenarioError(f"{source}: {field_name}: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     if scenario.controller not in CONTROLLERS:
