@@ -11,10 +11,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from sot2_drake.arm import CoulombFriction, PaperArm, add_arm, paper_arm_plant
-from sot2_drake.metrics import rmse
-from sot2_drake.reference import SinusoidReference
-from sot2_drake.smc import ArmModel, SlidingModeController
+from sot2_drake.core.metrics import rmse
+from sot2_drake.systems.arm import CoulombFriction, PaperArm, add_arm, paper_arm_plant
+from sot2_drake.systems.reference import SinusoidReference
+from sot2_drake.systems.smc import ArmModel, SlidingModeController
 
 builder = DiagramBuilder()
 plant, scene_graph = add_arm(builder, PaperArm())  # continuous plant with a SceneGraph

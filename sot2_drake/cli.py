@@ -14,17 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.arm import ArmError
-from sot2_drake.graphviz import write_graph
-from sot2_drake.scenario import (
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.scenario.wiring import (
     RunResult,
-    ScenarioError,
     SimulationError,
     build_diagram,
     load_scenario,
     simulate,
     with_overrides,
 )
+from sot2_drake.systems.arm import ArmError
+from sot2_drake.views.graphviz import write_graph
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -97,7 +97,7 @@ def command_run(args: argparse.Namespace) -> int:
             arrays[f"{name}/times"] = times
             arrays[f"{name}/data"] = data
         np.savez_compressed(out / f"{stem}_logs.npz", **arrays)
-        from sot2_drake.plots import plot_tracking_errors
+        from sot2_drake.views.plots import plot_tracking_errors
 
         times, error = result.logs["tracking_error"]
         n = result.metrics.rmse.size
@@ -112,7 +112,7 @@ def command_run(args: argparse.Namespace) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
     if args.html:
-        from sot2_drake.visualize import write_state_replay
+        from sot2_drake.views.replay import write_state_replay
 
         recipe = scenario.arm.recipe(scenario.base_directory)
         print(f"wrote {write_state_replay(args.html, recipe, *result.logs['state'])}")
@@ -140,7 +140,7 @@ def command_graph(args: argparse.Namespace) -> int:
 
 
 def command_paper(args: argparse.Namespace) -> int:
-    from sot2_drake.paper import run_paper
+    from sot2_drake.experiments.paper import run_paper
 
     records, table = run_paper(
         Path(args.diagrams), Path(args.out), seeds=args.seeds, jobs=args.jobs, quick=args.quick
@@ -152,7 +152,7 @@ def command_paper(args: argparse.Namespace) -> int:
 
 
 def command_bench(args: argparse.Namespace) -> int:
-    from sot2_drake.bench import format_table, run_bench, write_outputs
+    from sot2_drake.experiments.bench import format_table, run_bench, write_outputs
 
     results = run_bench(
         quick=args.quick,
@@ -171,7 +171,7 @@ def command_bench(args: argparse.Namespace) -> int:
 
 
 def command_cosim(args: argparse.Namespace) -> int:
-    from sot2_drake.cosim import CosimOptions, check_lcm_url, format_summary, run_cosim
+    from sot2_drake.deploy.cosim import CosimOptions, check_lcm_url, format_summary, run_cosim
 
     scenario = _load(args)
     options = CosimOptions(
@@ -185,7 +185,7 @@ def command_cosim(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(result.summary, indent=2) + "\n")
         print(f"wrote {args.json}")
     if args.html:
-        from sot2_drake.visualize import write_state_replay
+        from sot2_drake.views.replay import write_state_replay
 
         print(f"wrote {write_state_replay(args.html, result.recipe, *result.logs['state'])}")
     return EXIT_OK
@@ -237,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="folder with paper_5_2_jitter_interference.yaml (diagrams)")
     bench.set_defaults(handler=command_bench)
 
-    from sot2_drake.cosim import DEFAULT_COMMAND_TIMEOUT, DEFAULT_LCM_URL
+    from sot2_drake.deploy.cosim import DEFAULT_COMMAND_TIMEOUT, DEFAULT_LCM_URL
 
     cosim = commands.add_parser(
         "cosim", help="co-simulate the arm and the controller as two processes over LCM"

@@ -1,4 +1,4 @@
-"""Tests for sot2_drake.arm: the Drake plants against the closed form of SPEC §1 (paper_model)."""
+"""Tests for sot2_drake.systems.arm: the Drake plants against the closed form of SPEC §1 (paper_model)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from sot2_drake import paper_model as pm
-from sot2_drake.arm import (
+from sot2_drake.core import paper_model as pm
+from sot2_drake.core.paper_model import PaperArmParameters
+from sot2_drake.systems.arm import (
     AXES,
     STANDARD_GRAVITY,
     ArmError,
@@ -35,7 +36,6 @@ from sot2_drake.arm import (
     serial_chain_plant,
     validate_serial_arm,
 )
-from sot2_drake.paper_model import PaperArmParameters
 
 P = PaperArmParameters()
 

@@ -8,17 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sot2_drake import paper_model as pm
-from sot2_drake.arm import paper_arm_plant
-from sot2_drake.checks import ScenarioError
 from sot2_drake.cli import main
-from sot2_drake.controllers import (
+from sot2_drake.core import paper_model as pm
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.scenario.wiring import Scenario, build_diagram, scenario_from_text, simulate
+from sot2_drake.systems.arm import paper_arm_plant
+from sot2_drake.systems.controllers import (
     idc_gains,
     matched_acceleration_gains,
     nominal_inertias,
     pid_gains,
 )
-from sot2_drake.scenario import Scenario, build_diagram, scenario_from_text, simulate
 
 JITTER = "disturbances: {base_jitter: {enabled: true}}\n"
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sot2_drake import bench
 from sot2_drake.cli import main
-from sot2_drake.controllers import CONTROLLERS
-from sot2_drake.scenario import load_scenario
+from sot2_drake.experiments import bench
+from sot2_drake.scenario.wiring import load_scenario
+from sot2_drake.systems.controllers import CONTROLLERS
 
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.graphviz import stable_graphviz
-from sot2_drake.scenario import build_diagram, load_scenario
+from sot2_drake.scenario.wiring import build_diagram, load_scenario
+from sot2_drake.views.graphviz import stable_graphviz
 
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"

@@ -7,17 +7,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sot2_drake.compensator import FuzzyCompensator, network_shape
-from sot2_drake.fuzzy import FuzzyParameters, RuleBank, step
-from sot2_drake.scenario import (
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.core.fuzzy_learning import step
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.scenario.wiring import (
     FuzzyConfig,
-    ScenarioError,
     build_diagram,
     load_scenario,
     scenario_from_text,
     simulate,
     with_overrides,
 )
+from sot2_drake.systems.compensator import FuzzyCompensator, network_shape
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 

@@ -17,7 +17,7 @@ from drake import lcmt_iiwa_command
 from pydrake.lcm import DrakeLcm
 
 from sot2_drake.cli import main
-from sot2_drake.cosim import (
+from sot2_drake.deploy.cosim import (
     COMMAND_CHANNEL,
     CosimOptions,
     collect,
@@ -25,7 +25,7 @@ from sot2_drake.cosim import (
     run_in_process,
     start_processes,
 )
-from sot2_drake.scenario import load_scenario, scenario_from_text, simulate
+from sot2_drake.scenario.wiring import load_scenario, scenario_from_text, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_5_4 = ROOT / "diagrams" / "paper_5_4_cosim.yaml"

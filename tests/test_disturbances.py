@@ -16,7 +16,7 @@ from pydrake.systems.primitives import (
     VectorLogSink,
 )
 
-from sot2_drake.disturbances import (
+from sot2_drake.systems.disturbances import (
     CommandDelay,
     ControlOutage,
     MeasurementNoise,

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.scenario import load_scenario, simulate
+from sot2_drake.scenario.wiring import load_scenario, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 

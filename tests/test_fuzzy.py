@@ -9,21 +9,17 @@ import warnings
 import numpy as np
 import pytest
 
-from sot2_drake.fuzzy import (
-    FuzzyParameters,
-    RuleBank,
+from sot2_drake.core.fuzzy import (
     activations,
-    estimation_error,
-    experience_error,
     karnik_mendel_interval,
     memberships,
     network_output,
     output_gradients,
     rule_firing,
-    rule_index,
-    step,
     type_reduce,
 )
+from sot2_drake.core.fuzzy_learning import estimation_error, experience_error, rule_index, step
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
 

@@ -1,4 +1,4 @@
-"""The numba kernel of the fuzzy cycle against the NumPy reference (sot2_drake.fuzzy.step)."""
+"""The numba kernel of the fuzzy cycle against the NumPy reference (sot2_drake.core.fuzzy.step)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from sot2_drake import fuzzy_kernel
-from sot2_drake.fuzzy import FuzzyParameters, RuleBank, step
+from sot2_drake.core import fuzzy_kernel, fuzzy_learning, fuzzy_types
+from sot2_drake.core.fuzzy_learning import step
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 TOL = 1e-12
 
@@ -331,10 +332,10 @@ def test_step_packed_equals_unpack_step_pack(batch):
             x, e = random_input(ref_p, rng, far=rng.random() < 0.1)
             frozen = vec_ker.copy()
             frozen.flags.writeable = False  # a Drake state vector is read-only
-            got = fuzzy_kernel.step_packed(frozen, x, e, ker_p)
-            fallback = fuzzy_kernel.step_packed(vec_np, x, e, ref_p)  # NumPy fallback
+            got = fuzzy_learning.step_packed(frozen, x, e, ker_p)
+            fallback = fuzzy_learning.step_packed(vec_np, x, e, ref_p)  # NumPy fallback
             ref = step(RuleBank.unpack(vec_ref, b, r, d, m), x, e, ref_p)
-            assert isinstance(got, fuzzy_kernel.PackedStepResult)
+            assert isinstance(got, fuzzy_types.PackedStepResult)
             assert got.vector.shape == (RuleBank.state_size(b, r, d, m),)
             assert not np.shares_memory(got.vector, frozen)
             for res in (got, fallback):
@@ -355,12 +356,12 @@ def test_step_packed_rejects_bad_inputs_and_accepts_lists():
     _, ker_p = pair(n_inputs=4, n_outputs=2, initial_width=1.0, footprint=0.2, max_rules=3)
     vec = ker_p.new_bank().pack()
     with pytest.raises(ValueError, match="packed vector"):
-        fuzzy_kernel.step_packed(vec[:-1], np.zeros((1, 4)), np.zeros((1, 2)), ker_p)
+        fuzzy_learning.step_packed(vec[:-1], np.zeros((1, 4)), np.zeros((1, 2)), ker_p)
     with pytest.raises(ValueError, match="does not match"):
-        fuzzy_kernel.step_packed(vec, np.zeros((1, 3)), np.zeros((1, 2)), ker_p)
+        fuzzy_learning.step_packed(vec, np.zeros((1, 3)), np.zeros((1, 2)), ker_p)
     with pytest.raises(ValueError, match="shapes"):
-        fuzzy_kernel.step_packed(vec, [[0.0] * 3], [[0.0] * 2], ker_p)
-    res = fuzzy_kernel.step_packed(vec.tolist(), [[0.0, 1.0, 2.0, 3.0]], [[1, 2]], ker_p)
+        fuzzy_learning.step_packed(vec, [[0.0] * 3], [[0.0] * 2], ker_p)
+    res = fuzzy_learning.step_packed(vec.tolist(), [[0.0, 1.0, 2.0, 3.0]], [[1, 2]], ker_p)
     assert res.num_rules.tolist() == [1.0] and np.isnan(res.k_d).all()
     np.testing.assert_array_equal(res.y, [[1.0, 2.0]])  # the first rule: ω = e
 
@@ -403,7 +404,7 @@ def test_numpy_kernel_never_uses_numba():
     p = FuzzyParameters(n_inputs=2, n_outputs=1, initial_width=1.0, footprint=0.1, kernel="numpy")
     res = step(p.new_bank(), np.zeros((1, 2)), np.ones((1, 1)), p)
     assert p._cache["kernel_step"] is None and res.bank.num_rules.tolist() == [1]
-    packed = fuzzy_kernel.step_packed(p.new_bank().pack(), np.zeros((1, 2)), np.ones((1, 1)), p)
+    packed = fuzzy_learning.step_packed(p.new_bank().pack(), np.zeros((1, 2)), np.ones((1, 1)), p)
     np.testing.assert_array_equal(packed.vector, res.bank.pack())
     assert p._cache["kernel_packed"] is False
 
@@ -428,8 +429,10 @@ def test_everything_works_without_numba():
         import sys
         sys.modules["numba"] = None  # makes `import numba` raise ImportError
         import numpy as np
-        from sot2_drake import fuzzy_kernel
-        from sot2_drake.fuzzy import FuzzyParameters, step
+        from sot2_drake.core import fuzzy_kernel
+        from sot2_drake.core import fuzzy_learning
+        from sot2_drake.core.fuzzy_types import FuzzyParameters
+        from sot2_drake.core.fuzzy_learning import step
         assert not fuzzy_kernel.AVAILABLE
         kw = dict(n_inputs=2, n_outputs=1, initial_width=1.0, footprint=0.1)
         for kernel in ("auto", "numpy"):
@@ -438,7 +441,7 @@ def test_everything_works_without_numba():
             for _ in range(5):
                 bank = step(bank, np.ones((1, 2)), np.ones((1, 1)), p).bank
             assert p._cache["kernel_step"] is None
-            res = fuzzy_kernel.step_packed(bank.pack(), np.ones((1, 2)), np.ones((1, 1)), p)
+            res = fuzzy_learning.step_packed(bank.pack(), np.ones((1, 2)), np.ones((1, 1)), p)
             assert res.vector.shape == bank.pack().shape
         try:
             FuzzyParameters(kernel="numba", **kw)
@@ -459,7 +462,7 @@ def test_everything_works_without_numba():
 @needs_numba
 @pytest.mark.parametrize("batch", [1, 7])
 def test_network_output_on_the_kernel_matches_numpy(batch):
-    from sot2_drake.fuzzy import network_output
+    from sot2_drake.core.fuzzy import network_output
 
     rng = np.random.default_rng(4242 + batch)
     for trial in range(120):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.paper import SCENARIOS, RunSpec, run_grid, run_one
+from sot2_drake.experiments.paper import SCENARIOS, RunSpec, run_grid, run_one
 
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"
@@ -83,7 +83,7 @@ def test_t2_beats_smc_on_every_joint_in_5_2_over_five_seeds():
 
 
 def test_every_checked_in_scenario_loads():
-    from sot2_drake.scenario import load_scenario
+    from sot2_drake.scenario.wiring import load_scenario
 
     paths = sorted(DIAGRAMS.glob("*.yaml"))
     assert len(paths) >= 4

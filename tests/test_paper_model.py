@@ -1,4 +1,4 @@
-"""Tests for sot2_drake.paper_model: the paper's closed-form arm (SPEC section 1)."""
+"""Tests for sot2_drake.core.paper_model: the paper's closed-form arm (SPEC section 1)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sot2_drake import paper_model as pm
-from sot2_drake.paper_model import PaperArmParameters
+from sot2_drake.core import paper_model as pm
+from sot2_drake.core.paper_model import PaperArmParameters
 
 P = PaperArmParameters()
 N_SAMPLES = 150

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sot2_drake.scenario import ScenarioError, scenario_from_text, simulate
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.scenario.wiring import scenario_from_text, simulate
 
 
 def run(text: str):

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sot2_drake import paper_model as pm
-from sot2_drake.arm import paper_arm_plant, serial_arm_urdf, serial_chain_links
-from sot2_drake.scenario import load_scenario, scenario_from_text, simulate
-from sot2_drake.smc import ArmModel, SlidingModeController
+from sot2_drake.core import paper_model as pm
+from sot2_drake.scenario.wiring import load_scenario, scenario_from_text, simulate
+from sot2_drake.systems.arm import paper_arm_plant, serial_arm_urdf, serial_chain_links
+from sot2_drake.systems.smc import ArmModel, SlidingModeController
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 

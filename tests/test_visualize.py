@@ -11,10 +11,10 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from sot2_drake.arm import PaperArm
 from sot2_drake.cli import main
-from sot2_drake.paper_model import PaperArmParameters
-from sot2_drake.visualize import empty_scene_html, replay_html
+from sot2_drake.core.paper_model import PaperArmParameters
+from sot2_drake.systems.arm import PaperArm
+from sot2_drake.views.replay import empty_scene_html, replay_html
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 

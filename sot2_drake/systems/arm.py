@@ -14,7 +14,7 @@ to the diagonal of the mass matrix only. The world's +z points up and gravity pu
 For the paper's arm (SPEC §1): joint 1 turns about the vertical (+z); joints 2 and 3 turn about
 -y, so that q2 and q3 are elevation angles measured from the horizontal and positive angles raise
 the links, exactly the convention of the dynamics (16)-(19). The kinematics (1)-(3) of the paper
-measure q2 from the vertical: see :func:`sot2_drake.paper_model.dynamics_to_paper_angles`.
+measure q2 from the vertical: see :func:`sot2_drake.core.paper_model.dynamics_to_paper_angles`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from pydrake.multibody.tree import (
 )
 from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem
 
-from sot2_drake.paper_model import PaperArmParameters
+from sot2_drake.core.paper_model import PaperArmParameters
 
 AXES: dict[str, tuple[float, float, float]] = {
     "x": (1.0, 0.0, 0.0),

@@ -1,7 +1,7 @@
 """3-D views in Meshcat: live during a run, and self-contained HTML replays of logged runs.
 
 Meshcat serves on localhost only (``host="localhost"``) and needs no network. The arm's visual
-geometry is the plant's (:mod:`sot2_drake.arm` registers it whenever the plant has a
+geometry is the plant's (:mod:`sot2_drake.systems.arm` registers it whenever the plant has a
 SceneGraph). A replay is made from a logged state trajectory: the arm's positions are set
 sample by sample in a small diagram (the same arm, a SceneGraph and a ``MeshcatVisualizer``)
 while the visualizer records, and ``Meshcat.StaticHtml()`` then writes one HTML file with the
@@ -23,7 +23,7 @@ from pydrake.geometry import (
 )
 from pydrake.systems.framework import DiagramBuilder
 
-from sot2_drake.arm import ArmRecipe, add_arm
+from sot2_drake.systems.arm import ArmRecipe, add_arm
 
 REPLAY_FRAME_RATE = 32.0
 """Frames per second of an HTML replay (the samples of the log are thinned to this)."""

@@ -32,7 +32,17 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import Adder, Gain, LogVectorOutput, MatrixGain, VectorLogSink
 
-from sot2_drake.arm import (
+from sot2_drake.core.checks import (
+    ScenarioError,
+    integer_at_least,
+    nonnegative_scalar,
+    per_joint,
+    positive_scalar,
+)
+from sot2_drake.core.fuzzy_types import FuzzyParameters
+from sot2_drake.core.metrics import TrackingMetrics, tracking_metrics
+from sot2_drake.core.paper_model import PaperArmParameters
+from sot2_drake.systems.arm import (
     ArmError,
     ArmFile,
     ArmRecipe,
@@ -44,26 +54,16 @@ from sot2_drake.arm import (
     make_arm_plant,
     serial_chain_links,
 )
-from sot2_drake.checks import (
-    ScenarioError,
-    integer_at_least,
-    nonnegative_scalar,
-    per_joint,
-    positive_scalar,
-)
-from sot2_drake.compensator import INPUT_KINDS, network_shape
-from sot2_drake.controllers import CONTROLLERS, ControllerPorts, Section, Wiring
-from sot2_drake.disturbances import (
+from sot2_drake.systems.compensator import INPUT_KINDS, network_shape
+from sot2_drake.systems.controllers import CONTROLLERS, ControllerPorts, Section, Wiring
+from sot2_drake.systems.disturbances import (
     ControlOutage,
     MeasurementNoise,
     UniformTorqueNoise,
     add_command_delay,
     check_range,
 )
-from sot2_drake.fuzzy import FuzzyParameters
-from sot2_drake.metrics import TrackingMetrics, tracking_metrics
-from sot2_drake.paper_model import PaperArmParameters
-from sot2_drake.reference import SinusoidReference
+from sot2_drake.systems.reference import SinusoidReference
 
 # --------------------------------------------------------------------------------------------
 # Schema

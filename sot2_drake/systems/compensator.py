@@ -1,9 +1,9 @@
 """The self-organizing fuzzy compensator (SPEC §3) as a discrete Drake LeafSystem.
 
-A thin adapter over :mod:`sot2_drake.fuzzy`: each control period it forms the network input
-from the arm's state and the reference and runs one cycle of :func:`sot2_drake.fuzzy.step`
+A thin adapter over :mod:`sot2_drake.core.fuzzy`: each control period it forms the network input
+from the arm's state and the reference and runs one cycle of :func:`sot2_drake.core.fuzzy.step`
 (structure change (33)–(36), output (27)–(30), one gradient step (37)–(38)) on the rule bank
-held in its discrete state, through :func:`sot2_drake.fuzzy_kernel.step_packed` (the compiled
+held in its discrete state, through :func:`sot2_drake.core.fuzzy_kernel.step_packed` (the compiled
 kernel where it applies, the NumPy reference otherwise; bitwise the same result). With
 ``footprint`` Δσ = 0 it is the type-1 network (T1-SOFNNEC); with Δσ > 0 the interval type-2
 network (T2-SOFNNEC).
@@ -17,9 +17,10 @@ from typing import Literal
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.checks import positive_scalar
-from sot2_drake.fuzzy import FuzzyParameters, RuleBank
-from sot2_drake.fuzzy_kernel import step_packed, warm_up
+from sot2_drake.core.checks import positive_scalar
+from sot2_drake.core.fuzzy_kernel import warm_up
+from sot2_drake.core.fuzzy_learning import step_packed
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 Structure = Literal["whole_arm", "per_joint"]
 STRUCTURES: tuple[str, ...] = ("whole_arm", "per_joint")

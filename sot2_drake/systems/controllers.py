@@ -31,10 +31,15 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.primitives import Adder, Gain, ZeroOrderHold
 
-from sot2_drake.arm import ArmRecipe, CoulombFriction, coulomb_friction_vector, make_arm_plant
-from sot2_drake.checks import ScenarioError, per_joint
-from sot2_drake.compensator import FuzzyCompensator
-from sot2_drake.smc import ArmModel, SlidingModeController
+from sot2_drake.core.checks import ScenarioError, per_joint
+from sot2_drake.systems.arm import (
+    ArmRecipe,
+    CoulombFriction,
+    coulomb_friction_vector,
+    make_arm_plant,
+)
+from sot2_drake.systems.compensator import FuzzyCompensator
+from sot2_drake.systems.smc import ArmModel, SlidingModeController
 
 
 @dataclass
@@ -43,7 +48,7 @@ class Wiring:
 
     builder: DiagramBuilder
     scenario: Any
-    """The :class:`sot2_drake.scenario.Scenario` being built."""
+    """The :class:`sot2_drake.scenario.wiring.Scenario` being built."""
     recipe: ArmRecipe
     plant: MultibodyPlant
     estimated_state: OutputPort

@@ -10,7 +10,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
 
 
 class ArmModel:

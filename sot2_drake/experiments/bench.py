@@ -69,17 +69,10 @@ import numpy as np
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
-from sot2_drake.arm import paper_arm_plant, serial_chain_plant
-from sot2_drake.compensator import FuzzyCompensator
-from sot2_drake.controllers import CONTROLLERS
-from sot2_drake.fuzzy import (
-    FuzzyParameters,
-    RuleBank,
-    network_output,
-    step,
-)
-from sot2_drake.fuzzy_kernel import step_packed
-from sot2_drake.scenario import (
+from sot2_drake.core.fuzzy import network_output
+from sot2_drake.core.fuzzy_learning import step, step_packed
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.scenario.wiring import (
     MetricsConfig,
     PaperArmConfig,
     Scenario,
@@ -89,7 +82,10 @@ from sot2_drake.scenario import (
     simulate,
     with_overrides,
 )
-from sot2_drake.smc import ArmModel, SlidingModeController
+from sot2_drake.systems.arm import paper_arm_plant, serial_chain_plant
+from sot2_drake.systems.compensator import FuzzyCompensator
+from sot2_drake.systems.controllers import CONTROLLERS
+from sot2_drake.systems.smc import ArmModel, SlidingModeController
 
 SCENARIO_FILE = "paper_5_2_jitter_interference.yaml"
 CLOSED_LOOP_CONTROLLERS: tuple[str, ...] = ("smc", "t2", "idc")

@@ -8,7 +8,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, Multiplexer, Sine
 
-from sot2_drake.checks import per_joint
+from sot2_drake.core.checks import per_joint
 
 
 class SinusoidReference(Diagram):

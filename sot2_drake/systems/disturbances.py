@@ -47,7 +47,7 @@ from pydrake.systems.primitives import (
     ZeroOrderHold,
 )
 
-from sot2_drake.checks import integer_at_least, nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.core.checks import integer_at_least, nonnegative_scalar, per_joint, positive_scalar
 
 _LATCH_PERIOD = 1.0e9
 """Period of the outage latch's event: it fires at ``off_until`` and never again in practice."""

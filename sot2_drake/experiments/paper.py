@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.controllers import CONTROLLERS
-from sot2_drake.fuzzy_kernel import warm_up
-from sot2_drake.scenario import ScenarioError, load_scenario, simulate, with_overrides
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.core.fuzzy_kernel import warm_up
+from sot2_drake.scenario.wiring import load_scenario, simulate, with_overrides
+from sot2_drake.systems.controllers import CONTROLLERS
 
 SCENARIOS: tuple[str, ...] = (
     "paper_5_1_base_jitter",
@@ -227,7 +228,7 @@ def write_figures(
     records: Sequence[RunRecord], controllers: Sequence[str], out: Path
 ) -> list[Path]:
     """fig7 (5.1 errors), fig8 (5.2 errors), fig9 (rules), fig10 (k_d), fig11 (5.3 errors)."""
-    from sot2_drake.plots import plot_index, plot_rule_counts, plot_tracking_errors
+    from sot2_drake.views.plots import plot_index, plot_rule_counts, plot_tracking_errors
 
     groups = group(records)
     written = []

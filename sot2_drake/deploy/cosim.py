@@ -1,7 +1,7 @@
 """Co-simulation over LCM: the arm and the controller as two Drake diagrams (scenario 5.4).
 
-The loop of :func:`sot2_drake.scenario.build_diagram` is cut where the controller reads the
-arm and where the torque reaches it (:func:`sot2_drake.scenario.add_loop_side`); each side is
+The loop of :func:`sot2_drake.scenario.wiring.build_diagram` is cut where the controller reads the
+arm and where the torque reaches it (:func:`sot2_drake.scenario.wiring.add_loop_side`); each side is
 its own Diagram, and the two talk through LCM with Drake's iiwa messages, for any n joints:
 
 - **arm** (the simulated hardware): the MultibodyPlant with its Coulomb friction, base jitter
@@ -11,7 +11,7 @@ its own Diagram, and the two talk through LCM with Drake's iiwa messages, for an
   num_torques = n) through :class:`TorqueCommandReceiver`, which rejects and counts malformed
   commands and applies zero torque until the first command and after a command timeout.
 - **controller**: the scenario's controller (SMC + fuzzy compensator, or any in
-  :data:`~sot2_drake.controllers.CONTROLLERS`), the reference and the signal interference and
+  :data:`~sot2_drake.systems.controllers.CONTROLLERS`), the reference and the signal interference and
   command delay, between Drake's own ``IiwaStatusReceiver`` and ``IiwaCommandSender``
   (whose ``time`` input echoes the status ``utime`` it answers). It runs *driven by the
   status*, like Drake's C++ ``LcmDrivenLoop``: its clock is the status time, and each status
@@ -33,7 +33,7 @@ Two runners keep that contract:
   stepped in lockstep (arm step, deliver, controller step, deliver), deterministic and as fast
   as the CPU allows; used by the tests.
 - :func:`run_two_processes` (UDP multicast, e.g. :data:`DEFAULT_LCM_URL`): ``python -m
-  sot2_drake.cosim arm|controller``, the arm paced by the wall clock, the controller waking on
+  sot2_drake.deploy.cosim arm|controller``, the arm paced by the wall clock, the controller waking on
   each status. The command must arrive within the period (the measured ``round_trip_ms``
   says whether it did); a late one is applied one period later.
 
@@ -56,7 +56,7 @@ answered one that got no answer (lost in transport, or skipped by a controller t
 behind: a ``DrakeLcm`` subscription keeps only the newest message); ``commands_rejected``, the
 commands :class:`TorqueCommandReceiver` refused.
 
-A real arm driver instead of the simulated arm: run only ``python -m sot2_drake.cosim
+A real arm driver instead of the simulated arm: run only ``python -m sot2_drake.deploy.cosim
 controller SCENARIO --lcm URL --status-channel IIWA_STATUS --command-channel IIWA_COMMAND
 --time-origin first --report FILE``. The driver must publish ``lcmt_iiwa_status`` (num_joints =
 n, measured positions and velocities) every control period and apply torque-only
@@ -102,8 +102,8 @@ from pydrake.systems.framework import (
 from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem, SerializerInterface
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer
 
-from sot2_drake.metrics import rmse, tracking_metrics
-from sot2_drake.scenario import (
+from sot2_drake.core.metrics import rmse, tracking_metrics
+from sot2_drake.scenario.wiring import (
     LoopSide,
     Scenario,
     SimulationError,
@@ -448,7 +448,7 @@ class ArmSide:
         builder.Connect(sender.get_output_port(), publisher.get_input_port())
         self.visualizer = None
         if meshcat is not None:
-            from sot2_drake.visualize import add_meshcat_visualizer
+            from sot2_drake.views.replay import add_meshcat_visualizer
 
             self.visualizer = add_meshcat_visualizer(builder, self.side.scene_graph, meshcat)
         signals = {**self.side.signals, "command_link": self.receiver.GetOutputPort("command_link")}
@@ -817,7 +817,7 @@ def run_in_process(
     lcm = lcm or DrakeLcm("memq://")
     meshcat = None
     if options.meshcat:
-        from sot2_drake.visualize import start_meshcat
+        from sot2_drake.views.replay import start_meshcat
 
         meshcat = start_meshcat()
         print(f"meshcat: {meshcat.web_url()}", flush=True)
@@ -855,7 +855,7 @@ def run_in_process(
 def _child_command(role: str, scenario: Scenario, options: CosimOptions, report: Path,
                    logs: Path | None = None) -> list[str]:
     command = [
-        sys.executable, "-m", "sot2_drake.cosim", role, scenario.source,
+        sys.executable, "-m", "sot2_drake.deploy.cosim", role, scenario.source,
         "--controller", scenario.controller, "--seed", str(scenario.seed),
         "--duration", repr(scenario.duration), "--lcm", options.lcm_url,
         "--report", str(report),
@@ -1035,7 +1035,7 @@ def format_summary(summary: dict[str, object]) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# The child processes: python -m sot2_drake.cosim arm|controller SCENARIO ...
+# The child processes: python -m sot2_drake.deploy.cosim arm|controller SCENARIO ...
 
 
 def fine_timer_slack() -> bool:
@@ -1053,7 +1053,7 @@ def _run_arm(scenario: Scenario, args: argparse.Namespace) -> int:
     lcm = DrakeLcm(args.lcm)
     meshcat = None
     if args.meshcat:
-        from sot2_drake.visualize import start_meshcat
+        from sot2_drake.views.replay import start_meshcat
 
         meshcat = start_meshcat()
         _log("arm", f"meshcat: {meshcat.web_url()}")
@@ -1118,7 +1118,7 @@ def _run_controller(scenario: Scenario, args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m sot2_drake.cosim",
+        prog="python -m sot2_drake.deploy.cosim",
         description="One side of a co-simulation (sot2-drake cosim starts both).",
     )
     parser.add_argument("role", choices=("arm", "controller"))

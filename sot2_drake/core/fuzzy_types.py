@@ -1,0 +1,453 @@
+"""The fuzzy network's shared types: the rule bank, its parameters and step results.
+
+Used alike by the NumPy reference (:mod:`sot2_drake.core.fuzzy`,
+:mod:`sot2_drake.core.fuzzy_learning`) and the compiled kernel
+(:mod:`sot2_drake.core.fuzzy_kernel`), which therefore never import each other's types.
+The conventions (compacted rules, the batch axis, the width floor) are described in
+:mod:`sot2_drake.core.fuzzy`.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+TYPE_REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
+INDEX_READINGS = ("ratio", "literal")
+GRADIENTS = ("paper", "exact")
+NEW_RULE_WIDTHS = ("preset", "newest")
+AT_CAPACITY = ("skip", "replace_least_active")
+NEW_RULE_WEIGHTS = ("error", "output_plus_error")
+KERNELS = ("auto", "numpy", "numba")
+SUPPORTED_TYPE_REDUCERS = ("q_factor", "nie_tan")
+"""Type reducers the compiled kernel implements (:mod:`sot2_drake.core.fuzzy_kernel`)."""
+SUPPORTED_GRADIENTS = ("paper", "exact")
+SUPPORTED_INDICES = ("ratio", "literal")
+
+TINY_SUM = 1e-250
+"""Below this firing sum the normalisation (28) switches to the max-shifted form."""
+
+IndexFunction = Callable[[np.ndarray, float, np.ndarray], Any]
+
+
+# --------------------------------------------------------------------------------------------
+# Rule bank
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(eq=False, slots=True)
+class RuleBank:
+    """Fixed-capacity rule bank of ``B`` independent networks.
+
+    Attributes:
+        centers: ``(B, R, d)`` rule centres ``c_ij``.
+        widths: ``(B, R, d)`` rule widths ``σ_ij`` (the footprint ``Δσ`` lives in the params).
+        weights: ``(B, R, m)`` consequents ``ω_jυ``.
+        active: ``(B, R)`` bool mask of the rules in use.
+        q: ``(B,)`` q-factor type-reduction coefficient of each network, eq. (30).
+        cycle: number of control cycles done so far (shared by the batch).
+    """
+
+    centers: np.ndarray
+    widths: np.ndarray
+    weights: np.ndarray
+    active: np.ndarray
+    q: np.ndarray
+    cycle: int = 0
+
+    @classmethod
+    def empty(
+        cls,
+        batch: int,
+        max_rules: int,
+        n_inputs: int,
+        n_outputs: int,
+        q: float | np.ndarray = 0.5,
+        width: float | np.ndarray = 1.0,
+    ) -> RuleBank:
+        """A bank with no active rule; inactive rows get zero centres/weights and ``width``."""
+        widths = np.empty((batch, max_rules, n_inputs))
+        widths[...] = np.asarray(width, dtype=float)
+        q_arr = np.empty(batch)
+        q_arr[...] = np.asarray(q, dtype=float)
+        return cls(
+            centers=np.zeros((batch, max_rules, n_inputs)),
+            widths=widths,
+            weights=np.zeros((batch, max_rules, n_outputs)),
+            active=np.zeros((batch, max_rules), dtype=bool),
+            q=q_arr,
+            cycle=0,
+        )
+
+    @property
+    def num_rules(self) -> np.ndarray:
+        """``(B,)`` number of active rules ``K`` of each network."""
+        return self.active.sum(axis=1)
+
+    def copy(self) -> RuleBank:
+        """A deep copy (no shared arrays)."""
+        return RuleBank(
+            self.centers.copy(),
+            self.widths.copy(),
+            self.weights.copy(),
+            self.active.copy(),
+            self.q.copy(),
+            int(self.cycle),
+        )
+
+    @staticmethod
+    def state_size(batch: int, max_rules: int, n_inputs: int, n_outputs: int) -> int:
+        """Length of :meth:`pack`'s vector."""
+        return batch * max_rules * (2 * n_inputs + n_outputs + 1) + batch + 1
+
+    def pack(self) -> np.ndarray:
+        """Flat float vector: centres, widths, weights, active (0/1), q, cycle (lossless)."""
+        return np.concatenate(
+            (
+                self.centers.ravel(),
+                self.widths.ravel(),
+                self.weights.ravel(),
+                self.active.ravel().astype(float),
+                self.q.ravel(),
+                (float(self.cycle),),
+            )
+        )
+
+    @classmethod
+    def unpack(
+        cls,
+        vector: np.ndarray,
+        batch: int,
+        max_rules: int,
+        n_inputs: int,
+        n_outputs: int,
+        copy: bool = True,
+    ) -> RuleBank:
+        """Inverse of :meth:`pack`.
+
+        With ``copy=True`` (the default) the result shares no memory with ``vector``; with
+        ``copy=False`` the float matrices are read-only views into it (no copy: the fast path
+        for :func:`step`, which never writes into its input bank).
+        """
+        v = np.asarray(vector, dtype=float).ravel()
+        b, r, d, m = batch, max_rules, n_inputs, n_outputs
+        brd, brm, br = b * r * d, b * r * m, b * r
+        size = 2 * brd + brm + br + b + 1
+        if v.size != size:
+            raise ValueError(f"vector must have length {size}, got {v.size}")
+        if not copy:
+            v = v.view()
+            v.flags.writeable = False
+        c = v[:brd].reshape(b, r, d)
+        s = v[brd : 2 * brd].reshape(b, r, d)
+        w = v[2 * brd : 2 * brd + brm].reshape(b, r, m)
+        tail = 2 * brd + brm
+        q = v[tail + br : tail + br + b]
+        if copy:
+            c, s, w, q = c.copy(), s.copy(), w.copy(), q.copy()
+        return cls(
+            centers=c,
+            widths=s,
+            weights=w,
+            active=v[tail : tail + br].reshape(b, r) > 0.5,
+            q=q,
+            cycle=int(round(float(v[-1]))),
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------------
+
+
+def _as_vector(value: Any, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr.copy()
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _check_rate(value: Any, name: str) -> None:
+    if not (_is_real(value) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def _check_int(value: Any, name: str, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class FuzzyParameters:
+    """Configuration of the self-organizing IT2 fuzzy network (SPEC section 3).
+
+    None of the numerical defaults below are printed in the paper; they are placeholders to be
+    chosen by the experiment.
+
+    Attributes:
+        n_inputs: ``d``, input dimension of each network.
+        n_outputs: ``m``, output dimension of each network.
+        initial_width: ``θ_M``, preset width per input dimension, ``(d,)`` or scalar, ``> 0``.
+        footprint: ``Δσ``, half-width of the footprint of uncertainty, eq. (27); scalar or
+            ``(d,)``, ``0 <= Δσ < θ_M``. ``Δσ = 0`` is the type-1 network.
+        batch: ``B``, number of independent networks.
+        max_rules: ``R``, capacity of the rule bank (``>= 1``).
+        min_width_margin: relative margin of the width floor: after every update
+            ``σ_ij >= Δσ_i + min_width_margin·θ_M,i``. Must be ``> 0`` and keep the floor below
+            ``θ_M``.
+        q: initial q-factor of eq. (30), in ``[0, 1]``.
+        type_reducer: ``"q_factor"`` (eq. (30)), ``"nie_tan"`` or ``"karnik_mendel"``.
+        index: reading of eq. (33): ``"ratio"`` ``k_d = ρ1/(ρ1+ρ2+ε)``, ``"literal"``
+            ``k_d = (K-1)² ln²T_g / (2 K T_g)``, or a callable
+            ``index(num_rules (B,), T_g (float, guarded), rho2 (B,)) -> k_d (B,)``.
+        alpha_grow: ``α1``; grow when ``k_d < α1``.
+        alpha_prune: ``α2``; prune when ``k_d > α2``. ``0 < α1 < α2 < 1``.
+        eta_center, eta_width, eta_weight: learning rates ``η_c, η_θ, η_ω`` per control cycle.
+        gradient: ``"paper"`` (eq. (38), diagonal ``φ(1-φ)`` term) or ``"exact"``.
+        new_rule_width: ``"preset"`` (``θ_M``) or ``"newest"`` (copy the newest rule), eq. (35).
+        epsilon: ``ε > 0`` of the ratio index.
+        at_capacity: ``"skip"`` or ``"replace_least_active"`` (see the module docstring).
+        adapt_q: adapt q by gradient (q-factor reducer only).
+        eta_q: learning rate of q.
+        new_rule_weight: consequent of a new rule, eq. (35): ``"error"`` ``ω_new = e(t)`` (the
+            paper) or ``"output_plus_error"`` ``ω_new = y(x(t)) + e(t)`` (the network's current
+            output plus the error: a new rule, which dominates the firing at its own centre,
+            then does not erase what the other rules have learnt there).
+        experience_scale: ``e_s > 0``: the index sees ``ρ2 = ½ Σ (e/e_s)²``. ρ1 (31) is a pure
+            number while ρ2 (32) is in rad², so the balance that (33) strikes between them
+            depends on the unit of e; ``e_s = 1`` is the paper's literal ρ2. Affects only the
+            index, not the learning.
+        weight_limit: ``|ω| <= weight_limit`` after every update (a projection, as adaptive
+            controllers use against windup: while no torque reaches the arm, e.g. during the
+            outage of 5.3, (38) would integrate the error without bound). ``inf``: none, the
+            paper's form.
+        kernel: implementation of :func:`step`: ``"auto"`` (the compiled numba kernel of
+            :mod:`sot2_drake.core.fuzzy_kernel` when numba is importable and the configuration is
+            supported, else NumPy), ``"numpy"`` (always the NumPy reference) or ``"numba"``
+            (the kernel; ``ValueError`` if numba is missing or the configuration unsupported).
+            Both give the same results to round-off.
+    """
+
+    n_inputs: int
+    n_outputs: int
+    initial_width: Any
+    footprint: Any
+    batch: int = 1
+    max_rules: int = 10
+    min_width_margin: float = 1e-3
+    q: float = 0.5
+    type_reducer: str = "q_factor"
+    index: str | IndexFunction = "ratio"
+    alpha_grow: float = 0.25
+    alpha_prune: float = 0.75
+    eta_center: float = 1e-3
+    eta_width: float = 1e-3
+    eta_weight: float = 1e-2
+    gradient: str = "paper"
+    new_rule_width: str = "preset"
+    epsilon: float = 1e-12
+    at_capacity: str = "skip"
+    new_rule_weight: str = "error"
+    experience_scale: float = 1.0
+    weight_limit: float = math.inf
+    adapt_q: bool = False
+    eta_q: float = 0.0
+    kernel: str = "auto"
+    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        _check_int(self.n_inputs, "n_inputs", 1)
+        _check_int(self.n_outputs, "n_outputs", 1)
+        _check_int(self.batch, "batch", 1)
+        _check_int(self.max_rules, "max_rules", 1)
+        d = int(self.n_inputs)
+        theta = _as_vector(self.initial_width, d, "initial_width (θ_M)")
+        if np.any(theta <= 0):
+            raise ValueError(f"initial_width (θ_M) must be > 0, got {theta}")
+        dsig = _as_vector(self.footprint, d, "footprint (Δσ)")
+        if np.any(dsig < 0):
+            raise ValueError(f"footprint (Δσ) must be >= 0, got {dsig}")
+        if np.any(dsig >= theta):
+            raise ValueError(
+                f"footprint (Δσ) must be < every initial_width, got footprint {dsig} and "
+                f"initial_width {theta}"
+            )
+        margin = self.min_width_margin
+        if not (_is_real(margin) and math.isfinite(margin) and margin > 0):
+            raise ValueError(f"min_width_margin must be a finite number > 0, got {margin!r}")
+        floor = dsig + margin * theta
+        if np.any(floor >= theta):
+            raise ValueError(
+                "min_width_margin too large: the width floor Δσ + margin·θ_M must stay below "
+                f"initial_width, got floor {floor} and initial_width {theta}"
+            )
+        if not (_is_real(self.q) and 0.0 <= self.q <= 1.0):
+            raise ValueError(f"q must be in [0, 1], got {self.q!r}")
+        if self.type_reducer not in TYPE_REDUCERS:
+            raise ValueError(
+                f"type_reducer must be one of {TYPE_REDUCERS}, got {self.type_reducer!r}"
+            )
+        if not (callable(self.index) or self.index in INDEX_READINGS):
+            raise ValueError(
+                f"index must be one of {INDEX_READINGS} or a callable, got {self.index!r}"
+            )
+        a1, a2 = self.alpha_grow, self.alpha_prune
+        if not (_is_real(a1) and 0.0 < a1 < 1.0):
+            raise ValueError(f"alpha_grow (α1) must be in (0, 1), got {a1!r}")
+        if not (_is_real(a2) and 0.0 < a2 < 1.0):
+            raise ValueError(f"alpha_prune (α2) must be in (0, 1), got {a2!r}")
+        if not a1 < a2:
+            raise ValueError(f"alpha_grow (α1) must be < alpha_prune (α2), got {a1!r} >= {a2!r}")
+        for name in ("eta_center", "eta_width", "eta_weight", "eta_q"):
+            _check_rate(getattr(self, name), name)
+        if self.gradient not in GRADIENTS:
+            raise ValueError(f"gradient must be one of {GRADIENTS}, got {self.gradient!r}")
+        if self.new_rule_width not in NEW_RULE_WIDTHS:
+            raise ValueError(
+                f"new_rule_width must be one of {NEW_RULE_WIDTHS}, got {self.new_rule_width!r}"
+            )
+        eps = self.epsilon
+        if not (_is_real(eps) and math.isfinite(eps) and eps > 0):
+            raise ValueError(f"epsilon must be a finite number > 0, got {eps!r}")
+        if self.at_capacity not in AT_CAPACITY:
+            raise ValueError(f"at_capacity must be one of {AT_CAPACITY}, got {self.at_capacity!r}")
+        if self.new_rule_weight not in NEW_RULE_WEIGHTS:
+            raise ValueError(
+                f"new_rule_weight must be one of {NEW_RULE_WEIGHTS}, got {self.new_rule_weight!r}"
+            )
+        limit = self.weight_limit
+        if not (isinstance(limit, int | float) and limit > 0 and not math.isnan(limit)):
+            raise ValueError(f"weight_limit must be > 0 (inf for none), got {limit!r}")
+        scale = self.experience_scale
+        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
+            raise ValueError(f"experience_scale must be a finite number > 0, got {scale!r}")
+        if not isinstance(self.adapt_q, bool):
+            raise ValueError(f"adapt_q must be a bool, got {self.adapt_q!r}")
+        if self.adapt_q and self.type_reducer != "q_factor":
+            raise ValueError("adapt_q requires type_reducer='q_factor' (q is unused otherwise)")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
+        if self.kernel == "numba":
+            reason = kernel_unsupported_reason(self)
+            if reason is not None:
+                raise ValueError(f"kernel='numba' cannot be used: {reason}")
+
+        # Derived constants for the hot path (read-only; pre-broadcast to full shapes because
+        # same-shape NumPy operations are much cheaper than broadcasting ones on tiny arrays).
+        b, r = int(self.batch), int(self.max_rules)
+        pm = np.stack((dsig, -dsig))[:, None, :]  # ±Δσ for the (upper, lower) branches
+        constants = {
+            "theta": theta,
+            "footprint": dsig,
+            "floor": np.ascontiguousarray(np.broadcast_to(floor, (b, r, d))),
+            "pm": np.ascontiguousarray(np.broadcast_to(pm, (b, 2, r, d))),
+            "no_change": np.zeros(b, dtype=np.int8),
+        }
+        for arr in constants.values():
+            arr.flags.writeable = False
+        self._cache.update(constants)
+        self._cache["log_k_list"] = [math.nan] + [math.log(kk) for kk in range(1, r + 1)]
+        self._cache["shape"] = (b, r, d)
+
+    @property
+    def footprint_vector(self) -> np.ndarray:
+        """``Δσ`` as a ``(d,)`` array."""
+        return self._cache["footprint"].copy()
+
+    @property
+    def initial_width_vector(self) -> np.ndarray:
+        """``θ_M`` as a ``(d,)`` array."""
+        return self._cache["theta"].copy()
+
+    @property
+    def width_floor(self) -> np.ndarray:
+        """``(d,)`` lower bound ``Δσ + min_width_margin·θ_M`` applied to ``σ`` after updates."""
+        return self._cache["floor"][0, 0].copy()
+
+    def new_bank(self) -> RuleBank:
+        """An empty bank of the configured shape (inactive widths = ``θ_M``, q = ``self.q``)."""
+        return RuleBank.empty(
+            self.batch,
+            self.max_rules,
+            self.n_inputs,
+            self.n_outputs,
+            self.q,
+            self._cache["theta"],
+        )
+
+
+
+
+class StepResult(NamedTuple):
+    """Result of one control cycle.
+
+    Attributes:
+        bank: the updated bank (a new object; the input bank is left untouched).
+        y: ``(B, m)`` compensation output of this cycle (post-structure, pre-gradient).
+        k_d: ``(B,)`` rule index of eq. (33) (NaN where the network had no rule).
+        change: ``(B,)`` int8: -1 pruned, 0 none, +1 grew (also +1 for a replacement).
+    """
+
+    bank: RuleBank
+    y: np.ndarray
+    k_d: np.ndarray
+    change: np.ndarray
+
+
+class PackedStepResult(NamedTuple):
+    """Result of :func:`sot2_drake.core.fuzzy_learning.step_packed`.
+
+    Attributes:
+        vector: the updated bank, :meth:`RuleBank.pack` layout (new memory).
+        y: ``(B, m)`` compensation output of this cycle.
+        k_d: ``(B,)`` rule index (NaN where the network had no rule).
+        change: ``(B,)`` int8: -1 pruned, 0 none, +1 grew.
+        num_rules: ``(B,)`` float number of active rules after the cycle.
+    """
+
+    vector: np.ndarray
+    y: np.ndarray
+    k_d: np.ndarray
+    change: np.ndarray
+    num_rules: np.ndarray
+
+
+def numba_available() -> bool:
+    """Whether numba can be imported (the compiled kernel can run at all)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def kernel_unsupported_reason(params: FuzzyParameters) -> str | None:
+    """``None`` if the compiled kernel can run ``params``, else why not (numba missing or an
+    option it does not implement)."""
+    if not numba_available():
+        return "numba is not installed (pip install 'numba>=0.60')"
+    if params.type_reducer not in SUPPORTED_TYPE_REDUCERS:
+        return (
+            f"type_reducer={params.type_reducer!r} is not supported by the kernel "
+            f"(supported: {SUPPORTED_TYPE_REDUCERS})"
+        )
+    if callable(params.index) or params.index not in SUPPORTED_INDICES:
+        return f"index={params.index!r} is not supported by the kernel ({SUPPORTED_INDICES})"
+    if params.gradient not in SUPPORTED_GRADIENTS:
+        return f"gradient={params.gradient!r} is not supported by the kernel"
+    if params.adapt_q:
+        return "adapt_q=True is not supported by the kernel"
+    return None

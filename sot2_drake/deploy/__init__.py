@@ -1,0 +1,4 @@
+"""Deployment: the closed loop split into an arm process and a controller process that talk
+LCM (``lcmt_iiwa_status`` / ``lcmt_iiwa_command``), so the controller can face a real arm
+driver. Imports scenario, systems and core.
+"""
