@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.scenario.wiring import SimulationError, load_scenario, simulate
+from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.scenario.wiring import SimulationError, simulate
 
 SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "paper_5_2_jitter_interference.yaml"
 ETA_WEIGHTS = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)

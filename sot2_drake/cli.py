@@ -15,14 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.scenario.wiring import (
-    RunResult,
-    SimulationError,
-    build_diagram,
-    load_scenario,
-    simulate,
-    with_overrides,
-)
+from sot2_drake.scenario.schema import load_scenario, with_overrides
+from sot2_drake.scenario.wiring import RunResult, SimulationError, build_diagram, simulate
 from sot2_drake.systems.arm import ArmError
 from sot2_drake.views.graphviz import write_graph
 

@@ -11,7 +11,8 @@ import pytest
 from sot2_drake.cli import main
 from sot2_drake.core import paper_model as pm
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.scenario.wiring import Scenario, build_diagram, scenario_from_text, simulate
+from sot2_drake.scenario.schema import Scenario, scenario_from_text
+from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.arm import paper_arm_plant
 from sot2_drake.systems.controllers import (
     idc_gains,

@@ -13,7 +13,7 @@ import pytest
 
 from sot2_drake.cli import main
 from sot2_drake.experiments import bench
-from sot2_drake.scenario.wiring import load_scenario
+from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.systems.controllers import CONTROLLERS
 
 ROOT = Path(__file__).resolve().parents[1]

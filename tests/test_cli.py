@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.scenario.wiring import build_diagram, load_scenario
+from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.scenario.wiring import build_diagram
 from sot2_drake.views.graphviz import stable_graphviz
 
 ROOT = Path(__file__).resolve().parents[1]

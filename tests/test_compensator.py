@@ -10,14 +10,13 @@ import pytest
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.scenario.wiring import (
+from sot2_drake.scenario.schema import (
     FuzzyConfig,
-    build_diagram,
     load_scenario,
     scenario_from_text,
-    simulate,
     with_overrides,
 )
+from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator, network_shape
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"

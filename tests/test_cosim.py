@@ -25,7 +25,8 @@ from sot2_drake.deploy.cosim import (
     run_in_process,
     start_processes,
 )
-from sot2_drake.scenario.wiring import load_scenario, scenario_from_text, simulate
+from sot2_drake.scenario.schema import load_scenario, scenario_from_text
+from sot2_drake.scenario.wiring import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_5_4 = ROOT / "diagrams" / "paper_5_4_cosim.yaml"

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.scenario.wiring import load_scenario, simulate
+from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.scenario.wiring import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -83,7 +83,7 @@ def test_t2_beats_smc_on_every_joint_in_5_2_over_five_seeds():
 
 
 def test_every_checked_in_scenario_loads():
-    from sot2_drake.scenario.wiring import load_scenario
+    from sot2_drake.scenario.schema import load_scenario
 
     paths = sorted(DIAGRAMS.glob("*.yaml"))
     assert len(paths) >= 4

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.scenario.wiring import scenario_from_text, simulate
+from sot2_drake.scenario.schema import scenario_from_text
+from sot2_drake.scenario.wiring import simulate
 
 
 def run(text: str):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sot2_drake.core import paper_model as pm
-from sot2_drake.scenario.wiring import load_scenario, scenario_from_text, simulate
+from sot2_drake.scenario.schema import load_scenario, scenario_from_text
+from sot2_drake.scenario.wiring import simulate
 from sot2_drake.systems.arm import paper_arm_plant, serial_arm_urdf, serial_chain_links
 from sot2_drake.systems.smc import ArmModel, SlidingModeController
 

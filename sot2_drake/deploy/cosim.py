@@ -103,15 +103,13 @@ from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem, Seriali
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer
 
 from sot2_drake.core.metrics import rmse, tracking_metrics
+from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 from sot2_drake.scenario.wiring import (
     LoopSide,
-    Scenario,
     SimulationError,
     add_loop_side,
     arm_joint_count,
-    load_scenario,
     run_header,
-    with_overrides,
 )
 
 DEFAULT_LCM_URL = "udpm://239.241.129.92:20185?ttl=0"

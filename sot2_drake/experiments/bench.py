@@ -72,16 +72,15 @@ from pydrake.systems.primitives import ConstantVectorSource
 from sot2_drake.core.fuzzy import network_output
 from sot2_drake.core.fuzzy_learning import step, step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.scenario.wiring import (
+from sot2_drake.scenario.schema import (
     MetricsConfig,
     PaperArmConfig,
     Scenario,
     SerialChainConfig,
-    build_diagram,
     load_scenario,
-    simulate,
     with_overrides,
 )
+from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.arm import paper_arm_plant, serial_chain_plant
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS

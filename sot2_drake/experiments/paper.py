@@ -21,7 +21,8 @@ import numpy as np
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_kernel import warm_up
-from sot2_drake.scenario.wiring import load_scenario, simulate, with_overrides
+from sot2_drake.scenario.schema import load_scenario, with_overrides
+from sot2_drake.scenario.wiring import simulate
 from sot2_drake.systems.controllers import CONTROLLERS
 
 SCENARIOS: tuple[str, ...] = (
