@@ -12,7 +12,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from sot2_drake.core.metrics import rmse
-from sot2_drake.systems.arm import CoulombFriction, PaperArm, add_arm, paper_arm_plant
+from sot2_drake.systems.arm import PaperArm, add_arm, paper_arm_plant
+from sot2_drake.systems.friction import CoulombFriction
 from sot2_drake.systems.reference import SinusoidReference
 from sot2_drake.systems.smc import ArmModel, SlidingModeController
 

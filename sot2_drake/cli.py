@@ -146,7 +146,8 @@ def command_paper(args: argparse.Namespace) -> int:
 
 
 def command_bench(args: argparse.Namespace) -> int:
-    from sot2_drake.experiments.bench import format_table, run_bench, write_outputs
+    from sot2_drake.experiments.bench.report import format_table, write_outputs
+    from sot2_drake.experiments.bench.run import run_bench
 
     results = run_bench(
         quick=args.quick,

@@ -21,7 +21,6 @@ from sot2_drake.systems.arm import (
     STANDARD_GRAVITY,
     ArmError,
     ArmFile,
-    CoulombFriction,
     PaperArm,
     SerialChain,
     SerialLink,
@@ -36,6 +35,7 @@ from sot2_drake.systems.arm import (
     serial_chain_plant,
     validate_serial_arm,
 )
+from sot2_drake.systems.friction import CoulombFriction
 
 P = PaperArmParameters()
 

@@ -14,7 +14,7 @@ from sot2_drake.core.checks import ScenarioError
 from sot2_drake.scenario.schema import Scenario, scenario_from_text
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.arm import paper_arm_plant
-from sot2_drake.systems.controllers import (
+from sot2_drake.systems.baselines import (
     idc_gains,
     matched_acceleration_gains,
     nominal_inertias,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.experiments import bench
+from sot2_drake.experiments.bench import common, inference, report, scaling, updates
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.systems.controllers import CONTROLLERS
 
@@ -50,11 +50,11 @@ def test_quick_bench_update_costs(quick):
     _, _, results = quick
     records = results["updates"]
     seen = {(r["controller"], r["arm"], r["active_rules"], r["path"]) for r in records}
-    for arm in bench.ARMS:
+    for arm in common.ARMS:
         for path in ("simulator", "core"):
             assert ("smc", arm, None, path) in seen
             for controller in ("t2", "t1"):
-                for k in bench.ACTIVE_RULES:
+                for k in common.ACTIVE_RULES:
                     assert (controller, arm, k, path) in seen
     for r in records:
         assert positive(r["median_us"]) and positive(r["p99_us"]) and r["samples"] > 0
@@ -72,7 +72,7 @@ def test_quick_bench_update_costs(quick):
 def test_quick_bench_closed_loop(quick):
     _, _, results = quick
     loop = results["closed_loop"]
-    expected = [c for c in bench.CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
+    expected = [c for c in common.CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
     assert list(loop["controllers"]) == expected
     for row in loop["controllers"].values():
         assert len(row["wall_s"]) == loop["rounds"]
@@ -94,8 +94,8 @@ def test_quick_bench_closed_loop(quick):
 def test_quick_bench_scaling_and_targets(quick):
     _, _, results = quick
     scaling = results["scaling"]
-    assert [r["dof"] for r in scaling["dof"]["rows"]] == list(bench.SCALING_DOF)
-    assert [r["rules"] for r in scaling["rules"]["rows"]] == list(bench.SCALING_RULES)
+    assert [r["dof"] for r in scaling["dof"]["rows"]] == list(common.SCALING_DOF)
+    assert [r["rules"] for r in scaling["rules"]["rows"]] == list(common.SCALING_RULES)
     for sweep in ("dof", "rules"):
         for row in scaling[sweep]["rows"]:
             assert positive(row["core_median_us"]) and positive(row["simulator_median_us"])
@@ -111,7 +111,7 @@ def test_quick_bench_scaling_and_targets(quick):
 def test_quick_bench_writes_the_table_and_the_plot(quick):
     _, out, results = quick
     table = (out / "report" / "bench.md").read_text()
-    assert table.strip() == bench.format_table(results).strip()
+    assert table.strip() == report.format_table(results).strip()
     for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## Targets"):
         assert heading in table
     png = (out / "report" / "bench_scaling.png").read_bytes()
@@ -136,16 +136,16 @@ def test_pyit2fls_agrees_where_the_type_reduction_is_the_same(quick):
 
 def test_without_pyit2fls_the_comparison_is_skipped_with_one_line(monkeypatch):
     monkeypatch.setitem(sys.modules, "pyit2fls", None)  # import raises ImportError
-    scenario = load_scenario(DIAGRAMS / bench.SCENARIO_FILE)
-    result = bench.bench_pyit2fls(scenario, bench.BenchSettings.make(quick=True))
+    scenario = load_scenario(DIAGRAMS / common.SCENARIO_FILE)
+    result = inference.bench_pyit2fls(scenario, common.BenchSettings.make(quick=True))
     assert result["available"] is False
     assert "\n" not in result["message"] and "pip install" in result["message"]
 
 
 def test_benchmark_banks_keep_their_structure():
-    scenario = load_scenario(DIAGRAMS / bench.SCENARIO_FILE)
+    scenario = load_scenario(DIAGRAMS / common.SCENARIO_FILE)
     for type2 in (True, False):
-        case = bench.compensator_case(scenario, 3, type2, 10, 20, seed=0)
+        case = updates.compensator_case(scenario, 3, type2, 10, 20, seed=0)
         assert int(case.bank.num_rules[0]) == 10
         case.check_structure()
         assert case.params.alpha_grow < case.core_update().k_d[0] < case.params.alpha_prune
@@ -157,9 +157,9 @@ def test_interleaved_times_every_case_and_power_law_fit():
     def bump(name):
         calls[name] += 1
 
-    times = bench.interleaved({"a": lambda: bump("a"), "b": lambda: bump("b")}, 7, 3, warmup=2)
+    times = common.interleaved({"a": lambda: bump("a"), "b": lambda: bump("b")}, 7, 3, warmup=2)
     assert {k: v.shape for k, v in times.items()} == {"a": (7,), "b": (7,)}
     assert calls == {"a": 9, "b": 9}
-    fit = bench._power_law([2.0, 4.0, 8.0], [3.0 * 2.0**1.5, 3.0 * 4.0**1.5, 3.0 * 8.0**1.5])
+    fit = scaling._power_law([2.0, 4.0, 8.0], [3.0 * 2.0**1.5, 3.0 * 4.0**1.5, 3.0 * 8.0**1.5])
     assert fit["exponent"] == pytest.approx(1.5) and fit["coefficient_us"] == pytest.approx(3.0)
     assert np.isfinite(fit["linear_slope_us"])

@@ -37,21 +37,17 @@ from sot2_drake.scenario.schema import (
     UniformNoiseConfig,
     first_line,
 )
-from sot2_drake.systems.arm import (
-    ArmRecipe,
-    CoulombFriction,
-    add_arm,
-    coulomb_friction_vector,
-    make_arm_plant,
-)
-from sot2_drake.systems.controllers import CONTROLLERS, ControllerPorts, Section, Wiring
+from sot2_drake.systems.arm import ArmRecipe, add_arm, coulomb_friction_vector, make_arm_plant
+from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.disturbances import (
     ControlOutage,
     MeasurementNoise,
     UniformTorqueNoise,
     add_command_delay,
 )
+from sot2_drake.systems.friction import CoulombFriction
 from sot2_drake.systems.reference import SinusoidReference
+from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
 
 # --------------------------------------------------------------------------------------------
 # Building

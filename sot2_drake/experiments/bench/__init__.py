@@ -1,0 +1,50 @@
+"""``sot2-drake bench``: how fast the controllers are, measured side by side in one run.
+
+Four parts, each timed with interleaved repetitions (machines are shared and noisy: every case
+of a part is run in short blocks, round-robin in a shuffled order, so slow phases of the
+machine hit all cases alike, and ratios are taken between cases of the same run):
+
+1. **Controller updates** (median and p99, µs): the SMC, the T2 and the T1 compensator, on the
+   paper's 3-DOF arm and a 7-DOF chain, with 1, 10 and 50 active rules, along two paths:
+
+   * ``simulator``: the periodic discrete update as Drake dispatches it. The system sits in a
+     small Diagram with its inputs fed by ``ConstantVectorSource`` s; each repetition sets the
+     root context's time (which invalidates the cached update) and calls
+     ``Diagram.EvalUniquePeriodicDiscreteUpdate``, which runs the same event dispatch as the
+     Simulator (Diagram → LeafSystem → the Python callback, its input-port ``Eval`` s through the
+     diagram and its ``DiscreteValues`` writes). The update is computed, not applied, so the
+     context, and with it the rule bank, is the same at every repetition.
+   * ``core``: the step alone, ``fuzzy.step`` on arrays (``SlidingModeController.compute``
+     for the SMC). ``t1``/``t2`` use the compiled kernel (``kernel: auto``); ``t2_numpy`` is
+     the same T2 network on the NumPy reference path (``kernel: numpy``), measured in the same
+     run: the before/after of the kernel.
+
+   Banks hold exactly K active rules (filled directly: centres near the input, widths near
+   θ_M, random consequents, ``cycle`` = 5000) in a capacity R = max(K, the scenario's
+   ``max_rules``). The growth/pruning thresholds are set to α1 = k_d/2 and α2 = (1 + k_d)/2
+   around the index k_d of that bank and input, so no timed update changes the structure; this
+   is checked after timing (``change == 0`` and ``num_rules == K``).
+   A decomposition of the 3-DOF, 10-rule T2 update (and of the 3-DOF SMC update) into its parts
+   says where the time goes.
+2. **Closed loop** of scenario 5.2 (``diagrams/paper_5_2_jitter_interference.yaml``): the
+   real-time factor of ``smc``, ``t2`` and ``idc`` over rounds of (smc, t2, idc) (the order
+   rotates each round; medians reported) and t2's wall time over idc's per round. One more t2
+   run wraps ``FuzzyCompensator._update`` and ``SlidingModeController._update`` (patched for
+   the systems of that run only) to record every update's wall and thread-CPU time: the
+   longest, against the paper's 2 ms, with the garbage collections that fell inside it. A last
+   t2 run with both callbacks replaced by no-ops gives the floor: the diagram's cost (plant
+   integration, friction, disturbances, loggers, event dispatch) without the controllers' work.
+3. **IT2 inference against pyit2fls** (optional: ``pip install 'sot2-drake[bench]'``): the same
+   rule base as a pyit2fls ``IT2TSK`` (``IT2FS_Gaussian_UncertStd`` memberships with standard
+   deviations σ ± Δσ, product t-norm, constant consequents = our weights). pyit2fls's IT2 TSK
+   type-reduces with EIASC (an exact Karnik-Mendel algorithm) and outputs (y_l + y_r)/2: our
+   ``karnik_mendel`` reducer. Swapping its ``algorithm`` for its own ``NT_algorithm`` gives our
+   ``nie_tan``. Our ``q_factor`` (q = 0.5: the mean of the normalised upper and lower outputs)
+   has no pyit2fls counterpart; its distance from KM is shown for information only.
+4. **Scaling** of the T2 update (core and simulator) with the DOF (3, 7, 12; 10 rules) and the
+   number of rules (R = K = 10, 50, 200; 3 DOF), with fitted power-law exponents, as a table
+   and a PNG plot.
+
+Speed is measured here, never in tests; ``--quick`` is a smoke run whose numbers are only
+indicative.
+"""

@@ -1,0 +1,202 @@
+"""What every part of the bench shares: its settings, statistics and interleaved timing,
+the banks and parameters it times, and the scenario it runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource
+
+from sot2_drake.core.fuzzy_learning import step
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.scenario.schema import (
+    MetricsConfig,
+    Scenario,
+    load_scenario,
+    with_overrides,
+)
+
+SCENARIO_FILE = "paper_5_2_jitter_interference.yaml"
+CLOSED_LOOP_CONTROLLERS: tuple[str, ...] = ("smc", "t2", "idc")
+ARMS: dict[str, int] = {"paper_3dof": 3, "chain_7dof": 7}
+ACTIVE_RULES: tuple[int, ...] = (1, 10, 50)
+SCALING_DOF: tuple[int, ...] = (3, 7, 12)
+SCALING_DOF_RULES = 10
+SCALING_RULES: tuple[int, ...] = (10, 50, 200)
+SCALING_RULES_DOF = 3
+BANK_CYCLE = 5000
+"""``RuleBank.cycle`` of the benchmark banks (5 s into a 1 kHz run)."""
+PAPER_UPDATE_BUDGET_US = 2000.0
+"""The paper's 2 ms."""
+LONGEST_UPDATE_TARGET_US = 200.0
+""""Longest update ≪ 2 ms" is read as at most a tenth of it."""
+PYIT2FLS_HINT = "pip install 'sot2-drake[bench]'"
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchSettings:
+    """How much of everything to run."""
+
+    update_samples: int
+    block: int
+    duration: float
+    rounds: int
+    pyit2fls_samples: int
+    agreement_inputs: int
+    scaling_samples: int
+
+    @classmethod
+    def make(cls, quick: bool) -> BenchSettings:
+        if quick:
+            return cls(
+                update_samples=300,
+                block=25,
+                duration=2.0,
+                rounds=3,
+                pyit2fls_samples=8,
+                agreement_inputs=8,
+                scaling_samples=200,
+            )
+        return cls(
+            update_samples=2000,
+            block=50,
+            duration=20.0,
+            rounds=3,
+            pyit2fls_samples=60,
+            agreement_inputs=50,
+            scaling_samples=1000,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Timing
+
+
+def timing_stats(samples_us: np.ndarray) -> dict[str, float]:
+    a = np.asarray(samples_us, dtype=float)
+    return {
+        "median_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "mean_us": float(a.mean()),
+        "min_us": float(a.min()),
+        "samples": int(a.size),
+    }
+
+
+def interleaved(
+    cases: dict[str, Callable[[], object]],
+    samples: int,
+    block: int,
+    seed: int = 0,
+    warmup: int = 10,
+) -> dict[str, np.ndarray]:
+    """Per-call times (µs) of every case, ``samples`` each, in round-robin blocks of ``block``
+    calls with a freshly shuffled case order each round (so drifts of a shared machine hit all
+    cases alike). Each call is timed on its own with ``perf_counter_ns``."""
+    rng = np.random.default_rng(seed)
+    names = list(cases)
+    for name in names:
+        for _ in range(warmup):
+            cases[name]()
+    out = {name: np.empty(samples) for name in names}
+    clock = time.perf_counter_ns
+    gc.collect()
+    for start in range(0, samples, block):
+        stop = min(start + block, samples)
+        for index in rng.permutation(len(names)):
+            name = names[index]
+            fn, buffer = cases[name], out[name]
+            for i in range(start, stop):
+                t0 = clock()
+                fn()
+                buffer[i] = clock() - t0
+    return {name: values / 1000.0 for name, values in out.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# Benchmark fixtures: states, banks, systems in small diagrams
+
+
+def reference_state(n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """(x, x_d, a_d): a point on a sinusoidal reference and a state slightly off it."""
+    phase = 0.7 + 0.3 * np.arange(n)
+    x_d = np.concatenate([np.sin(phase), np.cos(phase)])
+    a_d = -np.sin(phase)
+    x = x_d + rng.normal(0.0, 1.0, 2 * n) * np.repeat([0.01, 0.05], n)
+    return x, x_d, a_d
+
+
+def fill_bank(
+    params: FuzzyParameters, features: np.ndarray, active: int, rng: np.random.Generator
+) -> RuleBank:
+    """A bank with exactly ``active`` rules in its first slots: centres within ~θ_M of
+    ``features``, widths θ_M·U[0.8, 1.2], consequents N(0, 0.5²), ``cycle`` = BANK_CYCLE."""
+    if not 1 <= active <= params.max_rules:
+        raise ValueError(f"active rules must be in [1, {params.max_rules}], got {active}")
+    bank = params.new_bank()
+    b, k, d, m = params.batch, active, params.n_inputs, params.n_outputs
+    theta = params.initial_width_vector
+    bank.centers[:, :k] = features[:, None, :] + rng.normal(0.0, 0.7, (b, k, d)) * theta
+    bank.widths[:, :k] = theta * rng.uniform(0.8, 1.2, (b, k, d))
+    bank.weights[:, :k] = rng.normal(0.0, 0.5, (b, k, m))
+    bank.active[:, :k] = True
+    bank.cycle = BANK_CYCLE
+    return bank
+
+
+def steady_parameters(
+    params: FuzzyParameters, bank: RuleBank, features: np.ndarray, error: np.ndarray
+) -> FuzzyParameters:
+    """``params`` with α1 = k_d/2 and α2 = (1 + k_d)/2 around the index k_d that ``step``
+    computes for this bank and input (k_d does not depend on the thresholds), so the step
+    changes no structure."""
+    kd = step(bank, features, error, params).k_d
+    low, high = float(np.min(kd)), float(np.max(kd))
+    alpha_grow, alpha_prune = 0.5 * low, 0.5 * (1.0 + high)
+    if not (0.0 < alpha_grow < alpha_prune < 1.0):
+        raise RuntimeError(f"bench: rule index {kd} leaves no room for the thresholds")
+    return dataclasses.replace(params, alpha_grow=alpha_grow, alpha_prune=alpha_prune)
+
+
+def in_diagram(system: LeafSystem, inputs: dict[str, np.ndarray]) -> tuple[Diagram, Context]:
+    """``system`` with every named input fed by a constant source; the root context."""
+    builder = DiagramBuilder()
+    builder.AddSystem(system)
+    for name, value in inputs.items():
+        source = builder.AddSystem(ConstantVectorSource(value))
+        builder.Connect(source.get_output_port(), system.GetInputPort(name))
+    diagram = builder.Build()
+    return diagram, diagram.CreateDefaultContext()
+
+
+def periodic_update(diagram: Diagram, context: Context) -> Callable[[], object]:
+    """One Drake-dispatched periodic discrete update of ``diagram`` (computed, not applied)."""
+    set_time, evaluate = context.SetTime, diagram.EvalUniquePeriodicDiscreteUpdate
+
+    def update() -> object:
+        set_time(1.0)  # invalidates the cached update: the next Eval runs the handlers again
+        return evaluate(context)
+
+    return update
+
+
+def scenario_path(diagrams: str | Path) -> Path:
+    """``diagrams/paper_5_2…yaml``; falls back to the repository's own ``diagrams`` folder."""
+    path = Path(diagrams) / SCENARIO_FILE
+    if path.is_file():
+        return path
+    fallback = Path(__file__).resolve().parents[1] / "diagrams" / SCENARIO_FILE
+    return fallback if fallback.is_file() else path
+
+
+def closed_loop_scenario(path: Path, controller: str, duration: float) -> Scenario:
+    scenario = load_scenario(path)
+    if scenario.metrics.transient >= duration:
+        scenario = dataclasses.replace(scenario, metrics=MetricsConfig(transient=0.5 * duration))
+    return with_overrides(scenario, controller=controller, duration=duration)

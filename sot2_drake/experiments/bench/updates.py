@@ -1,0 +1,310 @@
+"""Part 1 of the bench: the cost of one controller update (SMC, T1, T2), inside the Simulator
+and as the core step alone, and the breakdown of the T2 update."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from pydrake.systems.framework import Context, Diagram
+
+from sot2_drake.core.fuzzy import network_output
+from sot2_drake.core.fuzzy_learning import step, step_packed
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.experiments.bench.common import (
+    ACTIVE_RULES,
+    ARMS,
+    BenchSettings,
+    fill_bank,
+    in_diagram,
+    interleaved,
+    periodic_update,
+    reference_state,
+    steady_parameters,
+    timing_stats,
+)
+from sot2_drake.scenario.schema import (
+    PaperArmConfig,
+    Scenario,
+    SerialChainConfig,
+)
+from sot2_drake.systems.arm import paper_arm_plant, serial_chain_plant
+from sot2_drake.systems.compensator import FuzzyCompensator
+from sot2_drake.systems.smc import ArmModel, SlidingModeController
+
+
+@dataclasses.dataclass
+class CompensatorCase:
+    """A compensator with a fixed bank: its simulator-path and core-path update."""
+
+    n: int
+    active: int
+    params: FuzzyParameters
+    compensator: FuzzyCompensator
+    diagram: Diagram
+    context: Context
+    bank: RuleBank
+    features: np.ndarray
+    error: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+
+    @property
+    def simulator_update(self) -> Callable[[], object]:
+        return periodic_update(self.diagram, self.context)
+
+    def core_update(self) -> object:
+        return step(self.bank, self.features, self.error, self.params)
+
+    def check_structure(self) -> None:
+        """The timed updates changed no structure (both paths)."""
+        result = self.core_update()
+        k = self.active
+        if np.any(result.change != 0) or np.any(result.bank.num_rules != k):
+            raise RuntimeError(f"bench: fuzzy.step changed the structure of a {k}-rule bank")
+        values = self.simulator_update()
+        rules = np.asarray(values.get_vector(2).value())  # group 2: num_rules
+        if np.any(rules != k):
+            raise RuntimeError(f"bench: the compensator update changed {k} rules to {rules}")
+
+
+def compensator_case(
+    scenario: Scenario, n: int, type2: bool, active: int, max_rules: int, seed: int, **overrides
+) -> CompensatorCase:
+    """A compensator of the scenario's fuzzy configuration (capacity ``max_rules``) in a small
+    diagram, holding a bank of exactly ``active`` rules whose structure its update keeps."""
+    rng = np.random.default_rng(seed)
+    x, x_d, _ = reference_state(n, rng)
+    fuzzy = dataclasses.replace(scenario.fuzzy, max_rules=max_rules, **overrides)
+    params, structure = fuzzy.parameters(n, type2)
+    probe = FuzzyCompensator(n, params, scenario.control_period, structure)
+    features, error = probe.network_input(x, x_d)
+    bank = fill_bank(params, features, active, rng)
+    params = steady_parameters(params, bank, features, error)
+    compensator = FuzzyCompensator(n, params, scenario.control_period, structure)
+    diagram, context = in_diagram(compensator, {"estimated_state": x, "desired_state": x_d})
+    compensator.set_rule_bank(compensator.GetMyMutableContextFromRoot(context), bank)
+    return CompensatorCase(
+        n, active, params, compensator, diagram, context, bank, features, error, x, x_d
+    )
+
+
+@dataclasses.dataclass
+class SmcCase:
+    n: int
+    model: ArmModel
+    smc: SlidingModeController
+    diagram: Diagram
+    context: Context
+    x: np.ndarray
+    x_d: np.ndarray
+    a_d: np.ndarray
+
+    @property
+    def simulator_update(self) -> Callable[[], object]:
+        return periodic_update(self.diagram, self.context)
+
+    def core_update(self) -> object:
+        return self.smc.compute(self.x, self.x_d, self.a_d)
+
+
+def smc_case(scenario: Scenario, arm: str, seed: int) -> SmcCase:
+    n = ARMS[arm]
+    if arm == "paper_3dof":
+        plant, friction = paper_arm_plant(), PaperArmConfig().coulomb_friction
+    else:
+        plant, friction = serial_chain_plant(n), SerialChainConfig().coulomb_friction
+    model = ArmModel(plant, coulomb_friction=friction)
+    smc = SlidingModeController(
+        model, scenario.smc.surface_gain, scenario.smc.feedback_gain, scenario.control_period
+    )
+    x, x_d, a_d = reference_state(n, np.random.default_rng(seed))
+    diagram, context = in_diagram(
+        smc, {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d}
+    )
+    return SmcCase(n, model, smc, diagram, context, x, x_d, a_d)
+
+
+# --------------------------------------------------------------------------------------------
+# Part 1: controller updates
+
+
+def _record(controller: str, arm: str, n: int, active: int | None, max_rules: int | None,
+            path: str, samples: np.ndarray) -> dict[str, Any]:
+    return {
+        "controller": controller,
+        "arm": arm,
+        "dof": n,
+        "active_rules": active,
+        "max_rules": max_rules,
+        "path": path,
+        **timing_stats(samples),
+    }
+
+
+def bench_updates(
+    scenario: Scenario, settings: BenchSettings
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Part 1: the per-update cost table, and the decomposition of two of its updates."""
+    cases: dict[str, Callable[[], object]] = {}
+    labels: dict[str, tuple] = {}
+    fuzzy_cases: list[CompensatorCase] = []
+    smcs: dict[str, SmcCase] = {}
+    for arm_index, (arm, n) in enumerate(ARMS.items()):
+        smc = smc_case(scenario, arm, seed=10 + arm_index)
+        smcs[arm] = smc
+        for path, fn in (("simulator", smc.simulator_update), ("core", smc.core_update)):
+            key = f"smc/{arm}/{path}"
+            cases[key] = fn
+            labels[key] = ("smc", arm, n, None, None, path)
+        for k in ACTIVE_RULES:
+            capacity = max(k, scenario.fuzzy.max_rules)
+            for controller, type2, options in (
+                ("t2", True, {}), ("t1", False, {}), ("t2_numpy", True, {"kernel": "numpy"})
+            ):
+                case = compensator_case(
+                    scenario, n, type2, k, capacity, seed=100 + k + arm_index, **options
+                )
+                fuzzy_cases.append(case)
+                for path, fn in (("simulator", case.simulator_update), ("core", case.core_update)):
+                    key = f"{controller}/{arm}/{k}/{path}"
+                    cases[key] = fn
+                    labels[key] = (controller, arm, n, k, capacity, path)
+    times = interleaved(cases, settings.update_samples, settings.block, seed=1)
+    for case in fuzzy_cases:
+        case.check_structure()
+    records = [_record(*labels[key], times[key]) for key in cases]
+    t2 = next(
+        c for c in fuzzy_cases if c.n == 3 and c.active == 10 and c.params.footprint_vector.any()
+    )
+    breakdown = bench_breakdown(t2, smcs["paper_3dof"], settings)
+    return records, breakdown
+
+
+T2_PARTS: tuple[str, ...] = (
+    "input Eval (2 ports)",
+    "finite check of the state",
+    "network_input",
+    "fuzzy_kernel.step_packed (read state, one cycle)",
+    "set_value: rule bank",
+    "set_value: y, num_rules, k_d",
+)
+SMC_PARTS: tuple[str, ...] = (
+    "input Eval (3 ports)",
+    "finite check of the state",
+    "e, s, q̇_r, q̈_r",
+    "ArmModel.terms (H, C·q̇_r, G from the plant)",
+    "τ = H q̈_r + C q̇_r + G + F + P s",
+    "set_value (2 groups)",
+)
+
+
+def _compensator_pass(
+    case: CompensatorCase, values: Any, log: list
+) -> Callable[[], None]:
+    """The statements of ``FuzzyCompensator._update`` (as written), a timestamp after each."""
+    comp, params = case.compensator, case.params
+    context = comp.GetMyContextFromRoot(case.context)
+    est, des = comp.GetInputPort("estimated_state"), comp.GetInputPort("desired_state")
+    clock = time.perf_counter_ns
+
+    def run() -> None:
+        t0 = clock()
+        x, x_d = est.Eval(context), des.Eval(context)
+        t1 = clock()
+        if not math.isfinite(x.sum()):
+            raise RuntimeError("non-finite state")
+        t2 = clock()
+        features, error = comp.network_input(x, x_d)
+        t3 = clock()
+        result = step_packed(context.get_discrete_state(0).get_value(), features, error, params)
+        t4 = clock()
+        values.set_value(0, result.vector)
+        t5 = clock()
+        values.set_value(1, result.y.reshape(-1))
+        values.set_value(2, result.num_rules)
+        values.set_value(3, result.k_d)
+        t6 = clock()
+        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5))
+
+    return run
+
+
+def _smc_pass(case: SmcCase, values: Any, log: list) -> Callable[[], None]:
+    """The statements of ``SlidingModeController._update`` and ``compute`` (as written)."""
+    smc, model, n = case.smc, case.model, case.n
+    context = smc.GetMyContextFromRoot(case.context)
+    ports = [smc.GetInputPort(name)
+             for name in ("estimated_state", "desired_state", "desired_acceleration")]
+    lam, gain = smc.surface_gain, smc.feedback_gain
+    clock = time.perf_counter_ns
+
+    def run() -> None:
+        t0 = clock()
+        x, x_d, a_d = (port.Eval(context) for port in ports)
+        t1 = clock()
+        if not math.isfinite(x.sum()):
+            raise RuntimeError("non-finite state")
+        t2 = clock()
+        q, v = x[:n], x[n:]
+        e, e_dot = x_d[:n] - q, x_d[n:] - v
+        s = lam * e + e_dot
+        v_r = x_d[n:] + lam * e
+        a_r = a_d + lam * e_dot
+        t3 = clock()
+        H, C_v_r, G = model.terms(q, v, v_r)
+        t4 = clock()
+        torque = H @ a_r + C_v_r + G + model.friction(v) + gain * s
+        t5 = clock()
+        values.set_value(0, torque)
+        values.set_value(1, s)
+        t6 = clock()
+        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5))
+
+    return run
+
+
+def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings) -> dict:
+    """Where the time of one T2 and one SMC update goes. The statements of the update callbacks
+    (``FuzzyCompensator._update``, ``SlidingModeController._update`` and ``compute``, mirrored
+    here as written) run in sequence with a timestamp after each, interleaved with the whole
+    Drake-dispatched update; the whole minus the direct call is Drake's event dispatch into
+    Python. (Parts timed alone, in a tight loop, come out faster: warm caches.)"""
+    t2_log: list = []
+    smc_log: list = []
+    cases = {
+        "t2 whole": case.simulator_update,
+        "t2 direct": _compensator_pass(case, case.compensator.AllocateDiscreteVariables(), t2_log),
+        "t2 forward": lambda: network_output(case.bank, case.features, case.params),
+        "smc whole": smc.simulator_update,
+        "smc direct": _smc_pass(smc, smc.smc.AllocateDiscreteVariables(), smc_log),
+    }
+    times = interleaved(cases, settings.update_samples, settings.block, seed=2)
+    med = {k: float(np.median(t)) for k, t in times.items()}
+
+    def table(name: str, parts: Sequence[str], log: list) -> dict[str, Any]:
+        whole = med[f"{name} whole"]
+        parts_us = np.median(np.array(log, dtype=float), axis=0) / 1000.0
+        rows = [{"part": p, "median_us": float(u), "share": float(u) / whole}
+                for p, u in zip(parts, parts_us, strict=True)]
+        direct = med[f"{name} direct"]
+        rest = max(whole - direct, 0.0)
+        rows.append({"part": "Drake event dispatch into Python (whole − direct call)",
+                     "median_us": rest, "share": rest / whole})
+        return {"whole_median_us": whole, "direct_call_median_us": direct, "parts": rows}
+
+    t2 = table("t2", T2_PARTS, t2_log)
+    t2["forward_pass_alone_us"] = med["t2 forward"]
+    return {
+        "t2": {"dof": case.n, "active_rules": case.active, "max_rules": case.params.max_rules,
+               **t2},
+        "smc": {"dof": smc.n, **table("smc", SMC_PARTS, smc_log)},
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Part 2: the closed loop of scenario 5.2
