@@ -166,7 +166,8 @@ def command_bench(args: argparse.Namespace) -> int:
 
 
 def command_cosim(args: argparse.Namespace) -> int:
-    from sot2_drake.deploy.cosim import CosimOptions, check_lcm_url, format_summary, run_cosim
+    from sot2_drake.deploy.cosim import CosimOptions, format_summary, run_cosim
+    from sot2_drake.deploy.messages import check_lcm_url
 
     scenario = _load(args)
     options = CosimOptions(
@@ -232,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="folder with paper_5_2_jitter_interference.yaml (diagrams)")
     bench.set_defaults(handler=command_bench)
 
-    from sot2_drake.deploy.cosim import DEFAULT_COMMAND_TIMEOUT, DEFAULT_LCM_URL
+    from sot2_drake.deploy.messages import DEFAULT_COMMAND_TIMEOUT, DEFAULT_LCM_URL
 
     cosim = commands.add_parser(
         "cosim", help="co-simulate the arm and the controller as two processes over LCM"

@@ -17,14 +17,8 @@ from drake import lcmt_iiwa_command
 from pydrake.lcm import DrakeLcm
 
 from sot2_drake.cli import main
-from sot2_drake.deploy.cosim import (
-    COMMAND_CHANNEL,
-    CosimOptions,
-    collect,
-    command_problem,
-    run_in_process,
-    start_processes,
-)
+from sot2_drake.deploy.cosim import CosimOptions, collect, run_in_process, start_processes
+from sot2_drake.deploy.messages import COMMAND_CHANNEL, command_problem
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text
 from sot2_drake.scenario.wiring import simulate
 
