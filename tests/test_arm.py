@@ -1,4 +1,5 @@
-"""Tests for sot2_drake.systems.arm: the Drake plants against the closed form of SPEC §1 (paper_model)."""
+"""Tests for sot2_drake.systems.arm: the Drake plants against the closed form of SPEC §1
+(paper_model)."""
 
 from __future__ import annotations
 

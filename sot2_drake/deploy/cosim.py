@@ -1,8 +1,9 @@
 """Co-simulation over LCM: the arm and the controller as two Drake diagrams (scenario 5.4).
 
-The loop of :func:`sot2_drake.scenario.wiring.build_diagram` is cut where the controller reads the
-arm and where the torque reaches it (:func:`sot2_drake.scenario.wiring.add_loop_side`); each side is
-its own Diagram, and the two talk through LCM with Drake's iiwa messages, for any n joints:
+The loop of :func:`sot2_drake.scenario.wiring.build_diagram` is cut where the controller reads
+the arm and where the torque reaches it (:func:`sot2_drake.scenario.wiring.add_loop_side`); each
+side is its own Diagram (:mod:`.arm_side`, :mod:`.controller_side`, messages in
+:mod:`.messages`), and the two talk through LCM with Drake's iiwa messages, for any n joints:
 
 - **arm** (the simulated hardware): the MultibodyPlant with its Coulomb friction, base jitter
   and measurement noise, paced in real time. Every control period h it samples its state and
@@ -11,11 +12,11 @@ its own Diagram, and the two talk through LCM with Drake's iiwa messages, for an
   num_torques = n) through :class:`TorqueCommandReceiver`, which rejects and counts malformed
   commands and applies zero torque until the first command and after a command timeout.
 - **controller**: the scenario's controller (SMC + fuzzy compensator, or any in
-  :data:`~sot2_drake.systems.controllers.CONTROLLERS`), the reference and the signal interference and
-  command delay, between Drake's own ``IiwaStatusReceiver`` and ``IiwaCommandSender``
-  (whose ``time`` input echoes the status ``utime`` it answers). It runs *driven by the
-  status*, like Drake's C++ ``LcmDrivenLoop``: its clock is the status time, and each status
-  advances it by one period.
+  :data:`~sot2_drake.systems.controllers.CONTROLLERS`), the reference and the signal
+  interference and command delay, between Drake's own ``IiwaStatusReceiver`` and
+  ``IiwaCommandSender`` (whose ``time`` input echoes the status ``utime`` it answers). It
+  runs *driven by the status*, like Drake's C++ ``LcmDrivenLoop``: its clock is the status
+  time, and each status advances it by one period.
 
 Timing (the contract both runners keep; h = ``control_period``): at t_k = k·h the arm latches
 the newest valid command it has received, samples x(t_k), integrates to t_{k+1} and publishes
@@ -33,8 +34,8 @@ Two runners keep that contract:
   stepped in lockstep (arm step, deliver, controller step, deliver), deterministic and as fast
   as the CPU allows; used by the tests.
 - :func:`run_two_processes` (UDP multicast, e.g. :data:`DEFAULT_LCM_URL`): ``python -m
-  sot2_drake.deploy.cosim arm|controller``, the arm paced by the wall clock, the controller waking on
-  each status. The command must arrive within the period (the measured ``round_trip_ms``
+  sot2_drake.deploy.cosim arm|controller``, the arm paced by the wall clock, the controller
+  waking on each status. The command must arrive within the period (the measured ``round_trip_ms``
   says whether it did); a late one is applied one period later.
 
 Why not one Diagram holding both halves under one Simulator: Drake's Simulator handles the
