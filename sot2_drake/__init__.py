@@ -1,3 +1,63 @@
-"""sot2-drake: SOT2-FNNEC (Sun, Zhao & Liu, Entropy 2023) as Drake systems."""
+"""sot2-drake: SOT2-FNNEC (Sun, Zhao & Liu, Entropy 2023) as Drake systems.
+
+The names a user composes diagrams with, importable from here (loaded on first use, so that
+``import sot2_drake.core`` stays free of Drake):
+
+- arms: :func:`paper_arm_plant`, :func:`serial_chain_plant`, :func:`load_arm_plant`,
+  :func:`add_arm` with the recipes :class:`PaperArm`, :class:`SerialChain`, :class:`ArmFile`,
+  and :class:`CoulombFriction`;
+- controllers: :class:`ArmModel`, :class:`SlidingModeController`, :class:`FuzzyCompensator`,
+  :class:`FuzzyParameters`, and :func:`register_controller` for a controller of one's own;
+- signals: :class:`SinusoidReference`, :class:`UniformTorqueNoise`, :class:`ControlOutage`,
+  :class:`CommandDelay`, :class:`MeasurementNoise`;
+- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`.
+
+The layers below (``core``, ``systems``, ``scenario``, ``experiments``, ``deploy``, ``views``)
+are described in their own package docstrings.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
+
+_PUBLIC = {
+    "paper_arm_plant": "sot2_drake.systems.arm",
+    "serial_chain_plant": "sot2_drake.systems.arm",
+    "load_arm_plant": "sot2_drake.systems.arm",
+    "add_arm": "sot2_drake.systems.arm",
+    "PaperArm": "sot2_drake.systems.arm",
+    "SerialChain": "sot2_drake.systems.arm",
+    "ArmFile": "sot2_drake.systems.arm",
+    "CoulombFriction": "sot2_drake.systems.friction",
+    "ArmModel": "sot2_drake.systems.smc",
+    "SlidingModeController": "sot2_drake.systems.smc",
+    "FuzzyCompensator": "sot2_drake.systems.compensator",
+    "FuzzyParameters": "sot2_drake.core.fuzzy_types",
+    "register_controller": "sot2_drake.systems.controllers",
+    "SinusoidReference": "sot2_drake.systems.reference",
+    "UniformTorqueNoise": "sot2_drake.systems.disturbances",
+    "ControlOutage": "sot2_drake.systems.disturbances",
+    "CommandDelay": "sot2_drake.systems.disturbances",
+    "MeasurementNoise": "sot2_drake.systems.disturbances",
+    "load_scenario": "sot2_drake.scenario.schema",
+    "build_diagram": "sot2_drake.scenario.wiring",
+    "simulate": "sot2_drake.scenario.wiring",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'sot2_drake' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))
