@@ -10,12 +10,8 @@ import pytest
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.scenario.schema import (
-    FuzzyConfig,
-    load_scenario,
-    scenario_from_text,
-    with_overrides,
-)
+from sot2_drake.scenario.controller_config import FuzzyConfig
+from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator, network_shape
 

@@ -127,7 +127,7 @@ def test_from_rest_the_error_converges():
 
 def test_ten_percent_model_error_stays_bounded():
     exact = simulate(scenario_from_text("duration: 10.0"))
-    wrong = simulate(scenario_from_text("duration: 10.0\nsmc: {model_mass_scale: 1.1}"))
+    wrong = simulate(scenario_from_text("duration: 10.0\ncontroller_model: {mass_scale: 1.1}"))
     print("RMSE with a 10 % mass error:", wrong.metrics.rmse, "exact model:", exact.metrics.rmse)
     # No integral action: a 10 % gravity error ΔG leaves s ≈ ΔG/P, so |e| ≈ ΔG/(PΛ); on joint 2
     # ΔG ≤ 0.1 (b1 + b2) ≈ 56 N·m gives |e2| ≲ 0.23 rad.

@@ -21,17 +21,23 @@ from sot2_drake.core.checks import (
     nonnegative_scalar,
     positive_scalar,
 )
-from sot2_drake.core.fuzzy_types import FuzzyParameters
-from sot2_drake.core.paper_model import PaperArmParameters
-from sot2_drake.systems.arm import (
-    ArmError,
-    ArmFile,
-    ArmRecipe,
-    PaperArm,
-    SerialChain,
-    serial_chain_links,
+from sot2_drake.scenario.controller_config import (
+    ControllerModelConfig,
+    FuzzyConfig,
+    IdcConfig,
+    PidConfig,
+    SmcConfig,
 )
-from sot2_drake.systems.compensator import INPUT_KINDS, network_shape
+from sot2_drake.scenario.plant_config import (
+    ArmConfig,
+    DisturbancesConfig,
+    InitialStateConfig,
+    LoggingConfig,
+    MetricsConfig,
+    PaperArmConfig,
+    ReferenceConfig,
+    default_simulator_config,
+)
 from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.disturbances import (
     check_range,
@@ -39,317 +45,6 @@ from sot2_drake.systems.disturbances import (
 
 # --------------------------------------------------------------------------------------------
 # Schema
-
-
-@dataclass
-class PaperArmConfig:
-    """The paper's arm, Table 1 (SPEC §1). Each field overrides one column of the table."""
-
-    link_masses: list[float] = field(default_factory=lambda: [34.0, 30.0, 26.0])
-    link_lengths: list[float] = field(default_factory=lambda: [0.0, 1.0, 1.0])
-    centroid_distances: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.5])
-    rotor_inertias: list[float] = field(default_factory=lambda: [3.62, 2.35, 1.95])
-    coulomb_friction: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
-    gravity: float = 9.8
-    effort_limits: list[float] = field(default_factory=lambda: [2000.0, 2000.0, 2000.0])
-
-    def recipe(self, base: Path) -> ArmRecipe:
-        return PaperArm(PaperArmParameters(**dataclasses.asdict(self)))
-
-
-@dataclass
-class SerialChainConfig:
-    """A generated n-link serial revolute chain; each list is one value or one per link."""
-
-    num_links: int = 7
-    mass: list[float] = field(default_factory=lambda: [5.0])
-    length: list[float] = field(default_factory=lambda: [0.4])
-    centroid: list[float] = field(default_factory=lambda: [0.2])
-    rotor_inertia: list[float] = field(default_factory=lambda: [0.5])
-    axes: list[str] = field(default_factory=list)
-    coulomb_friction: list[float] = field(default_factory=lambda: [1.0])
-    effort_limit: list[float] = field(default_factory=lambda: [1000.0])
-    gravity: float = 9.81
-
-    def recipe(self, base: Path) -> ArmRecipe:
-        links = serial_chain_links(
-            self.num_links,
-            mass=self.mass,
-            length=self.length,
-            centroid=self.centroid,
-            rotor_inertia=self.rotor_inertia,
-            axes=self.axes or None,
-            coulomb_friction=self.coulomb_friction,
-            effort_limit=self.effort_limit,
-        )
-        return SerialChain(tuple(links), gravity=self.gravity)
-
-
-@dataclass
-class ArmFileConfig:
-    """A fully actuated serial arm from a URDF/SDFormat file (path relative to the scenario)."""
-
-    path: str = ""
-    coulomb_friction: list[float] = field(default_factory=list)
-    gravity: float = 9.81
-
-    def recipe(self, base: Path) -> ArmRecipe:
-        if not self.path:
-            raise ArmError("path is empty; give the URDF or SDFormat file of the arm")
-        path = Path(self.path)
-        if not path.is_absolute():
-            path = base / path
-        return ArmFile(str(path), tuple(self.coulomb_friction), self.gravity)
-
-
-ArmConfig = PaperArmConfig | SerialChainConfig | ArmFileConfig
-
-
-@dataclass
-class ReferenceConfig:
-    """Per-joint sinusoids q_d = amplitude sin(angular_frequency t + phase) + offset (rad, s)."""
-
-    amplitude: list[float] = field(default_factory=lambda: [1.0])
-    angular_frequency: list[float] = field(default_factory=lambda: [1.0])
-    phase: list[float] = field(default_factory=lambda: [0.0])
-    offset: list[float] = field(default_factory=lambda: [0.0])
-
-
-@dataclass
-class InitialStateConfig:
-    """The arm's state at t = 0: on the reference, or the given positions and velocities."""
-
-    on_reference: bool = True
-    positions: list[float] = field(default_factory=list)
-    velocities: list[float] = field(default_factory=list)
-
-
-@dataclass
-class SmcConfig:
-    """Gains and model of the sliding-mode controller (SPEC §2)."""
-
-    surface_gain: list[float] = field(default_factory=lambda: [5.0])
-    """Λ in s = Λe + ė, per joint (1/s)."""
-    feedback_gain: list[float] = field(default_factory=lambda: [50.0])
-    """P in τ = … + P s, per joint (N·m·s/rad)."""
-    model_mass_scale: float = 1.0
-    """The controller's model has every body's mass scaled by this (1 = exact model)."""
-    model_friction: list[float] = field(default_factory=list)
-    """λ of F(q̇) in the model; empty means the arm's own Coulomb friction."""
-    friction_smoothing: float = 0.0
-    """ε of the model's F = λ tanh(q̇/ε); 0 means the exact sign."""
-
-
-@dataclass
-class IdcConfig:
-    """Drake's InverseDynamicsController with integral action (the ``idc`` baseline).
-
-    It commands q̈ = q̈_d + kp e + kd ė + ki ∫e through its own model plant (τ = H q̈ + C q̇ + G),
-    so each joint's error obeys e⃛ + kd ë + kp ė + ki e = 0. Empty lists mean the defaults
-    matched to the SMC (``smc.surface_gain`` Λ, ``smc.feedback_gain`` P): the SMC with an exact
-    model has H ṡ + (C + P)s = 0, s = Λe + ė, i.e. poles −Λ and −p with p = P/h_ii (h_ii the
-    model's mass-matrix diagonal at q = 0); the default places the poles at −Λ, −p and a
-    slower integral pole −c, c = ½ min(Λ, p): kd = Λ + p + c, kp = Λp + (Λ + p)c, ki = Λpc
-    (ki → 0 gives kd = Λ + P/h_ii, kp = ΛP/h_ii exactly). A list of one value broadcasts; a
-    gain given alone keeps the others at their matched defaults. The torque is sampled by a
-    zero-order hold at ``control_period``, like every other controller.
-    """
-
-    kp: list[float] = field(default_factory=list)
-    """Position gain per joint (1/s², > 0); empty = matched to the SMC."""
-    ki: list[float] = field(default_factory=list)
-    """Integral gain per joint (1/s³, >= 0); empty = matched to the SMC."""
-    kd: list[float] = field(default_factory=list)
-    """Velocity gain per joint (1/s, > 0); empty = matched to the SMC."""
-    friction_feedforward: bool = True
-    """Add the arm's Coulomb friction λ sgn(q̇) (which the SMC's model has and Drake's IDC
-    does not) to the torque; false = Drake's IDC as it comes."""
-
-
-@dataclass
-class PidConfig:
-    """Drake's PidController on the state error plus gravity compensation (the ``pid`` baseline).
-
-    τ = Kp e + Kd ė + Ki ∫e + G(q) (+ λ sgn(q̇)), with G(q) from a private model plant; no
-    inertia or Coriolis model. Empty lists mean the defaults matched to the SMC: the IDC gains
-    of :class:`IdcConfig` times the nominal inertia h_ii (mass-matrix diagonal at q = 0), so
-    near q = 0 the decoupled loop h_ii ë + Kd ė + Kp e + Ki ∫e = 0 has the same poles −Λ, −p,
-    −c (p = P/h_ii, c = ½ min(Λ, p)): Kd = h_ii(Λ + p + c), Kp = h_ii(Λp + (Λ + p)c),
-    Ki = h_ii Λpc (Ki → 0 gives Kd = h_ii Λ + P, Kp = ΛP exactly). A list of one value
-    broadcasts; a gain given alone keeps the others at their matched defaults. The torque is
-    sampled by a zero-order hold at ``control_period``, like every other controller.
-    """
-
-    kp: list[float] = field(default_factory=list)
-    """Position gain per joint (N·m/rad, > 0); empty = matched to the SMC."""
-    ki: list[float] = field(default_factory=list)
-    """Integral gain per joint (N·m/(rad·s), >= 0); empty = matched to the SMC."""
-    kd: list[float] = field(default_factory=list)
-    """Velocity gain per joint (N·m·s/rad, > 0); empty = matched to the SMC."""
-    friction_feedforward: bool = True
-    """Add the arm's Coulomb friction λ sgn(q̇) to the torque, as the SMC's model does."""
-
-
-@dataclass
-class FuzzyConfig:
-    """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
-
-    ``t2`` (T2-SOFNNEC) uses Δσ = footprint_ratio · θ_M; ``t1`` (T1-SOFNNEC) the same pipeline
-    with Δσ = 0. None of these values is printed in the paper: see README "Fuzzy defaults".
-    """
-
-    structure: str = "whole_arm"
-    """"whole_arm": one network, x = [e, ė, q, q̇] ∈ R^{4n}; "per_joint": n networks."""
-    max_rules: int = 20
-    """Capacity R of the rule bank."""
-    initial_width: list[float] = field(default_factory=lambda: [0.05, 0.5, 1.0, 1.0])
-    """θ_M of (35) per input kind [e, ė, q, q̇] (rad, rad/s), or one per input (4n)."""
-    footprint_ratio: float = 0.2
-    """Δσ / θ_M of (27) for t2 (0 ≤ ratio < 1)."""
-    q: float = 0.5
-    """q of (30), in [0, 1]."""
-    type_reducer: str = "q_factor"
-    """"q_factor" (29)–(30), "nie_tan" or "karnik_mendel"."""
-    index: str = "ratio"
-    """Reading of (33): "ratio" k_d = ρ1/(ρ1 + ρ2 + ε) or "literal"."""
-    alpha_grow: float = 0.25
-    """α1: grow a rule when k_d < α1 (34)."""
-    alpha_prune: float = 0.75
-    """α2: prune the least active rule when k_d > α2 (36)."""
-    eta_center: float = 1e-3
-    """η_c of (37)–(38), per control cycle."""
-    eta_width: float = 1e-3
-    """η_θ of (37)–(38), per control cycle."""
-    eta_weight: float = 0.5
-    """η_ω of (38), per control cycle: an integral gain. Works in [0.2, 1] (README sweep)."""
-    gradient: str = "paper"
-    """"paper" (38) or "exact" (the exact gradient of the output)."""
-    new_rule_width: str = "preset"
-    """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
-    at_capacity: str = "skip"
-    """Growth at max_rules: "skip" or "replace_least_active"."""
-    min_width_margin: float = 1e-3
-    """σ ≥ Δσ + margin · θ_M after every update."""
-    new_rule_weight: str = "error"
-    """ω of a new rule (35): "error" ω = e(t) (the paper) or "output_plus_error" ω = y + e."""
-    experience_scale: float = 0.1
-    """e_s (rad): the index (33) sees ρ2 = ½ Σ (e/e_s)²; 1 is the paper's literal ρ2."""
-    weight_limit: float = 30.0
-    """|ω| ≤ weight_limit (N·m) after every update: anti-windup projection; .inf = none."""
-    kernel: str = "auto"
-    """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
-    adapt_q: bool = False
-    eta_q: float = 0.0
-
-    def parameters(self, num_joints: int, type2: bool) -> tuple[FuzzyParameters, str]:
-        """The core's parameters for an arm of ``num_joints`` joints, and the structure."""
-        batch, inputs, outputs = network_shape(num_joints, self.structure)
-        widths = np.asarray(self.initial_width, dtype=float)
-        if widths.size == len(INPUT_KINDS):
-            widths = np.repeat(widths, inputs // len(INPUT_KINDS))
-        elif widths.size != inputs:
-            raise ValueError(
-                f"initial_width has {widths.size} entries; expected 4 (one per input kind "
-                f"e, ė, q, q̇) or {inputs} (one per input)"
-            )
-        if not 0.0 <= self.footprint_ratio < 1.0:
-            raise ValueError(f"footprint_ratio must be in [0, 1), got {self.footprint_ratio}")
-        footprint = self.footprint_ratio * widths if type2 else np.zeros_like(widths)
-        params = FuzzyParameters(
-            n_inputs=inputs,
-            n_outputs=outputs,
-            batch=batch,
-            initial_width=widths,
-            footprint=footprint,
-            max_rules=self.max_rules,
-            min_width_margin=self.min_width_margin,
-            q=self.q,
-            type_reducer=self.type_reducer,
-            index=self.index,
-            alpha_grow=self.alpha_grow,
-            alpha_prune=self.alpha_prune,
-            eta_center=self.eta_center,
-            eta_width=self.eta_width,
-            eta_weight=self.eta_weight,
-            gradient=self.gradient,
-            new_rule_width=self.new_rule_width,
-            at_capacity=self.at_capacity,
-            adapt_q=self.adapt_q,
-            eta_q=self.eta_q,
-            new_rule_weight=self.new_rule_weight,
-            experience_scale=self.experience_scale,
-            weight_limit=self.weight_limit,
-            kernel=self.kernel,
-        )
-        return params, self.structure
-
-
-@dataclass
-class UniformNoiseConfig:
-    """A joint-torque disturbance U[low, high] per joint, resampled every control period.
-
-    ``sign`` is how the sample enters the joint torque: -1 subtracts it (the paper's λ sits on
-    the left of (15), opposing τ), +1 adds it.
-    """
-
-    enabled: bool = False
-    low: list[float] = field(default_factory=lambda: [0.0])
-    high: list[float] = field(default_factory=lambda: [10.0])
-    sign: float = -1.0
-
-
-@dataclass
-class MeasurementNoiseConfig:
-    """Gaussian noise on the state the controllers see (std per joint; 0 = none)."""
-
-    position_std: list[float] = field(default_factory=lambda: [0.0])
-    velocity_std: list[float] = field(default_factory=lambda: [0.0])
-
-
-@dataclass
-class DisturbancesConfig:
-    """The experiments' disturbances (SPEC §4); everything off by default.
-
-    By default base jitter and signal interference both subtract from the torque ("push the
-    same way", SPEC §4), so their means add up to 10 N·m instead of cancelling.
-    """
-
-    base_jitter: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)
-    """5.1: λ(t) into the plant's applied_generalized_force, with friction."""
-    signal_interference: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)
-    """5.2: d_s(t) added to the controller's output torque."""
-    outage_until: float = 0.0
-    """5.3: no control signal at the plant for t < outage_until (s); 0 = none."""
-    command_delay_periods: int = 0
-    """Transport delay of the command, in control periods (before the outage gate)."""
-    measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
-
-
-@dataclass
-class MetricsConfig:
-    """How the logged error is summarised."""
-
-    transient: float = 2.0
-    """RMSE 'after transient' uses t >= transient (s)."""
-
-
-@dataclass
-class LoggingConfig:
-    """How often the VectorLogSinks sample; 0 means once per control period."""
-
-    period: float = 0.0
-
-
-def _default_simulator_config() -> SimulatorConfig:
-    """Third-order Runge–Kutta with a fixed 1 ms step (the control period of the paper's runs).
-
-    A fixed step that divides the control period never straddles a zero-order-hold switch; with
-    error control (accuracy 1e-6) the RMSE of ``diagrams/smc_sine.yaml`` changes by < 2e-6 rad
-    and the run is ~20 % slower.
-    """
-    return SimulatorConfig(
-        integration_scheme="runge_kutta3", max_step_size=0.001, use_error_control=False
-    )
 
 
 @dataclass
@@ -367,6 +62,7 @@ class Scenario:
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
     controller: str = "smc"
     control_period: float = 0.001
+    controller_model: ControllerModelConfig = field(default_factory=ControllerModelConfig)
     smc: SmcConfig = field(default_factory=SmcConfig)
     idc: IdcConfig = field(default_factory=IdcConfig)
     pid: PidConfig = field(default_factory=PidConfig)
@@ -376,7 +72,7 @@ class Scenario:
     seed: int = 0
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
-    simulator: SimulatorConfig = field(default_factory=_default_simulator_config)
+    simulator: SimulatorConfig = field(default_factory=default_simulator_config)
 
     source: str = field(default="", metadata={"yaml": False})
     """The file the scenario came from (not a YAML key); paths resolve relative to it."""
@@ -433,6 +129,14 @@ def _yaml_fields(schema: type) -> dict[str, typing.Any]:
     }
 
 
+MOVED_KEYS = {
+    "smc.model_mass_scale": "controller_model.mass_scale",
+    "smc.model_friction": "controller_model.coulomb_friction",
+    "smc.friction_smoothing": "controller_model.friction_smoothing",
+}
+"""Keys that moved: their old spelling is an error that names the new one."""
+
+
 def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> None:
     """Checks a raw YAML tree against a schema: unknown keys, wrong tags, lists vs scalars."""
     label = where or "the top level"
@@ -469,6 +173,11 @@ def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> 
         for key, value in raw.items():
             if key == "_tag":
                 continue
+            if _join(where, key) in MOVED_KEYS:
+                raise ScenarioError(
+                    f"{source}: {_join(where, key)}: this key moved to "
+                    f"{MOVED_KEYS[_join(where, key)]} (what every controller's model believes)"
+                )
             if key not in fields:
                 raise ScenarioError(
                     f"{source}: {_join(where, key)}: unknown key; expected one of "
@@ -505,14 +214,14 @@ def validate_scenario(scenario: Scenario) -> None:
     positive = {
         "control_period": scenario.control_period,
         "duration": scenario.duration,
-        "smc.model_mass_scale": scenario.smc.model_mass_scale,
+        "controller_model.mass_scale": scenario.controller_model.mass_scale,
     }
     nonnegative = {
         "plant_time_step": scenario.plant_time_step,
         "friction_smoothing": scenario.friction_smoothing,
         "metrics.transient": scenario.metrics.transient,
         "logging.period": scenario.logging.period,
-        "smc.friction_smoothing": scenario.smc.friction_smoothing,
+        "controller_model.friction_smoothing": scenario.controller_model.friction_smoothing,
     }
     try:
         for name, value in positive.items():
@@ -568,4 +277,3 @@ def with_overrides(
     updated = dataclasses.replace(scenario, **changes)
     validate_scenario(updated)
     return updated
-

@@ -32,11 +32,8 @@ from sot2_drake.core.checks import (
     per_joint,
 )
 from sot2_drake.core.metrics import TrackingMetrics, tracking_metrics
-from sot2_drake.scenario.schema import (
-    Scenario,
-    UniformNoiseConfig,
-    first_line,
-)
+from sot2_drake.scenario.plant_config import UniformNoiseConfig
+from sot2_drake.scenario.schema import Scenario, first_line
 from sot2_drake.systems.arm import ArmRecipe, add_arm, coulomb_friction_vector, make_arm_plant
 from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.disturbances import (
@@ -299,6 +296,7 @@ def _add_controller(
         estimated_state=estimated_state,
         desired_state=reference.GetOutputPort("desired_state"),
         desired_acceleration=reference.GetOutputPort("desired_acceleration"),
+        controller_model=scenario.controller_model.model(recipe),
     )
     return wiring, CONTROLLERS[scenario.controller](wiring)
 

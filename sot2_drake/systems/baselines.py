@@ -21,10 +21,9 @@ from pydrake.systems.framework import (
     LeafSystem,
     OutputPort,
 )
-from pydrake.systems.primitives import Adder, Gain, ZeroOrderHold
+from pydrake.systems.primitives import Adder, Gain, MatrixGain, ZeroOrderHold
 
 from sot2_drake.core.checks import per_joint
-from sot2_drake.systems.arm import coulomb_friction_vector, make_arm_plant
 from sot2_drake.systems.friction import CoulombFriction
 from sot2_drake.systems.registry import ControllerPorts, Wiring
 
@@ -32,9 +31,10 @@ INTEGRAL_POLE_RATIO = 0.5
 """The matched integral pole is −c with c = INTEGRAL_POLE_RATIO · min(Λ, P/h_ii)."""
 
 
-def nominal_inertias(plant: MultibodyPlant) -> np.ndarray:
-    """h_ii: the diagonal of the model's mass matrix H(q) at q = 0 (any n-DOF arm)."""
-    context = plant.CreateDefaultContext()
+def nominal_inertias(plant: MultibodyPlant, context: Context | None = None) -> np.ndarray:
+    """h_ii: the diagonal of the model's mass matrix H(q) at q = 0 (any n-DOF arm), in
+    ``context`` (the model's believed inertias; a default context if none is given)."""
+    context = plant.CreateDefaultContext() if context is None else context.Clone()
     plant.SetPositions(context, np.zeros(plant.num_positions()))
     inertias = np.diag(plant.CalcMassMatrix(context)).copy()
     if not np.all(inertias > 0.0):
@@ -99,20 +99,22 @@ def baseline_gains(
 
 
 def idc_gains(
-    scenario: Any, model_plant: MultibodyPlant
+    scenario: Any, model_plant: MultibodyPlant, model_context: Context | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The ``idc`` gains (kp, ki, kd) of ``scenario`` for its arm's model plant."""
+    """The ``idc`` gains (kp, ki, kd) of ``scenario`` for its arm's model (plant, context)."""
     return baseline_gains(
-        scenario.idc, scenario.smc, nominal_inertias(model_plant), matched_acceleration_gains
+        scenario.idc, scenario.smc, nominal_inertias(model_plant, model_context),
+        matched_acceleration_gains,
     )
 
 
 def pid_gains(
-    scenario: Any, model_plant: MultibodyPlant
+    scenario: Any, model_plant: MultibodyPlant, model_context: Context | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The ``pid`` gains (Kp, Ki, Kd) of ``scenario`` for its arm's model plant."""
+    """The ``pid`` gains (Kp, Ki, Kd) of ``scenario`` for its arm's model (plant, context)."""
     return baseline_gains(
-        scenario.pid, scenario.smc, nominal_inertias(model_plant), matched_torque_gains
+        scenario.pid, scenario.smc, nominal_inertias(model_plant, model_context),
+        matched_torque_gains,
     )
 
 
@@ -131,12 +133,14 @@ class GravityCompensation(LeafSystem):
         - generalized_force
     """
 
-    def __init__(self, plant: MultibodyPlant) -> None:
+    def __init__(self, plant: MultibodyPlant, plant_context: Context | None = None) -> None:
         super().__init__()
         if not plant.is_finalized():
             raise ValueError("the gravity compensation's model plant must be finalized")
         self._plant = plant
-        self._context = plant.CreateDefaultContext()
+        self._context = (
+            plant.CreateDefaultContext() if plant_context is None else plant_context.Clone()
+        )
         self._nq = plant.num_positions()
         state = self.DeclareVectorInputPort(
             "estimated_state", plant.num_positions() + plant.num_velocities()
@@ -155,16 +159,29 @@ class GravityCompensation(LeafSystem):
 
 
 def _add_friction_feedforward(wiring: Wiring, name: str) -> OutputPort:
-    """+λ sgn(q̇) from the estimated state: the arm's CoulombFriction (−λ sgn q̇), negated."""
+    """The model's friction F(q̇) from the estimated state, as a feedforward: +λ sgn(q̇) (a
+    CoulombFriction −λ sgn q̇, negated) and, when the model assumes it, + b q̇."""
     builder, n = wiring.builder, wiring.num_joints
+    model = wiring.controller_model
     friction = builder.AddNamedSystem(
         f"{name}_friction_model",
-        CoulombFriction(coulomb_friction_vector(wiring.recipe, n)),
+        CoulombFriction(model.coulomb(n), model.friction_smoothing),
     )
     builder.Connect(wiring.estimated_state, friction.GetInputPort("state"))
     negate = builder.AddNamedSystem(f"{name}_friction_feedforward", Gain(-1.0, n))
     builder.Connect(friction.GetOutputPort("generalized_force"), negate.get_input_port())
-    return negate.get_output_port()
+    viscous = model.viscous(n)
+    if not np.any(viscous):
+        return negate.get_output_port()
+    damping = builder.AddNamedSystem(
+        f"{name}_viscous_feedforward",
+        MatrixGain(np.hstack([np.zeros((n, n)), np.diag(viscous)])),
+    )
+    builder.Connect(wiring.estimated_state, damping.get_input_port())
+    total = builder.AddNamedSystem(f"{name}_friction_total", Adder(2, n))
+    builder.Connect(negate.get_output_port(), total.get_input_port(0))
+    builder.Connect(damping.get_output_port(), total.get_input_port(1))
+    return total.get_output_port()
 
 
 def _sum_and_hold(wiring: Wiring, name: str, torques: list[OutputPort]) -> OutputPort:
@@ -190,10 +207,13 @@ def build_idc(wiring: Wiring) -> ControllerPorts:
     feedforward the ±5 N·m friction of the paper's arm is an unmodelled square-wave
     disturbance that the SMC's model does not suffer, so it is on by default."""
     builder = wiring.builder
+    with wiring.section("controller_model"):
+        model_plant, model_context = wiring.controller_model.plant_and_context()
     with wiring.section("idc"):
-        model_plant = make_arm_plant(wiring.recipe)
-        kp, ki, kd = idc_gains(wiring.scenario, model_plant)
-        idc = InverseDynamicsController(model_plant, kp, ki, kd, True)
+        kp, ki, kd = idc_gains(wiring.scenario, model_plant, model_context)
+        idc = InverseDynamicsController(
+            model_plant, kp, ki, kd, True, plant_context=model_context
+        )
     builder.AddNamedSystem("idc", idc)  # pydrake keeps model_plant alive with idc
     builder.Connect(wiring.estimated_state, idc.get_input_port_estimated_state())
     builder.Connect(wiring.desired_state, idc.get_input_port_desired_state())
@@ -209,12 +229,13 @@ def build_pid(wiring: Wiring) -> ControllerPorts:
     model plant (+ λ sgn(q̇) with ``pid.friction_feedforward``), held by a ZeroOrderHold at
     the control period. No inertia or Coriolis model: the model-light baseline."""
     builder = wiring.builder
+    with wiring.section("controller_model"):
+        model_plant, model_context = wiring.controller_model.plant_and_context()
     with wiring.section("pid"):
-        model_plant = make_arm_plant(wiring.recipe)
-        kp, ki, kd = pid_gains(wiring.scenario, model_plant)
+        kp, ki, kd = pid_gains(wiring.scenario, model_plant, model_context)
         pid = builder.AddNamedSystem("pid", PidController(kp, ki, kd))
         gravity = builder.AddNamedSystem(
-            "pid_gravity_compensation", GravityCompensation(model_plant)
+            "pid_gravity_compensation", GravityCompensation(model_plant, model_context)
         )
     builder.Connect(wiring.estimated_state, pid.get_input_port_estimated_state())
     builder.Connect(wiring.desired_state, pid.get_input_port_desired_state())

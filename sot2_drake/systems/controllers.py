@@ -9,30 +9,20 @@ adds a controller of their own with :func:`register_controller`, without editing
 
 from pydrake.systems.primitives import Adder
 
-from sot2_drake.systems.arm import coulomb_friction_vector, make_arm_plant
 from sot2_drake.systems.baselines import build_idc, build_pid
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.registry import ControllerBuilder, ControllerPorts, Wiring
-from sot2_drake.systems.smc import ArmModel, SlidingModeController
+from sot2_drake.systems.smc import SlidingModeController
 
 
 def add_sliding_mode_controller(wiring: Wiring) -> SlidingModeController:
-    """Adds the scenario's SMC, with its own model plant, wired to the reference and state."""
+    """Adds the scenario's SMC, with its own model of the arm (the scenario's
+    ``controller_model``), wired to the reference and state."""
     config = wiring.scenario.smc
     builder = wiring.builder
+    with wiring.section("controller_model"):
+        model = wiring.controller_model.arm_model()
     with wiring.section("smc"):
-        model_plant = make_arm_plant(wiring.recipe)
-        friction = (
-            config.model_friction
-            if config.model_friction
-            else coulomb_friction_vector(wiring.recipe, wiring.num_joints)
-        )
-        model = ArmModel(
-            model_plant,
-            coulomb_friction=friction,
-            friction_smoothing=config.friction_smoothing,
-            mass_scale=config.model_mass_scale,
-        )
         smc = SlidingModeController(
             model,
             surface_gain=config.surface_gain,

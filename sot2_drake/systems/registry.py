@@ -18,6 +18,7 @@ from pydrake.systems.framework import (
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.systems.arm import ArmRecipe
+from sot2_drake.systems.controller_model import ControllerModel
 
 
 @dataclass
@@ -32,6 +33,8 @@ class Wiring:
     estimated_state: OutputPort
     desired_state: OutputPort
     desired_acceleration: OutputPort
+    controller_model: ControllerModel
+    """What the controllers believe about the arm (``controller_model:`` of the scenario)."""
 
     @property
     def num_joints(self) -> int:

@@ -16,11 +16,13 @@ from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scala
 class ArmModel:
     """A controller's private model of the arm: its own plant and plant context.
 
-    It evaluates the terms of (15) at a state, H(q), C(q,q̇)w for any w, G(q) and F(q̇), from a
-    finalized MultibodyPlant that the controller owns (the pattern of Drake's
-    JointStiffnessController), so a controller never reads the simulated plant's context. A
-    ``mass_scale`` ≠ 1 scales every body's spatial inertia in the model context: the model
-    error of a controller that believes the links are heavier or lighter than they are.
+    It evaluates the terms of (15) at a state, H(q), C(q,q̇)w for any w, G(q) and the friction
+    F(q̇) it assumes, from a finalized MultibodyPlant that the controller owns (the pattern of
+    Drake's JointStiffnessController), so a controller never reads the simulated plant's
+    context. ``context`` (a context of ``plant``, e.g. with scaled body inertias from
+    :class:`~sot2_drake.systems.controller_model.ControllerModel`) is used as given; without
+    one a default context is made, and ``mass_scale`` ≠ 1 scales every body's spatial inertia
+    in it: the model error of a controller that believes the links are heavier or lighter.
     """
 
     def __init__(
@@ -29,24 +31,40 @@ class ArmModel:
         coulomb_friction: Sequence[float] | float = 0.0,
         friction_smoothing: float = 0.0,
         mass_scale: float = 1.0,
+        viscous_friction: Sequence[float] | float = 0.0,
+        context: Context | None = None,
     ) -> None:
         if not plant.is_finalized():
             raise ValueError("the controller's model plant must be finalized")
         self.plant = plant
         self.num_joints = plant.num_velocities()
-        self.context = plant.CreateDefaultContext()
+        self.context = plant.CreateDefaultContext() if context is None else context
         self.coulomb_friction = per_joint(
             "model_friction", coulomb_friction, self.num_joints, bound="nonnegative"
         )
+        self.viscous_friction = per_joint(
+            "viscous_friction", viscous_friction, self.num_joints, bound="nonnegative"
+        )
         self.friction_smoothing = nonnegative_scalar("friction_smoothing", friction_smoothing)
         if positive_scalar("model_mass_scale", mass_scale) != 1.0:
-            scale_body_inertias(plant, self.context, mass_scale)
+            for index in range(1, plant.num_bodies()):  # body 0 is the world
+                body = plant.get_body(BodyIndex(index))
+                M = body.CalcSpatialInertiaInBodyFrame(self.context)
+                body.SetSpatialInertiaInBodyFrame(
+                    self.context,
+                    SpatialInertia(M.get_mass() * mass_scale, M.get_com(), M.get_unit_inertia()),
+                )
+        self._has_viscous = bool(np.any(self.viscous_friction))
 
     def friction(self, v: np.ndarray) -> np.ndarray:
-        """F(q̇) = λ sgn(q̇) of (18), or λ tanh(q̇/ε) when smoothed."""
+        """F(q̇) = λ sgn(q̇) of (18) (or λ tanh(q̇/ε) when smoothed), + b q̇ if assumed."""
         if self.friction_smoothing > 0.0:
-            return self.coulomb_friction * np.tanh(v / self.friction_smoothing)
-        return self.coulomb_friction * np.sign(v)
+            force = self.coulomb_friction * np.tanh(v / self.friction_smoothing)
+        else:
+            force = self.coulomb_friction * np.sign(v)
+        if self._has_viscous:
+            force = force + self.viscous_friction * v
+        return force
 
     def terms(
         self, q: np.ndarray, v: np.ndarray, w: np.ndarray
@@ -65,16 +83,6 @@ class ArmModel:
         plant.SetVelocities(context, v - w)
         bias_minus = plant.CalcBiasTerm(context)
         return H, 0.25 * (bias_plus - bias_minus), G
-
-
-def scale_body_inertias(plant: MultibodyPlant, context: Context, scale: float) -> None:
-    """Multiplies the mass (and so the rotational inertia) of every body by ``scale``."""
-    for index in range(1, plant.num_bodies()):  # body 0 is the world
-        body = plant.get_body(BodyIndex(index))
-        M = body.CalcSpatialInertiaInBodyFrame(context)
-        body.SetSpatialInertiaInBodyFrame(
-            context, SpatialInertia(M.get_mass() * scale, M.get_com(), M.get_unit_inertia())
-        )
 
 
 class SlidingModeController(LeafSystem):

@@ -15,12 +15,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.scenario.schema import (
-    MetricsConfig,
-    Scenario,
-    load_scenario,
-    with_overrides,
-)
+from sot2_drake.scenario.plant_config import MetricsConfig
+from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 
 SCENARIO_FILE = "paper_5_2_jitter_interference.yaml"
 CLOSED_LOOP_CONTROLLERS: tuple[str, ...] = ("smc", "t2", "idc")

@@ -27,11 +27,8 @@ from sot2_drake.experiments.bench.common import (
     steady_parameters,
     timing_stats,
 )
-from sot2_drake.scenario.schema import (
-    PaperArmConfig,
-    Scenario,
-    SerialChainConfig,
-)
+from sot2_drake.scenario.plant_config import PaperArmConfig, SerialChainConfig
+from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.arm import paper_arm_plant, serial_chain_plant
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.smc import ArmModel, SlidingModeController

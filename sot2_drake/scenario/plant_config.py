@@ -1,0 +1,169 @@
+"""Scenario blocks about the arm and its world: which arm, the reference it tracks, where it
+starts, the disturbances, what is measured and logged, and how it is integrated."""
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pydrake.systems.analysis import SimulatorConfig
+
+from sot2_drake.core.paper_model import PaperArmParameters
+from sot2_drake.systems.arm import (
+    ArmError,
+    ArmFile,
+    ArmRecipe,
+    PaperArm,
+    SerialChain,
+    serial_chain_links,
+)
+
+
+@dataclass
+class PaperArmConfig:
+    """The paper's arm, Table 1 (SPEC §1). Each field overrides one column of the table."""
+
+    link_masses: list[float] = field(default_factory=lambda: [34.0, 30.0, 26.0])
+    link_lengths: list[float] = field(default_factory=lambda: [0.0, 1.0, 1.0])
+    centroid_distances: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.5])
+    rotor_inertias: list[float] = field(default_factory=lambda: [3.62, 2.35, 1.95])
+    coulomb_friction: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
+    gravity: float = 9.8
+    effort_limits: list[float] = field(default_factory=lambda: [2000.0, 2000.0, 2000.0])
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        return PaperArm(PaperArmParameters(**dataclasses.asdict(self)))
+
+
+@dataclass
+class SerialChainConfig:
+    """A generated n-link serial revolute chain; each list is one value or one per link."""
+
+    num_links: int = 7
+    mass: list[float] = field(default_factory=lambda: [5.0])
+    length: list[float] = field(default_factory=lambda: [0.4])
+    centroid: list[float] = field(default_factory=lambda: [0.2])
+    rotor_inertia: list[float] = field(default_factory=lambda: [0.5])
+    axes: list[str] = field(default_factory=list)
+    coulomb_friction: list[float] = field(default_factory=lambda: [1.0])
+    effort_limit: list[float] = field(default_factory=lambda: [1000.0])
+    gravity: float = 9.81
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        links = serial_chain_links(
+            self.num_links,
+            mass=self.mass,
+            length=self.length,
+            centroid=self.centroid,
+            rotor_inertia=self.rotor_inertia,
+            axes=self.axes or None,
+            coulomb_friction=self.coulomb_friction,
+            effort_limit=self.effort_limit,
+        )
+        return SerialChain(tuple(links), gravity=self.gravity)
+
+
+@dataclass
+class ArmFileConfig:
+    """A fully actuated serial arm from a URDF/SDFormat file (path relative to the scenario)."""
+
+    path: str = ""
+    coulomb_friction: list[float] = field(default_factory=list)
+    gravity: float = 9.81
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        if not self.path:
+            raise ArmError("path is empty; give the URDF or SDFormat file of the arm")
+        path = Path(self.path)
+        if not path.is_absolute():
+            path = base / path
+        return ArmFile(str(path), tuple(self.coulomb_friction), self.gravity)
+
+
+ArmConfig = PaperArmConfig | SerialChainConfig | ArmFileConfig
+
+
+@dataclass
+class ReferenceConfig:
+    """Per-joint sinusoids q_d = amplitude sin(angular_frequency t + phase) + offset (rad, s)."""
+
+    amplitude: list[float] = field(default_factory=lambda: [1.0])
+    angular_frequency: list[float] = field(default_factory=lambda: [1.0])
+    phase: list[float] = field(default_factory=lambda: [0.0])
+    offset: list[float] = field(default_factory=lambda: [0.0])
+
+
+@dataclass
+class InitialStateConfig:
+    """The arm's state at t = 0: on the reference, or the given positions and velocities."""
+
+    on_reference: bool = True
+    positions: list[float] = field(default_factory=list)
+    velocities: list[float] = field(default_factory=list)
+
+
+@dataclass
+class UniformNoiseConfig:
+    """A joint-torque disturbance U[low, high] per joint, resampled every control period.
+
+    ``sign`` is how the sample enters the joint torque: -1 subtracts it (the paper's λ sits on
+    the left of (15), opposing τ), +1 adds it.
+    """
+
+    enabled: bool = False
+    low: list[float] = field(default_factory=lambda: [0.0])
+    high: list[float] = field(default_factory=lambda: [10.0])
+    sign: float = -1.0
+
+
+@dataclass
+class MeasurementNoiseConfig:
+    """Gaussian noise on the state the controllers see (std per joint; 0 = none)."""
+
+    position_std: list[float] = field(default_factory=lambda: [0.0])
+    velocity_std: list[float] = field(default_factory=lambda: [0.0])
+
+
+@dataclass
+class DisturbancesConfig:
+    """The experiments' disturbances (SPEC §4); everything off by default.
+
+    By default base jitter and signal interference both subtract from the torque ("push the
+    same way", SPEC §4), so their means add up to 10 N·m instead of cancelling.
+    """
+
+    base_jitter: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)
+    """5.1: λ(t) into the plant's applied_generalized_force, with friction."""
+    signal_interference: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)
+    """5.2: d_s(t) added to the controller's output torque."""
+    outage_until: float = 0.0
+    """5.3: no control signal at the plant for t < outage_until (s); 0 = none."""
+    command_delay_periods: int = 0
+    """Transport delay of the command, in control periods (before the outage gate)."""
+    measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
+
+
+@dataclass
+class MetricsConfig:
+    """How the logged error is summarised."""
+
+    transient: float = 2.0
+    """RMSE 'after transient' uses t >= transient (s)."""
+
+
+@dataclass
+class LoggingConfig:
+    """How often the VectorLogSinks sample; 0 means once per control period."""
+
+    period: float = 0.0
+
+
+def default_simulator_config() -> SimulatorConfig:
+    """Third-order Runge–Kutta with a fixed 1 ms step (the control period of the paper's runs).
+
+    A fixed step that divides the control period never straddles a zero-order-hold switch; with
+    error control (accuracy 1e-6) the RMSE of ``diagrams/smc_sine.yaml`` changes by < 2e-6 rad
+    and the run is ~20 % slower.
+    """
+    return SimulatorConfig(
+        integration_scheme="runge_kutta3", max_step_size=0.001, use_error_control=False
+    )
