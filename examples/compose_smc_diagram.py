@@ -11,11 +11,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from sot2_drake.core.metrics import rmse
-from sot2_drake.systems.arm import PaperArm, add_arm, paper_arm_plant
-from sot2_drake.systems.friction import CoulombFriction
-from sot2_drake.systems.reference import SinusoidReference
-from sot2_drake.systems.smc import ArmModel, SlidingModeController
+from sot2_drake import (
+    ArmModel,
+    CoulombFriction,
+    PaperArm,
+    SinusoidReference,
+    SlidingModeController,
+    add_arm,
+    paper_arm_plant,
+)
 
 builder = DiagramBuilder()
 plant, scene_graph = add_arm(builder, PaperArm())  # continuous plant with a SceneGraph
@@ -47,5 +51,5 @@ plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
 simulator.AdvanceTo(20.0)
 
 error = desired_log.FindLog(context).data()[:3] - state_log.FindLog(context).data()[:3]
-for joint, value in enumerate(rmse(error), start=1):
+for joint, value in enumerate(np.sqrt(np.mean(error**2, axis=1)), start=1):
     print(f"joint {joint}: RMSE {value:.6f} rad")

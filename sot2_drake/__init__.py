@@ -7,9 +7,11 @@ The names a user composes diagrams with, importable from here (loaded on first u
   :func:`add_arm` with the recipes :class:`PaperArm`, :class:`SerialChain`, :class:`ArmFile`,
   and :class:`CoulombFriction`;
 - controllers: :class:`ArmModel`, :class:`SlidingModeController`, :class:`FuzzyCompensator`,
-  :class:`FuzzyParameters`, and :func:`register_controller` for a controller of one's own;
-- signals: :class:`SinusoidReference`, :class:`UniformTorqueNoise`, :class:`ControlOutage`,
-  :class:`CommandDelay`, :class:`MeasurementNoise`;
+  :class:`FuzzyParameters`, and :func:`register_controller` for a controller of one's own
+  (a builder ``Wiring -> ControllerPorts``: :class:`Wiring`, :class:`ControllerPorts`);
+- signals: :class:`SinusoidReference`, :class:`MinimumJerkReference`,
+  :class:`UniformTorqueNoise`, :class:`ControlOutage`, :class:`CommandDelay`,
+  :class:`MeasurementNoise`;
 - scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`.
 
 The layers below (``core``, ``systems``, ``scenario``, ``experiments``, ``deploy``, ``views``)
@@ -37,7 +39,10 @@ _PUBLIC = {
     "FuzzyCompensator": "sot2_drake.systems.compensator",
     "FuzzyParameters": "sot2_drake.core.fuzzy_types",
     "register_controller": "sot2_drake.systems.controllers",
+    "Wiring": "sot2_drake.systems.registry",
+    "ControllerPorts": "sot2_drake.systems.registry",
     "SinusoidReference": "sot2_drake.systems.reference",
+    "MinimumJerkReference": "sot2_drake.systems.reference",
     "UniformTorqueNoise": "sot2_drake.systems.disturbances",
     "ControlOutage": "sot2_drake.systems.disturbances",
     "CommandDelay": "sot2_drake.systems.disturbances",

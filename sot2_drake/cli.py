@@ -76,6 +76,16 @@ def command_run(args: argparse.Namespace) -> int:
     scenario = _load(args)
     result = simulate(scenario)
     summary = result.summary()
+    if result.diverged:
+        if args.json:  # the record says diverged, with null metrics: not a number
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+        print(
+            f"sot2-drake: {scenario.source or summary['scenario']}: diverged at t = "
+            f"{result.diverged_at:.3f} s ({result.message}); no RMSE reported",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     print(
         f"{summary['scenario']}: controller {scenario.controller}, seed {scenario.seed}, "
         f"{scenario.duration:g} s simulated in {result.wall_time_s:.2f} s "
@@ -142,6 +152,23 @@ def command_paper(args: argparse.Namespace) -> int:
     print(table)
     print(f"wrote {Path(args.out) / 'table2.md'}, results.json and fig7-fig11.png "
           f"({len(records)} runs)")
+    return EXIT_OK
+
+
+def command_suite(args: argparse.Namespace) -> int:
+    from sot2_drake.experiments.suite import DEFAULT_GLOB, run_suite
+
+    controllers = None
+    if args.controllers is not None:
+        controllers = [name.strip() for name in args.controllers.split(",") if name.strip()]
+    records, table = run_suite(
+        Path(args.out), args.scenarios or DEFAULT_GLOB, controllers, seeds=args.seeds,
+        jobs=args.jobs, quick=args.quick,
+    )
+    print(table)
+    diverged = sum(record.diverged for record in records)
+    print(f"wrote {Path(args.out) / 'suite.md'}, results.json and figures ({len(records)} runs, "
+          f"{diverged} diverged)")
     return EXIT_OK
 
 
@@ -221,6 +248,22 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--diagrams", default="diagrams",
                        help="folder with the paper_5_*.yaml scenarios (diagrams)")
     paper.set_defaults(handler=command_paper)
+
+    suite = commands.add_parser(
+        "suite", help="beyond the paper: the robustness suite, every scenario x controller x seed"
+    )
+    suite.add_argument("--seeds", type=_positive_int, default=5, help="seeds per run (5)")
+    suite.add_argument("--jobs", type=_positive_int, default=None,
+                       help="worker processes (default: one per core)")
+    suite.add_argument("--out", default="out/suite", help="output directory (out/suite)")
+    suite.add_argument("--quick", action="store_true",
+                       help="one seed, 3 s runs: a smoke test of the pipeline")
+    suite.add_argument("--controllers", default=None,
+                       help="comma-separated controllers (default: smc,smc_i,t1,t2,idc,pid,"
+                            "adaptive); the first is the reference of the ratios")
+    suite.add_argument("--scenarios", default=None,
+                       help="glob of scenario files (default: diagrams/suite/*.yaml)")
+    suite.set_defaults(handler=command_suite)
 
     bench = commands.add_parser(
         "bench", help="timing: controller updates, scenario 5.2 real-time factor, pyit2fls, scaling"

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.experiments.paper import SCENARIOS, RunSpec, run_grid, run_one
+from sot2_drake.experiments.paper import PAPER_LOGS, SCENARIOS
+from sot2_drake.experiments.runner import RunSpec, run_grid, run_one
 
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"
@@ -46,7 +47,7 @@ def test_quick_paper_writes_tables_results_and_figures(quick_run):
 
 def test_jobs_do_not_change_the_numbers():
     specs = [
-        RunSpec(str(DIAGRAMS / "paper_5_2_jitter_interference.yaml"), controller, seed, 2.5, False)
+        RunSpec(str(DIAGRAMS / "paper_5_2_jitter_interference.yaml"), controller, seed, 2.5)
         for controller in ("smc", "t2")
         for seed in (0, 1)
     ]
@@ -65,7 +66,8 @@ def test_missing_diagrams_folder_is_a_clear_error(tmp_path, capsys):
 
 
 def test_run_one_keeps_thinned_logs_for_figures():
-    record = run_one(RunSpec(str(DIAGRAMS / "paper_5_1_base_jitter.yaml"), "t2", 0, 2.5, True))
+    path = str(DIAGRAMS / "paper_5_1_base_jitter.yaml")
+    record = run_one(RunSpec(path, "t2", 0, 2.5, PAPER_LOGS))
     times, error = record.logs["tracking_error"]
     assert error.shape == (6, times.size) and times[1] - times[0] == pytest.approx(0.005)
     assert "num_rules" in record.logs and "index" in record.logs
@@ -73,7 +75,7 @@ def test_run_one_keeps_thinned_logs_for_figures():
 
 def test_t2_beats_smc_on_every_joint_in_5_2_over_five_seeds():
     path = str(DIAGRAMS / "paper_5_2_jitter_interference.yaml")
-    specs = [RunSpec(path, c, seed, 8.0, False) for c in ("smc", "t2") for seed in range(5)]
+    specs = [RunSpec(path, c, seed, 8.0) for c in ("smc", "t2") for seed in range(5)]
     records = run_grid(specs, jobs=2)
     smc = np.array([r.summary["rmse_after_transient"] for r in records[:5]])
     t2 = np.array([r.summary["rmse_after_transient"] for r in records[5:]])

@@ -10,19 +10,23 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_kernel import warm_up
-from sot2_drake.scenario.schema import load_scenario, with_overrides
-from sot2_drake.scenario.wiring import simulate
+from sot2_drake.experiments.runner import (
+    RunRecord,
+    RunSpec,
+    group,
+    mean_std,
+    run_grid,
+    terminal_progress,
+)
+from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.systems.controllers import CONTROLLERS
 
 SCENARIOS: tuple[str, ...] = (
@@ -46,57 +50,8 @@ TABLE2: dict[str, tuple[float, float, float]] = {
 """The paper's Table 2: RMSE per joint in scenario 5.2 (units not printed; rad assumed)."""
 
 LABELS = {"smc": "SMC", "t1": "T1-SOFNNEC", "t2": "T2-SOFNNEC", "idc": "Drake IDC", "pid": "PID"}
-FIGURE_SAMPLE_STRIDE = 5
-"""Figures keep every 5th logged sample (5 ms): enough for the curves, small to pickle."""
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of the experiment grid."""
-
-    scenario_path: str
-    controller: str
-    seed: int
-    duration: float | None
-    keep_logs: bool
-
-
-@dataclass
-class RunRecord:
-    """What a worker sends back: the summary, and thinned logs for the figures if asked."""
-
-    scenario: str
-    controller: str
-    seed: int
-    summary: dict[str, object]
-    logs: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
-
-
-def run_one(spec: RunSpec) -> RunRecord:
-    """Simulates one (scenario, controller, seed); runs in a worker process."""
-    scenario = with_overrides(
-        load_scenario(spec.scenario_path),
-        controller=spec.controller,
-        seed=spec.seed,
-        duration=spec.duration,
-    )
-    result = simulate(scenario)
-    summary = result.summary()
-    record = RunRecord(
-        scenario=str(summary["scenario"]),
-        controller=spec.controller,
-        seed=spec.seed,
-        summary=summary,
-    )
-    if spec.keep_logs:
-        for name in ("tracking_error", "num_rules", "index"):
-            if name in result.logs:
-                times, data = result.logs[name]
-                record.logs[name] = (
-                    times[::FIGURE_SAMPLE_STRIDE].copy(),
-                    data[:, ::FIGURE_SAMPLE_STRIDE].copy(),
-                )
-    return record
+PAPER_LOGS: tuple[str, ...] = ("tracking_error", "num_rules", "index")
+"""The logs seed 0 sends back for the figures."""
 
 
 def experiment_grid(
@@ -117,61 +72,9 @@ def experiment_grid(
         load_scenario(path)  # fail early, in the parent, on a bad file
         for controller in controllers:
             for seed in range(seeds):
-                specs.append(RunSpec(str(path), controller, seed, duration, seed == 0))
+                specs.append(RunSpec(str(path), controller, seed, duration,
+                                     PAPER_LOGS if seed == 0 else ()))
     return specs
-
-
-def run_grid(
-    specs: Sequence[RunSpec],
-    jobs: int,
-    progress: Callable[[int, int, RunSpec, float], None] | None = None,
-) -> list[RunRecord]:
-    """Runs every spec (in ``jobs`` worker processes when > 1), results in spec order."""
-    start = time.perf_counter()
-    records: list[RunRecord] = []
-    if jobs <= 1:
-        for index, spec in enumerate(specs):
-            records.append(run_one(spec))
-            if progress:
-                progress(index + 1, len(specs), spec, time.perf_counter() - start)
-        return records
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for index, record in enumerate(pool.map(run_one, specs)):
-            records.append(record)
-            if progress:
-                progress(index + 1, len(specs), specs[index], time.perf_counter() - start)
-    return records
-
-
-def terminal_progress(done: int, total: int, spec: RunSpec, elapsed: float) -> None:
-    """A one-line progress display on stderr (rewritten in place on a terminal)."""
-    width = 24
-    filled = int(width * done / total)
-    bar = "#" * filled + "." * (width - filled)
-    line = (
-        f"[{bar}] {done}/{total}  {Path(spec.scenario_path).stem} {spec.controller} "
-        f"seed {spec.seed}  {elapsed:.0f} s"
-    )
-    if sys.stderr.isatty():
-        end = "\n" if done == total else ""
-        sys.stderr.write("\r" + line.ljust(100) + end)
-    else:
-        sys.stderr.write(line + "\n")
-    sys.stderr.flush()
-
-
-def _stats(records: Sequence[RunRecord], key: str) -> tuple[np.ndarray, np.ndarray]:
-    values = np.array([record.summary[key] for record in records], dtype=float)
-    std = values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros(values.shape[1])
-    return values.mean(axis=0), std
-
-
-def group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
-    """Records by (scenario, controller), each list in seed order."""
-    groups: dict[tuple[str, str], list[RunRecord]] = {}
-    for record in records:
-        groups.setdefault((record.scenario, record.controller), []).append(record)
-    return groups
 
 
 def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> str:
@@ -203,7 +106,7 @@ def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> s
                 header.append(f"{LABELS[controller]} (ours)")
             lines.append("| " + " | ".join(header) + " |")
             lines.append("|" + "---|" * len(header))
-            stats = {c: _stats(groups[(scenario, c)], key) for c in present}
+            stats = {c: mean_std(groups[(scenario, c)], key) for c in present}
             num_joints = len(next(iter(stats.values()))[0])
             for joint in range(num_joints):
                 row = [str(joint + 1)]

@@ -53,6 +53,22 @@ class SmcConfig:
 
 
 @dataclass
+class SmcIConfig:
+    """``smc_i``: the SMC plus a discrete integral u = ω, ω += η σ each period (σ = e or s).
+
+    Unset fields follow the fuzzy compensator (``fuzzy:``), so ``smc_i`` is by default the same
+    learning law as the network held at one rule: the row that tells what structure adds.
+    """
+
+    signal: str | None = None
+    """"error" (e, as (38)) or "sliding_surface" (s = Λe + ė); unset: the fuzzy network's."""
+    gain: list[float] = field(default_factory=list)
+    """η per joint, per control period; empty: fuzzy.eta_weight."""
+    limit: float | None = None
+    """|ω| ≤ limit (N·m); unset: fuzzy.weight_limit."""
+
+
+@dataclass
 class IdcConfig:
     """Drake's InverseDynamicsController with integral action (the ``idc`` baseline).
 
@@ -148,6 +164,9 @@ class FuzzyConfig:
     """e_s (rad): the index (33) sees ρ2 = ½ Σ (e/e_s)²; 1 is the paper's literal ρ2."""
     weight_limit: float = 30.0
     """|ω| ≤ weight_limit (N·m) after every update: anti-windup projection; .inf = none."""
+    learning_signal: str = "error"
+    """What the weights learn from: "error" e (38) as printed (the only one the network
+    implements today; "sliding_surface" s = Λe + ė is accepted by smc_i)."""
     kernel: str = "auto"
     """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
     adapt_q: bool = False

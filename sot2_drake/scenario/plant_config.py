@@ -2,6 +2,7 @@
 starts, the disturbances, what is measured and logged, and how it is integrated."""
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +16,12 @@ from sot2_drake.systems.arm import (
     PaperArm,
     SerialChain,
     serial_chain_links,
+)
+from sot2_drake.systems.plant_uncertainty import Payload
+from sot2_drake.systems.reference import (
+    MinimumJerkReference,
+    SinusoidReference,
+    minimum_jerk_schedule,
 )
 
 
@@ -91,6 +98,47 @@ class ReferenceConfig:
     phase: list[float] = field(default_factory=lambda: [0.0])
     offset: list[float] = field(default_factory=lambda: [0.0])
 
+    def check(self) -> None:
+        """Nothing to check before the arm's joint count is known (sizes: when built)."""
+
+    def system(self, num_joints: int) -> SinusoidReference:
+        return SinusoidReference(
+            num_joints,
+            amplitude=self.amplitude,
+            angular_frequency=self.angular_frequency,
+            phase=self.phase,
+            offset=self.offset,
+        )
+
+
+@dataclass
+class MinimumJerkConfig:
+    """Minimum-jerk point-to-point moves (``reference: !MinimumJerkConfig {...}``).
+
+    Rests at ``waypoints[0]`` for ``dwell[0]``, moves to ``waypoints[1]`` in ``durations[0]``
+    (the quintic 10τ³ − 15τ⁴ + 6τ⁵), rests ``dwell[1]``, …, and rests at the last waypoint
+    forever (the run's ``duration`` may be longer than the moves). See
+    :class:`~sot2_drake.systems.reference.MinimumJerkReference`.
+    """
+
+    waypoints: list[list[float]] = field(default_factory=lambda: [[0.0], [1.0]])
+    """q_0 … q_K (rad), at least 2; each one value (every joint) or one per joint."""
+    durations: list[float] = field(default_factory=lambda: [2.0])
+    """T_1 … T_K (s, > 0), one per move."""
+    dwell: list[float] = field(default_factory=lambda: [0.5])
+    """Rest at each waypoint (s, >= 0) before the next move: one value, or one per waypoint."""
+
+    def check(self) -> None:
+        """``ValueError`` naming the field (sizes against the joints: when built)."""
+        minimum_jerk_schedule(self.waypoints, self.durations, self.dwell)
+
+    def system(self, num_joints: int) -> MinimumJerkReference:
+        return MinimumJerkReference(num_joints, self.waypoints, self.durations, self.dwell)
+
+
+AnyReferenceConfig = ReferenceConfig | MinimumJerkConfig
+"""``reference:``: an untagged mapping is the sinusoid (the first member)."""
+
 
 @dataclass
 class InitialStateConfig:
@@ -148,6 +196,56 @@ class MetricsConfig:
 
     transient: float = 2.0
     """RMSE 'after transient' uses t >= transient (s)."""
+    divergence_bound: float = 2.0 * math.pi
+    """A run stops as diverged when |e_i| exceeds this on a joint (rad) or e is not finite;
+    .inf disables the check."""
+
+
+@dataclass
+class PayloadConfig:
+    """A point mass at the arm's tip that only the simulated plant carries (no controller's
+    model has it): a body welded to the last link (the child of the last moving joint)."""
+
+    mass: float = 0.0
+    """kg; 0 = no payload."""
+    offset: list[float] = field(default_factory=list)
+    """[x, y, z] in the last link's frame (m); empty: the link's end (``length`` along its +x)
+    for the generated arms (paper arm, serial chain), the frame's origin for an arm file."""
+    t_on: float = 0.0
+    """s; 0 = carried from the start, > 0 = picked up at t_on (the sample logged at t_on still
+    sees the bare arm)."""
+
+
+@dataclass
+class PlantUncertaintyConfig:
+    """What the simulated arm has and the controllers do not know of (nothing by default)."""
+
+    payload: PayloadConfig = field(default_factory=PayloadConfig)
+    viscous_friction: list[float] = field(default_factory=list)
+    """b per joint (N·m·s/rad, one value or one per joint): the joint force −b q̇ on the
+    plant; empty (or all 0) = none."""
+
+    def check(self) -> None:
+        """``ValueError`` naming the field (the per-joint sizes: when built)."""
+        self.payload_model()
+        for value in self.viscous_friction:
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"viscous_friction must be finite and >= 0, got {value}")
+
+    def payload_model(self) -> Payload | None:
+        """The :class:`~sot2_drake.systems.plant_uncertainty.Payload`, or None (mass 0)."""
+        config = self.payload
+        if not (math.isfinite(config.mass) and config.mass >= 0.0):
+            raise ValueError(f"payload.mass must be finite and >= 0 (0 = none), got {config.mass}")
+        if config.mass == 0.0:
+            return None
+        if config.offset and len(config.offset) != 3:
+            raise ValueError(f"payload.offset must be [x, y, z] (m), got {config.offset}")
+        return Payload(config.mass, tuple(config.offset) if config.offset else None, config.t_on)
+
+    @property
+    def has_viscous_friction(self) -> bool:
+        return any(value != 0.0 for value in self.viscous_friction)
 
 
 @dataclass
@@ -155,6 +253,10 @@ class LoggingConfig:
     """How often the VectorLogSinks sample; 0 means once per control period."""
 
     period: float = 0.0
+    model_residual: bool = False
+    """Also log ``model_residual`` (the torque the controllers' model misses, N·m, see
+    :class:`~sot2_drake.systems.model_residual.ModelResidual`) and ``acceleration`` (the
+    plant's q̈, rad/s²)."""
 
 
 def default_simulator_config() -> SimulatorConfig:

@@ -27,14 +27,17 @@ from sot2_drake.scenario.controller_config import (
     IdcConfig,
     PidConfig,
     SmcConfig,
+    SmcIConfig,
 )
 from sot2_drake.scenario.plant_config import (
+    AnyReferenceConfig,
     ArmConfig,
     DisturbancesConfig,
     InitialStateConfig,
     LoggingConfig,
     MetricsConfig,
     PaperArmConfig,
+    PlantUncertaintyConfig,
     ReferenceConfig,
     default_simulator_config,
 )
@@ -58,16 +61,20 @@ class Scenario:
     """0 for a continuous plant (integrated by ``simulator``), > 0 for Drake's discrete plant."""
     friction_smoothing: float = 0.0
     """ε of the simulated friction λ tanh(q̇/ε); 0 means the exact sign (SPEC (18))."""
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    reference: AnyReferenceConfig = field(default_factory=ReferenceConfig)
+    """The sinusoid (untagged, or ``!ReferenceConfig``) or ``!MinimumJerkConfig``."""
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
     controller: str = "smc"
     control_period: float = 0.001
     controller_model: ControllerModelConfig = field(default_factory=ControllerModelConfig)
     smc: SmcConfig = field(default_factory=SmcConfig)
+    smc_i: SmcIConfig = field(default_factory=SmcIConfig)
     idc: IdcConfig = field(default_factory=IdcConfig)
     pid: PidConfig = field(default_factory=PidConfig)
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
     disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
+    plant_uncertainty: PlantUncertaintyConfig = field(default_factory=PlantUncertaintyConfig)
+    """A tip payload and viscous friction on the simulated arm only (no controller knows)."""
     duration: float = 20.0
     seed: int = 0
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
@@ -143,6 +150,8 @@ def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> 
     origin = typing.get_origin(schema)
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
         options = typing.get_args(schema)
+        if raw is None and type(None) in options:
+            return
         tag = raw.get("_tag") if isinstance(raw, dict) else None
         names = [option.__name__ for option in options]
         if tag is None:
@@ -245,6 +254,14 @@ def validate_scenario(scenario: Scenario) -> None:
                 check_range(*np.broadcast_arrays(noise.low, noise.high))
     except ValueError as error:
         raise ScenarioError(f"{source}: {field_name}: {error}") from None
+    try:
+        scenario.reference.check()
+    except ValueError as error:
+        raise ScenarioError(f"{source}: reference: {error}") from None
+    try:
+        scenario.plant_uncertainty.check()
+    except ValueError as error:
+        raise ScenarioError(f"{source}: plant_uncertainty: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     if scenario.controller not in CONTROLLERS:
@@ -265,9 +282,12 @@ def with_overrides(
     controller: str | None = None,
     seed: int | None = None,
     duration: float | None = None,
+    transient: float | None = None,
 ) -> Scenario:
     """A copy of ``scenario`` with command-line overrides applied and checked."""
     changes: dict[str, object] = {}
+    if transient is not None:
+        changes["metrics"] = dataclasses.replace(scenario.metrics, transient=transient)
     if controller is not None:
         changes["controller"] = controller
     if seed is not None:

@@ -16,7 +16,8 @@ systems to the builder and returns its torque port and its diagnostic ports.
 """
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from pydrake.common import RandomGenerator
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, OutputPort
 from pydrake.systems.primitives import Adder, Gain, LogVectorOutput, MatrixGain, VectorLogSink
 
 from sot2_drake.core.checks import (
@@ -33,6 +34,13 @@ from sot2_drake.core.checks import (
 )
 from sot2_drake.core.metrics import TrackingMetrics, tracking_metrics
 from sot2_drake.scenario.plant_config import UniformNoiseConfig
+from sot2_drake.scenario.plant_side import (
+    Action,
+    add_plant_side_outputs,
+    add_viscous_friction,
+    run_segments,
+    simulated_recipe,
+)
 from sot2_drake.scenario.schema import Scenario, first_line
 from sot2_drake.systems.arm import ArmRecipe, add_arm, coulomb_friction_vector, make_arm_plant
 from sot2_drake.systems.controllers import CONTROLLERS
@@ -43,7 +51,7 @@ from sot2_drake.systems.disturbances import (
     add_command_delay,
 )
 from sot2_drake.systems.friction import CoulombFriction
-from sot2_drake.systems.reference import SinusoidReference
+from sot2_drake.systems.reference import Reference
 from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
 
 # --------------------------------------------------------------------------------------------
@@ -57,8 +65,12 @@ class BuiltDiagram:
     scenario: Scenario
     diagram: Diagram
     plant: MultibodyPlant
-    reference: SinusoidReference
+    reference: Reference
     loggers: dict[str, VectorLogSink]
+    tracking_error: OutputPort | None = None
+    """[e; ė] = desired − measured plant state (what the divergence monitor watches)."""
+    switches: list[tuple[float, Action]] = field(default_factory=list)
+    """(time, action) on the root context between AdvanceTo calls (a payload's pick-up)."""
 
     @property
     def num_joints(self) -> int:
@@ -84,7 +96,8 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         command = _add_torque_path(builder, controller.generalized_force, scenario, n,
                                    disturbance_signals)
     actuation = _connect_actuation(builder, plant, command)
-    _connect_applied_forces(builder, plant, arm.applied_forces)
+    applied = _connect_applied_forces(builder, plant, arm.applied_forces)
+    plant_side = add_plant_side_outputs(builder, scenario, recipe, plant, applied)
 
     error = builder.AddNamedSystem("tracking_error", Adder(2, 2 * n))
     negate = builder.AddNamedSystem("negate_state", Gain(-1.0, 2 * n))
@@ -101,6 +114,7 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         "actuation": actuation,
         **controller.diagnostics,
         **disturbance_signals,
+        **plant_side.signals,
     }
     loggers = {}
     for name, port in signals.items():
@@ -109,7 +123,8 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         loggers[name] = logger
     diagram = builder.Build()
     diagram.set_name(scenario.name or "sot2_drake")
-    return BuiltDiagram(scenario, diagram, plant, reference, loggers)
+    return BuiltDiagram(scenario, diagram, plant, reference, loggers, error.get_output_port(),
+                        plant_side.switches)
 
 
 @dataclass
@@ -127,13 +142,15 @@ class LoopSide:
     scenario: Scenario
     recipe: ArmRecipe
     num_joints: int
-    reference: SinusoidReference
+    reference: Reference
     """The scenario's reference (added to the builder on the controller side only)."""
     signals: dict[str, OutputPort]
     plant: MultibodyPlant | None = None
     """The simulated plant (arm side only)."""
     scene_graph: SceneGraph | None = None
     """The plant's SceneGraph (arm side only), for visualization."""
+    switches: list[tuple[float, Action]] = field(default_factory=list)
+    """(time, action) on the root context between AdvanceTo calls (arm side: a payload)."""
 
     def initial_state(self) -> np.ndarray:
         """[q(0), q̇(0)] as the scenario states it."""
@@ -160,15 +177,17 @@ def add_loop_side(
         n = plant.num_velocities()
         arm = _add_arm_forces(builder, scenario, recipe, plant)
         actuation = _connect_actuation(builder, plant, port)
-        _connect_applied_forces(builder, plant, arm.applied_forces)
+        applied = _connect_applied_forces(builder, plant, arm.applied_forces)
+        plant_side = add_plant_side_outputs(builder, scenario, recipe, plant, applied)
         signals = {
             "state": plant.get_state_output_port(),
             "estimated_state": arm.estimated_state,
             "actuation": actuation,
             **arm.signals,
+            **plant_side.signals,
         }
         return LoopSide(scenario, recipe, n, _make_reference(scenario, n), signals, plant,
-                        scene_graph)
+                        scene_graph, plant_side.switches)
     if side == "controller":
         with Section(source, "arm"):
             recipe = scenario.arm.recipe(scenario.base_directory)
@@ -198,7 +217,7 @@ def arm_joint_count(scenario: Scenario) -> int:
         return make_arm_plant(recipe, scenario.plant_time_step).num_velocities()
 
 
-def _initial_state(scenario: Scenario, reference: SinusoidReference, n: int) -> np.ndarray:
+def _initial_state(scenario: Scenario, reference: Reference, n: int) -> np.ndarray:
     config = scenario.initial_state
     source = scenario.source or "<scenario>"
     if config.on_reference:
@@ -218,20 +237,16 @@ def _add_plant(
     """The scenario's arm as a plant with a SceneGraph (and visual geometry)."""
     with Section(scenario.source or "<scenario>", "arm"):
         recipe = scenario.arm.recipe(scenario.base_directory)
-        plant, scene_graph = add_arm(builder, recipe, scenario.plant_time_step)
+        plant, scene_graph = add_arm(
+            builder, simulated_recipe(scenario, recipe), scenario.plant_time_step
+        )
     return recipe, plant, scene_graph
 
 
-def _make_reference(scenario: Scenario, n: int) -> SinusoidReference:
+def _make_reference(scenario: Scenario, n: int) -> Reference:
     """The scenario's reference trajectory for ``n`` joints (not yet added to a builder)."""
     with Section(scenario.source or "<scenario>", "reference"):
-        return SinusoidReference(
-            n,
-            amplitude=scenario.reference.amplitude,
-            angular_frequency=scenario.reference.angular_frequency,
-            phase=scenario.reference.phase,
-            offset=scenario.reference.offset,
-        )
+        return scenario.reference.system(n)
 
 
 @dataclass
@@ -257,6 +272,10 @@ def _add_arm_forces(
     builder.Connect(plant.get_state_output_port(), friction.GetInputPort("state"))
     applied_forces = [friction.GetOutputPort("generalized_force")]
     disturbance_signals: dict[str, OutputPort] = {}
+    viscous = add_viscous_friction(builder, scenario, plant)
+    if viscous is not None:
+        applied_forces.append(viscous)
+        disturbance_signals["viscous_friction"] = viscous
     config = scenario.disturbances
     period = scenario.control_period
     with Section(source, "disturbances.base_jitter"):
@@ -285,7 +304,7 @@ def _add_controller(
     recipe: ArmRecipe,
     plant: MultibodyPlant,
     estimated_state: OutputPort,
-    reference: SinusoidReference,
+    reference: Reference,
 ) -> tuple[Wiring, ControllerPorts]:
     """The scenario's controller (from :data:`CONTROLLERS`), reading the reference and state."""
     wiring = Wiring(
@@ -365,17 +384,19 @@ def _connect_actuation(
 
 def _connect_applied_forces(
     builder: DiagramBuilder, plant: MultibodyPlant, forces: list[OutputPort]
-) -> None:
-    """Sums every joint-space force (friction, disturbances) into applied_generalized_force."""
+) -> OutputPort:
+    """Sums every joint-space force (friction, disturbances) into applied_generalized_force;
+    returns the port that feeds it."""
     if len(forces) == 1:
         builder.Connect(forces[0], plant.get_applied_generalized_force_input_port())
-        return
+        return forces[0]
     total = builder.AddNamedSystem(
         "applied_forces", Adder(len(forces), plant.num_velocities())
     )
     for index, port in enumerate(forces):
         builder.Connect(port, total.get_input_port(index))
     builder.Connect(total.get_output_port(), plant.get_applied_generalized_force_input_port())
+    return total.get_output_port()
 
 
 # --------------------------------------------------------------------------------------------
@@ -404,20 +425,36 @@ class RunResult:
 
     scenario: Scenario
     logs: dict[str, tuple[np.ndarray, np.ndarray]]
-    metrics: TrackingMetrics
+    metrics: TrackingMetrics | None
+    """None when the run diverged."""
     wall_time_s: float
+    status: str = "ok"
+    """"ok" or "diverged" (stopped early: see ``diverged_at`` and ``message``)."""
+    diverged_at: float | None = None
+    message: str = ""
+
+    @property
+    def diverged(self) -> bool:
+        return self.status == "diverged"
 
     @property
     def realtime_factor(self) -> float:
         return self.scenario.duration / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
     def summary(self) -> dict[str, object]:
-        """The JSON summary of the run (the ``--json`` output)."""
+        """The JSON summary of the run (the ``--json`` output); a diverged run has
+        ``status: diverged``, ``diverged_at`` (s), ``message`` and null metrics."""
+        metrics = self.metrics
         return {
             **run_header(self.scenario),
-            "rmse": self.metrics.rmse.tolist(),
-            "rmse_after_transient": self.metrics.rmse_after_transient.tolist(),
-            "max_abs_error": self.metrics.max_abs_error.tolist(),
+            "status": self.status,
+            **({"diverged_at": self.diverged_at, "message": self.message}
+               if self.diverged else {}),
+            "rmse": None if metrics is None else metrics.rmse.tolist(),
+            "rmse_after_transient": (
+                None if metrics is None else metrics.rmse_after_transient.tolist()
+            ),
+            "max_abs_error": None if metrics is None else metrics.max_abs_error.tolist(),
             "wall_time_s": self.wall_time_s,
             "realtime_factor": self.realtime_factor,
             **self.rule_counts(),
@@ -431,8 +468,47 @@ class RunResult:
         return {"final_rules": int(rules[-1]), "max_rules_seen": int(rules.max())}
 
 
+DIVERGENCE_CHECK_STRIDE = 10
+"""The bound is checked every 10th simulator step (finiteness of the state at every step)."""
+
+
+def _divergence_monitor(
+    built: BuiltDiagram, bound: float, found: list[tuple[float, str]]
+) -> Callable[[Context], EventStatus]:
+    """A Simulator monitor that ends the run when the position error leaves ±``bound`` on a
+    joint or the state is not finite; it appends (time, reason) to ``found``."""
+    port, n, diagram, plant = built.tracking_error, built.num_joints, built.diagram, built.plant
+    system = port.get_system()
+    steps = [0]
+
+    def monitor(root: Context) -> EventStatus:
+        steps[0] += 1
+        state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root))
+        finite = math.isfinite(float(state.sum()))
+        if finite and steps[0] % DIVERGENCE_CHECK_STRIDE:
+            return EventStatus.DidNothing()
+        error = port.Eval(system.GetMyContextFromRoot(root))
+        worst = float(np.max(np.abs(error[:n])))
+        if finite and worst <= bound:
+            return EventStatus.DidNothing()
+        reason = (
+            "the state is not finite" if not finite
+            else f"|e| = {worst:.3g} rad exceeds the divergence bound {bound:.3g} rad"
+        )
+        found.append((root.get_time(), reason))
+        return EventStatus.ReachedTermination(diagram, reason)
+
+    return monitor
+
+
 def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult:
-    """Builds (unless given) and simulates ``scenario``; returns its logs and metrics."""
+    """Builds (unless given) and simulates ``scenario``; returns its logs and metrics.
+
+    A run whose position error leaves ±``metrics.divergence_bound`` or becomes non-finite is
+    stopped there and returned with ``status == "diverged"``, the time and the reason, and no
+    metrics: a diverged run is a result, not a number. A failure inside Drake raises
+    :class:`SimulationError`.
+    """
     built = built or build_diagram(scenario)
     diagram, plant = built.diagram, built.plant
     simulator = Simulator(diagram)
@@ -442,24 +518,36 @@ def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult
     plant.SetPositionsAndVelocities(
         plant.GetMyMutableContextFromRoot(context), built.initial_state()
     )
+    diverged: list[tuple[float, str]] = []
+    bound = scenario.metrics.divergence_bound
+    if built.tracking_error is not None and bound != math.inf:
+        simulator.set_monitor(_divergence_monitor(built, bound, diverged))
+    source = scenario.source or "<scenario>"
     start = time.perf_counter()
     try:
         simulator.Initialize()
-        simulator.AdvanceTo(scenario.duration)
+        for until, action in run_segments(built.switches, scenario.duration):
+            simulator.AdvanceTo(until)  # cut at a payload's pick-up (a parameter change)
+            if diverged or action is None:
+                break
+            action(context)
     except RuntimeError as error:
         raise SimulationError(
-            f"{scenario.source or '<scenario>'}: simulation failed at t = "
-            f"{context.get_time():.4f} s: {first_line(error)}"
+            f"{source}: simulation failed at t = {context.get_time():.4f} s: "
+            f"{first_line(error)}"
         ) from None
     wall = time.perf_counter() - start
     logs = {}
     for name, logger in built.loggers.items():
         log = logger.FindLog(context)
         logs[name] = (log.sample_times().copy(), log.data().copy())
+    if diverged:
+        when, reason = diverged[0]
+        return RunResult(scenario, logs, None, wall, "diverged", when, reason)
     times, error = logs["tracking_error"]
     if not np.all(np.isfinite(error)):
-        raise SimulationError(f"{scenario.source or '<scenario>'}: the logged error is not finite")
+        return RunResult(scenario, logs, None, wall, "diverged", float(times[-1]),
+                         "the logged error is not finite")
     n = built.num_joints
     metrics = tracking_metrics(times, error[:n], scenario.metrics.transient)
     return RunResult(scenario, logs, metrics, wall)
-

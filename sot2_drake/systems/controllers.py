@@ -7,10 +7,12 @@ adds a controller of their own with :func:`register_controller`, without editing
 """
 
 
+from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Adder
 
 from sot2_drake.systems.baselines import build_idc, build_pid
 from sot2_drake.systems.compensator import FuzzyCompensator
+from sot2_drake.systems.integral import ErrorIntegral
 from sot2_drake.systems.registry import ControllerBuilder, ControllerPorts, Wiring
 from sot2_drake.systems.smc import SlidingModeController
 
@@ -48,35 +50,65 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
     """SMC + self-organizing fuzzy compensation: τ = τ_smc + u_c (SPEC §2–§3)."""
 
     def build(wiring: Wiring) -> ControllerPorts:
-        builder, n = wiring.builder, wiring.num_joints
+        n = wiring.num_joints
         smc = add_sliding_mode_controller(wiring)
         with wiring.section("fuzzy"):
             params, structure = wiring.scenario.fuzzy.parameters(n, type2)
             compensator = FuzzyCompensator(
                 n, params, wiring.scenario.control_period, structure
             )
-        builder.AddNamedSystem("t2_compensator" if type2 else "t1_compensator", compensator)
-        builder.Connect(wiring.estimated_state, compensator.GetInputPort("estimated_state"))
-        builder.Connect(wiring.desired_state, compensator.GetInputPort("desired_state"))
-        total = builder.AddNamedSystem("smc_plus_compensation", Adder(2, n))
-        builder.Connect(smc.GetOutputPort("generalized_force"), total.get_input_port(0))
-        builder.Connect(compensator.GetOutputPort("compensation"), total.get_input_port(1))
-        return ControllerPorts(
-            total.get_output_port(),
-            {
-                "sliding_surface": smc.GetOutputPort("sliding_surface"),
-                "smc_torque": smc.GetOutputPort("generalized_force"),
-                "compensation": compensator.GetOutputPort("compensation"),
-                "num_rules": compensator.GetOutputPort("num_rules"),
-                "index": compensator.GetOutputPort("index"),
-            },
-        )
+        name = "t2_compensator" if type2 else "t1_compensator"
+        ports = _smc_plus_compensation(wiring, smc, compensator, name)
+        ports.diagnostics["num_rules"] = compensator.GetOutputPort("num_rules")
+        ports.diagnostics["index"] = compensator.GetOutputPort("index")
+        return ports
 
     return build
 
 
+def _smc_plus_compensation(
+    wiring: Wiring, smc: SlidingModeController, compensator: LeafSystem, name: str
+) -> ControllerPorts:
+    """τ = τ_smc + u_c: adds ``compensator`` (inputs estimated_state, desired_state; output
+    compensation) and the Adder; the diagnostics every compensated SMC logs."""
+    builder, n = wiring.builder, wiring.num_joints
+    builder.AddNamedSystem(name, compensator)
+    builder.Connect(wiring.estimated_state, compensator.GetInputPort("estimated_state"))
+    builder.Connect(wiring.desired_state, compensator.GetInputPort("desired_state"))
+    total = builder.AddNamedSystem("smc_plus_compensation", Adder(2, n))
+    builder.Connect(smc.GetOutputPort("generalized_force"), total.get_input_port(0))
+    builder.Connect(compensator.GetOutputPort("compensation"), total.get_input_port(1))
+    return ControllerPorts(
+        total.get_output_port(),
+        {
+            "sliding_surface": smc.GetOutputPort("sliding_surface"),
+            "smc_torque": smc.GetOutputPort("generalized_force"),
+            "compensation": compensator.GetOutputPort("compensation"),
+        },
+    )
+
+
+def _build_smc_i(wiring: Wiring) -> ControllerPorts:
+    """SMC + a discrete integral (:class:`ErrorIntegral`), the one-rule network written out:
+    gain, limit and signal default to the fuzzy compensator's (``smc_i:`` overrides them)."""
+    scenario, n = wiring.scenario, wiring.num_joints
+    smc = add_sliding_mode_controller(wiring)
+    config, fuzzy = scenario.smc_i, scenario.fuzzy
+    with wiring.section("smc_i"):
+        integral = ErrorIntegral(
+            n,
+            gain=config.gain if config.gain else fuzzy.eta_weight,
+            period=scenario.control_period,
+            limit=config.limit if config.limit is not None else fuzzy.weight_limit,
+            signal=config.signal if config.signal is not None else fuzzy.learning_signal,
+            surface_gain=smc.surface_gain,
+        )
+    return _smc_plus_compensation(wiring, smc, integral, "smc_integral")
+
+
 CONTROLLERS: dict[str, ControllerBuilder] = {
     "smc": _build_smc,
+    "smc_i": _build_smc_i,
     "t1": _fuzzy_controller(type2=False),
     "t2": _fuzzy_controller(type2=True),
     "idc": build_idc,

@@ -98,3 +98,41 @@ def plot_index(
     if title:
         axis.set_title(title)
     return _save(figure, path)
+
+
+def plot_compensation_vs_residual(
+    runs: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    residual: tuple[np.ndarray, np.ndarray] | None,
+    rules: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Per joint, each labelled compensator's output u_c (label, times, (joints, samples)) over
+    the torque the controller's model misses (``model_residual``: times, data), and a last
+    panel with the rule counts (label, times, rules): does the network learn what it should?"""
+    path = Path(path)
+    num_joints = (runs[0][2] if runs else residual[1]).shape[0]
+    panels = num_joints + (1 if rules else 0)
+    figure, axes = plt.subplots(panels, 1, sharex=True, figsize=(8, 1.9 * panels + 0.8))
+    axes = np.atleast_1d(axes)
+    for joint in range(num_joints):
+        axis = axes[joint]
+        if residual is not None:
+            axis.plot(residual[0], residual[1][joint], color="k", linewidth=1.2,
+                      label="model residual")
+        for label, times, data in runs:
+            axis.plot(times, data[joint], linewidth=0.8, label=label)
+        axis.set_ylabel(f"τ{joint + 1} (N·m)")
+        axis.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize="small")
+    if rules:
+        axis = axes[-1]
+        for label, times, counts in rules:
+            axis.step(times, np.asarray(counts).sum(axis=0), where="post", label=label)
+        axis.set_ylabel("rules")
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("time (s)")
+    if title:
+        axes[0].set_title(title)
+    return _save(figure, path)

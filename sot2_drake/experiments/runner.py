@@ -1,0 +1,143 @@
+"""The one parallel runner under every study: scenario × controller × seed in worker processes.
+
+Each worker builds its own diagram (Drake's MonteCarloSimulation runs Python systems serially
+from Python, RobotLocomotion/drake#17363, so runs are processes). A run that diverges is a
+record with ``status: diverged`` and no metrics, and the grid goes on; :func:`ok_records` and
+:func:`mean_std` summarise only the runs that finished.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sot2_drake.scenario.schema import load_scenario, with_overrides
+from sot2_drake.scenario.wiring import simulate
+
+FIGURE_SAMPLE_STRIDE = 5
+"""Figures keep every 5th logged sample (5 ms): enough for the curves, small to pickle."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a grid: the scenario file, the overrides, and the logs to send back."""
+
+    scenario_path: str
+    controller: str
+    seed: int
+    duration: float | None
+    keep_logs: tuple[str, ...] = ()
+    """Names of the logs to send back (thinned by :data:`FIGURE_SAMPLE_STRIDE`), if present."""
+    transient: float | None = None
+    """Overrides ``metrics.transient`` (the start of the second RMSE window)."""
+
+
+@dataclass
+class RunRecord:
+    """What a worker sends back: the summary, and thinned logs for the figures if asked."""
+
+    scenario: str
+    controller: str
+    seed: int
+    summary: dict[str, object]
+    logs: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def diverged(self) -> bool:
+        return self.summary.get("status") == "diverged"
+
+
+def run_one(spec: RunSpec) -> RunRecord:
+    """Simulates one (scenario, controller, seed); runs in a worker process."""
+    scenario = with_overrides(
+        load_scenario(spec.scenario_path),
+        controller=spec.controller,
+        seed=spec.seed,
+        duration=spec.duration,
+        transient=spec.transient,
+    )
+    result = simulate(scenario)
+    summary = result.summary()
+    record = RunRecord(
+        scenario=str(summary["scenario"]),
+        controller=spec.controller,
+        seed=spec.seed,
+        summary=summary,
+    )
+    for name in spec.keep_logs:
+        if name in result.logs:
+            times, data = result.logs[name]
+            record.logs[name] = (
+                times[::FIGURE_SAMPLE_STRIDE].copy(),
+                data[:, ::FIGURE_SAMPLE_STRIDE].copy(),
+            )
+    return record
+
+
+def run_grid(
+    specs: Sequence[RunSpec],
+    jobs: int,
+    progress: Callable[[int, int, RunSpec, float], None] | None = None,
+) -> list[RunRecord]:
+    """Runs every spec (in ``jobs`` worker processes when > 1), results in spec order."""
+    start = time.perf_counter()
+    records: list[RunRecord] = []
+    if jobs <= 1:
+        for index, spec in enumerate(specs):
+            records.append(run_one(spec))
+            if progress:
+                progress(index + 1, len(specs), spec, time.perf_counter() - start)
+        return records
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for index, record in enumerate(pool.map(run_one, specs)):
+            records.append(record)
+            if progress:
+                progress(index + 1, len(specs), specs[index], time.perf_counter() - start)
+    return records
+
+
+def terminal_progress(done: int, total: int, spec: RunSpec, elapsed: float) -> None:
+    """A one-line progress display on stderr (rewritten in place on a terminal)."""
+    width = 24
+    filled = int(width * done / total)
+    bar = "#" * filled + "." * (width - filled)
+    line = (
+        f"[{bar}] {done}/{total}  {Path(spec.scenario_path).stem} {spec.controller} "
+        f"seed {spec.seed}  {elapsed:.0f} s"
+    )
+    if sys.stderr.isatty():
+        end = "\n" if done == total else ""
+        sys.stderr.write("\r" + line.ljust(100) + end)
+    else:
+        sys.stderr.write(line + "\n")
+    sys.stderr.flush()
+
+
+def group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
+    """Records by (scenario, controller), each list in seed order."""
+    groups: dict[tuple[str, str], list[RunRecord]] = {}
+    for record in records:
+        groups.setdefault((record.scenario, record.controller), []).append(record)
+    return groups
+
+
+def ok_records(records: Sequence[RunRecord]) -> list[RunRecord]:
+    """The records of runs that finished (not diverged)."""
+    return [record for record in records if not record.diverged]
+
+
+def mean_std(records: Sequence[RunRecord], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint mean and sample std (ddof 1; 0 for one run) of ``summary[key]`` over the
+    finished runs; NaN when none finished."""
+    values = np.array([r.summary[key] for r in ok_records(records)], dtype=float)
+    if values.size == 0:
+        width = next((len(r.summary.get("rmse") or []) for r in records), 0)
+        return np.full(width, np.nan), np.full(width, np.nan)
+    std = values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros(values.shape[1])
+    return values.mean(axis=0), std

@@ -1,0 +1,266 @@
+"""Beyond the paper: the robustness suite (``sot2-drake suite``).
+
+Every scenario of ``diagrams/suite/*.yaml`` (state-dependent model error, an unknown payload,
+unmodeled friction, sensor noise, a non-periodic reference, a 7-link chain, and paper 5.2 as
+the control) × every controller (``smc``, ``smc_i``, ``t1``, ``t2``, ``idc``, ``pid``,
+``adaptive``) × seeds, on the runner the paper command uses. Writes:
+
+- ``suite.md``: per scenario and joint the RMSE after the scenario's transient, mean ± std over
+  the seeds, and each controller's ratio to ``smc``; per controller a summary row: the geometric
+  mean of its ratio to ``smc`` over every (scenario, joint) pair, the number of pairs where it is
+  worse than ``smc``, its diverged runs, and for fuzzy controllers the rule counts;
+- ``results.json``: every run's summary;
+- per scenario ``NAME_errors.png`` (seed 0, every controller) and ``NAME_compensation.png``
+  (the compensators' output over the logged ``model_residual``, with the rule counts).
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.core.fuzzy_kernel import warm_up
+from sot2_drake.experiments.runner import (
+    RunRecord,
+    RunSpec,
+    group,
+    mean_std,
+    ok_records,
+    run_grid,
+    terminal_progress,
+)
+from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.systems.controllers import CONTROLLERS
+
+SUITE_CONTROLLERS: tuple[str, ...] = ("smc", "smc_i", "t1", "t2", "idc", "pid", "adaptive")
+"""The comparison, in table order; the first is the reference of every ratio."""
+DEFAULT_GLOB = "diagrams/suite/*.yaml"
+SUITE_LOGS: tuple[str, ...] = ("tracking_error", "compensation", "model_residual", "num_rules")
+QUICK_DURATION = 3.0
+"""``--quick``: one seed, runs this long, the RMSE window from half of it (or the scenario's
+own transient, if shorter): a smoke test of the whole pipeline, not a result."""
+COMPENSATED = ("smc_i", "t1", "t2")
+"""Controllers whose ``compensation`` is drawn over the model residual."""
+
+
+def suite_scenarios(pattern: str) -> list[Path]:
+    """The scenario files matching ``pattern`` (sorted); an empty match is an error."""
+    paths = sorted(Path(p) for p in glob.glob(pattern))
+    paths = [p for p in paths if p.suffix == ".yaml" and p.is_file()]
+    if not paths:
+        raise ScenarioError(f"--scenarios {pattern!r}: no scenario file matches")
+    return paths
+
+
+def check_controllers(names: Sequence[str]) -> list[str]:
+    """``names`` if every one is registered; else a ScenarioError naming the unknown ones."""
+    unknown = [name for name in names if name not in CONTROLLERS]
+    if unknown:
+        raise ScenarioError(
+            f"--controllers: unknown controller(s) {', '.join(unknown)}; expected some of "
+            + ", ".join(CONTROLLERS)
+        )
+    if not names:
+        raise ScenarioError("--controllers: empty list")
+    return list(names)
+
+
+def suite_grid(
+    paths: Sequence[Path], controllers: Sequence[str], seeds: int, quick: bool
+) -> list[RunSpec]:
+    """Every scenario × controller × seed (each scenario loaded first: a bad file fails here,
+    before any run); seed 0 keeps its logs for the figures."""
+    specs = []
+    for path in paths:
+        scenario = load_scenario(path)
+        duration = transient = None
+        if quick:
+            duration = min(QUICK_DURATION, scenario.duration)
+            transient = min(scenario.metrics.transient, duration / 2)
+        for controller in controllers:
+            for seed in range(seeds):
+                logs = SUITE_LOGS if seed == 0 else ()
+                specs.append(RunSpec(str(path), controller, seed, duration, logs, transient))
+    return specs
+
+
+def geometric_mean(values: Sequence[float]) -> float:
+    """exp(mean(log v)) of the finite positive values (NaN if there are none)."""
+    logs = [math.log(v) for v in values if v > 0 and math.isfinite(v)]
+    return math.exp(sum(logs) / len(logs)) if logs else math.nan
+
+
+def ratios_to_reference(
+    records: Sequence[RunRecord], controllers: Sequence[str], reference: str = "smc"
+) -> dict[str, dict[str, np.ndarray]]:
+    """controller → scenario → per-joint ratio of mean RMSE after the transient to the
+    reference controller's (NaN where either has no finished run)."""
+    groups = group(records)
+    scenarios = sorted({r.scenario for r in records})
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for controller in controllers:
+        out[controller] = {}
+        for scenario in scenarios:
+            if (scenario, controller) not in groups or (scenario, reference) not in groups:
+                continue
+            mine, _ = mean_std(groups[(scenario, controller)], "rmse_after_transient")
+            ref, _ = mean_std(groups[(scenario, reference)], "rmse_after_transient")
+            out[controller][scenario] = mine / ref
+    return out
+
+
+def _cell(mean: float, std: float) -> str:
+    return "diverged" if not math.isfinite(mean) else f"{mean:.4g} ± {std:.2g}"
+
+
+def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> str:
+    """``suite.md``: per-scenario tables and the per-controller summary (see module doc)."""
+    groups = group(records)
+    scenarios = sorted({r.scenario for r in records})
+    seeds = max(len(v) for v in groups.values())
+    reference = controllers[0]
+    ratios = ratios_to_reference(records, controllers, reference)
+    lines = [
+        "# Robustness suite: RMSE per joint after each scenario's transient (rad)",
+        "",
+        f"Mean ± std over {seeds} seed(s); `×{reference}` is the ratio of the means to "
+        f"{reference}'s. Produced by `sot2-drake suite`.",
+        "",
+        "## Summary",
+        "",
+        f"| controller | geometric mean of ratio to {reference} | (scenario, joint) pairs worse "
+        f"than {reference} | diverged runs | rules (mean final / max) |",
+        "|---|---|---|---|---|",
+    ]
+    for controller in controllers:
+        values = [v for per in ratios[controller].values() for v in per.tolist()]
+        worse = sum(1 for v in values if v > 1.0 or not math.isfinite(v))
+        runs = [r for r in records if r.controller == controller]
+        diverged = sum(r.diverged for r in runs)
+        finished = [r for r in ok_records(runs) if "final_rules" in r.summary]
+        rules = (
+            f"{np.mean([r.summary['final_rules'] for r in finished]):.1f} / "
+            f"{max(r.summary['max_rules_seen'] for r in finished)}"
+            if finished else "–"
+        )
+        lines.append(
+            f"| {controller} | {geometric_mean(values):.3g} | {worse} of {len(values)} | "
+            f"{diverged} of {len(runs)} | {rules} |"
+        )
+    for scenario in scenarios:
+        present = [c for c in controllers if (scenario, c) in groups]
+        first = groups[(scenario, present[0])][0].summary
+        lines += [
+            "",
+            f"## {scenario}: t ≥ {first['transient']:g} s of {first['duration']:g} s",
+            "",
+            "| joint | " + " | ".join(present) + " |",
+            "|---|" + "---|" * len(present),
+        ]
+        stats = {c: mean_std(groups[(scenario, c)], "rmse_after_transient") for c in present}
+        width = max(len(s[0]) for s in stats.values())
+        for joint in range(width):
+            cells = []
+            for controller in present:
+                mean, std = stats[controller]
+                cell = _cell(mean[joint], std[joint])
+                ratio = ratios[controller].get(scenario)
+                if controller != reference and ratio is not None and math.isfinite(ratio[joint]):
+                    cell += f" (×{ratio[joint]:.2f})"
+                cells.append(cell)
+            lines.append(f"| {joint + 1} | " + " | ".join(cells) + " |")
+        notes = []
+        for controller in present:
+            runs = groups[(scenario, controller)]
+            if any(r.diverged for r in runs):
+                when = ", ".join(f"{r.summary['diverged_at']:.2f} s" for r in runs if r.diverged)
+                notes.append(f"{controller} diverged in {sum(r.diverged for r in runs)} of "
+                             f"{len(runs)} runs (at {when})")
+            finished = [r for r in ok_records(runs) if "final_rules" in r.summary]
+            if finished:
+                notes.append(
+                    f"{controller} rules: final "
+                    f"{np.mean([r.summary['final_rules'] for r in finished]):.1f}, max "
+                    f"{max(r.summary['max_rules_seen'] for r in finished)}"
+                )
+        if notes:
+            lines += ["", "; ".join(notes) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def write_suite_figures(records: Sequence[RunRecord], out: Path) -> list[Path]:
+    """Per scenario: errors of every controller (seed 0) and the compensation figure."""
+    from sot2_drake.views.plots import plot_compensation_vs_residual, plot_tracking_errors
+
+    written = []
+    by_scenario: dict[str, list[RunRecord]] = {}
+    for record in records:
+        if record.logs and not record.diverged:
+            by_scenario.setdefault(record.scenario, []).append(record)
+    for scenario, runs in sorted(by_scenario.items()):
+        errors = []
+        for record in runs:
+            times, error = record.logs["tracking_error"]
+            errors.append((record.controller, times, error[: error.shape[0] // 2]))
+        transient = float(runs[0].summary["transient"])
+        written.append(plot_tracking_errors(errors, out / f"{scenario}_errors.png",
+                                            title=f"{scenario}: tracking error",
+                                            transient=transient))
+        compensated = [r for r in runs if r.controller in COMPENSATED
+                       and "compensation" in r.logs]
+        residual = next((r.logs["model_residual"] for r in runs if "model_residual" in r.logs),
+                        None)
+        if compensated or residual is not None:
+            written.append(plot_compensation_vs_residual(
+                [(r.controller, *r.logs["compensation"]) for r in compensated],
+                residual,
+                [(r.controller, *r.logs["num_rules"]) for r in compensated
+                 if "num_rules" in r.logs],
+                out / f"{scenario}_compensation.png",
+                title=f"{scenario}: compensation u_c and the model residual (seed 0)",
+            ))
+    return written
+
+
+def run_suite(
+    out: Path,
+    pattern: str = DEFAULT_GLOB,
+    controllers: Sequence[str] | None = None,
+    seeds: int = 5,
+    jobs: int | None = None,
+    quick: bool = False,
+    progress: Callable[[int, int, RunSpec, float], None] | None = terminal_progress,
+) -> tuple[list[RunRecord], str]:
+    """Runs the suite and writes ``suite.md``, ``results.json`` and the figures into ``out``."""
+    if seeds < 1:
+        raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
+    jobs = jobs or os.cpu_count() or 1
+    if controllers is None:
+        controllers = [c for c in SUITE_CONTROLLERS if c in CONTROLLERS]
+    controllers = check_controllers(controllers)
+    paths = suite_scenarios(pattern)
+    if quick:
+        seeds = 1
+    specs = suite_grid(paths, controllers, seeds, quick)
+    warm_up()
+    start = time.perf_counter()
+    records = run_grid(specs, jobs, progress)
+    wall = time.perf_counter() - start
+    out.mkdir(parents=True, exist_ok=True)
+    table = format_suite(records, controllers)
+    (out / "suite.md").write_text(table)
+    (out / "results.json").write_text(json.dumps({
+        "seeds": seeds, "jobs": jobs, "quick": quick, "wall_time_s": wall,
+        "controllers": list(controllers), "scenarios": [str(p) for p in paths],
+        "runs": [r.summary for r in records],
+    }, indent=2) + "\n")
+    write_suite_figures(records, out)
+    return records, table
