@@ -2,15 +2,33 @@
 
 from __future__ import annotations
 
+import ast
+import dataclasses
+import importlib.util
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
 
+from sot2_drake import (
+    ArmModel,
+    CoulombFriction,
+    PaperArm,
+    SinusoidReference,
+    add_arm,
+    paper_arm_plant,
+)
+from sot2_drake.core.metrics import rmse
+from sot2_drake.scenario.controller_config import FuzzyConfig
+from sot2_drake.scenario.plant_config import default_simulator_config
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.scenario.wiring import simulate
+from sot2_drake.systems.controllers import CONTROLLERS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,3 +44,116 @@ def test_hand_composed_diagram_matches_the_scenario():
     # The example uses Drake's default error-controlled integrator, the scenario fixed-step RK3.
     np.testing.assert_allclose(printed, scenario.metrics.rmse, atol=1e-5)
     assert np.all(printed < 1e-3)
+
+
+def run_example(name: str, *args: str) -> str:
+    completed = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / name), *args],
+        capture_output=True, text=True, timeout=300, check=True,
+    )
+    return completed.stdout
+
+
+def printed_rmse(stdout: str) -> tuple[np.ndarray, np.ndarray]:
+    """(whole run, after 2 s) per joint from 'joint i: RMSE x rad, after 2 s y rad' lines."""
+    pairs = re.findall(r"RMSE ([0-9.e+-]+) rad, after 2 s ([0-9.e+-]+) rad", stdout)
+    values = np.array(pairs, dtype=float)
+    assert values.shape == (3, 2), stdout
+    return values[:, 0], values[:, 1]
+
+
+def example_module(name: str):
+    """Imports an example script as a module (its ``main()`` does not run)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+PUBLIC_FACE_EXAMPLES = ("compose_smc_diagram.py", "compose_t2_diagram.py", "custom_controller.py")
+
+
+def test_the_diagram_examples_import_only_the_public_face():
+    for name in PUBLIC_FACE_EXAMPLES:
+        for node in ast.walk(ast.parse((ROOT / "examples" / name).read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                modules = [node.module]
+            elif isinstance(node, ast.Import):
+                modules = [alias.name for alias in node.names]
+            else:
+                continue
+            for module in modules:
+                assert module.split(".")[0] != "sot2_drake" or module == "sot2_drake", (
+                    f"{name} imports {module}"
+                )
+
+
+def test_the_hand_wired_t2_diagram_equals_the_scenario():
+    whole, late = printed_rmse(run_example("compose_t2_diagram.py", "--duration", "3"))
+    scenario = load_scenario(ROOT / "diagrams" / "paper_5_2_jitter_interference.yaml")
+    scenario = dataclasses.replace(
+        scenario,
+        duration=3.0,
+        disturbances=dataclasses.replace(scenario.disturbances, command_delay_periods=2),
+    )
+    metrics = simulate(scenario).metrics
+    # observed (drake 1.51.1): equal in all 13 printed digits (1.5685e-2, 1.1265e-2, 9.594e-3
+    # whole run; 9.970e-3, 8.433e-3, 3.728e-3 after 2 s)
+    np.testing.assert_allclose(whole, metrics.rmse, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(late, metrics.rmse_after_transient, rtol=1e-11, atol=1e-12)
+
+
+def test_the_t2_example_writes_out_the_scenario_defaults():
+    written = example_module("compose_t2_diagram").t2_parameters()
+    defaults, structure = FuzzyConfig().parameters(3, type2=True)
+    assert structure == "whole_arm"
+    for field in dataclasses.fields(defaults):
+        if field.init:
+            np.testing.assert_array_equal(
+                getattr(written, field.name), getattr(defaults, field.name), err_msg=field.name
+            )
+
+
+def test_a_users_controller_runs_through_the_registry_without_editing_the_library():
+    whole, late = printed_rmse(run_example("custom_controller.py", "--duration", "4"))
+    # the library knows nothing of it: registered by the script, in its own process
+    assert "my_pd" not in CONTROLLERS
+    for path in (ROOT / "sot2_drake").rglob("*.py"):
+        text = path.read_text()
+        assert "my_pd" not in text and "ComputedTorquePD" not in text, path
+
+    # The same controller wired by hand (no registry, no scenario): the same numbers.
+    user = example_module("custom_controller")
+    builder = DiagramBuilder()
+    plant, _ = add_arm(builder, PaperArm())
+    friction = builder.AddSystem(CoulombFriction([5.0, 5.0, 5.0]))
+    reference = builder.AddSystem(SinusoidReference(3))
+    controller = builder.AddSystem(user.ComputedTorquePD(
+        ArmModel(paper_arm_plant(), coulomb_friction=5.0), user.KP, user.KD, 0.001
+    ))
+    state = plant.get_state_output_port()
+    builder.Connect(state, friction.GetInputPort("state"))
+    builder.Connect(friction.GetOutputPort("generalized_force"),
+                    plant.get_applied_generalized_force_input_port())
+    builder.Connect(state, controller.GetInputPort("estimated_state"))
+    builder.Connect(reference.GetOutputPort("desired_state"),
+                    controller.GetInputPort("desired_state"))
+    builder.Connect(reference.GetOutputPort("desired_acceleration"),
+                    controller.GetInputPort("desired_acceleration"))
+    builder.Connect(controller.GetOutputPort("generalized_force"),
+                    plant.get_actuation_input_port())
+    state_log = LogVectorOutput(state, builder, 0.001)
+    desired_log = LogVectorOutput(reference.GetOutputPort("desired_state"), builder, 0.001)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(default_simulator_config(), simulator)
+    context = simulator.get_mutable_context()
+    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
+                                    np.concatenate(reference.state_at(0.0)))
+    simulator.AdvanceTo(4.0)
+    times = state_log.FindLog(context).sample_times()
+    error = desired_log.FindLog(context).data()[:3] - state_log.FindLog(context).data()[:3]
+    np.testing.assert_allclose(whole, rmse(error), rtol=1e-11, atol=1e-15)
+    np.testing.assert_allclose(late, rmse(error[:, times >= 2.0]), rtol=1e-11, atol=1e-15)
+    # observed (drake 1.51.1, exact model): 1.7e-5, 1.1e-5, 9.0e-5 rad after 2 s
+    assert np.all(late < 2e-4)

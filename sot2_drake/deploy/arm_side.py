@@ -109,6 +109,7 @@ class ArmSide:
             plant.GetMyMutableContextFromRoot(self.context), self.side.initial_state()
         )
         self._receiver_context = self.receiver.GetMyContextFromRoot(self.context)
+        self._switches = sorted(self.side.switches, key=lambda switch: switch[0])
         self.k = 0
         self.arrived: dict[int, float] = {}
         self.commands_received = 0
@@ -160,7 +161,12 @@ class ArmSide:
         refresh_subscriber(self.make_subscriber, self.context)
         target = (self.k + 1) * self.period
         try:
-            self.simulator.AdvanceTo(target)
+            while self._switches and self._switches[0][0] <= target:
+                until, action = self._switches.pop(0)  # a payload's pick-up: as simulate does
+                self.simulator.AdvanceTo(until)
+                action(self.context)
+            if self.time < target:
+                self.simulator.AdvanceTo(target)
         except RuntimeError as error:
             raise SimulationError(
                 f"arm: simulation failed at t = {self.time:.4f} s: {str(error).splitlines()[0]}"

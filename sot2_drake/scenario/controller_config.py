@@ -69,6 +69,27 @@ class SmcIConfig:
 
 
 @dataclass
+class AdaptiveConfig:
+    """Slotine–Li adaptive control (the ``adaptive`` baseline, :mod:`sot2_drake.systems.adaptive`).
+
+    Λ and P come from ``smc:`` (the same as the SMC's); θ0 and F̂ from ``controller_model:``.
+    θ holds 10 inertial parameters per moving body and one reflected rotor inertia per joint;
+    diag Γ = adaptation_gain · (|θ0| + gain_floor · the largest |θ0| of the parameter's kind).
+    """
+
+    adaptation_gain: float = 5.0
+    """γ >= 0, the adaptation rate relative to each parameter's magnitude (1/(N·m·rad));
+    0 = no adaptation (then τ is the SMC's torque)."""
+    gain_floor: float = 0.01
+    """Γ of a parameter that is 0 in θ0, as a fraction of its kind's largest |θ0| (>= 0)."""
+    projection: bool = True
+    """Keep θ̂ physical after each update: mass >= mass_fraction · m0, I_xx, I_yy, I_zz >= 0,
+    rotor inertia >= 0."""
+    mass_fraction: float = 0.1
+    """The projection's lower bound on each mass, as a fraction of its initial value (0–1)."""
+
+
+@dataclass
 class IdcConfig:
     """Drake's InverseDynamicsController with integral action (the ``idc`` baseline).
 

@@ -22,6 +22,7 @@ from sot2_drake.core.checks import (
     positive_scalar,
 )
 from sot2_drake.scenario.controller_config import (
+    AdaptiveConfig,
     ControllerModelConfig,
     FuzzyConfig,
     IdcConfig,
@@ -71,6 +72,7 @@ class Scenario:
     smc_i: SmcIConfig = field(default_factory=SmcIConfig)
     idc: IdcConfig = field(default_factory=IdcConfig)
     pid: PidConfig = field(default_factory=PidConfig)
+    adaptive: AdaptiveConfig = field(default_factory=AdaptiveConfig)
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
     disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
     plant_uncertainty: PlantUncertaintyConfig = field(default_factory=PlantUncertaintyConfig)

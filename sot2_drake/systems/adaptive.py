@@ -39,8 +39,9 @@ def adaptation_gains(
 ) -> np.ndarray:
     """diag Γ = γ (|θ0| + floor · scale_kind): each parameter adapts at a rate proportional to
     its own magnitude, and a parameter that is 0 in θ0 at ``floor`` times the largest |θ0| of
-    its kind (mass, first moment, link inertia, rotor inertia; 1 in that kind's SI unit if all
-    of them are 0), so no unit is mixed with another. ``floor`` = 0: zeros stay fixed."""
+    its kind (mass, first moment, moment or product of inertia, rotor inertia; 1 in the kind's
+    SI unit if all of them are 0), so no unit is mixed with another. ``floor`` = 0: a
+    parameter that is 0 in θ0 stays 0."""
     gain = nonnegative_scalar("adaptive.adaptation_gain", gain)
     floor = nonnegative_scalar("adaptive.gain_floor", floor)
     theta0 = np.abs(np.asarray(theta0, dtype=float))
@@ -66,9 +67,7 @@ def parameter_lower_bounds(
     masses = kinds == KIND_MASS
     lower[masses] = fraction * theta0[masses]
     lower[kinds == KIND_ROTOR] = 0.0
-    diagonal = np.flatnonzero(kinds == KIND_INERTIA)
-    diagonal = diagonal[(diagonal - np.flatnonzero(kinds == KIND_INERTIA)[0]) % 6 < 3]
-    lower[diagonal] = 0.0
+    lower[kinds == KIND_INERTIA] = 0.0
     return lower
 
 

@@ -10,6 +10,7 @@ adds a controller of their own with :func:`register_controller`, without editing
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Adder
 
+from sot2_drake.systems.adaptive import build_adaptive
 from sot2_drake.systems.baselines import build_idc, build_pid
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.integral import ErrorIntegral
@@ -113,6 +114,7 @@ CONTROLLERS: dict[str, ControllerBuilder] = {
     "t2": _fuzzy_controller(type2=True),
     "idc": build_idc,
     "pid": build_pid,
+    "adaptive": build_adaptive,
 }
 """Controller name → builder. Other modules register theirs here."""
 

@@ -43,9 +43,10 @@ BODY_PARAMETERS: tuple[str, ...] = (
 )
 """The 10 inertial parameters of a body, in the order of θ_B."""
 
-KIND_MASS, KIND_FIRST_MOMENT, KIND_INERTIA, KIND_ROTOR = 0, 1, 2, 3
-"""Parameter kinds (:attr:`ArmRegressor.kinds`): kg, kg·m, kg·m² (link), kg·m² (rotor)."""
-_BODY_KINDS = (KIND_MASS,) + (KIND_FIRST_MOMENT,) * 3 + (KIND_INERTIA,) * 6
+KIND_MASS, KIND_FIRST_MOMENT, KIND_INERTIA, KIND_PRODUCT, KIND_ROTOR = 0, 1, 2, 3, 4
+"""Parameter kinds (:attr:`ArmRegressor.kinds`): mass (kg), first moment (kg·m), moment and
+product of inertia about the body origin (kg·m²), reflected rotor inertia (kg·m²)."""
+_BODY_KINDS = (KIND_MASS,) + (KIND_FIRST_MOMENT,) * 3 + (KIND_INERTIA,) * 3 + (KIND_PRODUCT,) * 3
 
 
 def _skew(x: np.ndarray) -> np.ndarray:
@@ -117,7 +118,7 @@ class ArmRegressor:
         self.kinds = np.array(
             list(_BODY_KINDS) * len(self.bodies) + [KIND_ROTOR] * len(self.actuators), dtype=int
         )
-        """The kind of each parameter (KIND_MASS, KIND_FIRST_MOMENT, KIND_INERTIA, KIND_ROTOR)."""
+        """The kind of each parameter (KIND_MASS, …, KIND_ROTOR)."""
         gravity = np.asarray(plant.gravity_field().gravity_vector(), dtype=float)
         self._gravity = np.array(
             [
