@@ -99,12 +99,12 @@ def test_payload_switches_on_at_t_on_in_the_simulated_plant_only():
     simulator.AdvanceTo(0.25)
     plant_context = plant.GetMyContextFromRoot(context)
     assert payload_body(plant).get_mass(plant_context) == 0.0
-    assert_same_dynamics(plant, plant_context, bare, bare.CreateDefaultContext())
+    assert_same_dynamics(plant, plant_context, bare, bare.CreateDefaultContext())  # observed 0
     simulator.AdvanceTo(segments[0][0])
     segments[0][1](context)
     simulator.AdvanceTo(0.75)
     assert payload_body(plant).get_mass(plant_context) == PAYLOAD
-    assert_same_dynamics(plant, plant_context, loaded, loaded_context)  # observed ≤ 6e-14
+    assert_same_dynamics(plant, plant_context, loaded, loaded_context)  # observed 5.7e-14
 
     # The controller's model plant is the bare arm: no payload body, the same dynamics.
     model = built.diagram.GetSubsystemByName("smc")._model
@@ -124,7 +124,7 @@ def test_payload_from_the_start_equals_a_chain_whose_last_link_carries_the_mass(
     reference = serial_chain_plant(3, mass=[2.0, 1.5, 4.0], length=[0.4, 0.3, 0.25],
                                    centroid=[0.2, 0.2, 0.25])
     assert_same_dynamics(built.plant, built.plant.CreateDefaultContext(),
-                         reference, reference.CreateDefaultContext())
+                         reference, reference.CreateDefaultContext())  # observed 8.9e-16
 
 
 def test_arm_file_payload_sits_at_the_given_offset_in_the_last_body(tmp_path):
@@ -142,7 +142,7 @@ def test_arm_file_payload_sits_at_the_given_offset_in_the_last_body(tmp_path):
         "plant_uncertainty: {payload: {mass: 2.5}}\n")
     other = build_diagram(chain).plant
     assert_same_dynamics(built.plant, built.plant.CreateDefaultContext(),
-                         other, other.CreateDefaultContext())
+                         other, other.CreateDefaultContext())  # observed 0
 
 
 def test_nothing_is_added_unless_asked():
@@ -167,7 +167,7 @@ def test_viscous_friction_decelerates_a_coasting_joint_exponentially():
         "plant_uncertainty: {viscous_friction: [0.34]}\n"
         "disturbances: {outage_until: 10.0}\nduration: 2.0\nmetrics: {transient: 1.0}\n"))
     times, state = result.logs["state"]
-    np.testing.assert_allclose(state[1], np.exp(-times / 2), rtol=0, atol=1e-9)  # obs. 4e-12
+    np.testing.assert_allclose(state[1], np.exp(-times / 2), rtol=0, atol=1e-9)  # obs. 1.9e-12
     np.testing.assert_allclose(state[0], 2 * (1 - np.exp(-times / 2)), rtol=0, atol=1e-9)
     np.testing.assert_array_equal(result.logs["viscous_friction"][1], -0.34 * state[1:])
 
@@ -188,7 +188,7 @@ def test_viscous_friction_adds_minus_b_qdot_to_the_plant_dynamics():
                 built.plant.get_generalized_acceleration_output_port().Eval(plant_context))
         M = terms(paper_arm_plant(), paper_arm_plant().CreateDefaultContext(), x)[0]
         np.testing.assert_allclose(M @ (accelerations[0] - accelerations[1]), -b * x[3:],
-                                   rtol=0, atol=1e-9)  # observed 1e-13
+                                   rtol=0, atol=1e-9)  # observed 7.8e-14
 
 
 # --------------------------------------------------------------------------------------------
@@ -233,7 +233,7 @@ def test_residual_includes_the_payload_from_t_on():
     after = ~before
     expected = rows(loaded, loaded_context, x[:, after], a[:, after]) - rows(
         bare, bare.CreateDefaultContext(), x[:, after], a[:, after])
-    np.testing.assert_allclose(r[:, after], expected, rtol=0, atol=1e-9)  # observed 1.4e-13
+    np.testing.assert_allclose(r[:, after], expected, rtol=0, atol=1e-9)  # observed 1.7e-13
     assert np.max(np.abs(r[1:, after])) > 20.0  # the 5 kg at the tip loads joints 2 and 3
 
 
@@ -252,7 +252,7 @@ def test_residual_is_the_actuation_minus_the_model_terms():
     model = paper_arm_plant(params=dataclasses.replace(
         params, link_masses=[0.7 * m for m in params.link_masses]))
     model_terms = rows(model, model.CreateDefaultContext(), x, a) + 5.0 * np.sign(x[3:])
-    np.testing.assert_allclose(r, actuation - model_terms, rtol=0, atol=1e-8)  # obs. 1.1e-12
+    np.testing.assert_allclose(r, actuation - model_terms, rtol=0, atol=1e-9)  # obs. 2.3e-13
     assert np.max(np.abs(r)) > 50.0
 
 
@@ -278,7 +278,7 @@ plant_uncertainty: {payload: {mass: 20.0, t_on: 0.6005}}
     cosim = run_in_process(scenario_from_text(text % 0, source))
     times, state = cosim.logs["state"]
     np.testing.assert_array_equal(times, single.logs["state"][0])
-    np.testing.assert_allclose(state, single.logs["state"][1], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(state, single.logs["state"][1], rtol=0, atol=1e-8)  # obs. 1.2e-11
     without = simulate(scenario_from_text((text % 1).replace("mass: 20.0", "mass: 0.0"), source))
     assert np.max(np.abs(without.logs["state"][1] - state)) > 1e-3
 

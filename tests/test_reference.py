@@ -212,7 +212,8 @@ def test_the_run_may_outlast_the_moves():
 )
 def test_the_sinusoid_yamls_load_unchanged(path):
     scenario = load_scenario(ROOT / path)
-    assert type(scenario.reference) is ReferenceConfig
+    tagged = "!MinimumJerkConfig" in (ROOT / path).read_text()
+    assert type(scenario.reference) is (MinimumJerkConfig if tagged else ReferenceConfig)
 
 
 def test_untagged_and_tagged_sinusoids_build_the_same_reference():

@@ -256,7 +256,8 @@ class LoggingConfig:
     model_residual: bool = False
     """Also log ``model_residual`` (the torque the controllers' model misses, N·m, see
     :class:`~sot2_drake.systems.model_residual.ModelResidual`) and ``acceleration`` (the
-    plant's q̈, rad/s²)."""
+    plant's q̈, rad/s²). Exact for a continuous plant; with ``plant_time_step`` > 0 the q̈ is
+    the step's (v_next − v)/h, and the residual only approximate."""
 
 
 def default_simulator_config() -> SimulatorConfig:

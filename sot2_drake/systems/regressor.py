@@ -150,14 +150,15 @@ class ArmRegressor:
         for k, body in enumerate(self._body_objects):
             M = body.CalcSpatialInertiaInBodyFrame(context)
             mass = M.get_mass()
-            I = M.CalcRotationalInertia().CopyToFullMatrix3()
+            inertia = M.CalcRotationalInertia().CopyToFullMatrix3()
             theta[10 * k] = mass
             if mass != 0.0:  # a massless body's centre of mass is undefined
                 theta[10 * k + 1 : 10 * k + 4] = mass * np.asarray(M.get_com())
             else:
                 theta[10 * k + 1 : 10 * k + 4] = 0.0
             theta[10 * k + 4 : 10 * k + 10] = (
-                I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]
+                inertia[0, 0], inertia[1, 1], inertia[2, 2],
+                inertia[0, 1], inertia[0, 2], inertia[1, 2],
             )
         for j, index in enumerate(self.actuators):
             actuator = plant.get_joint_actuator(index)
@@ -188,8 +189,8 @@ class ArmRegressor:
         world = plant.world_frame()
         J = np.empty((k, 6, self.num_velocities))
         R_BW = np.empty((k, 3, 3))
-        for b, (body, frame) in enumerate(zip(self._body_objects, self._frames, strict=True)):
-            R_BW[b] = plant.EvalBodyPoseInWorld(context, body).rotation().matrix().T
+        for b, frame in enumerate(self._frames):
+            R_BW[b] = plant.CalcRelativeRotationMatrix(context, frame, world).matrix()
             J[b] = plant.CalcJacobianSpatialVelocity(
                 context, JacobianWrtVariable.kV, frame, self._zero3, world, frame
             )
