@@ -1,0 +1,299 @@
+"""The self-evolving cycle: structure that grows where the arm goes, learning that stays bounded.
+
+The paper's cycle (:func:`sot2_drake.core.fuzzy_learning.step`) grows and prunes on the index
+k_d of (33) and learns from the tracking error e (38). This cycle keeps the paper's inference
+(27)-(30) (:func:`sot2_drake.core.fuzzy._forward`) and generalises the rest, each part an option
+of :class:`EvolvingParameters`:
+
+* **teaching signal** σ: whatever the caller passes — e as printed in (38), or the sliding
+  variable s = Λe + ė of the Lyapunov-based adaptive fuzzy SMC laws (with V = ½sᵀHs +
+  ½ tr(W̃ᵀW̃)/η the weight law Ẇ = η φ sᵀ cancels the cross term; Wang 1994, Lewis et al. 1996);
+* **consequents**: constant (the paper's ω_j) or linear in regressors ξ (TSK, Takagi–Sugeno):
+  rule j's consequent is c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}; the bank stores W as
+  ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy_types.RuleBank` is unchanged;
+* **growth** ``"index"`` (k_d < α1, the paper's (34)) or ``"novelty"``: a rule is added when the
+  best upper firing strength max_j f̄_j(x) of the current input is below ``novelty_threshold``
+  (SEIT2FNN, Juang & Tsao 2008; SOFNN, Leng et al. 2004); its centre is x, its widths the preset
+  θ_M;
+* **pruning** ``"index"`` (k_d > α2, the least active rule now, (36)), ``"activity"`` (a rule
+  whose activation averaged over ``activity_window`` cycles, ā_j ← ā_j + (φ_j − ā_j)/W, falls
+  below ``prune_threshold``; a new rule starts at ā = 1/K) or ``"none"``; never below one rule;
+* **a new rule's consequent**: ``"error"`` (W_new = [σ, 0, …], (35)), ``"output_plus_error"``
+  (the network's local consequent Σ_j φ_j W_j at x plus σ) or ``"output"`` (the local
+  consequent alone: the new rule does not erase what the others learnt there);
+* **bounded learning**: leakage (σ-modification, W ← W − ``leakage``·W each cycle), a projection
+  |W_{j,p,υ}| ≤ L_υ / ξ_scale,p with L the per-output ``weight_limit`` (with TSK consequents
+  the output itself is also clipped to ±L), a dead zone (no adaptation while max|σ| < ``dead_zone``), and ``frozen``
+  (no adaptation and no structural change, e.g. while the actuation saturates).
+
+With growth and pruning ``"index"``, constant consequents, no leakage or dead zone and an
+infinite-or-scalar limit, one cycle is the paper's cycle exactly (tested against
+:func:`~sot2_drake.core.fuzzy_learning.step`). The centre and width step is the paper form of
+(38) with the rule consequents c_j in place of ω_j.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from sot2_drake.core.fuzzy import _forward
+from sot2_drake.core.fuzzy_learning import rule_index
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+
+__all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters",
+           "EvolvingResult", "evolving_step"]
+
+GROWTH = ("index", "novelty")
+PRUNING = ("index", "activity", "none")
+EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class EvolvingParameters:
+    """The self-evolving cycle's options on top of the inference settings in ``base``.
+
+    Attributes:
+        base: inference and the paper's options (widths, footprint, reducer, q, capacity,
+            α1/α2, rates η_c/η_θ/η_ω, ``at_capacity``, ``new_rule_width``, ``epsilon``,
+            ``experience_scale`` for the index). ``base.weight_limit`` is ignored here.
+        n_regressors: P, the consequent terms including the constant (1 = constant
+            consequents, the paper).
+        regressor_scale: ``(P-1,)`` typical magnitude of each regressor (scales its weight
+            bound); ones by default.
+        growth, pruning: see the module docstring.
+        novelty_threshold: grow when the best upper firing is below this, in (0, 1).
+        activity_window: W (cycles) of the activation average; ``prune_threshold``: prune below.
+        new_rule_weight: see the module docstring.
+        leakage: σ-modification per cycle, in [0, 1).
+        weight_limit: L, per output ``(m,)`` or scalar, > 0 (inf for none).
+        dead_zone: no adaptation while max|σ| < dead_zone (same unit as σ).
+    """
+
+    base: FuzzyParameters
+    n_regressors: int = 1
+    regressor_scale: Any = None
+    growth: str = "index"
+    pruning: str = "index"
+    novelty_threshold: float = 0.3
+    activity_window: int = 2000
+    prune_threshold: float = 1e-3
+    new_rule_weight: str = "error"
+    leakage: float = 0.0
+    weight_limit: Any = math.inf
+    dead_zone: float = 0.0
+    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        base = self.base
+        p = self.n_regressors
+        if isinstance(p, bool) or not isinstance(p, int) or p < 1:
+            raise ValueError(f"n_regressors must be an integer >= 1, got {p!r}")
+        scale = np.ones(p - 1) if self.regressor_scale is None else np.asarray(
+            self.regressor_scale, dtype=float).reshape(-1)
+        if scale.shape != (p - 1,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise ValueError(f"regressor_scale must be {p - 1} finite numbers > 0, got {scale}")
+        for name, options in (("growth", GROWTH), ("pruning", PRUNING),
+                              ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS)):
+            if getattr(self, name) not in options:
+                raise ValueError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
+        if not (0.0 < self.novelty_threshold < 1.0):
+            raise ValueError(f"novelty_threshold must be in (0, 1), got {self.novelty_threshold}")
+        window = self.activity_window
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+            raise ValueError(f"activity_window must be an integer >= 1, got {window!r}")
+        if not (math.isfinite(self.prune_threshold) and 0.0 <= self.prune_threshold < 1.0):
+            raise ValueError(f"prune_threshold must be in [0, 1), got {self.prune_threshold}")
+        if not (math.isfinite(self.leakage) and 0.0 <= self.leakage < 1.0):
+            raise ValueError(f"leakage must be in [0, 1), got {self.leakage}")
+        if not (math.isfinite(self.dead_zone) and self.dead_zone >= 0.0):
+            raise ValueError(f"dead_zone must be finite and >= 0, got {self.dead_zone}")
+        m = base.n_outputs
+        limit = np.broadcast_to(np.asarray(self.weight_limit, dtype=float), (m,)).copy()
+        if np.any(np.isnan(limit)) or np.any(limit <= 0):
+            raise ValueError(f"weight_limit must be > 0 (inf for none), got {self.weight_limit}")
+        if base.gradient != "paper" or base.adapt_q:
+            raise ValueError("the self-evolving cycle uses the paper-form gradient of (38) "
+                             "(gradient='paper') and a fixed q (adapt_q=False)")
+        # bound of each stored weight (P·m,), P-major: L_υ for the constant, L_υ/scale_p else
+        bound = np.concatenate([limit] + [limit / s for s in scale])
+        self._cache.update(limit=limit, bound=bound, bounded=bool(np.isfinite(limit).any()))
+
+    @property
+    def weight_width(self) -> int:
+        """P·m: the width of the stored consequent matrix of each rule."""
+        return self.n_regressors * self.base.n_outputs
+
+    def new_bank(self) -> RuleBank:
+        """An empty bank (inactive widths θ_M, weights (B, R, P·m) zero)."""
+        base = self.base
+        return RuleBank.empty(base.batch, base.max_rules, base.n_inputs, self.weight_width,
+                              base.q, base._cache["theta"])
+
+    def state_size(self) -> int:
+        base = self.base
+        return RuleBank.state_size(base.batch, base.max_rules, base.n_inputs, self.weight_width)
+
+
+class EvolvingResult(NamedTuple):
+    """One cycle's result: the new bank and activity, the output, the index and the change."""
+
+    bank: RuleBank
+    activity: np.ndarray
+    y: np.ndarray
+    k_d: np.ndarray
+    change: np.ndarray
+
+
+def _consequents(w: np.ndarray, xi_full: np.ndarray, p: int, m: int) -> np.ndarray:
+    """c_j = W_j ξ̃ per network and rule: ``(B, R, m)`` from W ``(B, R, P·m)``, ξ̃ ``(B, P)``."""
+    if p == 1:
+        return w
+    b, r, _ = w.shape
+    return np.einsum("brpm,bp->brm", w.reshape(b, r, p, m), xi_full)
+
+
+def _activations(psi: np.ndarray) -> np.ndarray:
+    """φ_j per rule ``(B, R)`` (Karnik–Mendel: averaged over outputs, as pruning uses)."""
+    return psi if psi.ndim == 2 else psi.mean(axis=-1)
+
+
+def _delete(arrays: list[np.ndarray], row: int, victim: int, theta: np.ndarray) -> None:
+    """In place: drop rule ``victim`` of network ``row``, shifting later rules down."""
+    c, s, w, act, activity = arrays
+    for a in (c, s, w, act, activity):
+        a[row, victim:-1] = a[row, victim + 1:].copy()
+    c[row, -1], s[row, -1], w[row, -1] = 0.0, theta, 0.0
+    act[row, -1], activity[row, -1] = False, 0.0
+
+
+def evolving_step(
+    bank: RuleBank,
+    activity: np.ndarray,
+    x: np.ndarray,
+    sigma: np.ndarray,
+    xi: np.ndarray,
+    params: EvolvingParameters,
+    frozen: bool = False,
+) -> EvolvingResult:
+    """One control cycle: structure, output (post-structure, pre-learning), learning.
+
+    Args:
+        bank: the rule bank, weights ``(B, R, P·m)`` (not modified).
+        activity: ``(B, R)`` activation averages (not modified).
+        x: ``(B, d)`` antecedent inputs; sigma: ``(B, m)`` teaching signal (e or s);
+        xi: ``(B, P-1)`` consequent regressors (ignored when P = 1).
+        frozen: no adaptation and no structural change this cycle (the first rule is still
+            created).
+    """
+    base = params.base
+    cache = base._cache
+    b, r, d = cache["shape"]
+    m, p = base.n_outputs, params.n_regressors
+    x = np.asarray(x, dtype=float).reshape(b, d)
+    sigma = np.asarray(sigma, dtype=float).reshape(b, m)
+    xi_full = np.ones((b, p))
+    if p > 1:
+        xi_full[:, 1:] = np.asarray(xi, dtype=float).reshape(b, p - 1)
+    theta = cache["theta"]
+    c, s, w = bank.centers.copy(), bank.widths.copy(), bank.weights.copy()
+    act = bank.active.copy()
+    act_avg = np.asarray(activity, dtype=float).copy()
+    s[~act] = theta
+    k = act.sum(axis=1)
+    tg = float(bank.cycle) if bank.cycle > 2 else 2.0
+    ee = np.einsum("bm,bm->b", sigma, sigma) / base.experience_scale ** 2
+    with np.errstate(invalid="ignore"):
+        kd = rule_index(k, tg, 0.5 * ee, base.index, base.epsilon)
+    change = np.zeros(b, dtype=np.int8)
+
+    fw = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)
+    best = np.where(act, fw.logf[:, 0], -np.inf).max(axis=1)  # ln max_j f̄_j(x)
+    psi_before = _activations(fw.psi)
+    for row in range(b):
+        kk = int(k[row])
+        if kk == 0:
+            grow, prune = True, False
+        elif frozen:
+            continue
+        elif params.growth == "index":
+            grow = kd[row] < base.alpha_grow
+        else:
+            grow = best[row] < math.log(params.novelty_threshold)
+        if kk > 0:
+            if grow:
+                prune = False
+            elif params.pruning == "index":
+                prune = kd[row] > base.alpha_prune and kk > 1
+            elif params.pruning == "activity":
+                prune = kk > 1 and act_avg[row, :kk].min() < params.prune_threshold
+            else:
+                prune = False
+        if grow and kk >= r:
+            if base.at_capacity == "skip":
+                continue
+            prune = True  # replace the least active rule
+        if prune:
+            usage = act_avg[row] if params.pruning == "activity" else psi_before[row]
+            victim = int(np.argmin(np.where(act[row], usage, np.inf)))
+            _delete([c, s, w, act, act_avg], row, victim, theta)
+            kk -= 1
+            change[row] = -1
+        if grow:
+            slot = kk
+            width = theta
+            if base.new_rule_width == "newest" and kk > 0:
+                width = s[row, kk - 1].copy()
+            new_weight = np.zeros(params.weight_width)
+            if params.new_rule_weight != "error" and kk > 0:
+                # the network's local consequent at x, from the bank as it is after a removal
+                local = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)
+                new_weight += (local.y[row] if p == 1
+                               else _activations(local.psi)[row] @ w[row])
+            if params.new_rule_weight != "output":
+                new_weight[:m] += sigma[row]
+            c[row, slot], s[row, slot], w[row, slot] = x[row], width, new_weight
+            act[row, slot] = True
+            act_avg[row, slot] = 1.0 / (kk + 1)
+            change[row] = 1
+
+    values = _consequents(w, xi_full, p, m)
+    fw = _forward(c, s, values, act, bank.q, x, base)
+    y = fw.y.copy()
+    limit = params._cache["limit"]
+    if params._cache["bounded"] and p > 1:  # constant consequents: y is a mean of bounded ω
+        np.clip(y, -limit, limit, out=y)
+    psi = fw.psi
+    phi = _activations(psi)
+    window = params.activity_window
+    act_avg = np.where(act, act_avg + (phi - act_avg) / window, 0.0)
+
+    learn = not frozen and float(np.abs(sigma).max()) >= params.dead_zone
+    if learn:
+        # (37)-(38), paper form, with the consequents c_j in place of ω_j.
+        h = psi - psi * psi
+        if psi.ndim == 2:
+            g = np.einsum("brm,bm->br", values, sigma) * h
+        else:
+            g = np.einsum("brm,brm,bm->br", values, h, sigma)
+        r_ = fw.diff / s
+        gu = (r_ / s) * g[:, :, None]
+        c = c + base.eta_center * gu
+        s = s + (base.eta_width * gu) * r_
+        np.maximum(s, cache["floor"], out=s)
+        # ΔW_{j,p,υ} = η φ_j ξ̃_p σ_υ (KM: φ_{jυ})
+        if psi.ndim == 2:
+            delta = np.einsum("br,bp,bm->brpm", psi, xi_full, sigma)
+        else:
+            delta = np.einsum("brm,bp,bm->brpm", psi, xi_full, sigma)
+        w = w + base.eta_weight * delta.reshape(b, r, p * m)
+        if params.leakage:
+            w = w - params.leakage * np.where(act[:, :, None], w, 0.0)
+        if params._cache["bounded"]:
+            bound = params._cache["bound"]
+            np.clip(w, -bound, bound, out=w)
+    return EvolvingResult(RuleBank(c, s, w, act, bank.q.copy(), bank.cycle + 1), act_avg, y,
+                          kd, change)
