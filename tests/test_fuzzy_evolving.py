@@ -186,7 +186,8 @@ def test_the_output_is_the_inference_of_the_post_structure_bank():
         x = rng.normal(size=(1, 2))
         result = evolving_step(bank, activity, x, rng.normal(size=(1, 2)), np.zeros((1, 0)),
                                params)
-        structured = RuleBank(result.bank.centers, result.bank.widths, bank.weights, result.bank.active, bank.q, 0)
+        new = result.bank
+        structured = RuleBank(new.centers, new.widths, bank.weights, new.active, bank.q, 0)
         if not result.change[0]:  # unchanged structure: y is the pre-learning output
             np.testing.assert_allclose(result.y, network_output(structured, x, params.base),
                                        rtol=1e-12, atol=1e-12)

@@ -21,10 +21,11 @@ of :class:`EvolvingParameters`:
 * **a new rule's consequent**: ``"error"`` (W_new = [σ, 0, …], (35)), ``"output_plus_error"``
   (the network's local consequent Σ_j φ_j W_j at x plus σ) or ``"output"`` (the local
   consequent alone: the new rule does not erase what the others learnt there);
-* **bounded learning**: leakage (σ-modification, W ← W − ``leakage``·W each cycle), a projection
-  |W_{j,p,υ}| ≤ L_υ / ξ_scale,p with L the per-output ``weight_limit`` (with TSK consequents
-  the output itself is also clipped to ±L), a dead zone (no adaptation while max|σ| < ``dead_zone``), and ``frozen``
-  (no adaptation and no structural change, e.g. while the actuation saturates).
+* **bounded learning**: leakage (σ-modification, W ← W − ``leakage``·W each cycle), a
+  projection |W_{j,p,υ}| ≤ L_υ / ξ_scale,p with L the per-output ``weight_limit`` (with TSK
+  consequents the output itself is also clipped to ±L), a dead zone (no adaptation while
+  max|σ| < ``dead_zone``), and ``frozen`` (no adaptation and no structural change, e.g.
+  while the actuation saturates).
 
 With growth and pruning ``"index"``, constant consequents, no leakage or dead zone and an
 infinite-or-scalar limit, one cycle is the paper's cycle exactly (tested against
@@ -45,7 +46,7 @@ from sot2_drake.core.fuzzy_learning import rule_index
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters",
-           "EvolvingResult", "evolving_step"]
+           "EvolvingResult", "PackedEvolvingResult", "evolving_step", "evolving_step_packed"]
 
 GROWTH = ("index", "novelty")
 PRUNING = ("index", "activity", "none")
@@ -297,3 +298,36 @@ def evolving_step(
             np.clip(w, -bound, bound, out=w)
     return EvolvingResult(RuleBank(c, s, w, act, bank.q.copy(), bank.cycle + 1), act_avg, y,
                           kd, change)
+
+
+class PackedEvolvingResult(NamedTuple):
+    """:func:`evolving_step_packed`'s result: the bank in :meth:`RuleBank.pack` layout, the
+    activity, the output, the index, the change and the rule counts (floats)."""
+
+    vector: np.ndarray
+    activity: np.ndarray
+    y: np.ndarray
+    k_d: np.ndarray
+    change: np.ndarray
+    num_rules: np.ndarray
+
+
+def evolving_step_packed(
+    vector: np.ndarray,
+    activity: np.ndarray,
+    x: np.ndarray,
+    sigma: np.ndarray,
+    xi: np.ndarray,
+    params: EvolvingParameters,
+    frozen: bool = False,
+) -> PackedEvolvingResult:
+    """:func:`evolving_step` on the flat vectors a Drake discrete state holds (the bank as
+    :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified."""
+    base = params.base
+    b, r, d = base._cache["shape"]
+    bank = RuleBank.unpack(vector, b, r, d, params.weight_width, copy=False)
+    result = evolving_step(bank, np.asarray(activity, dtype=float).reshape(b, r), x, sigma, xi,
+                           params, frozen)
+    return PackedEvolvingResult(result.bank.pack(), result.activity.reshape(-1), result.y,
+                                result.k_d, result.change,
+                                result.bank.num_rules.astype(float))
