@@ -8,6 +8,9 @@ arm: !PaperArmConfig {}
 reference: {amplitude: [1.0], angular_frequency: [1.0], phase: [0.0], offset: [0.0]}
 initial_state: {on_reference: true}
 controller: t2
+# The paper's pipeline as reproduced (README: fuzzy presets); `sot2-drake paper` also runs
+# the general defaults (preset: default) beside it.
+fuzzy: {preset: paper}
 control_period: 0.001
 smc: {surface_gain: [5.0], feedback_gain: [50.0]}
 disturbances:

@@ -10,7 +10,7 @@ import pytest
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.scenario.controller_config import FuzzyConfig
+from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator, network_shape
@@ -19,7 +19,8 @@ DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 
 
 def compensator(structure: str = "whole_arm", n: int = 3) -> FuzzyCompensator:
-    params, _ = FuzzyConfig(structure=structure, max_rules=5).parameters(n, type2=True)
+    config = FuzzyConfig(preset="paper", structure=structure, max_rules=5)
+    params, _ = config.parameters(n, type2=True)
     return FuzzyCompensator(n, params, 0.001, structure)
 
 
@@ -40,7 +41,7 @@ def test_network_shapes_and_inputs(structure, shape):
 
 
 def test_mismatched_parameters_are_rejected():
-    params, _ = FuzzyConfig().parameters(3, type2=True)
+    params, _ = FuzzyConfig(preset="paper").parameters(3, type2=True)
     with pytest.raises(ValueError, match="needs"):
         FuzzyCompensator(4, params, 0.001)
 
@@ -139,7 +140,7 @@ def test_rules_grow_when_the_error_is_large_and_stay_bounded():
     times, rules = result.logs["num_rules"]
     count = rules.sum(axis=0)
     assert count[0] == 0 and np.all(count[1:] >= 1)
-    assert np.all(count <= scenario.fuzzy.max_rules)
+    assert np.all(count <= scenario.fuzzy.resolved()["max_rules"])
     assert np.all(np.abs(np.diff(count)) <= 1)  # at most one structural change per cycle
     assert count[times < 1.5].max() > 3  # grows during and right after the outage
     assert count[-1] < count.max()  # and prunes back once the arm tracks again
@@ -177,10 +178,10 @@ def test_per_joint_structure_runs_and_compensates():
 
 
 def test_fuzzy_parameters_from_the_config():
-    params, structure = FuzzyConfig().parameters(3, type2=True)
+    params, structure = FuzzyConfig(preset="paper").parameters(3, type2=True)
     assert isinstance(params, FuzzyParameters) and structure == "whole_arm"
     np.testing.assert_allclose(params.initial_width_vector,
                                np.repeat([0.05, 0.5, 1.0, 1.0], 3))
     np.testing.assert_allclose(params.footprint_vector, 0.2 * params.initial_width_vector)
-    type1, _ = FuzzyConfig().parameters(3, type2=False)
+    type1, _ = FuzzyConfig(preset="paper").parameters(3, type2=False)
     assert np.all(type1.footprint_vector == 0.0)

@@ -24,7 +24,7 @@ from sot2_drake import (
     paper_arm_plant,
 )
 from sot2_drake.core.metrics import rmse
-from sot2_drake.scenario.controller_config import FuzzyConfig
+from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.plant_config import default_simulator_config
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.scenario.wiring import simulate
@@ -105,7 +105,7 @@ def test_the_hand_wired_t2_diagram_equals_the_scenario():
 
 def test_the_t2_example_writes_out_the_scenario_defaults():
     written = example_module("compose_t2_diagram").t2_parameters()
-    defaults, structure = FuzzyConfig().parameters(3, type2=True)
+    defaults, structure = FuzzyConfig(preset="paper").parameters(3, type2=True)
     assert structure == "whole_arm"
     for field in dataclasses.fields(defaults):
         if field.init:

@@ -41,9 +41,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.fuzzy import _forward
 from sot2_drake.core.fuzzy_learning import rule_index
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy_types import FuzzyParameters, PackedEvolvingResult, RuleBank
 
 __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters",
            "EvolvingResult", "PackedEvolvingResult", "evolving_step", "evolving_step_packed"]
@@ -300,18 +301,6 @@ def evolving_step(
                           kd, change)
 
 
-class PackedEvolvingResult(NamedTuple):
-    """:func:`evolving_step_packed`'s result: the bank in :meth:`RuleBank.pack` layout, the
-    activity, the output, the index, the change and the rule counts (floats)."""
-
-    vector: np.ndarray
-    activity: np.ndarray
-    y: np.ndarray
-    k_d: np.ndarray
-    change: np.ndarray
-    num_rules: np.ndarray
-
-
 def evolving_step_packed(
     vector: np.ndarray,
     activity: np.ndarray,
@@ -322,7 +311,18 @@ def evolving_step_packed(
     frozen: bool = False,
 ) -> PackedEvolvingResult:
     """:func:`evolving_step` on the flat vectors a Drake discrete state holds (the bank as
-    :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified."""
+    :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified.
+
+    With ``params.base.kernel`` ``"auto"`` (numba importable, a supported configuration) or
+    ``"numba"`` this runs the compiled cycle of :mod:`sot2_drake.core.fuzzy_evolving_kernel`
+    (the same decisions, the same numbers to round-off; ``vector``, ``activity``, ``y``,
+    ``k_d`` and ``num_rules`` are then views of one new buffer); otherwise ``RuleBank.unpack``,
+    :func:`evolving_step` and :meth:`RuleBank.pack`. ``kernel="numba"`` with an option the
+    kernel does not implement raises ``ValueError`` naming it.
+    """
+    result = fuzzy_evolving_kernel.packed_step(vector, activity, x, sigma, xi, params, frozen)
+    if result is not None:
+        return result
     base = params.base
     b, r, d = base._cache["shape"]
     bank = RuleBank.unpack(vector, b, r, d, params.weight_width, copy=False)

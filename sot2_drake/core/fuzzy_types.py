@@ -425,6 +425,19 @@ class PackedStepResult(NamedTuple):
     num_rules: np.ndarray
 
 
+class PackedEvolvingResult(NamedTuple):
+    """:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`'s result: the bank in
+    :meth:`RuleBank.pack` layout, the activity ``(B·R,)``, the output ``(B, m)``, the index,
+    the change (int8) and the rule counts (floats)."""
+
+    vector: np.ndarray
+    activity: np.ndarray
+    y: np.ndarray
+    k_d: np.ndarray
+    change: np.ndarray
+    num_rules: np.ndarray
+
+
 def numba_available() -> bool:
     """Whether numba can be imported (the compiled kernel can run at all)."""
     try:

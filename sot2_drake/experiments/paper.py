@@ -173,12 +173,12 @@ def write_figures(
     record = seed0(scenario, "t2")
     if record and "index" in record.logs:
         scenario_config = load_scenario(Path(groups[(scenario, "t2")][0].summary["source"]))
-        fuzzy = scenario_config.fuzzy
+        fuzzy = scenario_config.fuzzy.resolved()
         written.append(
             plot_index(
                 *record.logs["index"],
-                fuzzy.alpha_grow,
-                fuzzy.alpha_prune,
+                fuzzy["alpha_grow"],
+                fuzzy["alpha_prune"],
                 out / "fig10.png",
                 title="Figure 10: index function k_d of T2-SOFNNEC",
             )

@@ -3,11 +3,7 @@ fuzzy compensator's parameters (SPEC §2-§3)."""
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from sot2_drake.core.fuzzy_types import FuzzyParameters
 from sot2_drake.systems.arm import ArmRecipe
-from sot2_drake.systems.compensator import INPUT_KINDS, network_shape
 from sot2_drake.systems.controller_model import ControllerModel
 
 
@@ -137,100 +133,3 @@ class PidConfig:
     """Velocity gain per joint (N·m·s/rad, > 0); empty = matched to the SMC."""
     friction_feedforward: bool = True
     """Add the arm's Coulomb friction λ sgn(q̇) to the torque, as the SMC's model does."""
-
-
-@dataclass
-class FuzzyConfig:
-    """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
-
-    ``t2`` (T2-SOFNNEC) uses Δσ = footprint_ratio · θ_M; ``t1`` (T1-SOFNNEC) the same pipeline
-    with Δσ = 0. None of these values is printed in the paper: see README "Fuzzy defaults".
-    """
-
-    structure: str = "whole_arm"
-    """"whole_arm": one network, x = [e, ė, q, q̇] ∈ R^{4n}; "per_joint": n networks."""
-    max_rules: int = 20
-    """Capacity R of the rule bank."""
-    initial_width: list[float] = field(default_factory=lambda: [0.05, 0.5, 1.0, 1.0])
-    """θ_M of (35) per input kind [e, ė, q, q̇] (rad, rad/s), or one per input (4n)."""
-    footprint_ratio: float = 0.2
-    """Δσ / θ_M of (27) for t2 (0 ≤ ratio < 1)."""
-    q: float = 0.5
-    """q of (30), in [0, 1]."""
-    type_reducer: str = "q_factor"
-    """"q_factor" (29)–(30), "nie_tan" or "karnik_mendel"."""
-    index: str = "ratio"
-    """Reading of (33): "ratio" k_d = ρ1/(ρ1 + ρ2 + ε) or "literal"."""
-    alpha_grow: float = 0.25
-    """α1: grow a rule when k_d < α1 (34)."""
-    alpha_prune: float = 0.75
-    """α2: prune the least active rule when k_d > α2 (36)."""
-    eta_center: float = 1e-3
-    """η_c of (37)–(38), per control cycle."""
-    eta_width: float = 1e-3
-    """η_θ of (37)–(38), per control cycle."""
-    eta_weight: float = 0.5
-    """η_ω of (38), per control cycle: an integral gain. Works in [0.2, 1] (README sweep)."""
-    gradient: str = "paper"
-    """"paper" (38) or "exact" (the exact gradient of the output)."""
-    new_rule_width: str = "preset"
-    """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
-    at_capacity: str = "skip"
-    """Growth at max_rules: "skip" or "replace_least_active"."""
-    min_width_margin: float = 1e-3
-    """σ ≥ Δσ + margin · θ_M after every update."""
-    new_rule_weight: str = "error"
-    """ω of a new rule (35): "error" ω = e(t) (the paper) or "output_plus_error" ω = y + e."""
-    experience_scale: float = 0.1
-    """e_s (rad): the index (33) sees ρ2 = ½ Σ (e/e_s)²; 1 is the paper's literal ρ2."""
-    weight_limit: float = 30.0
-    """|ω| ≤ weight_limit (N·m) after every update: anti-windup projection; .inf = none."""
-    learning_signal: str = "error"
-    """What the weights learn from: "error" e (38) as printed (the only one the network
-    implements today; "sliding_surface" s = Λe + ė is accepted by smc_i)."""
-    kernel: str = "auto"
-    """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
-    adapt_q: bool = False
-    eta_q: float = 0.0
-
-    def parameters(self, num_joints: int, type2: bool) -> tuple[FuzzyParameters, str]:
-        """The core's parameters for an arm of ``num_joints`` joints, and the structure."""
-        batch, inputs, outputs = network_shape(num_joints, self.structure)
-        widths = np.asarray(self.initial_width, dtype=float)
-        if widths.size == len(INPUT_KINDS):
-            widths = np.repeat(widths, inputs // len(INPUT_KINDS))
-        elif widths.size != inputs:
-            raise ValueError(
-                f"initial_width has {widths.size} entries; expected 4 (one per input kind "
-                f"e, ė, q, q̇) or {inputs} (one per input)"
-            )
-        if not 0.0 <= self.footprint_ratio < 1.0:
-            raise ValueError(f"footprint_ratio must be in [0, 1), got {self.footprint_ratio}")
-        footprint = self.footprint_ratio * widths if type2 else np.zeros_like(widths)
-        params = FuzzyParameters(
-            n_inputs=inputs,
-            n_outputs=outputs,
-            batch=batch,
-            initial_width=widths,
-            footprint=footprint,
-            max_rules=self.max_rules,
-            min_width_margin=self.min_width_margin,
-            q=self.q,
-            type_reducer=self.type_reducer,
-            index=self.index,
-            alpha_grow=self.alpha_grow,
-            alpha_prune=self.alpha_prune,
-            eta_center=self.eta_center,
-            eta_width=self.eta_width,
-            eta_weight=self.eta_weight,
-            gradient=self.gradient,
-            new_rule_width=self.new_rule_width,
-            at_capacity=self.at_capacity,
-            adapt_q=self.adapt_q,
-            eta_q=self.eta_q,
-            new_rule_weight=self.new_rule_weight,
-            experience_scale=self.experience_scale,
-            weight_limit=self.weight_limit,
-            kernel=self.kernel,
-        )
-        return params, self.structure

@@ -24,12 +24,12 @@ from sot2_drake.core.checks import (
 from sot2_drake.scenario.controller_config import (
     AdaptiveConfig,
     ControllerModelConfig,
-    FuzzyConfig,
     IdcConfig,
     PidConfig,
     SmcConfig,
     SmcIConfig,
 )
+from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.plant_config import (
     AnyReferenceConfig,
     ArmConfig,

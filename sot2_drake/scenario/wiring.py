@@ -95,6 +95,8 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     with Section(source, "disturbances"):
         command = _add_torque_path(builder, controller.generalized_force, scenario, n,
                                    disturbance_signals)
+    for port in controller.applied_torque_inputs:
+        builder.Connect(command, port)
     actuation = _connect_actuation(builder, plant, command)
     applied = _connect_applied_forces(builder, plant, arm.applied_forces)
     plant_side = add_plant_side_outputs(builder, scenario, recipe, plant, applied)
@@ -199,6 +201,8 @@ def add_loop_side(
         with Section(source, "disturbances"):
             command = _add_torque_path(builder, controller.generalized_force, scenario, n,
                                        interference, outage=False)
+        for port in controller.applied_torque_inputs:  # what leaves for the arm
+            builder.Connect(command, port)
         signals = {
             "desired_state": wiring.desired_state,
             "controller_torque": controller.generalized_force,

@@ -1,44 +1,82 @@
 """The self-organizing fuzzy compensator (SPEC §3) as a discrete Drake LeafSystem.
 
-A thin adapter over :mod:`sot2_drake.core.fuzzy`: each control period it forms the network input
-from the arm's state and the reference and runs one cycle of :func:`sot2_drake.core.fuzzy.step`
-(structure change (33)–(36), output (27)–(30), one gradient step (37)–(38)) on the rule bank
-held in its discrete state, through :func:`sot2_drake.core.fuzzy_kernel.step_packed` (the compiled
-kernel where it applies, the NumPy reference otherwise; bitwise the same result). With
-``footprint`` Δσ = 0 it is the type-1 network (T1-SOFNNEC); with Δσ > 0 the interval type-2
-network (T2-SOFNNEC).
+A thin adapter over the core: each control period it forms the network's inputs from the arm's
+state and the reference, runs one cycle on the rule bank held in its discrete state and holds
+the output u_c until the next period. Two cycles:
+
+- the paper's (:class:`~sot2_drake.core.fuzzy_types.FuzzyParameters`): x = [e, ė, q, q̇],
+  structure change on the index (33)–(36), output (27)–(30), one gradient step (37)–(38) from
+  the error e, through :func:`sot2_drake.core.fuzzy_learning.step_packed` (the compiled kernel
+  where it applies, the NumPy reference otherwise; the same result);
+- the self-evolving one (:class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`): any
+  input kinds of :data:`INPUT_KINDS` in the antecedents, optional TSK regressors in the
+  consequents, teaching signal e or s = Λe + ė, novelty growth and activity pruning, bounded
+  learning, and adaptation frozen while the torque reaching the arm is saturated or cut off
+  (:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`).
+
+With ``footprint`` Δσ = 0 either is the type-1 network (T1-SOFNNEC); with Δσ > 0 the interval
+type-2 network (T2-SOFNNEC).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.core.checks import positive_scalar
+from sot2_drake.core.checks import per_joint, positive_scalar
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_kernel import warm_up
 from sot2_drake.core.fuzzy_learning import step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 Structure = Literal["whole_arm", "per_joint"]
 STRUCTURES: tuple[str, ...] = ("whole_arm", "per_joint")
-INPUT_KINDS: tuple[str, ...] = ("e", "e_dot", "q", "q_dot")
-"""The four input kinds of the network, in the order of x = [e, ė, q, q̇] (SPEC §3)."""
+PAPER_INPUTS: tuple[str, ...] = ("e", "e_dot", "q", "q_dot")
+"""The paper's four input kinds, in the order of x = [e, ė, q, q̇] (SPEC §3)."""
+INPUT_KINDS: dict[str, str] = {
+    "e": "tracking error q_d − q (rad)",
+    "e_dot": "ė = q̇_d − q̇ (rad/s)",
+    "q": "joint position (rad)",
+    "q_dot": "joint velocity (rad/s)",
+    "q_d": "desired position (rad)",
+    "q_dot_d": "desired velocity (rad/s)",
+    "q_ddot_d": "desired acceleration (rad/s²)",
+    "q_dot_r": "reference velocity q̇_r = q̇_d + Λe (rad/s)",
+    "q_ddot_r": "reference acceleration q̈_r = q̈_d + Λė (rad/s²)",
+    "s": "sliding variable s = Λe + ė (rad/s)",
+}
+"""What the network may see, per joint: the antecedent inputs and the TSK regressors."""
+NEEDS_ACCELERATION = ("q_ddot_d", "q_ddot_r")
+NEEDS_SURFACE_GAIN = ("q_dot_r", "q_ddot_r", "s")
+LEARNING_SIGNALS = ("error", "sliding_surface")
 
 
-def network_shape(num_joints: int, structure: str) -> tuple[int, int, int]:
+def network_shape(num_joints: int, structure: str, num_kinds: int = 4) -> tuple[int, int, int]:
     """(batch, inputs, outputs) of the networks for an arm of ``num_joints`` joints.
 
-    ``whole_arm``: one network, x = [eᵀ, ėᵀ, qᵀ, q̇ᵀ]ᵀ ∈ R^{4n}, y ∈ R^n (the default reading).
-    ``per_joint``: n networks, x_i = [e_i, ė_i, q_i, q̇_i], y_i ∈ R.
+    ``whole_arm``: one network whose input stacks every kind for every joint (k·n inputs, the
+    paper's x = [eᵀ, ėᵀ, qᵀ, q̇ᵀ]ᵀ ∈ R^{4n} with the four paper kinds), y ∈ R^n.
+    ``per_joint``: n networks, input i the kinds of joint i (k inputs), y_i ∈ R.
     """
     if structure == "whole_arm":
-        return 1, 4 * num_joints, num_joints
+        return 1, num_kinds * num_joints, num_joints
     if structure == "per_joint":
-        return num_joints, 4, 1
+        return num_joints, num_kinds, 1
     raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
+
+
+def _check_kinds(name: str, kinds: Sequence[str]) -> tuple[str, ...]:
+    unknown = [kind for kind in kinds if kind not in INPUT_KINDS]
+    if unknown:
+        raise ValueError(f"{name}: unknown input kind(s) {unknown}; expected some of "
+                         + ", ".join(INPUT_KINDS))
+    if len(set(kinds)) != len(kinds):
+        raise ValueError(f"{name}: an input kind is listed twice: {list(kinds)}")
+    return tuple(kinds)
 
 
 class FuzzyCompensator(LeafSystem):
@@ -51,10 +89,13 @@ class FuzzyCompensator(LeafSystem):
       and write it as named matrices;
     - group 1, ``compensation`` y(t) ∈ R^n, added to the SMC torque;
     - group 2, ``num_rules`` K per network; group 3, ``index`` k_d of (33) per network (NaN in
-      the cycle that creates a network's first rule: k_d is undefined at K = 0).
+      the cycle that creates a network's first rule: k_d is undefined at K = 0);
+    - group 4 (self-evolving cycle only), each rule's activation average.
 
     Every output is a state output port: no direct feedthrough. The bank starts empty, so the
-    first update creates the first rule from the first data (c = x, σ = θ_M, ω = e).
+    first update creates the first rule from the first data. ``desired_acceleration`` exists
+    only when an input kind needs it (q̈_d, q̈_r), ``applied_torque`` (the joint torque that
+    reaches the arm, read to freeze adaptation) only with ``effort_limits``.
 
     .. pydrake_system::
 
@@ -62,6 +103,8 @@ class FuzzyCompensator(LeafSystem):
         input_ports:
         - estimated_state
         - desired_state
+        - desired_acceleration (optional)
+        - applied_torque (optional)
         output_ports:
         - compensation
         - num_rules
@@ -71,49 +114,135 @@ class FuzzyCompensator(LeafSystem):
     def __init__(
         self,
         num_joints: int,
-        params: FuzzyParameters,
+        params: FuzzyParameters | EvolvingParameters,
         period: float,
         structure: Structure = "whole_arm",
+        *,
+        inputs: Sequence[str] = PAPER_INPUTS,
+        regressors: Sequence[str] = (),
+        learning_signal: str = "error",
+        surface_gain: Sequence[float] | float | None = None,
+        effort_limits: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
         n = int(num_joints)
-        batch, inputs, outputs = network_shape(n, structure)
-        if (params.batch, params.n_inputs, params.n_outputs) != (batch, inputs, outputs):
+        self._n = n
+        self.inputs = _check_kinds("inputs", inputs)
+        self.regressors = _check_kinds("consequent_inputs", regressors)
+        self.evolving = isinstance(params, EvolvingParameters)
+        base = params.base if self.evolving else params
+        if not self.evolving and (self.inputs != PAPER_INPUTS or self.regressors
+                                  or learning_signal != "error" or effort_limits is not None):
+            raise ValueError("the paper's cycle (FuzzyParameters) sees x = [e, ė, q, q̇] and "
+                             "learns from e; use EvolvingParameters for other inputs")
+        batch, width, outputs = network_shape(n, structure, len(self.inputs))
+        if (base.batch, base.n_inputs, base.n_outputs) != (batch, width, outputs):
             raise ValueError(
-                f"fuzzy parameters are shaped (batch {params.batch}, inputs {params.n_inputs}, "
-                f"outputs {params.n_outputs}); a {structure} network of a {n}-joint arm needs "
-                f"({batch}, {inputs}, {outputs})"
+                f"fuzzy parameters are shaped (batch {base.batch}, inputs {base.n_inputs}, "
+                f"outputs {base.n_outputs}); a {structure} network of a {n}-joint arm with "
+                f"inputs {list(self.inputs)} needs ({batch}, {width}, {outputs})"
             )
+        per_regressor = n if structure == "whole_arm" else 1
+        expected = 1 + len(self.regressors) * per_regressor
+        if self.evolving and params.n_regressors != expected:
+            raise ValueError(f"n_regressors is {params.n_regressors}; consequent_inputs "
+                             f"{list(self.regressors)} need {expected} (with the constant)")
+        if learning_signal not in LEARNING_SIGNALS:
+            raise ValueError(
+                f"learning_signal must be one of {LEARNING_SIGNALS}, got {learning_signal!r}")
+        self.learning_signal = learning_signal
+        kinds = set(self.inputs) | set(self.regressors)
+        if learning_signal == "sliding_surface":
+            kinds.add("s")
+        self._surface_gain = np.zeros(n)
+        if kinds & set(NEEDS_SURFACE_GAIN):
+            if surface_gain is None:
+                raise ValueError("inputs q_dot_r, q_ddot_r, s and the sliding_surface signal "
+                                 "need the SMC's surface_gain (Λ)")
+            self._surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="positive")
         self.params = params
         self.structure = structure
         self.period = positive_scalar("control_period", period)
-        self._n = n
-        self._shape = (batch, params.max_rules, inputs, outputs)
+        self._shape = (batch, base.max_rules, width,
+                       params.weight_width if self.evolving else outputs)
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
-        empty = params.new_bank().pack()
+        self._desired_acceleration = None
+        if kinds & set(NEEDS_ACCELERATION):
+            self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
+        self._effort = None
+        if effort_limits is not None:
+            self._effort = per_joint("effort_limits", effort_limits, n, bound="positive")
+            self._applied = self.DeclareVectorInputPort("applied_torque", n)
+        empty = (params.new_bank() if self.evolving else base.new_bank()).pack()
         self._bank_index = self.DeclareDiscreteState(empty)
         self._compensation_index = self.DeclareDiscreteState(n)
         self._rules_index = self.DeclareDiscreteState(batch)
         self._kd_index = self.DeclareDiscreteState(batch)
+        if self.evolving:
+            self._activity_index = self.DeclareDiscreteState(batch * base.max_rules)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
-        warm_up(params, bank=False)  # compile (or load) the kernel now, not in the first period
+        warm_up(base, bank=False)  # compile (or load) the kernel now, not in the first period
 
     @property
     def num_joints(self) -> int:
         return self._n
 
-    def network_input(self, x: np.ndarray, x_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x, e) of every network, shaped (B, d) and (B, m), from the state and reference."""
-        n = self._n
-        error = x_d - x  # [e, ė]
+    def _kind(self, kind: str, x: np.ndarray, x_d: np.ndarray,
+              a_d: np.ndarray | None) -> np.ndarray:
+        n, lam = self._n, self._surface_gain
+        e, e_dot = x_d[:n] - x[:n], x_d[n:] - x[n:]
+        if kind == "e":
+            return e
+        if kind == "e_dot":
+            return e_dot
+        if kind == "q":
+            return x[:n]
+        if kind == "q_dot":
+            return x[n:]
+        if kind == "q_d":
+            return x_d[:n]
+        if kind == "q_dot_d":
+            return x_d[n:]
+        if kind == "q_ddot_d":
+            return a_d
+        if kind == "q_dot_r":
+            return x_d[n:] + lam * e
+        if kind == "q_ddot_r":
+            return a_d + lam * e_dot
+        return lam * e + e_dot  # "s"
+
+    def _stack(self, kinds: Sequence[str], x: np.ndarray, x_d: np.ndarray,
+               a_d: np.ndarray | None) -> np.ndarray:
+        """Whole arm: (1, k·n), kind-major; per joint: (n, k)."""
+        if not kinds:
+            return np.zeros((1 if self.structure == "whole_arm" else self._n, 0))
+        values = [self._kind(kind, x, x_d, a_d) for kind in kinds]
         if self.structure == "whole_arm":
+            return np.concatenate(values)[None, :]
+        return np.stack(values, axis=1)
+
+    def network_input(
+        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(x, σ) of every network, shaped (B, d) and (B, m): the antecedent inputs and the
+        teaching signal (e, or s with ``learning_signal="sliding_surface"``)."""
+        n = self._n
+        if not self.evolving and self.structure == "whole_arm":  # the paper's hot path
+            error = x_d - x  # [e, ė]
             return np.concatenate([error, x])[None, :], error[None, :n]
-        features = np.stack([error[:n], error[n:], x[:n], x[n:]], axis=1)
-        return features, error[:n, None]
+        features = self._stack(self.inputs, x, x_d, a_d)
+        signal = self._kind("s" if self.learning_signal == "sliding_surface" else "e",
+                            x, x_d, a_d)
+        return features, (signal[None, :] if self.structure == "whole_arm" else signal[:, None])
+
+    def regressor_input(self, x: np.ndarray, x_d: np.ndarray,
+                        a_d: np.ndarray | None = None) -> np.ndarray:
+        """ξ of every network, (B, P − 1): the TSK consequents' regressors."""
+        return self._stack(self.regressors, x, x_d, a_d)
 
     def rule_bank(self, context: Context) -> RuleBank:
         """The rule bank held in ``context``, as named matrices (a copy)."""
@@ -124,17 +253,37 @@ class FuzzyCompensator(LeafSystem):
         """Writes ``bank`` into ``context``'s discrete state (e.g. to warm-start a run)."""
         context.SetDiscreteState(self._bank_index, bank.pack())
 
+    def _frozen(self, context: Context) -> bool:
+        """The torque reaching the arm is saturated on a joint, or cut off (exactly zero on
+        every joint while this compensator outputs something)."""
+        if self._effort is None or not self._applied.HasValue(context):
+            return False
+        applied = self._applied.Eval(context)
+        if np.any(np.abs(applied) >= self._effort):
+            return True
+        held = context.get_discrete_state(self._compensation_index).get_value()
+        return bool(not np.any(applied) and np.any(held))
+
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
         if not math.isfinite(x.sum()):
             raise RuntimeError(
                 f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}"
             )
-        features, error = self.network_input(x, self._desired_state.Eval(context))
-        result = step_packed(
-            context.get_discrete_state(self._bank_index).get_value(), features, error,
-            self.params,
-        )
+        x_d = self._desired_state.Eval(context)
+        bank = context.get_discrete_state(self._bank_index).get_value()
+        if not self.evolving:
+            features, error = self.network_input(x, x_d)
+            result = step_packed(bank, features, error, self.params)
+        else:
+            a_d = (None if self._desired_acceleration is None
+                   else self._desired_acceleration.Eval(context))
+            features, signal = self.network_input(x, x_d, a_d)
+            result = evolving_step_packed(
+                bank, context.get_discrete_state(self._activity_index).get_value(), features,
+                signal, self.regressor_input(x, x_d, a_d), self.params, self._frozen(context),
+            )
+            discrete_state.set_value(self._activity_index, result.activity)
         discrete_state.set_value(self._bank_index, result.vector)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
         discrete_state.set_value(self._rules_index, result.num_rules)

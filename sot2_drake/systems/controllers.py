@@ -7,6 +7,7 @@ adds a controller of their own with :func:`register_controller`, without editing
 """
 
 
+import numpy as np
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Adder
 
@@ -53,18 +54,39 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
     def build(wiring: Wiring) -> ControllerPorts:
         n = wiring.num_joints
         smc = add_sliding_mode_controller(wiring)
+        config = wiring.scenario.fuzzy
         with wiring.section("fuzzy"):
-            params, structure = wiring.scenario.fuzzy.parameters(n, type2)
+            effort = joint_effort_limits(wiring.plant)
+            params, structure = config.parameters(n, type2, effort)
+            options = config.resolved()
+            kwargs = {}
+            if not config.uses_paper_cycle():
+                kwargs = dict(
+                    inputs=options["inputs"], regressors=options["consequent_inputs"],
+                    learning_signal=options["learning_signal"], surface_gain=smc.surface_gain,
+                    effort_limits=effort if options["freeze_when_saturated"] else None,
+                )
             compensator = FuzzyCompensator(
-                n, params, wiring.scenario.control_period, structure
+                n, params, wiring.scenario.control_period, structure, **kwargs
             )
         name = "t2_compensator" if type2 else "t1_compensator"
         ports = _smc_plus_compensation(wiring, smc, compensator, name)
+        if compensator.HasInputPort("desired_acceleration"):
+            wiring.builder.Connect(wiring.desired_acceleration,
+                                   compensator.GetInputPort("desired_acceleration"))
+        if compensator.HasInputPort("applied_torque"):
+            ports.applied_torque_inputs.append(compensator.GetInputPort("applied_torque"))
         ports.diagnostics["num_rules"] = compensator.GetOutputPort("num_rules")
         ports.diagnostics["index"] = compensator.GetOutputPort("index")
         return ports
 
     return build
+
+
+def joint_effort_limits(plant) -> np.ndarray:
+    """Each joint's effort limit (N·m, joint/velocity order; inf where unlimited)."""
+    limits = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
+    return np.abs(plant.MakeActuationMatrix()) @ limits
 
 
 def _smc_plus_compensation(
@@ -94,14 +116,16 @@ def _build_smc_i(wiring: Wiring) -> ControllerPorts:
     gain, limit and signal default to the fuzzy compensator's (``smc_i:`` overrides them)."""
     scenario, n = wiring.scenario, wiring.num_joints
     smc = add_sliding_mode_controller(wiring)
-    config, fuzzy = scenario.smc_i, scenario.fuzzy
+    config, fuzzy = scenario.smc_i, scenario.fuzzy.resolved()
     with wiring.section("smc_i"):
+        limit = (config.limit if config.limit is not None
+                 else scenario.fuzzy.weight_limits(joint_effort_limits(wiring.plant)))
         integral = ErrorIntegral(
             n,
-            gain=config.gain if config.gain else fuzzy.eta_weight,
+            gain=config.gain if config.gain else fuzzy["eta_weight"],
             period=scenario.control_period,
-            limit=config.limit if config.limit is not None else fuzzy.weight_limit,
-            signal=config.signal if config.signal is not None else fuzzy.learning_signal,
+            limit=limit,
+            signal=config.signal if config.signal is not None else fuzzy["learning_signal"],
             surface_gain=smc.surface_gain,
         )
     return _smc_plus_compensation(wiring, smc, integral, "smc_integral")

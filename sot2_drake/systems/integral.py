@@ -20,7 +20,8 @@ INTEGRAL_SIGNALS = ("error", "sliding_surface")
 
 
 class ErrorIntegral(LeafSystem):
-    """u_k = ω_k, ω_{k+1} = clip(ω_k + η ⊙ σ_k, ±limit), sampled at the control period.
+    """u_k = ω_k, ω_{k+1} = clip(ω_k + η ⊙ σ_k, ±limit), sampled at the control period
+    (``limit`` one value or one per joint).
 
     σ is the tracking error e = q_d − q (``signal="error"``, the teaching signal of (38)) or the
     sliding variable s = Λe + ė (``signal="sliding_surface"``). ω starts at 0. The output held on
@@ -43,7 +44,7 @@ class ErrorIntegral(LeafSystem):
         num_joints: int,
         gain: Sequence[float] | float,
         period: float,
-        limit: float = math.inf,
+        limit: Sequence[float] | float = math.inf,
         signal: str = "error",
         surface_gain: Sequence[float] | float = 0.0,
     ) -> None:
@@ -57,9 +58,9 @@ class ErrorIntegral(LeafSystem):
         self.surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="nonnegative")
         if signal == "sliding_surface" and not np.all(self.surface_gain > 0.0):
             raise ValueError("signal 'sliding_surface' needs surface_gain (Λ) > 0")
-        if not (limit > 0.0):  # also rejects NaN
+        self.limit = np.broadcast_to(np.asarray(limit, dtype=float), (n,)).copy()
+        if not np.all(self.limit > 0.0):  # also rejects NaN
             raise ValueError(f"limit must be > 0 (inf for none), got {limit}")
-        self.limit = float(limit)
         self.period = positive_scalar("control_period", period)
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
@@ -79,7 +80,6 @@ class ErrorIntegral(LeafSystem):
         sample = e if self.signal == "error" else self.surface_gain * e + (x_d[n:] - x[n:])
         integral = context.get_discrete_state(self._integral_index).get_value()
         updated = integral + self.gain * sample
-        if self.limit != math.inf:
-            np.clip(updated, -self.limit, self.limit, out=updated)
+        np.clip(updated, -self.limit, self.limit, out=updated)
         discrete_state.set_value(self._output_index, integral)
         discrete_state.set_value(self._integral_index, updated)

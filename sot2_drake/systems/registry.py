@@ -13,6 +13,7 @@ from typing import Any
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import (
     DiagramBuilder,
+    InputPort,
     OutputPort,
 )
 
@@ -50,6 +51,9 @@ class ControllerPorts:
 
     generalized_force: OutputPort
     diagnostics: dict[str, OutputPort] = field(default_factory=dict)
+    applied_torque_inputs: list[InputPort] = field(default_factory=list)
+    """Input ports that want the joint torque that reaches the arm (after interference, delay
+    and outage): the wiring connects them once the torque path is built."""
 
 
 ControllerBuilder = Callable[[Wiring], ControllerPorts]

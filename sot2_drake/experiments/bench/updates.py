@@ -159,7 +159,7 @@ def bench_updates(
             cases[key] = fn
             labels[key] = ("smc", arm, n, None, None, path)
         for k in ACTIVE_RULES:
-            capacity = max(k, scenario.fuzzy.max_rules)
+            capacity = max(k, scenario.fuzzy.resolved()["max_rules"])
             for controller, type2, options in (
                 ("t2", True, {}), ("t1", False, {}), ("t2_numpy", True, {"kernel": "numpy"})
             ):

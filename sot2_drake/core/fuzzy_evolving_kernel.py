@@ -1,0 +1,236 @@
+"""Compiled (numba) kernel of the self-evolving cycle on the packed bank.
+
+:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed` is what the Drake compensator calls
+every control period; its NumPy reference (:func:`~sot2_drake.core.fuzzy_evolving.evolving_step`
+on an unpacked bank) costs ~100 NumPy calls per cycle. This module runs the same cycle as one
+compiled loop nest (``numba.njit(cache=True)``, in :mod:`sot2_drake.core.fuzzy_evolving_loops`),
+and ``evolving_step_packed`` dispatches to it when ``params.base.kernel`` is ``"auto"`` (numba
+importable and the configuration supported) or ``"numba"``. The NumPy code stays the reference:
+``tests/test_fuzzy_evolving_kernel.py`` checks that both take the same structural decisions
+and give the same numbers to round-off (``<= 1e-12``) over long random runs of every option.
+
+Supported: the type reducers ``"q_factor"`` and ``"nie_tan"`` (not ``"karnik_mendel"``), the
+indices ``"ratio"`` and ``"literal"`` (not a callable), every ``growth``, ``pruning``,
+``new_rule_weight``, ``at_capacity`` and ``new_rule_width`` option, any P (TSK consequents),
+leakage, weight limits, dead zone, frozen cycles, any batch ``B``, type-1 (``Δσ = 0``) and
+type-2 — i.e. whatever :func:`sot2_drake.core.fuzzy_types.kernel_unsupported_reason` accepts
+for ``params.base``.
+
+Floating point: as the paper kernel (:mod:`sot2_drake.core.fuzzy_kernel`), no fast-math, the
+NumPy formulas operation by operation and in the same order of decisions: the inference is the
+paper kernel's ``_forward`` (the batch-wide switch to the shifted normalisation included) fed
+the rule consequents ``c_j = W_j ξ̃`` (a sequential sum over p, as ``einsum`` does); ``σᵀσ``
+and ``c_jᵀσ`` are summed in two lanes like NumPy's ``einsum`` on contiguous operands;
+``ln² T_g`` is libm ``pow`` like Python's ``math.log(T_g) ** 2``; the local consequent of a new
+TSK rule (``φ @ W``, BLAS in NumPy) is a sequential sum, so it can differ in the last bits.
+
+Compilation: on first use (a few seconds) or from the on-disk cache next to the loops module;
+:func:`warm_up` does it ahead of time (call it in a parent process before starting workers).
+The loops call ``fuzzy_kernel_loops._forward``: numba's cache does not notice edits to that
+other file, so after changing it delete ``sot2_drake/core/__pycache__/fuzzy_evolving_loops.*``
+(or touch ``fuzzy_evolving_loops.py``) to recompile.
+
+This module does not import :mod:`sot2_drake.core.fuzzy_evolving` (which imports it): it reads
+the :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters` it is given by attribute.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from sot2_drake.core.fuzzy_evolving_loops import (
+    _E_A1,
+    _E_A2,
+    _E_B,
+    _E_BOUNDED,
+    _E_D,
+    _E_DEAD,
+    _E_EPS,
+    _E_ES2,
+    _E_ETA_C,
+    _E_ETA_S,
+    _E_ETA_W,
+    _E_HEAD,
+    _E_LEAK,
+    _E_LITERAL,
+    _E_LOG_NOVELTY,
+    _E_M,
+    _E_NEW_W,
+    _E_NEWEST,
+    _E_NIE_TAN,
+    _E_NOVELTY,
+    _E_P,
+    _E_PRUNE,
+    _E_PRUNE_T,
+    _E_R,
+    _E_REPLACE,
+    _E_TWO,
+    _E_WINDOW,
+    NEW_WEIGHT_CODES,
+    PRUNE_CODES,
+    _evolving_kernel,
+)
+from sot2_drake.core.fuzzy_kernel_loops import _types, numba
+from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank, kernel_unsupported_reason
+
+__all__ = ["AVAILABLE", "packed_step", "unsupported_reason", "warm_up"]
+
+AVAILABLE: bool = numba is not None
+"""Whether numba could be imported (the kernel can run at all)."""
+
+_compiled: dict[str, float] = {}
+
+
+def unsupported_reason(params: Any) -> str | None:
+    """``None`` if the kernel can run the self-evolving ``params``, else why not (numba
+    missing, or an inference option of ``params.base`` it does not implement)."""
+    return kernel_unsupported_reason(params.base)
+
+
+def _ensure_compiled() -> None:
+    """Compiles the kernel for read-only C arrays (which also accept writable ones)."""
+    if "evolving" in _compiled:
+        return
+    if not AVAILABLE:
+        raise RuntimeError("fuzzy_evolving_kernel: numba is not installed")
+
+    def ro(ndim: int) -> Any:
+        return _types.Array(_types.float64, ndim, "C", readonly=True)
+
+    t0 = time.perf_counter()
+    _evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, ro(1)))
+    _evolving_kernel.disable_compile()
+    _compiled["evolving"] = time.perf_counter() - t0
+
+
+def warm_up(params: Any = None) -> dict[str, float]:
+    """Compiles (or loads from the on-disk cache) the kernel now instead of on first use.
+
+    With ``params`` (:class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`), only if the
+    kernel will run them (``{}`` otherwise: ``kernel="numpy"``, numba missing, an unsupported
+    option). Returns the seconds it took under ``"evolving"`` (0.0 if it was ready already).
+    """
+    if params is not None and (params.base.kernel == "numpy" or unsupported_reason(params)):
+        return {}
+    if not AVAILABLE:
+        return {}
+    ready = "evolving" in _compiled
+    _ensure_compiled()
+    return {"evolving": 0.0 if ready else _compiled["evolving"]}
+
+
+def _config(params: Any) -> np.ndarray:
+    """The read-only configuration vector of ``params`` (see the loops module's layout)."""
+    base = params.base
+    cache = base._cache
+    b, r, d = cache["shape"]
+    m, p = base.n_outputs, params.n_regressors
+    head = np.zeros(_E_HEAD)
+    head[_E_NIE_TAN] = base.type_reducer == "nie_tan"
+    head[_E_LITERAL] = base.index == "literal"
+    head[_E_NOVELTY] = params.growth == "novelty"
+    head[_E_PRUNE] = PRUNE_CODES[params.pruning]
+    head[_E_NEW_W] = NEW_WEIGHT_CODES[params.new_rule_weight]
+    head[_E_REPLACE] = base.at_capacity == "replace_least_active"
+    head[_E_NEWEST] = base.new_rule_width == "newest"
+    head[_E_A1] = base.alpha_grow
+    head[_E_A2] = base.alpha_prune
+    head[_E_ETA_C] = base.eta_center
+    head[_E_ETA_S] = base.eta_width
+    head[_E_ETA_W] = base.eta_weight
+    head[_E_EPS] = base.epsilon
+    head[_E_ES2] = base.experience_scale ** 2  # Python's pow, as the reference divides by it
+    head[_E_LOG_NOVELTY] = math.log(params.novelty_threshold)
+    head[_E_WINDOW] = params.activity_window
+    head[_E_PRUNE_T] = params.prune_threshold
+    head[_E_LEAK] = params.leakage
+    head[_E_DEAD] = params.dead_zone
+    head[_E_BOUNDED] = bool(params._cache["bounded"])
+    head[_E_B], head[_E_R], head[_E_D], head[_E_M], head[_E_P] = b, r, d, m, p
+    head[_E_TWO] = 2.0
+    # ln K with NumPy's log, as `estimation_error` takes it (NaN at K = 0)
+    log_k = np.concatenate(([math.nan], np.log(np.arange(1, r + 1, dtype=float))))
+    cfg = np.concatenate((head, cache["theta"], cache["footprint"], cache["floor"][0, 0], log_k,
+                          params._cache["limit"], params._cache["bound"]))
+    cfg.flags.writeable = False
+    return cfg
+
+
+def _layout(params: Any) -> tuple[Any, ...] | bool:
+    """``False`` (the NumPy path) or the kernel's config and output slicing, cached on
+    ``params``. ``kernel="numba"`` with an unsupported configuration raises ``ValueError``."""
+    base = params.base
+    layout: tuple[Any, ...] | bool = False
+    if base.kernel != "numpy":
+        reason = unsupported_reason(params)
+        if reason is None:
+            _ensure_compiled()
+            b, r, d = base._cache["shape"]
+            m = base.n_outputs
+            n = RuleBank.state_size(b, r, d, params.weight_width)
+            cuts = np.cumsum([n, b * r, b * m, b]).tolist()
+            empty = np.zeros((b, 0))
+            empty.flags.writeable = False
+            layout = (_config(params), cuts, (b, m), empty if params.n_regressors == 1 else None)
+        elif base.kernel == "numba":
+            raise ValueError(f"kernel='numba' cannot run the self-evolving cycle: {reason}")
+    params._cache["kernel_packed"] = layout
+    return layout
+
+
+def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):
+    """The arguments as float64 C arrays of the kernel's dimensions (``reshape`` semantics,
+    as the NumPy reference), or ``ValueError`` naming the one that does not fit."""
+    base = params.base
+    b, r, d = base._cache["shape"]
+    m, p = base.n_outputs, params.n_regressors
+    out = []
+    wanted = [("vector", vector, (-1,)), ("activity", activity, (b * r,)), ("x", x, (b, d)),
+              ("sigma", sigma, (b, m))]
+    if p > 1:
+        wanted.append(("xi", xi, (b, p - 1)))
+    for name, value, shape in wanted:
+        arr = np.ascontiguousarray(value, dtype=float)
+        try:
+            out.append(arr.reshape(shape))
+        except ValueError:
+            raise ValueError(f"{name} must have {math.prod(shape)} entries (shape {shape}), "
+                             f"got shape {arr.shape}") from None
+    return out
+
+
+def packed_step(
+    vector: np.ndarray,
+    activity: np.ndarray,
+    x: np.ndarray,
+    sigma: np.ndarray,
+    xi: np.ndarray,
+    params: Any,
+    frozen: bool = False,
+) -> PackedEvolvingResult | None:
+    """The compiled self-evolving cycle, or ``None`` when the kernel does not apply to
+    ``params`` (``kernel="numpy"``, numba missing, an unsupported option): the dispatching
+    entry point is :func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`, whose
+    arguments and result these are. ``vector``, ``activity``, ``y``, ``k_d`` and ``num_rules``
+    of the result are views of one new buffer (nothing is shared with the inputs)."""
+    layout = params._cache.get("kernel_packed")
+    if layout is None:
+        layout = _layout(params)
+    if layout is False:
+        return None
+    cfg, (n, n_act, n_y, n_kd), shape_y, empty = layout
+    if empty is not None:  # P = 1: no regressors (xi is ignored, as in the reference)
+        xi = empty
+    try:
+        out, change = _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg)
+    except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
+        args = _converted(params, vector, activity, x, sigma, xi)
+        if empty is not None:
+            args.append(empty)
+        out, change = _evolving_kernel(*args, bool(frozen), cfg)
+    return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
+                                out[n_y:n_kd], change, out[n_kd:])

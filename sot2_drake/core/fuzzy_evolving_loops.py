@@ -1,0 +1,382 @@
+"""The compiled loops of the self-evolving cycle (``numba.njit(cache=True)``): one loop nest
+behind :func:`sot2_drake.core.fuzzy_evolving_kernel.packed_step`, which documents what it
+computes and how its floating point follows the NumPy reference
+(:func:`sot2_drake.core.fuzzy_evolving.evolving_step`). The inference (27)-(30) is the paper
+kernel's own ``_forward`` (:mod:`sot2_drake.core.fuzzy_kernel_loops`), fed the rule
+consequents c_j = W_j ξ̃. Without numba the functions are plain Python (never called on the
+hot path: the kernel then reports itself unavailable).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sot2_drake.core.fuzzy_kernel_loops import _forward, _jit, numba
+
+AVAILABLE: bool = numba is not None
+"""Whether numba could be imported (the kernel can run at all)."""
+
+# Configuration vector (float64, read-only): 26 scalars (option codes, thresholds, rates,
+# shape, the exponent 2.0), then θ_M (d), Δσ (d), the width floor (d), ln K for K = 0..R
+# (R+1, NaN at 0), the output limit L (m) and the bound of every stored weight (P·m).
+_E_NIE_TAN, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
+_E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
+_E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
+_E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO = range(20, 26)
+_E_HEAD = 26
+
+# Codes of the string options (pruning, new_rule_weight).
+PRUNE_CODES = {"index": 0.0, "activity": 1.0, "none": 2.0}
+NEW_WEIGHT_CODES = {"error": 0.0, "output_plus_error": 1.0, "output": 2.0}
+
+_NAN = math.nan
+_INF = math.inf
+
+
+@_jit
+def _dot2(a, b):
+    """``Σ a_i b_i`` as NumPy's ``einsum`` computes it on a contiguous pair (baseline SSE: two
+    lanes, even and odd terms, each a multiply then an add, then lane 0 + lane 1; exact for
+    fewer than 8 terms, an approximation of its unrolled loop beyond)."""
+    even = 0.0
+    odd = 0.0
+    for i in range(a.shape[0]):
+        if i % 2 == 0:
+            even = even + a[i] * b[i]
+        else:
+            odd = odd + a[i] * b[i]
+    return even + odd
+
+
+@_jit
+def _consequents(w, xi, np_, nm, vals):
+    """``c_jυ = Σ_p W_{j,p,υ} ξ̃_p`` into ``vals`` ``(B, R, m)`` (``einsum('brpm,bp->brm')``:
+    a sequential sum over p, ξ̃_0 = 1)."""
+    nb, nr, _ = w.shape
+    for b in range(nb):
+        for j in range(nr):
+            for v in range(nm):
+                acc = 0.0 + w[b, j, v]
+                for p in range(1, np_):
+                    acc = acc + w[b, j, p * nm + v] * xi[b, p - 1]
+                vals[b, j, v] = acc
+
+
+@_jit
+def _delete(c, s, w, act, act_avg, b, victim, theta):
+    """In place: drop rule ``victim`` of network ``b``, shifting the later rules down."""
+    nr, nd = c.shape[1], c.shape[2]
+    nw = w.shape[2]
+    for j in range(victim, nr - 1):
+        for i in range(nd):
+            c[b, j, i] = c[b, j + 1, i]
+            s[b, j, i] = s[b, j + 1, i]
+        for k in range(nw):
+            w[b, j, k] = w[b, j + 1, k]
+        act[b, j] = act[b, j + 1]
+        act_avg[b, j] = act_avg[b, j + 1]
+    for i in range(nd):
+        c[b, nr - 1, i] = 0.0
+        s[b, nr - 1, i] = theta[i]
+    for k in range(nw):
+        w[b, nr - 1, k] = 0.0
+    act[b, nr - 1] = False
+    act_avg[b, nr - 1] = 0.0
+
+
+@_jit
+def _index(act, sigma, cycle, cfg, kcount, kd):
+    """(31)-(33) as ``rule_index`` computes them: ``k_d`` (NaN at K = 0) and K per network."""
+    nb, nr = act.shape
+    literal = cfg[_E_LITERAL] != 0.0
+    eps = cfg[_E_EPS]
+    es2 = cfg[_E_ES2]
+    nd = int(cfg[_E_D])
+    log_k = cfg[_E_HEAD + 3 * nd : _E_HEAD + 3 * nd + nr + 1]
+    tg = float(cycle) if cycle > 2 else 2.0
+    # ln²T_g as Python's `math.log(tg) ** 2` (libm pow; the exponent from cfg, unfolded).
+    lt2 = math.pow(math.log(tg), cfg[_E_TWO])
+    for b in range(nb):
+        kk = 0
+        for j in range(nr):
+            if act[b, j]:
+                kk += 1
+        kcount[b] = kk
+        fk = float(kk)
+        if literal:
+            km1 = fk - 1.0
+            kd[b] = (km1 * km1) * lt2 / ((2.0 * fk) * tg) if kk > 0 else _NAN
+        else:
+            rho2 = 0.5 * (_dot2(sigma[b], sigma[b]) / es2)
+            rho1 = (fk * lt2 - log_k[kk]) / tg
+            kd[b] = rho1 / (rho1 + rho2 + eps)
+
+
+@_jit
+def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
+    """One self-evolving cycle on the packed bank. Returns ``(out, change)`` with
+    ``out = [new vector | activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]``."""
+    nb = int(cfg[_E_B])
+    nr = int(cfg[_E_R])
+    nd = int(cfg[_E_D])
+    nm = int(cfg[_E_M])
+    np_ = int(cfg[_E_P])
+    nw = np_ * nm
+    brd = nb * nr * nd
+    tail = 2 * brd + nb * nr * nw
+    br = nb * nr
+    n = tail + br + nb + 1
+    if vector.shape[0] != n:
+        raise ValueError("fuzzy_evolving_kernel: the packed vector does not match the parameters")
+    if activity.shape[0] != br:
+        raise ValueError("fuzzy_evolving_kernel: activity must have B·R entries")
+    if x.shape[0] != nb or x.shape[1] != nd or sigma.shape[0] != nb or sigma.shape[1] != nm:
+        raise ValueError("fuzzy_evolving_kernel: x or sigma does not match the parameters")
+    if np_ > 1 and (xi.shape[0] != nb or xi.shape[1] != np_ - 1):
+        raise ValueError("fuzzy_evolving_kernel: xi does not match the parameters")
+    if cfg.shape[0] != _E_HEAD + 3 * nd + nr + 1 + nm + nw:
+        raise ValueError("fuzzy_evolving_kernel: inconsistent configuration vector")
+    nie_tan = cfg[_E_NIE_TAN] != 0.0
+    novelty = cfg[_E_NOVELTY] != 0.0
+    prune_mode = int(cfg[_E_PRUNE])
+    new_w = int(cfg[_E_NEW_W])
+    replace = cfg[_E_REPLACE] != 0.0
+    newest = cfg[_E_NEWEST] != 0.0
+    a1 = cfg[_E_A1]
+    a2 = cfg[_E_A2]
+    log_novelty = cfg[_E_LOG_NOVELTY]
+    window = cfg[_E_WINDOW]
+    prune_t = cfg[_E_PRUNE_T]
+    leak = cfg[_E_LEAK]
+    bounded = cfg[_E_BOUNDED] != 0.0
+    o = _E_HEAD
+    theta = cfg[o : o + nd]
+    dsig = cfg[o + nd : o + 2 * nd]
+    floor = cfg[o + 2 * nd : o + 3 * nd]
+    o += 3 * nd + nr + 1
+    limit = cfg[o : o + nm]
+    bound = cfg[o + nm : o + nm + nw]
+
+    out = np.empty(n + br + nb * nm + 2 * nb)
+    for i in range(tail):
+        out[i] = vector[i]
+    c = out[:brd].reshape((nb, nr, nd))
+    s = out[brd : 2 * brd].reshape((nb, nr, nd))
+    w = out[2 * brd : tail].reshape((nb, nr, nw))
+    act = np.empty((nb, nr), dtype=np.bool_)
+    for b in range(nb):
+        for j in range(nr):
+            act[b, j] = vector[tail + b * nr + j] > 0.5
+            if not act[b, j]:
+                for i in range(nd):
+                    s[b, j, i] = theta[i]
+    q = out[tail + br : tail + br + nb]
+    for b in range(nb):
+        q[b] = vector[tail + br + b]
+    cycle = int(np.rint(vector[n - 1]))  # RuleBank.unpack: int(round(v[-1]))
+    act_avg = out[n : n + br].reshape((nb, nr))
+    for k in range(br):
+        out[n + k] = activity[k]
+    y = out[n + br : n + br + nb * nm].reshape((nb, nm))
+    kd = out[n + br + nb * nm : n + br + nb * nm + nb]
+
+    kcount = np.empty(nb, dtype=np.int64)
+    _index(act, sigma, cycle, cfg, kcount, kd)
+    change = np.zeros(nb, dtype=np.int8)
+    logf = np.empty((nb, 2, nr))
+    f = np.empty((nb, 2, nr))
+    coef = np.empty((nb, 2))
+    psi = np.empty((nb, nr))
+    vals = w if np_ == 1 else np.empty((nb, nr, nm))
+
+    # The forward pass of the bank as it came (novelty growth reads its upper firing, index
+    # pruning its activations; reused as the cycle's output when nothing changes).
+    have_before = False
+    if novelty and not frozen:
+        for b in range(nb):
+            if kcount[b] > 0:
+                have_before = True
+    if have_before:
+        if np_ > 1:
+            _consequents(w, xi, np_, nm, vals)
+        _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+
+    # (34)-(36) decisions, from the bank as it came (each network's own numbers).
+    grow = np.zeros(nb, dtype=np.bool_)
+    prune = np.zeros(nb, dtype=np.bool_)
+    any_change = False
+    usage_psi = False
+    for b in range(nb):
+        kk = kcount[b]
+        g = False
+        p = False
+        if kk == 0:
+            g = True
+        elif frozen:
+            continue
+        else:
+            if novelty:
+                best = -_INF
+                for j in range(nr):
+                    if act[b, j]:
+                        v = logf[b, 0, j]
+                        if math.isnan(v):
+                            best = v
+                            break
+                        if v > best:
+                            best = v
+                g = best < log_novelty
+            else:
+                g = kd[b] < a1
+            if g:
+                p = False
+            elif prune_mode == 0:
+                p = kd[b] > a2 and kk > 1
+            elif prune_mode == 1 and kk > 1:
+                low = _INF
+                for j in range(kk):
+                    v = act_avg[b, j]
+                    if math.isnan(v):
+                        low = v
+                        break
+                    if v < low:
+                        low = v
+                p = low < prune_t
+        if g and kk >= nr:
+            if not replace:
+                continue
+            p = True
+        grow[b] = g
+        prune[b] = p
+        if g or p:
+            any_change = True
+        if p and prune_mode != 1:
+            usage_psi = True
+
+    if any_change:
+        psi_before = psi
+        if usage_psi:
+            if not have_before:
+                if np_ > 1:
+                    _consequents(w, xi, np_, nm, vals)
+                _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+            psi_before = psi.copy()
+        new_weight = np.empty(nw)
+        for b in range(nb):
+            kk = kcount[b]
+            if prune[b]:
+                usage = act_avg if prune_mode == 1 else psi_before
+                victim = 0
+                least = _INF
+                for j in range(nr):
+                    if act[b, j] and usage[b, j] < least:
+                        least = usage[b, j]
+                        victim = j
+                _delete(c, s, w, act, act_avg, b, victim, theta)
+                kk -= 1
+                change[b] = -1
+            if grow[b]:
+                for k in range(nw):
+                    new_weight[k] = 0.0
+                if new_w != 0 and kk > 0:
+                    # the local consequent at x, from the whole bank as it is now (the
+                    # consequents only matter for P = 1, where y is the local consequent)
+                    _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+                    if np_ == 1:
+                        for v in range(nm):
+                            new_weight[v] = 0.0 + y[b, v]
+                    else:
+                        for k in range(nw):
+                            acc = 0.0
+                            for j in range(nr):
+                                acc = acc + psi[b, j] * w[b, j, k]
+                            new_weight[k] = 0.0 + acc
+                if new_w != 2:
+                    for v in range(nm):
+                        new_weight[v] = new_weight[v] + sigma[b, v]
+                for i in range(nd):
+                    s[b, kk, i] = s[b, kk - 1, i] if (newest and kk > 0) else theta[i]
+                    c[b, kk, i] = x[b, i]
+                for k in range(nw):
+                    w[b, kk, k] = new_weight[k]
+                act[b, kk] = True
+                act_avg[b, kk] = 1.0 / (kk + 1)
+                change[b] = 1
+
+    # (27)-(30) with the post-structure parameters: the output of this cycle.
+    if any_change or not have_before:
+        if np_ > 1:
+            _consequents(w, xi, np_, nm, vals)
+        _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+    if bounded and np_ > 1:
+        for b in range(nb):
+            for v in range(nm):
+                if y[b, v] < -limit[v]:
+                    y[b, v] = -limit[v]
+                elif y[b, v] > limit[v]:
+                    y[b, v] = limit[v]
+    for b in range(nb):
+        for j in range(nr):
+            if act[b, j]:
+                act_avg[b, j] = act_avg[b, j] + (psi[b, j] - act_avg[b, j]) / window
+            else:
+                act_avg[b, j] = 0.0
+
+    # (37)-(38), paper form with the consequents c_j; the weight step ΔW = η φ ξ̃ σᵀ, leakage,
+    # projection. Inactive rules have φ = 0: only the projection can change them.
+    learn = not frozen
+    if learn:
+        top = 0.0
+        for b in range(nb):
+            for v in range(nm):
+                a = abs(sigma[b, v])
+                if math.isnan(a):
+                    top = a
+                elif a > top:
+                    top = a
+        learn = top >= cfg[_E_DEAD]
+    if learn:
+        eta_c = cfg[_E_ETA_C]
+        eta_s = cfg[_E_ETA_S]
+        eta_w = cfg[_E_ETA_W]
+        for b in range(nb):
+            for j in range(nr):
+                if act[b, j]:
+                    ph = psi[b, j]
+                    g = _dot2(vals[b, j], sigma[b]) * (ph - ph * ph)
+                    for i in range(nd):
+                        sv = s[b, j, i]
+                        r_ = (x[b, i] - c[b, j, i]) / sv
+                        gu = (r_ / sv) * g
+                        c[b, j, i] = c[b, j, i] + eta_c * gu
+                        sn = sv + (eta_s * gu) * r_
+                        s[b, j, i] = floor[i] if sn < floor[i] else sn
+                    for p in range(np_):
+                        t = ph if p == 0 else ph * xi[b, p - 1]
+                        for v in range(nm):
+                            k = p * nm + v
+                            wv = w[b, j, k] + eta_w * (t * sigma[b, v])
+                            if leak != 0.0:
+                                wv = wv - leak * wv
+                            w[b, j, k] = wv
+                if bounded:
+                    for k in range(nw):
+                        if w[b, j, k] < -bound[k]:
+                            w[b, j, k] = -bound[k]
+                        elif w[b, j, k] > bound[k]:
+                            w[b, j, k] = bound[k]
+
+    rules_at = n + br + nb * nm + nb
+    for b in range(nb):
+        rules = 0.0
+        for j in range(nr):
+            if act[b, j]:
+                out[tail + b * nr + j] = 1.0
+                rules += 1.0
+            else:
+                out[tail + b * nr + j] = 0.0
+        out[rules_at + b] = rules
+    out[n - 1] = float(cycle + 1)
+    return out, change

@@ -1,0 +1,223 @@
+"""The ``fuzzy:`` block: every parameter of the compensator, resolved from a preset.
+
+Every field left unset (null) takes its value from the preset: ``preset: paper`` is the
+paper's pipeline as reproduced before (x = [e, ė, q, q̇], growth and pruning on the index
+(33), learning from e (38), constant consequents, |ω| ≤ 30 N·m; bit for bit the earlier
+results), ``preset: default`` the general defaults chosen on the robustness suite (README
+"The fuzzy compensator and its defaults", the sweep in ``examples/sweep_fuzzy_defaults.py``).
+A field given in the YAML overrides its preset's value.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters
+from sot2_drake.core.fuzzy_types import FuzzyParameters
+from sot2_drake.systems.compensator import PAPER_INPUTS, network_shape
+
+INPUT_WIDTHS: dict[str, float] = {
+    "e": 0.05, "e_dot": 0.5, "q": 1.0, "q_dot": 1.0, "q_d": 1.0, "q_dot_d": 1.0,
+    "q_ddot_d": 2.0, "q_dot_r": 1.0, "q_ddot_r": 2.0, "s": 0.5,
+}
+"""The preset width θ_M of each input kind (its unit), used where ``initial_width`` is empty;
+also the scale of a TSK regressor's weight bound."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": dict(
+        structure="whole_arm", max_rules=20, inputs=list(PAPER_INPUTS), initial_width=[],
+        footprint_ratio=0.2, q=0.5, type_reducer="q_factor", index="ratio", alpha_grow=0.25,
+        alpha_prune=0.75, eta_center=1e-3, eta_width=1e-3, eta_weight=0.5, gradient="paper",
+        new_rule_width="preset", at_capacity="skip", min_width_margin=1e-3,
+        new_rule_weight="error", experience_scale=0.1, weight_limit=30.0,
+        weight_limit_of_effort=None, kernel="auto", adapt_q=False, eta_q=0.0,
+        learning_signal="error", consequent_inputs=[], growth="index", pruning="index",
+        novelty_threshold=0.3, activity_window=2000, prune_threshold=1e-3, leakage=0.0,
+        dead_zone=0.0, freeze_when_saturated=False,
+    ),
+}
+PRESETS["default"] = dict(
+    PRESETS["paper"],
+    max_rules=40, inputs=["q"], initial_width=[0.5], eta_center=0.0, eta_width=0.0,
+    eta_weight=5.0, new_rule_weight="output", weight_limit=None, weight_limit_of_effort=0.5,
+    learning_signal="sliding_surface", consequent_inputs=["q_ddot_r", "q_dot_r"],
+    growth="novelty", pruning="activity", freeze_when_saturated=True,
+)
+"""The general defaults (see README for the sweep they come from)."""
+
+
+@dataclass
+class FuzzyConfig:
+    """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
+
+    ``t2`` (T2-SOFNNEC) uses Δσ = footprint_ratio · θ_M; ``t1`` (T1-SOFNNEC) the same pipeline
+    with Δσ = 0. Unset fields come from ``preset`` (see the module docstring).
+    """
+
+    preset: str = "default"
+    """"default" (the suite's general defaults) or "paper" (the paper's pipeline)."""
+    structure: str | None = None
+    """"whole_arm": one network over every joint's inputs; "per_joint": n networks."""
+    inputs: list[str] | None = None
+    """Antecedent input kinds (any of e, e_dot, q, q_dot, q_d, q_dot_d, q_ddot_d, q_dot_r,
+    q_ddot_r, s); the paper's are [e, e_dot, q, q_dot]."""
+    consequent_inputs: list[str] | None = None
+    """TSK regressors ξ of the consequents c_j = W_j [1, ξ] (empty: constant ω_j, the paper)."""
+    learning_signal: str | None = None
+    """What the weights learn from: "error" e as (38) prints, or "sliding_surface" s = Λe + ė
+    (the Lyapunov-based adaptive fuzzy SMC law)."""
+    max_rules: int | None = None
+    """Capacity R of the rule bank."""
+    initial_width: list[float] | None = None
+    """θ_M of (35) per input kind (in the order of ``inputs``) or one per input; empty: the
+    preset width of each kind (INPUT_WIDTHS)."""
+    footprint_ratio: float | None = None
+    """Δσ / θ_M of (27) for t2 (0 ≤ ratio < 1)."""
+    q: float | None = None
+    """q of (30), in [0, 1]."""
+    type_reducer: str | None = None
+    """"q_factor" (29)–(30), "nie_tan" or "karnik_mendel"."""
+    growth: str | None = None
+    """"index": grow when k_d < α1 (34); "novelty": when the best firing < novelty_threshold."""
+    pruning: str | None = None
+    """"index": prune when k_d > α2 (36); "activity": a rule whose average activation falls
+    below prune_threshold; "none"."""
+    novelty_threshold: float | None = None
+    activity_window: int | None = None
+    """Cycles of the activation average of "activity" pruning."""
+    prune_threshold: float | None = None
+    index: str | None = None
+    """Reading of (33): "ratio" k_d = ρ1/(ρ1 + ρ2 + ε) or "literal"."""
+    alpha_grow: float | None = None
+    """α1: grow a rule when k_d < α1 (34)."""
+    alpha_prune: float | None = None
+    """α2: prune the least active rule when k_d > α2 (36)."""
+    eta_center: float | None = None
+    """η_c of (37)–(38), per control cycle."""
+    eta_width: float | None = None
+    """η_θ of (37)–(38), per control cycle."""
+    eta_weight: float | None = None
+    """η_ω of (38), per control cycle."""
+    gradient: str | None = None
+    """"paper" (38) or "exact" (paper cycle only)."""
+    new_rule_width: str | None = None
+    """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
+    at_capacity: str | None = None
+    """Growth at max_rules: "skip" or "replace_least_active"."""
+    min_width_margin: float | None = None
+    """σ ≥ Δσ + margin · θ_M after every update."""
+    new_rule_weight: str | None = None
+    """Consequent of a new rule (35): "error" ω = σ (the paper), "output_plus_error" the local
+    consequent + σ, "output" the local consequent (keeps what is learnt there)."""
+    experience_scale: float | None = None
+    """e_s (rad): the index (33) sees ρ2 = ½ Σ (σ/e_s)²; 1 is the paper's literal ρ2."""
+    weight_limit: float | None = None
+    """|ω| ≤ weight_limit (N·m) after every update (.inf: none); unset with the default preset:
+    weight_limit_of_effort × each joint's effort limit."""
+    weight_limit_of_effort: float | None = None
+    """The projection bound as a fraction of each joint's effort limit (used when
+    weight_limit is unset)."""
+    leakage: float | None = None
+    """σ-modification per cycle: W ← W − leakage·W (0: none)."""
+    dead_zone: float | None = None
+    """No adaptation while max|σ| < dead_zone (unit of the learning signal)."""
+    freeze_when_saturated: bool | None = None
+    """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
+    kernel: str | None = None
+    """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
+    adapt_q: bool | None = None
+    eta_q: float | None = None
+
+    def resolved(self) -> dict[str, Any]:
+        """Every field's value: the YAML's where set, else the preset's."""
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {list(PRESETS)}, got {self.preset!r}")
+        values = dict(PRESETS[self.preset])
+        for item in dataclasses.fields(self):
+            value = getattr(self, item.name)
+            if item.name != "preset" and value is not None:
+                values[item.name] = value
+        return values
+
+    def uses_paper_cycle(self) -> bool:
+        """Whether the options are the paper's cycle (FuzzyParameters, the compiled kernel)."""
+        v = self.resolved()
+        return (list(v["inputs"]) == list(PAPER_INPUTS) and not v["consequent_inputs"]
+                and v["learning_signal"] == "error" and v["growth"] == "index"
+                and v["pruning"] == "index" and v["new_rule_weight"] != "output"
+                and not v["leakage"] and not v["dead_zone"] and not v["freeze_when_saturated"]
+                and v["weight_limit"] is not None)
+
+    def weight_limits(self, effort_limits: np.ndarray | None = None) -> float | np.ndarray:
+        """The projection bound: ``weight_limit`` if set (by the YAML or the preset), else
+        ``weight_limit_of_effort`` × each joint's effort limit."""
+        v = self.resolved()
+        if v["weight_limit"] is not None:
+            return float(v["weight_limit"])
+        fraction = v["weight_limit_of_effort"]
+        if fraction is None or not (0.0 < fraction <= 1.0):
+            raise ValueError(f"weight_limit_of_effort must be in (0, 1], got {fraction}")
+        if effort_limits is None:
+            raise ValueError("weight_limit_of_effort needs the arm's effort limits")
+        return fraction * np.asarray(effort_limits, dtype=float)
+
+    def widths(self, num_joints: int) -> np.ndarray:
+        """θ_M per input of the network (whole arm: kind-major, n per kind)."""
+        v = self.resolved()
+        kinds = list(v["inputs"])
+        per_kind = v["structure"] == "whole_arm"
+        given = np.asarray(v["initial_width"] or [INPUT_WIDTHS.get(k, 1.0) for k in kinds],
+                           dtype=float)
+        count = len(kinds) * (num_joints if per_kind else 1)
+        if given.size == len(kinds):
+            return np.repeat(given, num_joints) if per_kind else given
+        if given.size != count:
+            raise ValueError(
+                f"initial_width has {given.size} entries; expected {len(kinds)} (one per input "
+                f"kind {kinds}) or {count} (one per input)"
+            )
+        return given
+
+    def parameters(
+        self, num_joints: int, type2: bool, effort_limits: np.ndarray | None = None
+    ) -> tuple[FuzzyParameters | EvolvingParameters, str]:
+        """The core's parameters for an arm of ``num_joints`` joints, and the structure."""
+        v = self.resolved()
+        structure = v["structure"]
+        batch, inputs, outputs = network_shape(num_joints, structure, len(v["inputs"]))
+        widths = self.widths(num_joints)
+        if not 0.0 <= v["footprint_ratio"] < 1.0:
+            raise ValueError(f"footprint_ratio must be in [0, 1), got {v['footprint_ratio']}")
+        footprint = v["footprint_ratio"] * widths if type2 else np.zeros_like(widths)
+        limit = self.weight_limits(effort_limits)
+        if structure == "per_joint" and np.ndim(limit):
+            limit = float(np.min(limit))  # one bound for the n single-output networks
+        base = FuzzyParameters(
+            n_inputs=inputs, n_outputs=outputs, batch=batch, initial_width=widths,
+            footprint=footprint, max_rules=v["max_rules"], min_width_margin=v["min_width_margin"],
+            q=v["q"], type_reducer=v["type_reducer"], index=v["index"],
+            alpha_grow=v["alpha_grow"], alpha_prune=v["alpha_prune"],
+            eta_center=v["eta_center"], eta_width=v["eta_width"], eta_weight=v["eta_weight"],
+            gradient=v["gradient"], new_rule_width=v["new_rule_width"],
+            at_capacity=v["at_capacity"], adapt_q=v["adapt_q"], eta_q=v["eta_q"],
+            new_rule_weight=("error" if v["new_rule_weight"] == "output"
+                             else v["new_rule_weight"]),
+            experience_scale=v["experience_scale"],
+            weight_limit=limit if np.ndim(limit) == 0 else math.inf, kernel=v["kernel"],
+        )
+        if self.uses_paper_cycle():
+            return base, structure
+        regressors = list(v["consequent_inputs"])
+        per = num_joints if structure == "whole_arm" else 1
+        scale = np.repeat([INPUT_WIDTHS.get(k, 1.0) for k in regressors], per)
+        return EvolvingParameters(
+            base=base, n_regressors=1 + len(regressors) * per,
+            regressor_scale=scale if regressors else None, growth=v["growth"],
+            pruning=v["pruning"], novelty_threshold=v["novelty_threshold"],
+            activity_window=v["activity_window"], prune_threshold=v["prune_threshold"],
+            new_rule_weight=v["new_rule_weight"], leakage=v["leakage"], weight_limit=limit,
+            dead_zone=v["dead_zone"],
+        ), structure
