@@ -163,7 +163,7 @@ def command_suite(args: argparse.Namespace) -> int:
         controllers = [name.strip() for name in args.controllers.split(",") if name.strip()]
     records, table = run_suite(
         Path(args.out), args.scenarios or DEFAULT_GLOB, controllers, seeds=args.seeds,
-        jobs=args.jobs, quick=args.quick,
+        jobs=args.jobs, quick=args.quick, variants=args.variant,
     )
     print(table)
     diverged = sum(record.diverged for record in records)
@@ -259,8 +259,12 @@ def build_parser() -> argparse.ArgumentParser:
     suite.add_argument("--quick", action="store_true",
                        help="one seed, 3 s runs: a smoke test of the pipeline")
     suite.add_argument("--controllers", default=None,
-                       help="comma-separated controllers (default: smc,smc_i,t1,t2,idc,pid,"
-                            "adaptive); the first is the reference of the ratios")
+                       help="comma-separated controllers or variants (default: smc,smc_i,t1,"
+                            "t2,t2_one_rule,t2_paper,idc,pid,adaptive); the first is the "
+                            "reference of the ratios")
+    suite.add_argument("--variant", action="append", default=[], metavar="LABEL=CTRL:YAML",
+                       help="an extra column: CTRL with YAML layered on every scenario, e.g. "
+                            "'fast=t2:{fuzzy: {eta_weight: 10.0}}' (repeatable)")
     suite.add_argument("--scenarios", default=None,
                        help="glob of scenario files (default: diagrams/suite/*.yaml)")
     suite.set_defaults(handler=command_suite)

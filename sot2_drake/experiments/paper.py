@@ -19,14 +19,16 @@ import numpy as np
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_kernel import warm_up
 from sot2_drake.experiments.runner import (
+    VARIANTS,
     RunRecord,
     RunSpec,
     group,
     mean_std,
+    resolve_controllers,
     run_grid,
     terminal_progress,
 )
-from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.scenario.schema import load_scenario, with_text
 from sot2_drake.systems.controllers import CONTROLLERS
 
 SCENARIOS: tuple[str, ...] = (
@@ -39,8 +41,11 @@ SECTION_TITLES = {
     "paper_5_2_jitter_interference": "5.2 base jitter + signal interference (Table 2)",
     "paper_5_3_outage": "5.3 base jitter + signal interference + 1 s control outage",
 }
-PAPER_CONTROLLERS: tuple[str, ...] = ("smc", "t1", "t2", "idc", "pid")
-"""The comparison, in table order; names not registered in CONTROLLERS are skipped."""
+PAPER_CONTROLLERS: tuple[str, ...] = ("smc", "t1", "t2", "t1_default", "t2_default", "idc",
+                                      "pid")
+"""The comparison, in table order (names not registered are skipped). The paper's YAMLs use
+``fuzzy: {preset: paper}``; ``t1_default``/``t2_default`` are the same networks with the
+general defaults (runner.VARIANTS), reported beside them because the two differ."""
 
 TABLE2: dict[str, tuple[float, float, float]] = {
     "smc": (0.026075, 0.029306, 0.024777),
@@ -49,7 +54,8 @@ TABLE2: dict[str, tuple[float, float, float]] = {
 }
 """The paper's Table 2: RMSE per joint in scenario 5.2 (units not printed; rad assumed)."""
 
-LABELS = {"smc": "SMC", "t1": "T1-SOFNNEC", "t2": "T2-SOFNNEC", "idc": "Drake IDC", "pid": "PID"}
+LABELS = {"smc": "SMC", "t1": "T1-SOFNNEC", "t2": "T2-SOFNNEC", "t1_default": "T1 (defaults)",
+          "t2_default": "T2 (defaults)", "idc": "Drake IDC", "pid": "PID"}
 PAPER_LOGS: tuple[str, ...] = ("tracking_error", "num_rules", "index")
 """The logs seed 0 sends back for the figures."""
 
@@ -69,11 +75,13 @@ def experiment_grid(
                 f"{path}: scenario file not found (run from the project's folder, or pass "
                 "--diagrams DIR)"
             )
-        load_scenario(path)  # fail early, in the parent, on a bad file
-        for controller in controllers:
+        scenario = load_scenario(path)  # fail early, in the parent, on a bad file
+        for label, controller, overrides in resolve_controllers(controllers, list(CONTROLLERS)):
+            with_text(scenario, overrides, label)
             for seed in range(seeds):
                 specs.append(RunSpec(str(path), controller, seed, duration,
-                                     PAPER_LOGS if seed == 0 else ()))
+                                     PAPER_LOGS if seed == 0 else (), overrides=overrides,
+                                     label=label))
     return specs
 
 
@@ -159,7 +167,7 @@ def write_figures(
     for scenario in ("paper_5_2_jitter_interference", "paper_5_3_outage"):
         runs = [
             (LABELS[c], *record.logs["num_rules"])
-            for c in ("t1", "t2")
+            for c in ("t1", "t2", "t2_default")
             if (record := seed0(scenario, c)) and "num_rules" in record.logs
         ]
         if runs:
@@ -203,7 +211,8 @@ def run_paper(
     duration = 4.0 if quick else None
     if quick:
         seeds = min(seeds, 1)
-    controllers = [c for c in PAPER_CONTROLLERS if c in CONTROLLERS]
+    known = set(CONTROLLERS) | {k for k, (c, _) in VARIANTS.items() if c in CONTROLLERS}
+    controllers = [c for c in PAPER_CONTROLLERS if c in known]
     specs = experiment_grid(diagrams, controllers, seeds, duration)
     warm_up()  # compile the fuzzy kernel once here, not in every worker (a no-op when cached)
     start = time.perf_counter()

@@ -17,11 +17,59 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.scenario.schema import load_scenario, with_overrides
+from sot2_drake.scenario.schema import load_scenario, with_overrides, with_text
 from sot2_drake.scenario.wiring import simulate
 
 FIGURE_SAMPLE_STRIDE = 5
 """Figures keep every 5th logged sample (5 ms): enough for the curves, small to pickle."""
+
+
+VARIANTS: dict[str, tuple[str, str]] = {
+    "t1_one_rule": ("t1", "fuzzy: {max_rules: 1}"),
+    "t2_one_rule": ("t2", "fuzzy: {max_rules: 1}"),
+    "t1_paper": ("t1", "fuzzy: {preset: paper}"),
+    "t2_paper": ("t2", "fuzzy: {preset: paper}"),
+    "t1_default": ("t1", "fuzzy: {preset: default}"),
+    "t2_default": ("t2", "fuzzy: {preset: default}"),
+}
+"""Named variants of a registered controller: (controller, YAML layered on the scenario).
+``*_one_rule``: the same network held at one rule (everything else equal); ``*_paper`` /
+``*_default``: the network with the paper's pipeline / the general defaults."""
+
+
+def parse_variant(text: str) -> tuple[str, tuple[str, str]]:
+    """``LABEL=CONTROLLER:YAML`` (e.g. ``fast=t2:{fuzzy: {eta_weight: 10.0}}``) →
+    (label, (controller, yaml)); ValueError naming the problem."""
+    label, sep, rest = text.partition("=")
+    controller, sep2, overrides = rest.partition(":")
+    if not (sep and sep2 and label.strip() and controller.strip()):
+        raise ValueError(f"--variant {text!r}: expected LABEL=CONTROLLER:YAML")
+    return label.strip(), (controller.strip(), overrides.strip())
+
+
+def resolve_controllers(
+    names: Sequence[str], registered: Sequence[str], extra: dict[str, tuple[str, str]] | None = None
+) -> list[tuple[str, str, str]]:
+    """(label, controller, overrides) of each name: a registered controller, a variant of
+    :data:`VARIANTS` or of ``extra``; ValueError naming the unknown ones."""
+    variants = {**VARIANTS, **(extra or {})}
+    resolved, unknown = [], []
+    for name in names:
+        if name in variants:
+            controller, overrides = variants[name]
+            if controller not in registered:
+                unknown.append(f"{name} (of {controller})")
+            resolved.append((name, controller, overrides))
+        elif name in registered:
+            resolved.append((name, name, ""))
+        else:
+            unknown.append(name)
+    if unknown:
+        raise ValueError(
+            f"unknown controller(s) {', '.join(unknown)}; expected some of "
+            + ", ".join(list(registered) + list(variants))
+        )
+    return resolved
 
 
 @dataclass(frozen=True)
@@ -36,6 +84,10 @@ class RunSpec:
     """Names of the logs to send back (thinned by :data:`FIGURE_SAMPLE_STRIDE`), if present."""
     transient: float | None = None
     """Overrides ``metrics.transient`` (the start of the second RMSE window)."""
+    overrides: str = ""
+    """YAML layered on the scenario (:func:`~sot2_drake.scenario.schema.with_text`)."""
+    label: str = ""
+    """The name the record goes by (default: the controller's): a variant's name."""
 
 
 @dataclass
@@ -56,7 +108,7 @@ class RunRecord:
 def run_one(spec: RunSpec) -> RunRecord:
     """Simulates one (scenario, controller, seed); runs in a worker process."""
     scenario = with_overrides(
-        load_scenario(spec.scenario_path),
+        with_text(load_scenario(spec.scenario_path), spec.overrides, spec.label or "overrides"),
         controller=spec.controller,
         seed=spec.seed,
         duration=spec.duration,
@@ -64,9 +116,10 @@ def run_one(spec: RunSpec) -> RunRecord:
     )
     result = simulate(scenario)
     summary = result.summary()
+    summary["controller"] = spec.label or spec.controller
     record = RunRecord(
         scenario=str(summary["scenario"]),
-        controller=spec.controller,
+        controller=spec.label or spec.controller,
         seed=spec.seed,
         summary=summary,
     )
@@ -108,8 +161,8 @@ def terminal_progress(done: int, total: int, spec: RunSpec, elapsed: float) -> N
     filled = int(width * done / total)
     bar = "#" * filled + "." * (width - filled)
     line = (
-        f"[{bar}] {done}/{total}  {Path(spec.scenario_path).stem} {spec.controller} "
-        f"seed {spec.seed}  {elapsed:.0f} s"
+        f"[{bar}] {done}/{total}  {Path(spec.scenario_path).stem} "
+        f"{spec.label or spec.controller} seed {spec.seed}  {elapsed:.0f} s"
     )
     if sys.stderr.isatty():
         end = "\n" if done == total else ""

@@ -29,25 +29,31 @@ import numpy as np
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_kernel import warm_up
 from sot2_drake.experiments.runner import (
+    VARIANTS,
     RunRecord,
     RunSpec,
     group,
     mean_std,
     ok_records,
+    parse_variant,
+    resolve_controllers,
     run_grid,
     terminal_progress,
 )
-from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.scenario.schema import load_scenario, with_text
 from sot2_drake.systems.controllers import CONTROLLERS
 
-SUITE_CONTROLLERS: tuple[str, ...] = ("smc", "smc_i", "t1", "t2", "idc", "pid", "adaptive")
-"""The comparison, in table order; the first is the reference of every ratio."""
+SUITE_CONTROLLERS: tuple[str, ...] = (
+    "smc", "smc_i", "t1", "t2", "t2_one_rule", "t2_paper", "idc", "pid", "adaptive",
+)
+"""The comparison, in table order; the first is the reference of every ratio. ``t2_one_rule``
+is t2 held at one rule, ``t2_paper`` t2 with the paper's pipeline (runner.VARIANTS)."""
 DEFAULT_GLOB = "diagrams/suite/*.yaml"
 SUITE_LOGS: tuple[str, ...] = ("tracking_error", "compensation", "model_residual", "num_rules")
 QUICK_DURATION = 3.0
 """``--quick``: one seed, runs this long, the RMSE window from half of it (or the scenario's
 own transient, if shorter): a smoke test of the whole pipeline, not a result."""
-COMPENSATED = ("smc_i", "t1", "t2")
+COMPENSATED = ("smc_i", "t1", "t2", "t2_one_rule", "t2_paper")
 """Controllers whose ``compensation`` is drawn over the model residual."""
 
 
@@ -60,21 +66,23 @@ def suite_scenarios(pattern: str) -> list[Path]:
     return paths
 
 
-def check_controllers(names: Sequence[str]) -> list[str]:
-    """``names`` if every one is registered; else a ScenarioError naming the unknown ones."""
-    unknown = [name for name in names if name not in CONTROLLERS]
-    if unknown:
-        raise ScenarioError(
-            f"--controllers: unknown controller(s) {', '.join(unknown)}; expected some of "
-            + ", ".join(CONTROLLERS)
-        )
-    if not names:
-        raise ScenarioError("--controllers: empty list")
-    return list(names)
+def check_controllers(
+    names: Sequence[str], variants: Sequence[str] = ()
+) -> list[tuple[str, str, str]]:
+    """(label, controller, overrides) per name (registered, a runner.VARIANTS name or one of
+    ``variants``, ``LABEL=CONTROLLER:YAML``); a ScenarioError naming what is wrong."""
+    try:
+        extra = dict(parse_variant(text) for text in variants)
+        names = list(names) + [label for label in extra if label not in names]
+        if not names:
+            raise ValueError("empty list")
+        return resolve_controllers(names, list(CONTROLLERS), extra)
+    except ValueError as error:
+        raise ScenarioError(f"--controllers: {error}") from None
 
 
 def suite_grid(
-    paths: Sequence[Path], controllers: Sequence[str], seeds: int, quick: bool
+    paths: Sequence[Path], controllers: Sequence[tuple[str, str, str]], seeds: int, quick: bool
 ) -> list[RunSpec]:
     """Every scenario × controller × seed (each scenario loaded first: a bad file fails here,
     before any run); seed 0 keeps its logs for the figures."""
@@ -85,10 +93,12 @@ def suite_grid(
         if quick:
             duration = min(QUICK_DURATION, scenario.duration)
             transient = min(scenario.metrics.transient, duration / 2)
-        for controller in controllers:
+        for label, controller, overrides in controllers:
+            with_text(scenario, overrides, label)  # a bad variant fails here, before any run
             for seed in range(seeds):
                 logs = SUITE_LOGS if seed == 0 else ()
-                specs.append(RunSpec(str(path), controller, seed, duration, logs, transient))
+                specs.append(RunSpec(str(path), controller, seed, duration, logs, transient,
+                                     overrides, label))
     return specs
 
 
@@ -238,28 +248,32 @@ def run_suite(
     jobs: int | None = None,
     quick: bool = False,
     progress: Callable[[int, int, RunSpec, float], None] | None = terminal_progress,
+    variants: Sequence[str] = (),
 ) -> tuple[list[RunRecord], str]:
     """Runs the suite and writes ``suite.md``, ``results.json`` and the figures into ``out``."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
     if controllers is None:
-        controllers = [c for c in SUITE_CONTROLLERS if c in CONTROLLERS]
-    controllers = check_controllers(controllers)
+        registered = set(CONTROLLERS) | set(VARIANTS)
+        controllers = [c for c in SUITE_CONTROLLERS if c in registered]
+    resolved = check_controllers(controllers, variants)
+    labels = [label for label, _, _ in resolved]
     paths = suite_scenarios(pattern)
     if quick:
         seeds = 1
-    specs = suite_grid(paths, controllers, seeds, quick)
+    specs = suite_grid(paths, resolved, seeds, quick)
     warm_up()
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress)
     wall = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
-    table = format_suite(records, controllers)
+    table = format_suite(records, labels)
     (out / "suite.md").write_text(table)
     (out / "results.json").write_text(json.dumps({
         "seeds": seeds, "jobs": jobs, "quick": quick, "wall_time_s": wall,
-        "controllers": list(controllers), "scenarios": [str(p) for p in paths],
+        "controllers": labels, "variants": {name: [c, o] for name, c, o in resolved if o},
+        "scenarios": [str(p) for p in paths],
         "runs": [r.summary for r in records],
     }, indent=2) + "\n")
     write_suite_figures(records, out)

@@ -278,6 +278,29 @@ def validate_scenario(scenario: Scenario) -> None:
         )
 
 
+def with_text(scenario: Scenario, text: str, label: str = "overrides") -> Scenario:
+    """``scenario`` with YAML ``text`` layered on top (Drake's ``yaml_load_typed`` with
+    ``defaults``, as hardware_sim's ``--scenario_text``): nested blocks merge, every key is
+    checked against the schema first and the result validated; errors name ``label``."""
+    where = f"{scenario.source or '<scenario>'} ({label})"
+    try:
+        raw = yaml_load_data(text) if text.strip() else {}
+    except Exception as error:
+        raise ScenarioError(f"{where}: not valid YAML: {first_line(error)}") from None
+    if not raw:
+        return scenario
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: expected a mapping of scenario keys, got {raw!r}")
+    check_keys(raw, Scenario, "", where)
+    try:
+        updated = yaml_load_typed(schema=Scenario, data=text, defaults=scenario)
+    except Exception as error:
+        raise ScenarioError(f"{where}: {first_line(error)}") from None
+    updated.source = scenario.source
+    validate_scenario(updated)
+    return updated
+
+
 def with_overrides(
     scenario: Scenario,
     *,
