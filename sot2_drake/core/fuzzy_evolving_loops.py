@@ -287,12 +287,11 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
                     if np_ == 1:
                         for v in range(nm):
                             new_weight[v] = 0.0 + y[b, v]
-                    else:
-                        for k in range(nw):
-                            acc = 0.0
-                            for j in range(nr):
-                                acc = acc + psi[b, j] * w[b, j, k]
-                            new_weight[k] = 0.0 + acc
+                    else:  # Σ_j φ_j W_j, sequential in j (j outermost: P·m chains at once)
+                        for j in range(nr):
+                            ph = psi[b, j]
+                            for k in range(nw):
+                                new_weight[k] = new_weight[k] + ph * w[b, j, k]
                 if new_w != 2:
                     for v in range(nm):
                         new_weight[v] = new_weight[v] + sigma[b, v]
@@ -356,11 +355,10 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
                     for p in range(np_):
                         t = ph if p == 0 else ph * xi[b, p - 1]
                         for v in range(nm):
-                            k = p * nm + v
-                            wv = w[b, j, k] + eta_w * (t * sigma[b, v])
-                            if leak != 0.0:
-                                wv = wv - leak * wv
-                            w[b, j, k] = wv
+                            w[b, j, p * nm + v] = w[b, j, p * nm + v] + eta_w * (t * sigma[b, v])
+                    if leak != 0.0:
+                        for k in range(nw):
+                            w[b, j, k] = w[b, j, k] - leak * w[b, j, k]
                 if bounded:
                     for k in range(nw):
                         if w[b, j, k] < -bound[k]:

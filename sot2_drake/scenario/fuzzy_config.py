@@ -15,9 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters
+from sot2_drake.core.fuzzy_evolving import GROWTH, PRUNING, EvolvingParameters
 from sot2_drake.core.fuzzy_types import FuzzyParameters
-from sot2_drake.systems.compensator import PAPER_INPUTS, network_shape
+from sot2_drake.systems.compensator import (
+    LEARNING_SIGNALS,
+    PAPER_INPUTS,
+    STRUCTURES,
+    check_kinds,
+    network_shape,
+)
 
 INPUT_WIDTHS: dict[str, float] = {
     "e": 0.05, "e_dot": 0.5, "q": 1.0, "q_dot": 1.0, "q_d": 1.0, "q_dot_d": 1.0,
@@ -142,6 +148,18 @@ class FuzzyConfig:
                 values[item.name] = value
         return values
 
+    def check(self) -> None:
+        """ValueError naming the field, for what can be checked before the arm is built."""
+        v = self.resolved()
+        check_kinds("inputs", v["inputs"])
+        check_kinds("consequent_inputs", v["consequent_inputs"])
+        if not v["inputs"]:
+            raise ValueError("inputs: at least one input kind")
+        for name, options in (("learning_signal", LEARNING_SIGNALS), ("growth", GROWTH),
+                              ("pruning", PRUNING), ("structure", STRUCTURES)):
+            if v[name] not in options:
+                raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
+
     def uses_paper_cycle(self) -> bool:
         """Whether the options are the paper's cycle (FuzzyParameters, the compiled kernel)."""
         v = self.resolved()
@@ -185,6 +203,7 @@ class FuzzyConfig:
         self, num_joints: int, type2: bool, effort_limits: np.ndarray | None = None
     ) -> tuple[FuzzyParameters | EvolvingParameters, str]:
         """The core's parameters for an arm of ``num_joints`` joints, and the structure."""
+        self.check()
         v = self.resolved()
         structure = v["structure"]
         batch, inputs, outputs = network_shape(num_joints, structure, len(v["inputs"]))

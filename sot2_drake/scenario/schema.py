@@ -264,6 +264,10 @@ def validate_scenario(scenario: Scenario) -> None:
         scenario.plant_uncertainty.check()
     except ValueError as error:
         raise ScenarioError(f"{source}: plant_uncertainty: {error}") from None
+    try:
+        scenario.fuzzy.check()
+    except ValueError as error:
+        raise ScenarioError(f"{source}: fuzzy: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     if scenario.controller not in CONTROLLERS:

@@ -69,7 +69,7 @@ def network_shape(num_joints: int, structure: str, num_kinds: int = 4) -> tuple[
     raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
 
 
-def _check_kinds(name: str, kinds: Sequence[str]) -> tuple[str, ...]:
+def check_kinds(name: str, kinds: Sequence[str]) -> tuple[str, ...]:
     unknown = [kind for kind in kinds if kind not in INPUT_KINDS]
     if unknown:
         raise ValueError(f"{name}: unknown input kind(s) {unknown}; expected some of "
@@ -127,8 +127,8 @@ class FuzzyCompensator(LeafSystem):
         super().__init__()
         n = int(num_joints)
         self._n = n
-        self.inputs = _check_kinds("inputs", inputs)
-        self.regressors = _check_kinds("consequent_inputs", regressors)
+        self.inputs = check_kinds("inputs", inputs)
+        self.regressors = check_kinds("consequent_inputs", regressors)
         self.evolving = isinstance(params, EvolvingParameters)
         base = params.base if self.evolving else params
         if not self.evolving and (self.inputs != PAPER_INPUTS or self.regressors

@@ -1,0 +1,150 @@
+"""The compensator with the general defaults (preset: default): what it sees, what it learns
+from, its adapter ≡ the core cycle, freezing during an outage, presets and the FOU."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.scenario.fuzzy_config import PRESETS, FuzzyConfig
+from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_text
+from sot2_drake.scenario.wiring import build_diagram, simulate
+from sot2_drake.systems.compensator import FuzzyCompensator
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+LAMBDA = np.array([5.0, 4.0, 3.0])
+
+
+def default_compensator(structure: str = "whole_arm", **config) -> FuzzyCompensator:
+    fuzzy = FuzzyConfig(structure=structure, **config)
+    params, _ = fuzzy.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = fuzzy.resolved()
+    return FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                            regressors=v["consequent_inputs"],
+                            learning_signal=v["learning_signal"], surface_gain=LAMBDA)
+
+
+def test_the_default_preset_is_the_self_evolving_cycle_and_paper_is_the_paper_cycle():
+    params, _ = FuzzyConfig().parameters(3, True, np.full(3, 2000.0))
+    assert isinstance(params, EvolvingParameters)
+    assert params.growth == "novelty" and params.n_regressors == 1 + 2 * 3
+    np.testing.assert_allclose(params._cache["limit"], 1000.0)  # 0.5 × the effort limits
+    paper, _ = FuzzyConfig(preset="paper").parameters(3, True)
+    assert isinstance(paper, FuzzyParameters) and paper.weight_limit == 30.0
+    assert FuzzyConfig(preset="paper", leakage=0.01).uses_paper_cycle() is False
+    assert set(PRESETS["paper"]) == set(PRESETS["default"])
+
+
+@pytest.mark.parametrize("structure", ["whole_arm", "per_joint"])
+def test_inputs_regressors_and_the_teaching_signal(structure):
+    system = default_compensator(structure, inputs=["q", "s"], initial_width=[0.5, 0.5])
+    x = np.array([0.1, 0.2, 0.3, 1.0, 2.0, 3.0])
+    x_d = np.array([0.15, 0.1, 0.3, 1.5, 2.0, 2.0])
+    a_d = np.array([0.5, -1.0, 2.0])
+    e, e_dot = x_d[:3] - x[:3], x_d[3:] - x[3:]
+    s = LAMBDA * e + e_dot
+    features, signal = system.network_input(x, x_d, a_d)
+    xi = system.regressor_input(x, x_d, a_d)
+    q_ddot_r, q_dot_r = a_d + LAMBDA * e_dot, x_d[3:] + LAMBDA * e
+    if structure == "whole_arm":
+        np.testing.assert_allclose(features, [np.concatenate([x[:3], s])])
+        np.testing.assert_allclose(signal, [s])
+        np.testing.assert_allclose(xi, [np.concatenate([q_ddot_r, q_dot_r])])
+    else:
+        np.testing.assert_allclose(features, np.stack([x[:3], s], axis=1))
+        np.testing.assert_allclose(signal, s[:, None])
+        np.testing.assert_allclose(xi, np.stack([q_ddot_r, q_dot_r], axis=1))
+
+
+def test_ports_exist_only_when_needed():
+    paper = FuzzyCompensator(3, FuzzyConfig(preset="paper").parameters(3, True)[0], 0.001)
+    assert not paper.HasInputPort("desired_acceleration")
+    assert not paper.HasInputPort("applied_torque")
+    default = default_compensator()
+    assert default.HasInputPort("desired_acceleration")
+    no_acceleration = default_compensator(consequent_inputs=["q_dot_r"])
+    assert not no_acceleration.HasInputPort("desired_acceleration")
+
+
+def test_the_adapter_is_the_core_cycle():
+    system = default_compensator(max_rules=6)
+    context = system.CreateDefaultContext()
+    rng = np.random.default_rng(1)
+    params = system.params
+    bank, activity = params.new_bank(), np.zeros((1, 6))
+    for _ in range(40):
+        x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+        for name, value in (("estimated_state", x), ("desired_state", x_d),
+                            ("desired_acceleration", a_d)):
+            system.GetInputPort(name).FixValue(context, value)
+        values = system.EvalUniquePeriodicDiscreteUpdate(context)
+        context.SetDiscreteState(values)
+        features, signal = system.network_input(x, x_d, a_d)
+        expected = evolving_step(bank, activity, features, signal,
+                                 system.regressor_input(x, x_d, a_d), params)
+        bank, activity = expected.bank, expected.activity
+        got = system.rule_bank(context)
+        np.testing.assert_array_equal(got.active, bank.active)
+        np.testing.assert_allclose(got.weights, bank.weights, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            system.GetOutputPort("compensation").Eval(context), expected.y[0], rtol=1e-12,
+            atol=1e-12)
+    assert bank.num_rules[0] > 1  # random inputs are novel: the bank grew
+    assert isinstance(system.rule_bank(context), RuleBank)
+
+
+def test_bad_inputs_name_the_field():
+    with pytest.raises(ScenarioError, match=r"fuzzy: inputs: unknown input kind\(s\) \['torque'\]"):
+        scenario_from_text("controller: t2\nfuzzy: {inputs: [q, torque]}\n")
+    with pytest.raises(ScenarioError, match="initial_width has 2 entries"):
+        build_diagram(scenario_from_text("controller: t2\nfuzzy: {initial_width: [1, 2]}\n"))
+    with pytest.raises(ScenarioError, match="preset must be one of"):
+        scenario_from_text("controller: t2\nfuzzy: {preset: fast}\n")
+    with pytest.raises(ScenarioError, match="learning_signal must be one of"):
+        scenario_from_text("fuzzy: {learning_signal: torque}\n")
+
+
+def test_no_windup_during_the_outage():
+    """5.3 with the defaults: adaptation is frozen while no torque reaches the arm, so the
+    compensation stays near zero through the 1 s outage (observed max 2.0 N·m); without the
+    freeze it integrates the falling arm's error."""
+    base = with_text(load_scenario(DIAGRAMS / "paper_5_3_outage.yaml"),
+                     "fuzzy: {preset: default}\nduration: 1.5\nmetrics: {transient: 1.2}")
+    frozen = simulate(base)
+    free = simulate(with_text(base, "fuzzy: {freeze_when_saturated: false}"))
+
+    def during_outage(result):
+        times, u = result.logs["compensation"]
+        return np.abs(u[:, times < 1.0]).max()
+
+    assert during_outage(frozen) < 10.0
+    assert during_outage(free) > 10 * during_outage(frozen)
+
+
+def test_t1_and_t2_differ_once_several_rules_fire():
+    """With several rules active the footprint changes the firing intervals and the q-factor
+    output, so T1 ≠ T2 (with one rule they are the same network)."""
+    text = ("reference: {amplitude: [1.0, 0.8, 0.8], angular_frequency: [1.0, 1.5, 2.0]}\n"
+            "controller_model: {mass_scale: 0.7}\nduration: 3.0\nmetrics: {transient: 1.0}\n")
+    t1 = simulate(scenario_from_text(text + "controller: t1\n"))
+    t2 = simulate(scenario_from_text(text + "controller: t2\n"))
+    assert t2.logs["num_rules"][1].max() > 2
+    difference = np.abs(t1.logs["compensation"][1] - t2.logs["compensation"][1]).max()
+    assert difference > 1e-3
+
+
+def test_the_defaults_learn_the_model_error():
+    """Masses −30 %: t2 with the defaults is far below SMC and below the one-rule integral
+    smc_i (observed after 2 s of 6 s, joint 2: smc 0.50, smc_i 0.11, t2 0.004 rad)."""
+    text = ("reference: {amplitude: [1.0, 0.8, 0.8], angular_frequency: [1.0, 1.5, 2.0], "
+            "offset: [0.0, 0.3, -0.3]}\ncontroller_model: {mass_scale: 0.7}\n"
+            "duration: 6.0\nmetrics: {transient: 2.0}\n")
+    rmse = {c: simulate(scenario_from_text(text + f"controller: {c}\n")).metrics
+            .rmse_after_transient for c in ("smc", "smc_i", "t2")}
+    assert np.all(rmse["t2"] < 0.1 * rmse["smc"])
+    assert np.all(rmse["t2"] < rmse["smc_i"])
