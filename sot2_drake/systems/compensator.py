@@ -22,14 +22,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
+from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
 from sot2_drake.core.checks import per_joint, positive_scalar
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
-from sot2_drake.core.fuzzy_kernel import warm_up
 from sot2_drake.core.fuzzy_learning import step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
@@ -163,6 +163,11 @@ class FuzzyCompensator(LeafSystem):
         self.params = params
         self.structure = structure
         self.period = positive_scalar("control_period", period)
+        # Every input kind is linear in z = [x, x_d, q̈_d]: one matrix gives the antecedent
+        # inputs, the teaching signal and the regressors of every network at once.
+        signal_kind = "s" if learning_signal == "sliding_surface" else "e"
+        rows = [self._kind_matrix(k) for k in (*self.inputs, signal_kind, *self.regressors)]
+        self._map = self._arrange(rows, len(self.inputs), len(self.regressors))
         self._shape = (batch, base.max_rules, width,
                        params.weight_width if self.evolving else outputs)
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
@@ -171,6 +176,7 @@ class FuzzyCompensator(LeafSystem):
         if kinds & set(NEEDS_ACCELERATION):
             self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
         self._effort = None
+        self._zeros = np.zeros(n)
         if effort_limits is not None:
             self._effort = per_joint("effort_limits", effort_limits, n, bound="positive")
             self._applied = self.DeclareVectorInputPort("applied_torque", n)
@@ -185,11 +191,39 @@ class FuzzyCompensator(LeafSystem):
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
-        warm_up(base, bank=False)  # compile (or load) the kernel now, not in the first period
+        # compile (or load) the kernel now, not in the first period
+        if self.evolving:
+            fuzzy_evolving_kernel.warm_up(params)
+        else:
+            fuzzy_kernel.warm_up(base, bank=False)
 
     @property
     def num_joints(self) -> int:
         return self._n
+
+    def _kind_matrix(self, kind: str) -> np.ndarray:
+        """The (n, 5n) matrix of ``kind`` as a function of z = [q, q̇, q_d, q̇_d, q̈_d]."""
+        n, lam = self._n, np.diag(self._surface_gain)
+        eye, zero = np.eye(n), np.zeros((n, n))
+        blocks = {  # columns: q, q̇, q_d, q̇_d, q̈_d
+            "e": (-eye, zero, eye, zero, zero), "e_dot": (zero, -eye, zero, eye, zero),
+            "q": (eye, zero, zero, zero, zero), "q_dot": (zero, eye, zero, zero, zero),
+            "q_d": (zero, zero, eye, zero, zero), "q_dot_d": (zero, zero, zero, eye, zero),
+            "q_ddot_d": (zero, zero, zero, zero, eye),
+            "q_dot_r": (-lam, zero, lam, eye, zero), "q_ddot_r": (zero, -lam, zero, lam, eye),
+            "s": (-lam, -eye, lam, eye, zero),
+        }
+        return np.hstack(blocks[kind])
+
+    def _arrange(self, rows: list[np.ndarray], k_in: int, k_reg: int) -> dict[str, Any]:
+        """Row orders of the one matrix: whole arm kind-major (1, k·n); per joint (n, k)."""
+        n = self._n
+        kinds = np.stack(rows)  # (K, n, 5n)
+        if self.structure == "whole_arm":
+            order = kinds.reshape(-1, 5 * n)  # kind-major: kind 0 joints 0..n-1, kind 1, ...
+        else:
+            order = kinds.transpose(1, 0, 2).reshape(-1, 5 * n)  # joint-major
+        return {"matrix": np.ascontiguousarray(order), "k_in": k_in, "k_reg": k_reg}
 
     def _kind(self, kind: str, x: np.ndarray, x_d: np.ndarray,
               a_d: np.ndarray | None) -> np.ndarray:
@@ -244,14 +278,30 @@ class FuzzyCompensator(LeafSystem):
         """ξ of every network, (B, P − 1): the TSK consequents' regressors."""
         return self._stack(self.regressors, x, x_d, a_d)
 
+    def _evolving_inputs(
+        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(features, signal, ξ) from one matrix product (the hot path; the same values as
+        :meth:`network_input` and :meth:`regressor_input`)."""
+        n, spec = self._n, self._map
+        values = spec["matrix"] @ np.concatenate((x, x_d, a_d))
+        k_in = spec["k_in"]
+        if self.structure == "whole_arm":
+            a, b = k_in * n, (k_in + 1) * n
+            return values[None, :a], values[None, a:b], values[None, b:]
+        table = values.reshape(n, -1)
+        return table[:, :k_in], table[:, k_in:k_in + 1], table[:, k_in + 1:]
+
     def rule_bank(self, context: Context) -> RuleBank:
         """The rule bank held in ``context``, as named matrices (a copy)."""
         vector = context.get_discrete_state(self._bank_index).get_value()
         return RuleBank.unpack(np.array(vector), *self._shape)
 
     def set_rule_bank(self, context: Context, bank: RuleBank) -> None:
-        """Writes ``bank`` into ``context``'s discrete state (e.g. to warm-start a run)."""
+        """Writes ``bank`` into ``context``'s discrete state (e.g. to warm-start a run), and
+        its rule counts into ``num_rules``."""
         context.SetDiscreteState(self._bank_index, bank.pack())
+        context.SetDiscreteState(self._rules_index, bank.num_rules.astype(float))
 
     def _frozen(self, context: Context) -> bool:
         """The torque reaching the arm is saturated on a joint, or cut off (exactly zero on
@@ -259,10 +309,11 @@ class FuzzyCompensator(LeafSystem):
         if self._effort is None or not self._applied.HasValue(context):
             return False
         applied = self._applied.Eval(context)
-        if np.any(np.abs(applied) >= self._effort):
+        if (np.abs(applied) >= self._effort).any():
             return True
-        held = context.get_discrete_state(self._compensation_index).get_value()
-        return bool(not np.any(applied) and np.any(held))
+        if applied.any():
+            return False
+        return bool(context.get_discrete_state(self._compensation_index).get_value().any())
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
@@ -276,15 +327,16 @@ class FuzzyCompensator(LeafSystem):
             features, error = self.network_input(x, x_d)
             result = step_packed(bank, features, error, self.params)
         else:
-            a_d = (None if self._desired_acceleration is None
+            a_d = (self._zeros if self._desired_acceleration is None
                    else self._desired_acceleration.Eval(context))
-            features, signal = self.network_input(x, x_d, a_d)
+            features, signal, xi = self._evolving_inputs(x, x_d, a_d)
             result = evolving_step_packed(
                 bank, context.get_discrete_state(self._activity_index).get_value(), features,
-                signal, self.regressor_input(x, x_d, a_d), self.params, self._frozen(context),
+                signal, xi, self.params, self._frozen(context),
             )
             discrete_state.set_value(self._activity_index, result.activity)
         discrete_state.set_value(self._bank_index, result.vector)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
-        discrete_state.set_value(self._rules_index, result.num_rules)
+        if result.change.any():  # the count changes only with the structure (first rule: +1)
+            discrete_state.set_value(self._rules_index, result.num_rules)
         discrete_state.set_value(self._kd_index, result.k_d)

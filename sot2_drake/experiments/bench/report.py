@@ -41,6 +41,15 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
         value = _find(updates, controller="t2", dof=7, active_rules=50, path=path)["median_us"]
         targets.append(_target(f"T2 update median, 7 DOF, 50 rules ({path})", value, 100.0,
                                "µs", False))
+    for path in ("simulator", "core"):
+        rows = [_find(updates, controller="t2_default", dof=3, active_rules=k, path=path)
+                for k in (1, 10)]
+        worst = max((r["median_us"] for r in rows if r), default=None)
+        targets.append(_target(f"T2 (defaults) update median, 3 DOF, <= 10 rules ({path})",
+                               worst, 25.0, "µs", False, "worst of 1 and 10 rules"))
+        row = _find(updates, controller="t2_default", dof=7, active_rules=50, path=path)
+        targets.append(_target(f"T2 (defaults) update median, 7 DOF, 50 rules ({path})",
+                               row["median_us"] if row else None, 100.0, "µs", False))
     loop = results["closed_loop"]
     t2 = loop["controllers"].get("t2")
     targets.append(_target("scenario 5.2 with t2, real-time factor",
@@ -130,6 +139,17 @@ def format_table(results: dict[str, Any]) -> str:
                     f"{_f(sim['max_rules'], 0) if k else '–'} | {_f(sim['median_us'])} | "
                     f"{_f(sim['p99_us'])} | {_f(core['median_us'])} | {_f(core['p99_us'])} |"
                 )
+    defaults = [r for r in updates if r["controller"] == "t2_default"]
+    if defaults:
+        lines += ["", "T2 with the general defaults (`fuzzy: {preset: default}`: antecedents over "
+                  "q, TSK consequents in [1, q̈_r, q̇_r], s-driven; core: `evolving_step_packed`):",
+                  "", "| arm | K | R | simulator median | simulator p99 | core median | "
+                  "core p99 |", "|---|--:|--:|--:|--:|--:|--:|"]
+        for sim in (r for r in defaults if r["path"] == "simulator"):
+            core = _find(defaults, arm=sim["arm"], active_rules=sim["active_rules"], path="core")
+            lines.append(f"| {sim['arm']} | {sim['active_rules']} | {sim['max_rules']} | "
+                         f"{_f(sim['median_us'])} | {_f(sim['p99_us'])} | "
+                         f"{_f(core['median_us'])} | {_f(core['p99_us'])} |")
     lines += ["", "| arm | K | T2/T1 simulator | T2/T1 core | T2 simulator/core |",
               "|---|--:|--:|--:|--:|"]
     for row in results["update_ratios"]:

@@ -16,6 +16,7 @@ import numpy as np
 
 from sot2_drake.experiments.bench.closed_loop import bench_closed_loop
 from sot2_drake.experiments.bench.common import BenchSettings, scenario_path
+from sot2_drake.experiments.bench.evolving import bench_evolving
 from sot2_drake.experiments.bench.inference import bench_pyit2fls
 from sot2_drake.experiments.bench.report import evaluate_targets, update_ratios
 from sot2_drake.experiments.bench.scaling import bench_scaling
@@ -61,6 +62,7 @@ def run_bench(
     }
     log("bench: 1/4 controller updates")
     updates, breakdown = bench_updates(scenario, settings)
+    updates += bench_evolving(scenario, settings)
     log("bench: 2/4 closed loop of scenario 5.2")
     closed = bench_closed_loop(path, settings, log)
     log("bench: 3/4 IT2 inference against pyit2fls")

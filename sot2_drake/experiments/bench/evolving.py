@@ -1,0 +1,104 @@
+"""Part 1b of the bench: the update of the compensator with the general defaults (the
+self-evolving cycle: antecedents over q, TSK consequents in [1, q̈_r, q̇_r], s-driven), inside
+the Simulator and as the packed core step alone, on the paper arm and the 7-link chain.
+
+The banks hold exactly K rules around the current input (the best firing above the novelty
+threshold, every activity well above the pruning threshold), so the timed update changes no
+structure (checked after timing, on both paths).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sot2_drake.core.fuzzy_evolving import evolving_step_packed
+from sot2_drake.experiments.bench.common import (
+    ARMS,
+    BANK_CYCLE,
+    BenchSettings,
+    in_diagram,
+    interleaved,
+    periodic_update,
+    reference_state,
+    timing_stats,
+)
+from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+from sot2_drake.scenario.schema import Scenario
+from sot2_drake.systems.compensator import FuzzyCompensator
+
+EVOLVING_RULES: dict[str, tuple[int, ...]] = {"paper_3dof": (1, 10, 40), "chain_7dof": (10, 50)}
+"""Active rules K per arm (the capacity is max(K, the preset's 40))."""
+EFFORT = 2000.0
+
+
+def evolving_case(scenario: Scenario, n: int, active: int, seed: int) -> dict[str, Any]:
+    """A default-preset T2 compensator in a small diagram holding ``active`` rules."""
+    rng = np.random.default_rng(seed)
+    x, x_d, a_d = reference_state(n, rng)
+    fuzzy = dataclasses.replace(FuzzyConfig(preset="default"), kernel=scenario.fuzzy.kernel,
+                                max_rules=max(active, 40))
+    params, structure = fuzzy.parameters(n, True, np.full(n, EFFORT))
+    v = fuzzy.resolved()
+    lam = np.asarray(scenario.smc.surface_gain, dtype=float)
+    compensator = FuzzyCompensator(
+        n, params, scenario.control_period, structure, inputs=v["inputs"],
+        regressors=v["consequent_inputs"], learning_signal=v["learning_signal"],
+        surface_gain=lam, effort_limits=np.full(n, EFFORT),
+    )
+    features, signal = compensator.network_input(x, x_d, a_d)
+    xi = compensator.regressor_input(x, x_d, a_d)
+    bank = params.new_bank()
+    theta = params.base.initial_width_vector
+    bank.centers[0, :active] = features[0] + rng.normal(0.0, 0.3, (active, theta.size)) * theta
+    bank.centers[0, 0] = features[0]  # the current input fires rule 0 fully: no novelty
+    bank.weights[0, :active] = rng.normal(0.0, 5.0, (active, params.weight_width))
+    bank.active[0, :active] = True
+    bank.cycle = BANK_CYCLE
+    activity = np.zeros(params.base.max_rules)
+    activity[:active] = 0.5
+    inputs = {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
+              "applied_torque": np.full(n, 10.0)}
+    diagram, context = in_diagram(compensator, inputs)
+    local = compensator.GetMyMutableContextFromRoot(context)
+    compensator.set_rule_bank(local, bank)
+    local.SetDiscreteState(4, activity)
+    vector = bank.pack()
+
+    def core() -> object:
+        return evolving_step_packed(vector, activity, features, signal, xi, params)
+
+    return {"n": n, "active": active, "capacity": params.base.max_rules,
+            "simulator": periodic_update(diagram, context), "core": core}
+
+
+def bench_evolving(
+    scenario: Scenario, settings: BenchSettings
+) -> list[dict[str, Any]]:
+    """Records like part 1's, controller ``t2_default``, for every arm and K."""
+    cases: dict[str, Callable[[], object]] = {}
+    labels: dict[str, tuple] = {}
+    built = []
+    for arm_index, (arm, n) in enumerate(ARMS.items()):
+        for k in EVOLVING_RULES[arm]:
+            case = evolving_case(scenario, n, k, seed=200 + k + arm_index)
+            built.append(case)
+            for path in ("simulator", "core"):
+                key = f"t2_default/{arm}/{k}/{path}"
+                cases[key] = case[path]
+                labels[key] = (arm, n, k, case["capacity"], path)
+    times = interleaved(cases, settings.update_samples, settings.block, seed=3)
+    for case in built:
+        rules = case["core"]().num_rules
+        values = case["simulator"]()
+        if np.any(rules != case["active"]) or np.any(
+                np.asarray(values.get_vector(2).value()) != case["active"]):
+            raise RuntimeError(f"bench: the {case['active']}-rule default bank changed")
+    return [
+        {"controller": "t2_default", "arm": arm, "dof": n, "active_rules": k, "max_rules": r,
+         "path": path, **timing_stats(times[key])}
+        for key, (arm, n, k, r, path) in labels.items()
+    ]
