@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -147,7 +148,9 @@ def run_grid(
             if progress:
                 progress(index + 1, len(specs), spec, time.perf_counter() - start)
         return records
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    # spawn, not fork: the parent may hold threads (Drake, numba, BLAS), and forking a threaded
+    # process can deadlock the child (Python 3.12 warns; 3.14 changes the default).
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
         for index, record in enumerate(pool.map(run_one, specs)):
             records.append(record)
             if progress:
