@@ -1,65 +1,90 @@
-"""The sweep behind the fuzzy compensator's defaults (README, "Fuzzy defaults").
+"""The sweep behind the fuzzy compensator's general defaults (README, "Fuzzy defaults").
 
-Scenario 5.2 (base jitter + signal interference, 20 s) with T2-SOFNNEC, over the weight
-learning rate η_ω (an integral gain per 1 ms cycle) and the index's experience scale e_s, one
-seed; prints the RMSE after the transient (t >= 2 s) per joint and the rule counts, next to
-plain SMC. Takes a few minutes on 2 cores:
+Every scenario of the robustness suite (diagrams/suite/*.yaml) × seeds, with t2 in variants
+around the default preset (each a YAML layered on every scenario, the suite's --variant), next
+to smc, smc_i and t2 held at one rule. Prints per variant: the geometric mean over every
+(scenario, joint) pair of the RMSE after the transient relative to smc, the worst such ratio,
+the worst on the model-error and payload scenarios, the worst relative to the one-rule net
+there, the worst on paper 5.2 (control_paper_5_2), and the most rules any run held. About
+15 minutes per round on 2 cores with 3 seeds:
 
-    python examples/sweep_fuzzy_defaults.py [--seeds N] [--jobs J]
+    python examples/sweep_fuzzy_defaults.py [--seeds N] [--jobs J] [--round 1|2]
 """
 
 import argparse
-import dataclasses
-from concurrent.futures import ProcessPoolExecutor
+import math
 from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.scenario.schema import load_scenario
-from sot2_drake.scenario.wiring import SimulationError, simulate
+from sot2_drake.experiments.runner import group, mean_std
+from sot2_drake.experiments.suite import run_suite
 
-SCENARIO = Path(__file__).resolve().parents[1] / "diagrams" / "paper_5_2_jitter_interference.yaml"
-ETA_WEIGHTS = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
-EXPERIENCE_SCALES = (0.03, 0.1, 1.0)
+ROUNDS = {
+    1: {  # around the first guess (η_ω 5, θ_M(q) 0.5, TSK [1, q̈_r, q̇_r], s-driven)
+        "eta5": "{fuzzy: {eta_weight: 5.0, leakage: 0.0}}",
+        "eta2": "{fuzzy: {eta_weight: 2.0, leakage: 0.0}}",
+        "eta10": "{fuzzy: {eta_weight: 10.0, leakage: 0.0}}",
+        "width1": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, initial_width: [1.0]}}",
+        "width03": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, initial_width: [0.3]}}",
+        "constant": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, consequent_inputs: []}}",
+        "constant_1rule": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, consequent_inputs: [], "
+                          "max_rules: 1}}",
+        "q_qdot": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, inputs: [q, q_dot], "
+                  "initial_width: [0.5, 1.0]}}",
+        "signal_e": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, learning_signal: error}}",
+        "leak": "{fuzzy: {eta_weight: 5.0, leakage: 0.0001}}",
+        "eta5_1rule": "{fuzzy: {eta_weight: 5.0, leakage: 0.0, max_rules: 1}}",
+    },
+    2: {  # around the best of round 1
+        "w1_eta10": "{fuzzy: {initial_width: [1.0], eta_weight: 10.0, leakage: 0.0}}",
+        "w07_eta10": "{fuzzy: {initial_width: [0.7], eta_weight: 10.0, leakage: 0.0}}",
+        "w05_eta10_leak": "{fuzzy: {eta_weight: 10.0, leakage: 0.0001}}",
+        "w05_eta20": "{fuzzy: {eta_weight: 20.0, leakage: 0.0}}",
+        "w1_eta10_1rule": "{fuzzy: {initial_width: [1.0], eta_weight: 10.0, leakage: 0.0, "
+                          "max_rules: 1}}",
+    },
+}
+MODEL_ERROR = ("mass_under_30", "mass_over_30", "payload_5kg", "minjerk_mass_under_30")
 
 
-def run(job: tuple[str, float, float, int]) -> tuple:
-    controller, eta, scale, seed = job
-    scenario = load_scenario(SCENARIO)
-    fuzzy = dataclasses.replace(scenario.fuzzy, eta_weight=eta, experience_scale=scale)
-    scenario = dataclasses.replace(scenario, controller=controller, fuzzy=fuzzy, seed=seed)
-    try:
-        result = simulate(scenario)
-    except SimulationError:
-        return job, None, None
-    return job, result.metrics.rmse_after_transient, result.rule_counts()
+def summary(records, labels: list[str], one_rule: str) -> list[str]:
+    groups = group(records)
+    scenarios = sorted({r.scenario for r in records})
+    lines = ["| variant | geo. mean ×smc | worst ×smc | worst ×smc, model error | worst "
+             f"×{one_rule}, model error | worst ×smc, 5.2 | max rules |",
+             "|---|--:|--:|--:|--:|--:|--:|"]
+    for label in labels:
+        ratio, model, one, paper, rules = [], [], [], [], [0]
+        for scenario in scenarios:
+            mine = mean_std(groups[(scenario, label)], "rmse_after_transient")[0]
+            ratio += list(mine / mean_std(groups[(scenario, "smc")], "rmse_after_transient")[0])
+            if scenario in MODEL_ERROR:
+                model += ratio[-len(mine):]
+                base = mean_std(groups[(scenario, one_rule)], "rmse_after_transient")[0]
+                one += list(mine / base)
+            if scenario == "control_paper_5_2":
+                paper += ratio[-len(mine):]
+            rules += [r.summary.get("max_rules_seen", 0) for r in groups[(scenario, label)]]
+        finite = [v for v in ratio if math.isfinite(v)]
+        lines.append(
+            f"| {label} | {math.exp(np.mean(np.log(finite))):.4f} | {max(ratio):.3f} | "
+            f"{max(model):.4f} | {max(one):.2f} | {max(paper):.4f} | {max(rules)} |")
+    return lines
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=1)
-    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--jobs", type=int, default=None)
+    parser.add_argument("--round", type=int, choices=sorted(ROUNDS), default=1)
+    parser.add_argument("--out", default="out/sweep_fuzzy_defaults")
     args = parser.parse_args()
-    jobs = [("smc", 0.0, 1.0, seed) for seed in range(args.seeds)]
-    jobs += [("t2", eta, scale, seed) for scale in EXPERIENCE_SCALES for eta in ETA_WEIGHTS
-             for seed in range(args.seeds)]
-    results: dict[tuple[str, float, float], list] = {}
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for (controller, eta, scale, _), rmse, rules in pool.map(run, jobs):
-            results.setdefault((controller, eta, scale), []).append((rmse, rules))
-    print("| controller | η_ω | e_s | RMSE t≥2 s, joints 1/2/3 (rad) | rules final / max |")
-    print("|---|---|---|---|---|")
-    for (controller, eta, scale), runs in results.items():
-        if any(rmse is None for rmse, _ in runs):
-            print(f"| {controller} | {eta:g} | {scale:g} | diverged | |")
-            continue
-        mean = np.mean([rmse for rmse, _ in runs], axis=0)
-        rules = runs[0][1]
-        counts = f"{rules['final_rules']} / {rules['max_rules_seen']}" if rules else ""
-        label = "—" if controller == "smc" else f"{eta:g}"
-        scale_label = "—" if controller == "smc" else f"{scale:g}"
-        print(f"| {controller} | {label} | {scale_label} | "
-              + " / ".join(f"{v:.4f}" for v in mean) + f" | {counts} |")
+    variants = [f"{label}=t2:{text}" for label, text in ROUNDS[args.round].items()]
+    one_rule = [label for label in ROUNDS[args.round] if label.endswith("1rule")][-1]
+    records, _ = run_suite(Path(args.out) / f"round{args.round}", controllers=["smc", "smc_i"],
+                           seeds=args.seeds, jobs=args.jobs, variants=variants)
+    print("\n".join(summary(records, ["smc_i", *ROUNDS[args.round]], one_rule)))
 
 
 if __name__ == "__main__":
