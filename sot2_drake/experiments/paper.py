@@ -16,9 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.core.fuzzy_kernel import warm_up
 from sot2_drake.experiments.runner import (
     VARIANTS,
     RunRecord,
@@ -215,8 +213,6 @@ def run_paper(
     known = set(CONTROLLERS) | {k for k, (c, _) in VARIANTS.items() if c in CONTROLLERS}
     controllers = [c for c in PAPER_CONTROLLERS if c in known]
     specs = experiment_grid(diagrams, controllers, seeds, duration)
-    warm_up()  # compile the fuzzy kernel once here, not in every worker (a no-op when cached)
-    fuzzy_evolving_kernel.warm_up()
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress)
     wall = time.perf_counter() - start

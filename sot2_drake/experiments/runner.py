@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
 from sot2_drake.scenario.schema import load_scenario, with_overrides, with_text
 from sot2_drake.scenario.wiring import simulate
 
@@ -139,7 +140,10 @@ def run_grid(
     jobs: int,
     progress: Callable[[int, int, RunSpec, float], None] | None = None,
 ) -> list[RunRecord]:
-    """Runs every spec (in ``jobs`` worker processes when > 1), results in spec order."""
+    """Runs every spec (in ``jobs`` worker processes when > 1), results in spec order. The
+    fuzzy kernels are compiled (or loaded) here once, not in every worker."""
+    fuzzy_kernel.warm_up()
+    fuzzy_evolving_kernel.warm_up()
     start = time.perf_counter()
     records: list[RunRecord] = []
     if jobs <= 1:

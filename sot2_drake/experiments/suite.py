@@ -26,9 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.core.fuzzy_kernel import warm_up
 from sot2_drake.experiments.runner import (
     VARIANTS,
     RunRecord,
@@ -264,8 +262,6 @@ def run_suite(
     if quick:
         seeds = 1
     specs = suite_grid(paths, resolved, seeds, quick)
-    warm_up()
-    fuzzy_evolving_kernel.warm_up()
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress)
     wall = time.perf_counter() - start
