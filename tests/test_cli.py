@@ -14,7 +14,7 @@ import pytest
 from sot2_drake.cli import main
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.scenario.wiring import build_diagram
-from sot2_drake.views.graphviz import stable_graphviz
+from sot2_drake.views.graphviz import graph_structure, stable_graphviz
 
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"
@@ -61,14 +61,39 @@ def test_duration_override(tmp_path, capsys):
 
 
 def test_checked_in_graph_matches_the_yaml(tmp_path, capsys):
+    """The checked-in exports show the diagram the YAML builds: the same systems (type and
+    name) and the same connections between named ports. Drake's other ports (which differ
+    between Drake versions) are not compared, so the files stay what the pinned version
+    writes."""
     for scenario in sorted(DIAGRAMS.glob("*.yaml")):
         checked_in = scenario.with_suffix(".dot")
         assert checked_in.is_file(), f"{checked_in} missing: run sot2-drake graph {scenario}"
         exported = stable_graphviz(build_diagram(load_scenario(scenario)).diagram)
-        assert exported == checked_in.read_text(), (
+        assert graph_structure(exported) == graph_structure(checked_in.read_text()), (
             f"{checked_in} is stale: run `sot2-drake graph {scenario} --out diagrams`"
         )
         assert scenario.with_suffix(".svg").is_file()
+
+
+def test_graph_structure_catches_a_rewired_port():
+    text = (DIAGRAMS / "paper_5_2_jitter_interference.dot").read_text()
+    structure = graph_structure(text)
+    assert "coulomb_friction.generalized_force -> applied_forces.u0" in structure
+    assert "system sot2_drake.systems.smc.SlidingModeController smc" in structure
+    # rewire one edge: the friction into the other input of the same Adder
+    lines = text.splitlines()
+    edge = next(i for i, line in enumerate(lines) if "->" in line and structure and
+                graph_structure("\n".join(lines[:i] + lines[i + 1:])) != structure)
+    source, target = lines[edge].split(" -> ")
+    node, port = target.split(":")[:2]
+    other = port[0] + str(int(port[1:]) + 1)
+    lines[edge] = f"{source} -> {node}:{other}:w"
+    assert graph_structure("\n".join(lines)) != structure
+    # a port Drake adds to its own system (as newer versions do) changes nothing of ours
+    extra = text.replace('<TD PORT="y1" BORDER="1" >deformable_body_configuration</TD>',
+                         '<TD PORT="y1" BORDER="1" >deformable_body_configuration</TD></TR>'
+                         '<TR><TD PORT="u99" BORDER="1" >surface_speeds</TD>', 1)
+    assert extra != text and graph_structure(extra) == structure
 
 
 def test_graph_writes_dot_and_svg(tmp_path, capsys):

@@ -59,3 +59,41 @@ def write_graph(diagram: Diagram, out_directory: str | Path, stem: str) -> list[
         subprocess.run([dot, "-Tsvg", str(dot_path), "-o", str(svg_path)], check=True)
         written.append(svg_path)
     return written
+
+
+_NODE = re.compile(r"^(s\d+) \[shape=none")
+_NAME = re.compile(r"^<B>(.*)</B><BR/>$|^name=(.*)$")
+_PORT = re.compile(r'<TD PORT="([uy]\d+)"[^>]*>(?:<FONT[^>]*>)?([^<]*)')
+_EDGE = re.compile(r"^(s\d+):([uy]\d+)(?::\w)? -> (s\d+):([uy]\d+)")
+
+
+def graph_structure(dot_text: str) -> list[str]:
+    """What is ours in a diagram's Graphviz text, independent of Drake's version: each system
+    (type and name) and each connection between named ports, sorted. A Drake system's other
+    ports (which newer Drake versions add, e.g. to MultibodyPlant) do not appear."""
+    systems: dict[str, list[str]] = {}
+    ports: dict[tuple[str, str], str] = {}
+    current = None
+    for line in dot_text.splitlines():
+        if match := _NODE.match(line):
+            current = match.group(1)
+            systems[current] = []
+            continue
+        if current is None:
+            continue
+        if match := _NAME.match(line):
+            systems[current].append(match.group(1) or match.group(2))
+        for port, label in _PORT.findall(line):
+            ports[(current, port)] = label
+    lines = [f"system {' '.join(words)}" for words in systems.values()]
+    internal = {"plant", "scene_graph"}  # AddMultibodyPlantSceneGraph's own wiring is Drake's
+    for line in dot_text.splitlines():
+        if match := _EDGE.match(line):
+            a, pa, b, pb = match.groups()
+            if {systems[a][-1], systems[b][-1]} <= internal:
+                continue
+            lines.append(
+                f"{systems[a][-1]}.{ports.get((a, pa), pa)} -> {systems[b][-1]}."
+                f"{ports.get((b, pb), pb)}"
+            )
+    return sorted(lines)
