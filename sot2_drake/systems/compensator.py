@@ -179,6 +179,7 @@ class FuzzyCompensator(LeafSystem):
         self._zeros = np.zeros(n)
         if effort_limits is not None:
             self._effort = per_joint("effort_limits", effort_limits, n, bound="positive")
+            self._effort_list = self._effort.tolist()
             self._applied = self.DeclareVectorInputPort("applied_torque", n)
         empty = (params.new_bank() if self.evolving else base.new_bank()).pack()
         self._bank_index = self.DeclareDiscreteState(empty)
@@ -308,10 +309,10 @@ class FuzzyCompensator(LeafSystem):
         every joint while this compensator outputs something)."""
         if self._effort is None or not self._applied.HasValue(context):
             return False
-        applied = self._applied.Eval(context)
-        if (np.abs(applied) >= self._effort).any():
+        applied = self._applied.Eval(context).tolist()  # Python floats: cheaper for small n
+        if any(abs(v) >= limit for v, limit in zip(applied, self._effort_list, strict=True)):
             return True
-        if applied.any():
+        if any(applied):
             return False
         return bool(context.get_discrete_state(self._compensation_index).get_value().any())
 

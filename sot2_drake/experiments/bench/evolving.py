@@ -72,7 +72,8 @@ def evolving_case(scenario: Scenario, n: int, active: int, seed: int) -> dict[st
         return evolving_step_packed(vector, activity, features, signal, xi, params)
 
     return {"n": n, "active": active, "capacity": params.base.max_rules,
-            "simulator": periodic_update(diagram, context), "core": core}
+            "simulator": periodic_update(diagram, context), "core": core,
+            "compensator": compensator, "context": context}
 
 
 def bench_evolving(
