@@ -121,3 +121,16 @@ def test_negative_delay_fails_with_exit_code_2(tmp_path, capsys):
     code = main(["run", str(path), "--duration", "0.05"])
     err = capsys.readouterr().err
     assert code == 2 and "num_periods" in err and "Traceback" not in err
+
+
+def test_parallel_runs_do_not_fork_a_threaded_process():
+    """The pool spawns its workers: Python 3.12+ warns (DeprecationWarning) when a process with
+    threads forks, and 3.14 changes the default; with warnings as errors the grid still runs."""
+    import warnings
+
+    specs = [RunSpec(str(DIAGRAMS / "paper_5_1_base_jitter.yaml"), "smc", seed, 0.3,
+                     transient=0.1) for seed in range(2)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        records = run_grid(specs, jobs=2)
+    assert [r.seed for r in records] == [0, 1] and all(not r.diverged for r in records)
