@@ -48,6 +48,15 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _add_grid_arguments(parser: argparse.ArgumentParser, out: str, quick: str) -> None:
+    """--seeds, --jobs, --out, --quick: what every scenario × controller × seed grid takes."""
+    parser.add_argument("--seeds", type=_positive_int, default=5, help="seeds per run (5)")
+    parser.add_argument("--jobs", type=_positive_int, default=None,
+                        help="worker processes (default: one per core)")
+    parser.add_argument("--out", default=out, help=f"output directory ({out})")
+    parser.add_argument("--quick", action="store_true", help=quick)
+
+
 def format_rmse_table(result: RunResult) -> str:
     """The per-joint RMSE table printed by ``sot2-drake run``."""
     m = result.metrics
@@ -240,11 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     paper = commands.add_parser(
         "paper", help="the paper's Section 5: every scenario x controller x seed, table, figures"
     )
-    paper.add_argument("--seeds", type=_positive_int, default=5, help="seeds per run (5)")
-    paper.add_argument("--jobs", type=_positive_int, default=None,
-                       help="worker processes (default: the number of cores)")
-    paper.add_argument("--out", default="out/paper", help="output directory (out/paper)")
-    paper.add_argument("--quick", action="store_true", help="one seed, 4 s runs: a smoke test")
+    _add_grid_arguments(paper, "out/paper", "one seed, 4 s runs: a smoke test")
     paper.add_argument("--diagrams", default="diagrams",
                        help="folder with the paper_5_*.yaml scenarios (diagrams)")
     paper.set_defaults(handler=command_paper)
@@ -252,12 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     suite = commands.add_parser(
         "suite", help="beyond the paper: the robustness suite, every scenario x controller x seed"
     )
-    suite.add_argument("--seeds", type=_positive_int, default=5, help="seeds per run (5)")
-    suite.add_argument("--jobs", type=_positive_int, default=None,
-                       help="worker processes (default: one per core)")
-    suite.add_argument("--out", default="out/suite", help="output directory (out/suite)")
-    suite.add_argument("--quick", action="store_true",
-                       help="one seed, 3 s runs: a smoke test of the pipeline")
+    _add_grid_arguments(suite, "out/suite", "one seed, 3 s runs: a smoke test of the pipeline")
     suite.add_argument("--controllers", default=None,
                        help="comma-separated controllers or variants (default: smc,smc_i,t1,"
                             "t2,t2_one_rule,t2_paper,idc,pid,adaptive); the first is the "

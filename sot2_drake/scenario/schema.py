@@ -256,18 +256,11 @@ def validate_scenario(scenario: Scenario) -> None:
                 check_range(*np.broadcast_arrays(noise.low, noise.high))
     except ValueError as error:
         raise ScenarioError(f"{source}: {field_name}: {error}") from None
-    try:
-        scenario.reference.check()
-    except ValueError as error:
-        raise ScenarioError(f"{source}: reference: {error}") from None
-    try:
-        scenario.plant_uncertainty.check()
-    except ValueError as error:
-        raise ScenarioError(f"{source}: plant_uncertainty: {error}") from None
-    try:
-        scenario.fuzzy.check()
-    except ValueError as error:
-        raise ScenarioError(f"{source}: fuzzy: {error}") from None
+    for name in ("reference", "plant_uncertainty", "fuzzy"):  # blocks that check themselves
+        try:
+            getattr(scenario, name).check()
+        except ValueError as error:
+            raise ScenarioError(f"{source}: {name}: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     if scenario.controller not in CONTROLLERS:
