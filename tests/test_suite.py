@@ -164,3 +164,26 @@ def test_bad_suite_input_exits_2_with_one_line(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and message in err[0]
     assert not (tmp_path / "o").exists()  # no partial output
+
+
+def test_the_defaults_sweep_summarises_its_variants():
+    """examples/sweep_fuzzy_defaults.py: its summary row recomputed by hand."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "sweep_fuzzy_defaults", ROOT / "examples" / "sweep_fuzzy_defaults.py")
+    sweep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sweep)
+    records = [
+        record("mass_under_30", "smc", 0, [1.0, 2.0]),
+        record("mass_under_30", "one_1rule", 0, [0.1, 0.1]),
+        record("mass_under_30", "fast", 0, [0.05, 0.4]),
+        record("control_paper_5_2", "smc", 0, [1.0, 1.0]),
+        record("control_paper_5_2", "one_1rule", 0, [0.5, 0.5]),
+        record("control_paper_5_2", "fast", 0, [0.2, 0.1]),
+    ]
+    records[2].summary["max_rules_seen"] = 7
+    lines = sweep.summary(records, ["fast"], "one_1rule")
+    gm = math.exp(np.mean(np.log([0.2, 0.1, 0.05, 0.2])))
+    assert lines[-1] == f"| fast | {gm:.4f} | 0.200 | 0.2000 | 4.00 | 0.2000 | 7 |"
+    assert set(sweep.ROUNDS) == {1, 2}
