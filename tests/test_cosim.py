@@ -28,12 +28,15 @@ SUMMARY_KEYS = ("rmse_after_outage", "controller_cycle_us", "round_trip_ms", "me
                 "commands_rejected")
 
 
-def short_5_4(tmp_path: Path, outage: float, duration: float, transient: float) -> Path:
-    """diagrams/paper_5_4_cosim.yaml with a shorter outage, run and transient window."""
+def short_5_4(tmp_path: Path, outage: float, duration: float, transient: float,
+              control_period: float = 0.001) -> Path:
+    """diagrams/paper_5_4_cosim.yaml with a shorter outage, run and transient window (and,
+    where only the protocol is under test, a longer control period)."""
     text = PAPER_5_4.read_text()
     for pattern, value in ((r"outage_until: 2\.0", f"outage_until: {outage}"),
                            (r"^duration: 10\.0", f"duration: {duration}"),
-                           (r"transient: 6\.0", f"transient: {transient}")):
+                           (r"transient: 6\.0", f"transient: {transient}"),
+                           (r"^control_period: 0\.001", f"control_period: {control_period}")):
         text, count = re.subn(pattern, value, text, flags=re.MULTILINE)
         assert count == 1, pattern
     path = tmp_path / "short_5_4.yaml"
@@ -186,7 +189,13 @@ def test_command_problem_reasons():
 
 
 def test_two_processes_over_udp_loopback_from_the_command_line(tmp_path):
-    path = short_5_4(tmp_path, outage=0.3, duration=1.5, transient=1.0)
+    """Two processes over UDP, paced by the wall clock. What is tested is the protocol (the
+    first command answers the status of the outage's end, nothing is rejected, the sockets are
+    released), so the period is 4 ms: at 1 ms a controller process starved of CPU by other jobs
+    falls behind the real-time arm and the run ends as a real-time failure (seen once with two
+    test runs sharing both cores)."""
+    period = 0.004
+    path = short_5_4(tmp_path, outage=0.3, duration=1.5, transient=1.0, control_period=period)
     url = random_udpm_url()
     port = int(url.split(":")[2].split("?")[0])
     out = tmp_path / "cosim.json"
@@ -202,8 +211,8 @@ def test_two_processes_over_udp_loopback_from_the_command_line(tmp_path):
         assert key in summary
     assert summary["processes"] == 2 and summary["exit_codes"] == {"arm": 0, "controller": 0}
     # Real time on a shared machine: a late first answer is applied a period or two later.
-    assert 0.3 - 1e-9 <= summary["arm"]["first_command_applied_at"] <= 0.31
-    assert summary["round_trip_ms"]["count"] > 0.5 * 1200
+    assert 0.3 - 1e-9 <= summary["arm"]["first_command_applied_at"] <= 0.3 + 2.5 * period
+    assert summary["round_trip_ms"]["count"] > 0.5 * (1.5 - 0.3) / period
     assert summary["commands_rejected"] == 0
     assert len(summary["rmse_after_outage"]) == 3 and max(summary["rmse_after_transient"]) < 2
     time.sleep(0.2)
