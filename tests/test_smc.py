@@ -106,8 +106,12 @@ def test_the_plant_receives_the_controller_torque(on_reference_run):
     np.testing.assert_array_equal(controller, actuation)
     _, s = on_reference_run.logs["sliding_surface"]
     _, error = on_reference_run.logs["tracking_error"]
-    # s = Λe + ė is computed from the state held at the last update: within one period of it.
-    np.testing.assert_allclose(s, 5.0 * error[:3] + error[3:], atol=5e-2)
+    # s = Λe + ė computed at update k is logged one sample later (loggers publish before the
+    # discrete updates of an instant): equal to the sample before, exactly. (|s| ≲ 2e-3 here, so
+    # a tolerance like 5e-2 would pass an all-zero log.)
+    surface = 5.0 * error[:3] + error[3:]
+    np.testing.assert_array_equal(s[:, 1:], surface[:, :-1])
+    assert np.all(s[:, 0] == 0.0) and np.abs(s).max() > 1e-4
 
 
 def test_from_rest_the_error_converges():
