@@ -198,8 +198,9 @@ def test_pid_tracks_sin_t_within_its_matched_bandwidth(clean):
     # No inertia/Coriolis model: H q̈_d (~72 N·m on joint 1) is rejected by feedback alone;
     # observed RMSE after 2 s ≈ [0.076, 0.100, 0.023] rad, max |e| ≈ [0.10, 0.16, 0.04].
     result = clean["pid"]
-    assert np.all(result.metrics.rmse_after_transient < 0.15), result.metrics
-    assert np.all(result.metrics.max_abs_error < 0.25), result.metrics.max_abs_error
+    # per joint, 2× what is observed
+    assert np.all(result.metrics.rmse_after_transient < [0.15, 0.2, 0.05]), result.metrics
+    assert np.all(result.metrics.max_abs_error < [0.2, 0.32, 0.08]), result.metrics.max_abs_error
     # ... but it is a real tracker: the error is a small fraction of the 1 rad amplitude.
     _, state = result.logs["state"]
     assert np.max(state[1]) > 0.8 and np.min(state[1]) < -0.8

@@ -104,8 +104,12 @@ def test_quick_bench_scaling_and_targets(quick):
     targets = results["targets"]
     assert len(targets) >= 8
     for target in targets:
-        assert target["met"] in (True, False, None)
-        assert target["met"] is None or positive(target["measured"])
+        if target["met"] is None:
+            continue
+        value, threshold = target["measured"], target["threshold"]
+        assert positive(value)
+        assert target["met"] == (value >= threshold if target["higher_is_better"]
+                                 else value <= threshold)
 
 
 def test_quick_bench_writes_the_table_and_the_plot(quick):
@@ -163,3 +167,35 @@ def test_interleaved_times_every_case_and_power_law_fit():
     fit = scaling._power_law([2.0, 4.0, 8.0], [3.0 * 2.0**1.5, 3.0 * 4.0**1.5, 3.0 * 8.0**1.5])
     assert fit["exponent"] == pytest.approx(1.5) and fit["coefficient_us"] == pytest.approx(3.0)
     assert np.isfinite(fit["linear_slope_us"])
+
+
+def test_targets_on_hand_made_results():
+    """evaluate_targets reads the numbers it is given: met, missed and absent (None)."""
+    def update(controller, dof, k, path, median):
+        arm = "paper_3dof" if dof == 3 else "chain_7dof"
+        return {"controller": controller, "arm": arm, "dof": dof, "active_rules": k,
+                "path": path, "median_us": median}
+
+    updates = []
+    for path in ("simulator", "core"):
+        updates += [update("t2", 3, 1, path, 10.0), update("t2", 3, 10, path, 30.0),
+                    update("t2", 7, 50, path, 90.0), update("t2_default", 3, 1, path, 20.0),
+                    update("t2_default", 3, 10, path, 24.0)]  # no 7 DOF default: absent
+    results = {
+        "updates": updates,
+        "closed_loop": {"controllers": {"t2": {"realtime_factor": 25.0}},
+                        "t2_over_idc": {"median": 3.5}, "longest_update": {}},
+        "pyit2fls": {"available": False, "message": "pyit2fls is not installed"},
+    }
+    targets = {t["target"]: t for t in report.evaluate_targets(results)}
+    worst = targets["T2 update median, 3 DOF, <= 10 rules (simulator)"]
+    assert worst["measured"] == 30.0 and worst["met"] is False  # the worst of 1 and 10 rules
+    assert targets["T2 update median, 7 DOF, 50 rules (core)"]["met"] is True
+    default = targets["T2 (defaults) update median, 3 DOF, <= 10 rules (simulator)"]
+    assert default["measured"] == 24.0 and default["met"] is True
+    assert targets["T2 (defaults) update median, 7 DOF, 50 rules (simulator)"]["met"] is None
+    assert targets["scenario 5.2 with t2, real-time factor"]["met"] is True  # higher is better
+    assert targets["t2 wall time / idc wall time"]["met"] is False
+    assert targets["IT2 inference speed-up over pyit2fls"]["met"] is None
+    longest = [t for name, t in targets.items() if name.startswith("longest")]
+    assert longest and all(t["met"] is None for t in longest)

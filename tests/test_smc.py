@@ -93,7 +93,7 @@ def test_exact_model_on_the_reference_tracks_within_a_milliradian(on_reference_r
     times, error = result.logs["tracking_error"]
     assert times[-1] == pytest.approx(20.0)
     rmse = np.sqrt(np.mean(error[:3] ** 2, axis=1))
-    assert np.all(rmse < 1e-3), rmse
+    assert np.all(rmse < 5e-4), rmse  # observed 8.7e-5 / 1.75e-4 / 1.38e-4 rad: ~3× the worst
     np.testing.assert_allclose(result.metrics.rmse, rmse)
     # The logged state really is the arm following sin t, not a trivially zero error.
     _, state = result.logs["state"]
@@ -160,7 +160,8 @@ duration: 4.0
 """
     result = simulate(scenario_from_text(text))
     assert result.metrics.rmse.shape == (7,)
-    assert np.all(result.metrics.max_abs_error < 5e-3), result.metrics.max_abs_error
+    # observed max |e| 2.5e-4 rad over the 7 joints; the bound is 3× that
+    assert np.all(result.metrics.max_abs_error < 7.5e-4), result.metrics.max_abs_error
 
 
 def test_urdf_arm_under_smc_has_bounded_error(tmp_path):
