@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import numpy as np
@@ -102,7 +104,17 @@ def test_graph_writes_dot_and_svg(tmp_path, capsys):
     dot = (tmp_path / "smc_sine.dot").read_text()
     assert "SlidingModeController" in dot and "MultibodyPlant" in dot
     if shutil.which("dot"):
-        assert (tmp_path / "smc_sine.svg").read_text().lstrip().startswith("<?xml")
+        svg = (tmp_path / "smc_sine.svg").read_text()
+        assert svg.lstrip().startswith("<?xml")
+        # the SVG draws exactly the .dot's systems and as many edges as the .dot has
+        root = ElementTree.fromstring(svg)
+        ns = "{http://www.w3.org/2000/svg}"
+        titles = [g.findtext(f"{ns}title") for g in root.iter(f"{ns}g")
+                  if g.get("class") in ("node", "edge")]
+        nodes = {title for title in titles if re.fullmatch(r"s\d+", title)}
+        assert nodes == set(re.findall(r"^(s\d+) \[", dot, flags=re.MULTILINE))
+        edges = [title for title in titles if "->" in title]
+        assert len(edges) == dot.count(" -> ") and len(nodes) > 5
     else:
         assert "apt-get install graphviz" in out
 

@@ -76,3 +76,27 @@ def test_table2_mean_and_std_come_from_the_runs():
             for joint, row in enumerate(rows):
                 cell = row.split("|")[column].strip()
                 assert cell == f"{mean[joint]:.6f} ± {std[joint]:.6f}", (controller, key, cell)
+
+
+def test_paper_figures_draw_the_runs_they_name(tmp_path, monkeypatch):
+    """fig7's curves are the logged errors of the runs they are labelled with (seed 0)."""
+    from sot2_drake.experiments.paper import write_figures
+    from sot2_drake.views import plots
+
+    specs = [s for s in experiment_grid(DIAGRAMS, ["smc", "t2"], seeds=1, duration=2.5)
+             if "5_1" in s.scenario_path]
+    records = run_grid(specs, jobs=1)
+    drawn = {}
+
+    def capture(runs, path, **kwargs):
+        drawn[Path(path).name] = runs
+        return Path(path)
+
+    monkeypatch.setattr(plots, "plot_tracking_errors", capture)
+    write_figures(records, ["smc", "t2"], tmp_path)
+    runs = {label: (times, error) for label, times, error in drawn["fig7.png"]}
+    assert set(runs) == {"SMC", "T2-SOFNNEC"}
+    for record, label in zip(records, ("SMC", "T2-SOFNNEC"), strict=True):
+        times, error = record.logs["tracking_error"]
+        np.testing.assert_array_equal(runs[label][0], times)
+        np.testing.assert_array_equal(runs[label][1], error[:3])  # positions, not velocities
