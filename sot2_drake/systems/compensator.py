@@ -167,7 +167,7 @@ class FuzzyCompensator(LeafSystem):
         # inputs, the teaching signal and the regressors of every network at once.
         signal_kind = "s" if learning_signal == "sliding_surface" else "e"
         rows = [self._kind_matrix(k) for k in (*self.inputs, signal_kind, *self.regressors)]
-        self._map = self._arrange(rows, len(self.inputs), len(self.regressors))
+        self._map = self._arrange(rows, len(self.inputs))
         self._shape = (batch, base.max_rules, width,
                        params.weight_width if self.evolving else outputs)
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
@@ -216,7 +216,7 @@ class FuzzyCompensator(LeafSystem):
         }
         return np.hstack(blocks[kind])
 
-    def _arrange(self, rows: list[np.ndarray], k_in: int, k_reg: int) -> dict[str, Any]:
+    def _arrange(self, rows: list[np.ndarray], k_in: int) -> dict[str, Any]:
         """Row orders of the one matrix: whole arm kind-major (1, k·n); per joint (n, k)."""
         n = self._n
         kinds = np.stack(rows)  # (K, n, 5n)
@@ -224,68 +224,31 @@ class FuzzyCompensator(LeafSystem):
             order = kinds.reshape(-1, 5 * n)  # kind-major: kind 0 joints 0..n-1, kind 1, ...
         else:
             order = kinds.transpose(1, 0, 2).reshape(-1, 5 * n)  # joint-major
-        return {"matrix": np.ascontiguousarray(order), "k_in": k_in, "k_reg": k_reg}
-
-    def _kind(self, kind: str, x: np.ndarray, x_d: np.ndarray,
-              a_d: np.ndarray | None) -> np.ndarray:
-        n, lam = self._n, self._surface_gain
-        e, e_dot = x_d[:n] - x[:n], x_d[n:] - x[n:]
-        if kind == "e":
-            return e
-        if kind == "e_dot":
-            return e_dot
-        if kind == "q":
-            return x[:n]
-        if kind == "q_dot":
-            return x[n:]
-        if kind == "q_d":
-            return x_d[:n]
-        if kind == "q_dot_d":
-            return x_d[n:]
-        if kind == "q_ddot_d":
-            return a_d
-        if kind == "q_dot_r":
-            return x_d[n:] + lam * e
-        if kind == "q_ddot_r":
-            return a_d + lam * e_dot
-        return lam * e + e_dot  # "s"
-
-    def _stack(self, kinds: Sequence[str], x: np.ndarray, x_d: np.ndarray,
-               a_d: np.ndarray | None) -> np.ndarray:
-        """Whole arm: (1, k·n), kind-major; per joint: (n, k)."""
-        if not kinds:
-            return np.zeros((1 if self.structure == "whole_arm" else self._n, 0))
-        values = [self._kind(kind, x, x_d, a_d) for kind in kinds]
-        if self.structure == "whole_arm":
-            return np.concatenate(values)[None, :]
-        return np.stack(values, axis=1)
+        return {"matrix": np.ascontiguousarray(order), "k_in": k_in}
 
     def network_input(
         self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """(x, σ) of every network, shaped (B, d) and (B, m): the antecedent inputs and the
         teaching signal (e, or s with ``learning_signal="sliding_surface"``)."""
-        n = self._n
         if not self.evolving and self.structure == "whole_arm":  # the paper's hot path
             error = x_d - x  # [e, ė]
-            return np.concatenate([error, x])[None, :], error[None, :n]
-        features = self._stack(self.inputs, x, x_d, a_d)
-        signal = self._kind("s" if self.learning_signal == "sliding_surface" else "e",
-                            x, x_d, a_d)
-        return features, (signal[None, :] if self.structure == "whole_arm" else signal[:, None])
+            return np.concatenate([error, x])[None, :], error[None, : self._n]
+        features, signal, _ = self._inputs(x, x_d, a_d)
+        return features, signal
 
     def regressor_input(self, x: np.ndarray, x_d: np.ndarray,
                         a_d: np.ndarray | None = None) -> np.ndarray:
         """ξ of every network, (B, P − 1): the TSK consequents' regressors."""
-        return self._stack(self.regressors, x, x_d, a_d)
+        return self._inputs(x, x_d, a_d)[2]
 
-    def _evolving_inputs(
-        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
+    def _inputs(
+        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(features, signal, ξ) from one matrix product (the hot path; the same values as
-        :meth:`network_input` and :meth:`regressor_input`)."""
+        """(features, signal, ξ): every input kind from one matrix product on
+        z = [x, x_d, q̈_d] (q̈_d = 0 when not given)."""
         n, spec = self._n, self._map
-        values = spec["matrix"] @ np.concatenate((x, x_d, a_d))
+        values = spec["matrix"] @ np.concatenate((x, x_d, self._zeros if a_d is None else a_d))
         k_in = spec["k_in"]
         if self.structure == "whole_arm":
             a, b = k_in * n, (k_in + 1) * n
@@ -328,9 +291,9 @@ class FuzzyCompensator(LeafSystem):
             features, error = self.network_input(x, x_d)
             result = step_packed(bank, features, error, self.params)
         else:
-            a_d = (self._zeros if self._desired_acceleration is None
+            a_d = (None if self._desired_acceleration is None
                    else self._desired_acceleration.Eval(context))
-            features, signal, xi = self._evolving_inputs(x, x_d, a_d)
+            features, signal, xi = self._inputs(x, x_d, a_d)
             result = evolving_step_packed(
                 bank, context.get_discrete_state(self._activity_index).get_value(), features,
                 signal, xi, self.params, self._frozen(context),

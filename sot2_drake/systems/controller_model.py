@@ -16,37 +16,15 @@ into the simulated plant's context:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, SpatialInertia
 from pydrake.systems.framework import Context
 
 from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
 from sot2_drake.systems.arm import ArmRecipe, coulomb_friction_vector, make_arm_plant
-from sot2_drake.systems.smc import ArmModel
-
-
-def arm_bodies(plant: MultibodyPlant) -> list[BodyIndex]:
-    """The bodies whose inertia the model scales: every body but the world, in index order."""
-    return [BodyIndex(index) for index in range(1, plant.num_bodies())]
-
-
-def scale_body_inertias(
-    plant: MultibodyPlant, context: Context, scales: Sequence[float] | float
-) -> None:
-    """Multiplies the mass (and so the rotational inertia about the body origin) of each body
-    of :func:`arm_bodies` by its scale, in ``context`` (the plant's defaults are untouched)."""
-    bodies = arm_bodies(plant)
-    factors = np.broadcast_to(np.asarray(scales, dtype=float), (len(bodies),))
-    for index, factor in zip(bodies, factors, strict=True):
-        body = plant.get_body(index)
-        M = body.CalcSpatialInertiaInBodyFrame(context)
-        body.SetSpatialInertiaInBodyFrame(
-            context, SpatialInertia(M.get_mass() * factor, M.get_com(), M.get_unit_inertia())
-        )
+from sot2_drake.systems.smc import ArmModel, arm_bodies, scale_body_inertias
 
 
 @dataclass(frozen=True)

@@ -47,13 +47,7 @@ class ArmModel:
         )
         self.friction_smoothing = nonnegative_scalar("friction_smoothing", friction_smoothing)
         if positive_scalar("model_mass_scale", mass_scale) != 1.0:
-            for index in range(1, plant.num_bodies()):  # body 0 is the world
-                body = plant.get_body(BodyIndex(index))
-                M = body.CalcSpatialInertiaInBodyFrame(self.context)
-                body.SetSpatialInertiaInBodyFrame(
-                    self.context,
-                    SpatialInertia(M.get_mass() * mass_scale, M.get_com(), M.get_unit_inertia()),
-                )
+            scale_body_inertias(plant, self.context, mass_scale)
         self._has_viscous = bool(np.any(self.viscous_friction))
 
     def friction(self, v: np.ndarray) -> np.ndarray:
@@ -83,6 +77,26 @@ class ArmModel:
         plant.SetVelocities(context, v - w)
         bias_minus = plant.CalcBiasTerm(context)
         return H, 0.25 * (bias_plus - bias_minus), G
+
+
+def arm_bodies(plant: MultibodyPlant) -> list[BodyIndex]:
+    """The bodies a model's mass scale acts on: every body but the world, in index order."""
+    return [BodyIndex(index) for index in range(1, plant.num_bodies())]
+
+
+def scale_body_inertias(
+    plant: MultibodyPlant, context: Context, scales: Sequence[float] | float
+) -> None:
+    """Multiplies the mass (and so the rotational inertia about the body origin) of each body
+    of :func:`arm_bodies` by its scale, in ``context`` (the plant's defaults are untouched)."""
+    bodies = arm_bodies(plant)
+    factors = np.broadcast_to(np.asarray(scales, dtype=float), (len(bodies),))
+    for index, factor in zip(bodies, factors, strict=True):
+        body = plant.get_body(index)
+        M = body.CalcSpatialInertiaInBodyFrame(context)
+        body.SetSpatialInertiaInBodyFrame(
+            context, SpatialInertia(M.get_mass() * factor, M.get_com(), M.get_unit_inertia())
+        )
 
 
 class SlidingModeController(LeafSystem):

@@ -72,8 +72,7 @@ def evolving_case(scenario: Scenario, n: int, active: int, seed: int) -> dict[st
         return evolving_step_packed(vector, activity, features, signal, xi, params)
 
     return {"n": n, "active": active, "capacity": params.base.max_rules,
-            "simulator": periodic_update(diagram, context), "core": core,
-            "compensator": compensator, "context": context}
+            "simulator": periodic_update(diagram, context), "core": core}
 
 
 def bench_evolving(
