@@ -1,4 +1,4 @@
-"""The sweep behind the fuzzy compensator's general defaults (README, "Fuzzy defaults").
+"""The sweep behind the fuzzy compensator's general defaults (docs/fuzzy.md).
 
 Every scenario of the robustness suite (diagrams/suite/*.yaml) × seeds, with t2 in variants
 around the default preset (each a YAML layered on every scenario, the suite's --variant), next

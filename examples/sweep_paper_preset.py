@@ -1,4 +1,4 @@
-"""The sweep behind the paper preset's rates (README, "The paper preset").
+"""The sweep behind the paper preset's rates (docs/fuzzy.md, "The paper preset").
 
 Scenario 5.2 (base jitter + signal interference, 20 s) with T2-SOFNNEC, over the weight
 learning rate η_ω (an integral gain per 1 ms cycle) and the index's experience scale e_s, one

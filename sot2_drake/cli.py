@@ -101,6 +101,10 @@ def command_run(args: argparse.Namespace) -> int:
         f"({result.realtime_factor:.1f}x real time)"
     )
     print(format_rmse_table(result))
+    saturated = result.saturated_fraction
+    if saturated is not None and np.any(saturated > 0.0):
+        print("time at the effort limit (fraction, per joint): "
+              + " ".join(f"{value:.3f}" for value in saturated))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -178,6 +182,22 @@ def command_suite(args: argparse.Namespace) -> int:
     diverged = sum(record.diverged for record in records)
     print(f"wrote {Path(args.out) / 'suite.md'}, results.json and figures ({len(records)} runs, "
           f"{diverged} diverged)")
+    return EXIT_OK
+
+
+def command_sweep(args: argparse.Namespace) -> int:
+    from sot2_drake.experiments.sweep import run_sweep
+
+    outcome = run_sweep(
+        args.study, args.out, scheduler=args.scheduler, workers=args.workers,
+        resume=args.resume, dashboard=args.dashboard, timeout=args.timeout,
+    )
+    records = [outcome.store.records[t.key] for t in outcome.tasks]
+    counts = {s: sum(r["status"] == s for r in records) for s in ("ok", "diverged", "failed")}
+    print(outcome.written[-1].read_text())
+    print(f"{len(records)} runs ({outcome.executed} run now, {outcome.skipped} already stored): "
+          f"{counts['ok']} ok, {counts['diverged']} diverged, {counts['failed']} failed; wrote "
+          + ", ".join(str(p) for p in outcome.written))
     return EXIT_OK
 
 
@@ -268,6 +288,25 @@ def build_parser() -> argparse.ArgumentParser:
     suite.add_argument("--scenarios", default=None,
                        help="glob of scenario files (default: diagrams/suite/*.yaml)")
     suite.set_defaults(handler=command_suite)
+
+    sweep = commands.add_parser(
+        "sweep", help="a study (scenarios x parameters x controllers x seeds) on Dask"
+    )
+    sweep.add_argument("study", help="study YAML file (see examples/studies/)")
+    sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="a running Dask scheduler, e.g. tcp://host:8786 (default: a "
+                            "LocalCluster on this machine)")
+    sweep.add_argument("--workers", type=_positive_int, default=None,
+                       help="LocalCluster worker processes (default: one per core)")
+    sweep.add_argument("--out", default=None,
+                       help="output directory (default: out/sweeps/STUDY_NAME)")
+    sweep.add_argument("--resume", action="store_true",
+                       help="run only the runs not stored in --out yet")
+    sweep.add_argument("--dashboard", action="store_true",
+                       help="start the LocalCluster's dashboard (its address is printed)")
+    sweep.add_argument("--timeout", type=_positive_float, default=10.0,
+                       help="seconds to wait for --scheduler (10)")
+    sweep.set_defaults(handler=command_sweep)
 
     bench = commands.add_parser(
         "bench", help="timing: controller updates, scenario 5.2 real-time factor, pyit2fls, scaling"

@@ -43,6 +43,12 @@ import numpy as np
 
 from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.fuzzy import _forward
+from sot2_drake.core.fuzzy_composite import (
+    RESIDUAL_LEARNING,
+    CompositeSample,
+    local_rls_update,
+    new_covariance,
+)
 from sot2_drake.core.fuzzy_learning import rule_index
 from sot2_drake.core.fuzzy_types import FuzzyParameters, PackedEvolvingResult, RuleBank
 
@@ -50,6 +56,7 @@ __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters
            "EvolvingResult", "PackedEvolvingResult", "evolving_step", "evolving_step_packed"]
 
 GROWTH = ("index", "novelty")
+WEIGHT_RATES = ("firing", "normalized")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
 
@@ -87,6 +94,10 @@ class EvolvingParameters:
     leakage: float = 0.0
     weight_limit: Any = math.inf
     dead_zone: float = 0.0
+    weight_rate: str = "firing"
+    residual_learning: str = "none"
+    forgetting: float = 0.999
+    initial_covariance: float = 100.0
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -99,7 +110,9 @@ class EvolvingParameters:
         if scale.shape != (p - 1,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise ValueError(f"regressor_scale must be {p - 1} finite numbers > 0, got {scale}")
         for name, options in (("growth", GROWTH), ("pruning", PRUNING),
-                              ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS)):
+                              ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS),
+                              ("weight_rate", WEIGHT_RATES),
+                              ("residual_learning", RESIDUAL_LEARNING)):
             if getattr(self, name) not in options:
                 raise ValueError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
         if not (0.0 < self.novelty_threshold < 1.0):
@@ -113,6 +126,14 @@ class EvolvingParameters:
             raise ValueError(f"leakage must be in [0, 1), got {self.leakage}")
         if not (math.isfinite(self.dead_zone) and self.dead_zone >= 0.0):
             raise ValueError(f"dead_zone must be finite and >= 0, got {self.dead_zone}")
+        if not (math.isfinite(self.forgetting) and 0.0 < self.forgetting <= 1.0):
+            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
+        if not (math.isfinite(self.initial_covariance) and self.initial_covariance > 0.0):
+            raise ValueError(f"initial_covariance must be finite and > 0, got "
+                             f"{self.initial_covariance}")
+        if self.residual_learning != "none" and base.type_reducer == "karnik_mendel":
+            raise ValueError("residual_learning needs one firing per rule: type_reducer "
+                             "'q_factor' or 'nie_tan', not 'karnik_mendel'")
         m = base.n_outputs
         limit = np.broadcast_to(np.asarray(self.weight_limit, dtype=float), (m,)).copy()
         if np.any(np.isnan(limit)) or np.any(limit <= 0):
@@ -122,7 +143,8 @@ class EvolvingParameters:
                              "(gradient='paper') and a fixed q (adapt_q=False)")
         # bound of each stored weight (P·m,), P-major: L_υ for the constant, L_υ/scale_p else
         bound = np.concatenate([limit] + [limit / s for s in scale])
-        self._cache.update(limit=limit, bound=bound, bounded=bool(np.isfinite(limit).any()))
+        self._cache.update(limit=limit, bound=bound, bounded=bool(np.isfinite(limit).any()),
+                           scale_full=np.concatenate(([1.0], scale)))
 
     @property
     def weight_width(self) -> int:
@@ -139,6 +161,13 @@ class EvolvingParameters:
         base = self.base
         return RuleBank.state_size(base.batch, base.max_rules, base.n_inputs, self.weight_width)
 
+    def new_covariance(self) -> np.ndarray:
+        """The covariances of an empty bank for ``residual_learning``: ``(B, R, P, P)``, each
+        ``initial_covariance`` × I."""
+        base = self.base
+        one = new_covariance(self.n_regressors, self.initial_covariance)
+        return np.broadcast_to(one, (base.batch, base.max_rules) + one.shape).copy()
+
 
 class EvolvingResult(NamedTuple):
     """One cycle's result: the new bank and activity, the output, the index and the change."""
@@ -148,6 +177,10 @@ class EvolvingResult(NamedTuple):
     y: np.ndarray
     k_d: np.ndarray
     change: np.ndarray
+    covariance: np.ndarray | None = None
+    """``(B, R, P, P)`` with ``residual_learning`` (the composite sample's, updated)."""
+    fit: np.ndarray | None = None
+    """``(B, R, P·m)`` the fitted consequents with ``residual_learning`` (updated)."""
 
 
 def _consequents(w: np.ndarray, xi_full: np.ndarray, p: int, m: int) -> np.ndarray:
@@ -163,10 +196,12 @@ def _activations(psi: np.ndarray) -> np.ndarray:
     return psi if psi.ndim == 2 else psi.mean(axis=-1)
 
 
-def _delete(arrays: list[np.ndarray], row: int, victim: int, theta: np.ndarray) -> None:
-    """In place: drop rule ``victim`` of network ``row``, shifting later rules down."""
+def _delete(arrays: list[np.ndarray], row: int, victim: int, theta: np.ndarray,
+            *extra: np.ndarray | None) -> None:
+    """In place: drop rule ``victim`` of network ``row``, shifting later rules down (in the
+    bank's arrays and in any ``extra`` per-rule array)."""
     c, s, w, act, activity = arrays
-    for a in (c, s, w, act, activity):
+    for a in (c, s, w, act, activity) + tuple(e for e in extra if e is not None):
         a[row, victim:-1] = a[row, victim + 1:].copy()
     c[row, -1], s[row, -1], w[row, -1] = 0.0, theta, 0.0
     act[row, -1], activity[row, -1] = False, 0.0
@@ -180,8 +215,10 @@ def evolving_step(
     xi: np.ndarray,
     params: EvolvingParameters,
     frozen: bool = False,
+    composite: CompositeSample | None = None,
 ) -> EvolvingResult:
-    """One control cycle: structure, output (post-structure, pre-learning), learning.
+    """One control cycle: [residual fit], structure, output (post-structure, pre-learning),
+    learning.
 
     Args:
         bank: the rule bank, weights ``(B, R, P·m)`` (not modified).
@@ -190,6 +227,9 @@ def evolving_step(
         xi: ``(B, P-1)`` consequent regressors (ignored when P = 1).
         frozen: no adaptation and no structural change this cycle (the first rule is still
             created).
+        composite: with ``residual_learning="local_rls"``, the rules' covariances and the
+            residual sample of :mod:`~sot2_drake.core.fuzzy_composite` (fitted first, on the
+            bank as it is, unless frozen); the result holds the updated covariances.
     """
     base = params.base
     cache = base._cache
@@ -206,13 +246,29 @@ def evolving_step(
     act_avg = np.asarray(activity, dtype=float).copy()
     s[~act] = theta
     k = act.sum(axis=1)
+    cov = fit = None
+    if params.residual_learning != "none":
+        if composite is None:
+            raise ValueError("residual_learning needs the composite sample (covariances)")
+        cov = np.array(composite.covariance, dtype=float).reshape(b, r, p, p)
+        fit = np.array(composite.fit, dtype=float).reshape(b, r, p * m)
+        if composite.target is not None and not frozen and k.any():
+            xs = np.asarray(composite.x, dtype=float).reshape(b, d)
+            zs = np.ones((b, p))
+            if p > 1:
+                zs[:, 1:] = np.asarray(composite.xi, dtype=float).reshape(b, p - 1)
+            scale_full = params._cache["scale_full"]
+            at_sample = _forward(c, s, _consequents(w, zs, p, m), act, bank.q, xs, base)
+            local_rls_update(fit, cov, act, _activations(at_sample.psi), zs / scale_full,
+                             np.asarray(composite.target, dtype=float).reshape(b, m),
+                             scale_full, params.forgetting, params.initial_covariance * p)
     tg = float(bank.cycle) if bank.cycle > 2 else 2.0
     ee = np.einsum("bm,bm->b", sigma, sigma) / base.experience_scale ** 2
     with np.errstate(invalid="ignore"):
         kd = rule_index(k, tg, 0.5 * ee, base.index, base.epsilon)
     change = np.zeros(b, dtype=np.int8)
 
-    fw = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)
+    fw = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)  # the firing
     best = np.where(act, fw.logf[:, 0], -np.inf).max(axis=1)  # ln max_j f̄_j(x)
     psi_before = _activations(fw.psi)
     for row in range(b):
@@ -241,7 +297,7 @@ def evolving_step(
         if prune:
             usage = act_avg[row] if params.pruning == "activity" else psi_before[row]
             victim = int(np.argmin(np.where(act[row], usage, np.inf)))
-            _delete([c, s, w, act, act_avg], row, victim, theta)
+            _delete([c, s, w, act, act_avg], row, victim, theta, cov, fit)
             kk -= 1
             change[row] = -1
         if grow:
@@ -250,19 +306,25 @@ def evolving_step(
             if base.new_rule_width == "newest" and kk > 0:
                 width = s[row, kk - 1].copy()
             new_weight = np.zeros(params.weight_width)
-            if params.new_rule_weight != "error" and kk > 0:
+            local = None
+            if kk > 0 and (params.new_rule_weight != "error" or fit is not None):
                 # the network's local consequent at x, from the bank as it is after a removal
                 local = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)
+            if params.new_rule_weight != "error" and local is not None:
                 new_weight += (local.y[row] if p == 1
                                else _activations(local.psi)[row] @ w[row])
+            if fit is not None:  # the fitted part starts from the local fit (zero at K = 0)
+                fit[row, slot] = 0.0 if local is None else _activations(local.psi)[row] @ fit[row]
             if params.new_rule_weight != "output":
                 new_weight[:m] += sigma[row]
             c[row, slot], s[row, slot], w[row, slot] = x[row], width, new_weight
             act[row, slot] = True
             act_avg[row, slot] = 1.0 / (kk + 1)
+            if cov is not None:
+                cov[row, slot] = new_covariance(p, params.initial_covariance)
             change[row] = 1
 
-    values = _consequents(w, xi_full, p, m)
+    values = _consequents(w if fit is None else w + fit, xi_full, p, m)
     fw = _forward(c, s, values, act, bank.q, x, base)
     y = fw.y.copy()
     limit = params._cache["limit"]
@@ -291,14 +353,20 @@ def evolving_step(
             delta = np.einsum("br,bp,bm->brpm", psi, xi_full, sigma)
         else:
             delta = np.einsum("brm,bp,bm->brpm", psi, xi_full, sigma)
-        w = w + base.eta_weight * delta.reshape(b, r, p * m)
+        rate = base.eta_weight
+        if params.weight_rate == "normalized":
+            # η / Σ_j φ_j²: along the current regressor the bank adapts as fast as one rule
+            sq = psi * psi
+            rate = base.eta_weight / sq.sum(axis=1).reshape(b, 1, 1 if psi.ndim == 2 else m)
+            rate = np.repeat(rate, p, axis=1).reshape(b, 1, p * m) if psi.ndim == 3 else rate
+        w = w + rate * delta.reshape(b, r, p * m)
         if params.leakage:
             w = w - params.leakage * np.where(act[:, :, None], w, 0.0)
         if params._cache["bounded"]:
             bound = params._cache["bound"]
             np.clip(w, -bound, bound, out=w)
     return EvolvingResult(RuleBank(c, s, w, act, bank.q.copy(), bank.cycle + 1), act_avg, y,
-                          kd, change)
+                          kd, change, cov, fit)
 
 
 def evolving_step_packed(
@@ -309,6 +377,7 @@ def evolving_step_packed(
     xi: np.ndarray,
     params: EvolvingParameters,
     frozen: bool = False,
+    composite: CompositeSample | None = None,
 ) -> PackedEvolvingResult:
     """:func:`evolving_step` on the flat vectors a Drake discrete state holds (the bank as
     :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified.
@@ -317,17 +386,22 @@ def evolving_step_packed(
     ``"numba"`` this runs the compiled cycle of :mod:`sot2_drake.core.fuzzy_evolving_kernel`
     (the same decisions, the same numbers to round-off; ``vector``, ``activity``, ``y``,
     ``k_d`` and ``num_rules`` are then views of one new buffer); otherwise ``RuleBank.unpack``,
-    :func:`evolving_step` and :meth:`RuleBank.pack`. ``kernel="numba"`` with an option the
+    :func:`evolving_step` and :meth:`RuleBank.pack` (always with ``residual_learning``: the
+    kernel does not implement it). ``kernel="numba"`` with an option the
     kernel does not implement raises ``ValueError`` naming it.
     """
-    result = fuzzy_evolving_kernel.packed_step(vector, activity, x, sigma, xi, params, frozen)
-    if result is not None:
-        return result
+    if params.residual_learning == "none":
+        result = fuzzy_evolving_kernel.packed_step(vector, activity, x, sigma, xi, params, frozen)
+        if result is not None:
+            return result
     base = params.base
     b, r, d = base._cache["shape"]
     bank = RuleBank.unpack(vector, b, r, d, params.weight_width, copy=False)
     result = evolving_step(bank, np.asarray(activity, dtype=float).reshape(b, r), x, sigma, xi,
-                           params, frozen)
+                           params, frozen, composite)
     return PackedEvolvingResult(result.bank.pack(), result.activity.reshape(-1), result.y,
                                 result.k_d, result.change,
-                                result.bank.num_rules.astype(float))
+                                result.bank.num_rules.astype(float),
+                                None if result.covariance is None
+                                else result.covariance.reshape(-1),
+                                None if result.fit is None else result.fit.reshape(-1))

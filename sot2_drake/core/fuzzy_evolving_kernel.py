@@ -88,6 +88,8 @@ _compiled: dict[str, float] = {}
 def unsupported_reason(params: Any) -> str | None:
     """``None`` if the kernel can run the self-evolving ``params``, else why not (numba
     missing, or an inference option of ``params.base`` it does not implement)."""
+    if getattr(params, "weight_rate", "firing") != "firing":
+        return f"weight_rate={params.weight_rate!r}"
     return kernel_unsupported_reason(params.base)
 
 

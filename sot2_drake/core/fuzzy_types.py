@@ -436,6 +436,10 @@ class PackedEvolvingResult(NamedTuple):
     k_d: np.ndarray
     change: np.ndarray
     num_rules: np.ndarray
+    covariance: np.ndarray | None = None
+    """``(B·R·P·P,)`` the rules' covariances with ``residual_learning`` (else None)."""
+    fit: np.ndarray | None = None
+    """``(B·R·P·m,)`` the rules' fitted consequents with ``residual_learning`` (else None)."""
 
 
 def numba_available() -> bool:

@@ -50,3 +50,15 @@ def tracking_metrics(times: np.ndarray, error: np.ndarray, transient: float) -> 
         max_abs_error=np.max(np.abs(error), axis=1),
         transient=float(transient),
     )
+
+
+def saturated_fraction(torque: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Per row of ``torque`` (shaped (joints, samples)), the fraction of samples at or beyond
+    its limit, |τ_i| >= limit_i (0 for an unlimited row, limit = inf)."""
+    torque = np.asarray(torque, dtype=float)
+    limits = np.asarray(limits, dtype=float)
+    if torque.ndim != 2 or torque.shape[0] != limits.size:
+        raise ValueError(f"expected {limits.size} rows of torque samples, got {torque.shape}")
+    if torque.shape[1] == 0:
+        return np.zeros(limits.size)
+    return np.mean(np.abs(torque) >= limits[:, None], axis=1)

@@ -1,9 +1,11 @@
 """Scenario blocks about the controllers: the SMC's gains, the baselines' gains and the
 fuzzy compensator's parameters (SPEC §2-§3)."""
 
+import dataclasses
 from dataclasses import dataclass, field
 
 from sot2_drake.systems.arm import ArmRecipe
+from sot2_drake.systems.baselines import nominal_inertias
 from sot2_drake.systems.controller_model import ControllerModel
 
 
@@ -46,6 +48,28 @@ class SmcConfig:
     """Λ in s = Λe + ė, per joint (1/s)."""
     feedback_gain: list[float] = field(default_factory=lambda: [50.0])
     """P in τ = … + P s, per joint (N·m·s/rad)."""
+    feedback_bandwidth: float = 0.0
+    """ω (1/s, >= 0); > 0 replaces ``feedback_gain`` by P_i = ω h_ii, h_ii the diagonal of
+    the controllers' model mass matrix at q = 0 (:func:`resolve_feedback_gain`): one form for
+    any arm. 0 = use ``feedback_gain``."""
+
+
+def resolve_feedback_gain(smc: SmcConfig, model: ControllerModel) -> SmcConfig:
+    """``smc`` with P from ``feedback_bandwidth`` (unchanged when it is 0).
+
+    The rule: with an exact model the SMC gives H ṡ + (C + P)s = 0, so near q = 0 each joint's
+    s decays at p_i = P_i/h_ii; P_i = ω h_ii makes that rate ω on every joint of any arm (and
+    the matched ``idc``/``pid`` gains, which use the same h_ii, get the pole −ω exactly). h_ii
+    is what the controllers believe (``controller_model``, its mass scales included). For the
+    discrete SMC keep ω · control_period well below 1 (e.g. ω = 20/s at 1 ms).
+    """
+    if smc.feedback_bandwidth == 0.0:
+        return smc
+    plant, context = model.plant_and_context()
+    inertias = nominal_inertias(plant, context)
+    return dataclasses.replace(
+        smc, feedback_gain=(smc.feedback_bandwidth * inertias).tolist(), feedback_bandwidth=0.0
+    )
 
 
 @dataclass

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_evolving import GROWTH, PRUNING, EvolvingParameters
+from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING
+from sot2_drake.core.fuzzy_evolving import GROWTH, PRUNING, WEIGHT_RATES, EvolvingParameters
 from sot2_drake.core.fuzzy_types import FuzzyParameters
 from sot2_drake.systems.compensator import (
     LEARNING_SIGNALS,
@@ -42,7 +43,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         weight_limit_of_effort=None, kernel="auto", adapt_q=False, eta_q=0.0,
         learning_signal="error", consequent_inputs=[], growth="index", pruning="index",
         novelty_threshold=0.3, activity_window=2000, prune_threshold=1e-3, leakage=0.0,
-        dead_zone=0.0, freeze_when_saturated=False,
+        dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
+        residual_learning="none", forgetting=0.999, initial_covariance=100.0,
     ),
 }
 PRESETS["default"] = dict(
@@ -93,9 +95,11 @@ class FuzzyConfig:
     """"index": prune when k_d > α2 (36); "activity": a rule whose average activation falls
     below prune_threshold; "none"."""
     novelty_threshold: float | None = None
+    """Growth "novelty": add a rule when the best firing max_j f̄_j(x) is below this."""
     activity_window: int | None = None
     """Cycles of the activation average of "activity" pruning."""
     prune_threshold: float | None = None
+    """Pruning "activity": prune a rule whose average activation falls below this."""
     index: str | None = None
     """Reading of (33): "ratio" k_d = ρ1/(ρ1 + ρ2 + ε) or "literal"."""
     alpha_grow: float | None = None
@@ -133,10 +137,23 @@ class FuzzyConfig:
     """No adaptation while max|σ| < dead_zone (unit of the learning signal)."""
     freeze_when_saturated: bool | None = None
     """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
+    weight_rate: str | None = None
+    """"firing": ΔW_j = η φ_j ξ̃ σ; "normalized": η / Σ_k φ_k², so along the current input the
+    bank adapts as fast as one rule."""
+    residual_learning: str | None = None
+    """"none", or "local_rls": each rule's consequent also fitted, by firing-weighted
+    recursive least squares, to the residual torque the controller's model misses, measured
+    each period (composite learning, ``sot2_drake.core.fuzzy_composite``)."""
+    forgetting: float | None = None
+    """λ of the residual fit, per period, applied in proportion to each rule's firing."""
+    initial_covariance: float | None = None
+    """p0: a new rule's covariance p0·I (regressors normalised by their preset scale)."""
     kernel: str | None = None
     """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
     adapt_q: bool | None = None
+    """Adapt q of (30) by gradient (the q-factor reducer, the paper's cycle)."""
     eta_q: float | None = None
+    """Learning rate of q per control cycle."""
 
     def resolved(self) -> dict[str, Any]:
         """Every field's value: the YAML's where set, else the preset's."""
@@ -157,7 +174,9 @@ class FuzzyConfig:
         if not v["inputs"]:
             raise ValueError("inputs: at least one input kind")
         for name, options in (("learning_signal", LEARNING_SIGNALS), ("growth", GROWTH),
-                              ("pruning", PRUNING), ("structure", STRUCTURES)):
+                              ("pruning", PRUNING), ("structure", STRUCTURES),
+                              ("weight_rate", WEIGHT_RATES),
+                              ("residual_learning", RESIDUAL_LEARNING)):
             if v[name] not in options:
                 raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
 
@@ -168,6 +187,7 @@ class FuzzyConfig:
                 and v["learning_signal"] == "error" and v["growth"] == "index"
                 and v["pruning"] == "index" and v["new_rule_weight"] != "output"
                 and not v["leakage"] and not v["dead_zone"] and not v["freeze_when_saturated"]
+                and v["weight_rate"] == "firing" and v["residual_learning"] == "none"
                 and v["weight_limit"] is not None)
 
     def weight_limits(self, effort_limits: np.ndarray | None = None) -> float | np.ndarray:
@@ -239,5 +259,7 @@ class FuzzyConfig:
             pruning=v["pruning"], novelty_threshold=v["novelty_threshold"],
             activity_window=v["activity_window"], prune_threshold=v["prune_threshold"],
             new_rule_weight=v["new_rule_weight"], leakage=v["leakage"], weight_limit=limit,
-            dead_zone=v["dead_zone"],
+            dead_zone=v["dead_zone"], weight_rate=v["weight_rate"],
+            residual_learning=v["residual_learning"], forgetting=v["forgetting"],
+            initial_covariance=v["initial_covariance"],
         ), structure

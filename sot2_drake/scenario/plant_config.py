@@ -23,6 +23,7 @@ from sot2_drake.systems.reference import (
     SinusoidReference,
     minimum_jerk_schedule,
 )
+from sot2_drake.systems.robots import Robot
 
 
 @dataclass
@@ -30,12 +31,19 @@ class PaperArmConfig:
     """The paper's arm, Table 1 (SPEC §1). Each field overrides one column of the table."""
 
     link_masses: list[float] = field(default_factory=lambda: [34.0, 30.0, 26.0])
+    """m1, m2, m3 (kg, > 0)."""
     link_lengths: list[float] = field(default_factory=lambda: [0.0, 1.0, 1.0])
+    """l1, l2, l3 (m, >= 0; l2, l3 > 0: the two arm segments)."""
     centroid_distances: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.5])
+    """lc1, lc2, lc3 (m, >= 0), each from the link's proximal joint."""
     rotor_inertias: list[float] = field(default_factory=lambda: [3.62, 2.35, 1.95])
+    """I1, I2, I3 (kg·m², > 0) about the joint axes; they add to diag(H) of (16)."""
     coulomb_friction: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
+    """λ_i of the friction F (18) (N·m, >= 0); not the disturbance λ of (15)."""
     gravity: float = 9.8
+    """g (m/s², >= 0)."""
     effort_limits: list[float] = field(default_factory=lambda: [2000.0, 2000.0, 2000.0])
+    """Actuator torque limits (N·m, > 0); Table 1 gives none."""
 
     def recipe(self, base: Path) -> ArmRecipe:
         return PaperArm(PaperArmParameters(**dataclasses.asdict(self)))
@@ -46,14 +54,23 @@ class SerialChainConfig:
     """A generated n-link serial revolute chain; each list is one value or one per link."""
 
     num_links: int = 7
+    """n: links and revolute joints (>= 1)."""
     mass: list[float] = field(default_factory=lambda: [5.0])
+    """Link mass (kg), a point at ``centroid`` along the link's x axis."""
     length: list[float] = field(default_factory=lambda: [0.4])
+    """Link length (m): from its joint to the next, along its x axis."""
     centroid: list[float] = field(default_factory=lambda: [0.2])
+    """Distance of the link's mass from its joint (m)."""
     rotor_inertia: list[float] = field(default_factory=lambda: [0.5])
+    """Rotor inertia about the joint axis (kg·m², gear ratio 1)."""
     axes: list[str] = field(default_factory=list)
+    """Joint axes in the parent's frame (x, y, z, -x, -y, -z); empty: z, -y, z, … alternating."""
     coulomb_friction: list[float] = field(default_factory=lambda: [1.0])
+    """λ per joint (N·m) of the arm's Coulomb friction."""
     effort_limit: list[float] = field(default_factory=lambda: [1000.0])
+    """Actuator torque limit per joint (N·m, > 0)."""
     gravity: float = 9.81
+    """g (m/s²)."""
 
     def recipe(self, base: Path) -> ArmRecipe:
         links = serial_chain_links(
@@ -74,8 +91,11 @@ class ArmFileConfig:
     """A fully actuated serial arm from a URDF/SDFormat file (path relative to the scenario)."""
 
     path: str = ""
+    """The URDF/SDFormat file (.urdf, .sdf, .xml), relative to the scenario file; required."""
     coulomb_friction: list[float] = field(default_factory=list)
+    """λ per joint (N·m, one value or one per joint); empty: none."""
     gravity: float = 9.81
+    """g (m/s²)."""
 
     def recipe(self, base: Path) -> ArmRecipe:
         if not self.path:
@@ -86,7 +106,28 @@ class ArmFileConfig:
         return ArmFile(str(path), tuple(self.coulomb_friction), self.gravity)
 
 
-ArmConfig = PaperArmConfig | SerialChainConfig | ArmFileConfig
+@dataclass
+class RobotConfig:
+    """A real arm from ``example-robot-data`` (``arm: !RobotConfig {name: ur5}``): ur5, panda,
+    xarm7, kinova or z1, its base welded, gripper locked, one actuator per joint, the URDF's
+    limits (see :mod:`sot2_drake.systems.robots` for what is taken, dropped or missing)."""
+
+    name: str = ""
+    """The robot: ur5, panda, xarm7, kinova or z1; required."""
+    coulomb_friction: list[float] = field(default_factory=list)
+    """λ per joint (N·m, one value or one per joint); empty: the URDF's joint friction."""
+    gravity: float = 9.81
+    """g (m/s²)."""
+    rotor_inertia: list[float] = field(default_factory=list)
+    """Reflected rotor inertia per joint (kg·m², one value or one per joint); empty: the
+    URDF's (none of the five arms has one: 0)."""
+
+    def recipe(self, base: Path) -> ArmRecipe:
+        return Robot(self.name, tuple(self.coulomb_friction), self.gravity,
+                     tuple(self.rotor_inertia))
+
+
+ArmConfig = PaperArmConfig | SerialChainConfig | ArmFileConfig | RobotConfig
 
 
 @dataclass
@@ -94,9 +135,13 @@ class ReferenceConfig:
     """Per-joint sinusoids q_d = amplitude sin(angular_frequency t + phase) + offset (rad, s)."""
 
     amplitude: list[float] = field(default_factory=lambda: [1.0])
+    """a_i (rad), one value (every joint) or one per joint."""
     angular_frequency: list[float] = field(default_factory=lambda: [1.0])
+    """ω_i (rad/s)."""
     phase: list[float] = field(default_factory=lambda: [0.0])
+    """φ_i (rad)."""
     offset: list[float] = field(default_factory=lambda: [0.0])
+    """o_i (rad)."""
 
     def check(self) -> None:
         """Nothing to check before the arm's joint count is known (sizes: when built)."""
@@ -145,8 +190,11 @@ class InitialStateConfig:
     """The arm's state at t = 0: on the reference, or the given positions and velocities."""
 
     on_reference: bool = True
+    """Start on the reference, q = q_d(0), q̇ = q̇_d(0); false: ``positions``, ``velocities``."""
     positions: list[float] = field(default_factory=list)
+    """q(0) (rad), one value or one per joint; empty: 0 (with on_reference false)."""
     velocities: list[float] = field(default_factory=list)
+    """q̇(0) (rad/s), one value or one per joint; empty: 0 (with on_reference false)."""
 
 
 @dataclass
@@ -158,9 +206,13 @@ class UniformNoiseConfig:
     """
 
     enabled: bool = False
+    """Whether the disturbance is applied."""
     low: list[float] = field(default_factory=lambda: [0.0])
+    """Lower bound of U[low, high] (N·m), one value or one per joint."""
     high: list[float] = field(default_factory=lambda: [10.0])
+    """Upper bound of U[low, high] (N·m), one value or one per joint."""
     sign: float = -1.0
+    """-1: the sample is subtracted from the joint torque; +1: added."""
 
 
 @dataclass
@@ -168,7 +220,9 @@ class MeasurementNoiseConfig:
     """Gaussian noise on the state the controllers see (std per joint; 0 = none)."""
 
     position_std: list[float] = field(default_factory=lambda: [0.0])
+    """Std of the noise on q (rad), one value or one per joint."""
     velocity_std: list[float] = field(default_factory=lambda: [0.0])
+    """Std of the noise on q̇ (rad/s), one value or one per joint."""
 
 
 @dataclass
@@ -188,6 +242,7 @@ class DisturbancesConfig:
     command_delay_periods: int = 0
     """Transport delay of the command, in control periods (before the outage gate)."""
     measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
+    """Noise on the state the controllers see (the plant's state is exact)."""
 
 
 @dataclass
@@ -221,6 +276,7 @@ class PlantUncertaintyConfig:
     """What the simulated arm has and the controllers do not know of (nothing by default)."""
 
     payload: PayloadConfig = field(default_factory=PayloadConfig)
+    """A point mass at the tip that only the simulated arm carries."""
     viscous_friction: list[float] = field(default_factory=list)
     """b per joint (N·m·s/rad, one value or one per joint): the joint force −b q̇ on the
     plant; empty (or all 0) = none."""
@@ -253,6 +309,7 @@ class LoggingConfig:
     """How often the VectorLogSinks sample; 0 means once per control period."""
 
     period: float = 0.0
+    """Sample period of the VectorLogSinks (s, >= 0); 0 = the control period."""
     model_residual: bool = False
     """Also log ``model_residual`` (the torque the controllers' model misses, N·m, see
     :class:`~sot2_drake.systems.model_residual.ModelResidual`) and ``acceleration`` (the

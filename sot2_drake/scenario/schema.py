@@ -56,8 +56,11 @@ class Scenario:
     """One experiment: the arm, the reference, the controller, the run."""
 
     name: str = ""
+    """Names the diagram and the run's results; empty: the file's stem (diagram ``sot2_drake``)."""
     description: str = ""
+    """Free text: what the scenario tests (not read by the code)."""
     arm: ArmConfig = field(default_factory=PaperArmConfig)
+    """The simulated arm, one of the tagged blocks; an untagged mapping is ``!PaperArmConfig``."""
     plant_time_step: float = 0.0
     """0 for a continuous plant (integrated by ``simulator``), > 0 for Drake's discrete plant."""
     friction_smoothing: float = 0.0
@@ -65,23 +68,39 @@ class Scenario:
     reference: AnyReferenceConfig = field(default_factory=ReferenceConfig)
     """The sinusoid (untagged, or ``!ReferenceConfig``) or ``!MinimumJerkConfig``."""
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
+    """The arm's state at t = 0."""
     controller: str = "smc"
+    """The controller's registered name (smc, smc_i, t1, t2, idc, pid, adaptive, or your own)."""
     control_period: float = 0.001
+    """h (s, > 0): every controller's update period, the noise samples' and the loggers'."""
     controller_model: ControllerModelConfig = field(default_factory=ControllerModelConfig)
+    """What every model-based controller believes about the arm."""
     smc: SmcConfig = field(default_factory=SmcConfig)
+    """The sliding-mode controller's gains Λ, P (SPEC §2)."""
     smc_i: SmcIConfig = field(default_factory=SmcIConfig)
+    """The ``smc_i`` baseline: the SMC plus a discrete integral."""
     idc: IdcConfig = field(default_factory=IdcConfig)
+    """The ``idc`` baseline: Drake's InverseDynamicsController with integral action."""
     pid: PidConfig = field(default_factory=PidConfig)
+    """The ``pid`` baseline: Drake's PidController plus gravity compensation."""
     adaptive: AdaptiveConfig = field(default_factory=AdaptiveConfig)
+    """The ``adaptive`` baseline: Slotine–Li adaptive control."""
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
+    """The fuzzy compensator of ``t1`` and ``t2`` (SPEC §3); unset keys from its preset."""
     disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
+    """The paper's disturbances of §5 (SPEC §4); all off by default."""
     plant_uncertainty: PlantUncertaintyConfig = field(default_factory=PlantUncertaintyConfig)
     """A tip payload and viscous friction on the simulated arm only (no controller knows)."""
     duration: float = 20.0
+    """Simulated time (s, > 0)."""
     seed: int = 0
+    """Seed (>= 0) of every random source (``diagram.SetRandomContext``)."""
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    """How the logged error is summarised (the RMSE windows, divergence)."""
     logging: LoggingConfig = field(default_factory=LoggingConfig)
+    """How often the loggers sample, and the optional logs."""
     simulator: SimulatorConfig = field(default_factory=default_simulator_config)
+    """Drake's SimulatorConfig; default RK3 with a fixed 1 ms step (no error control)."""
 
     source: str = field(default="", metadata={"yaml": False})
     """The file the scenario came from (not a YAML key); paths resolve relative to it."""
@@ -233,6 +252,7 @@ def validate_scenario(scenario: Scenario) -> None:
         "metrics.transient": scenario.metrics.transient,
         "logging.period": scenario.logging.period,
         "controller_model.friction_smoothing": scenario.controller_model.friction_smoothing,
+        "smc.feedback_bandwidth": scenario.smc.feedback_bandwidth,
     }
     try:
         for name, value in positive.items():

@@ -17,7 +17,7 @@ systems to the builder and returns its torque port and its diagnostic ports.
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,8 @@ from sot2_drake.core.checks import (
     ScenarioError,
     per_joint,
 )
-from sot2_drake.core.metrics import TrackingMetrics, tracking_metrics
+from sot2_drake.core.metrics import TrackingMetrics, saturated_fraction, tracking_metrics
+from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.plant_config import UniformNoiseConfig
 from sot2_drake.scenario.plant_side import (
     Action,
@@ -310,7 +311,12 @@ def _add_controller(
     estimated_state: OutputPort,
     reference: Reference,
 ) -> tuple[Wiring, ControllerPorts]:
-    """The scenario's controller (from :data:`CONTROLLERS`), reading the reference and state."""
+    """The scenario's controller (from :data:`CONTROLLERS`), reading the reference and state;
+    ``smc.feedback_bandwidth`` is resolved here into P (what every controller then reads)."""
+    model = scenario.controller_model.model(recipe)
+    if scenario.smc.feedback_bandwidth:
+        with Section(scenario.source or "<scenario>", "smc"):
+            scenario = replace(scenario, smc=resolve_feedback_gain(scenario.smc, model))
     wiring = Wiring(
         builder=builder,
         scenario=scenario,
@@ -319,7 +325,7 @@ def _add_controller(
         estimated_state=estimated_state,
         desired_state=reference.GetOutputPort("desired_state"),
         desired_acceleration=reference.GetOutputPort("desired_acceleration"),
-        controller_model=scenario.controller_model.model(recipe),
+        controller_model=model,
     )
     return wiring, CONTROLLERS[scenario.controller](wiring)
 
@@ -436,6 +442,9 @@ class RunResult:
     """"ok" or "diverged" (stopped early: see ``diverged_at`` and ``message``)."""
     diverged_at: float | None = None
     message: str = ""
+    saturated_fraction: np.ndarray | None = None
+    """Per joint, the fraction of logged samples whose actuation is at the effort limit (the
+    plant clamps it there); None when the actuation was not logged."""
 
     @property
     def diverged(self) -> bool:
@@ -461,6 +470,9 @@ class RunResult:
             "max_abs_error": None if metrics is None else metrics.max_abs_error.tolist(),
             "wall_time_s": self.wall_time_s,
             "realtime_factor": self.realtime_factor,
+            "saturated_fraction": (
+                None if self.saturated_fraction is None else self.saturated_fraction.tolist()
+            ),
             **self.rule_counts(),
         }
 
@@ -545,13 +557,25 @@ def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult
     for name, logger in built.loggers.items():
         log = logger.FindLog(context)
         logs[name] = (log.sample_times().copy(), log.data().copy())
+    saturated = _saturated_fraction(plant, logs)
     if diverged:
         when, reason = diverged[0]
-        return RunResult(scenario, logs, None, wall, "diverged", when, reason)
+        return RunResult(scenario, logs, None, wall, "diverged", when, reason, saturated)
     times, error = logs["tracking_error"]
     if not np.all(np.isfinite(error)):
         return RunResult(scenario, logs, None, wall, "diverged", float(times[-1]),
-                         "the logged error is not finite")
+                         "the logged error is not finite", saturated)
     n = built.num_joints
     metrics = tracking_metrics(times, error[:n], scenario.metrics.transient)
-    return RunResult(scenario, logs, metrics, wall)
+    return RunResult(scenario, logs, metrics, wall, saturated_fraction=saturated)
+
+
+def _saturated_fraction(
+    plant: MultibodyPlant, logs: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> np.ndarray | None:
+    """Per joint (joint order), the fraction of logged ``actuation`` samples at the effort
+    limit (actuator order in the log, mapped through the actuation matrix)."""
+    if "actuation" not in logs:
+        return None
+    by_actuator = saturated_fraction(logs["actuation"][1], plant.GetEffortUpperLimits())
+    return np.abs(plant.MakeActuationMatrix()) @ by_actuator

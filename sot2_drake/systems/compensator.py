@@ -29,9 +29,11 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
 from sot2_drake.core.checks import per_joint, positive_scalar
+from sot2_drake.core.fuzzy_composite import CompositeSample
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_learning import step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.systems.smc import ArmModel
 
 Structure = Literal["whole_arm", "per_joint"]
 STRUCTURES: tuple[str, ...] = ("whole_arm", "per_joint")
@@ -123,6 +125,7 @@ class FuzzyCompensator(LeafSystem):
         learning_signal: str = "error",
         surface_gain: Sequence[float] | float | None = None,
         effort_limits: Sequence[float] | None = None,
+        residual_model: ArmModel | None = None,
     ) -> None:
         super().__init__()
         n = int(num_joints)
@@ -177,9 +180,16 @@ class FuzzyCompensator(LeafSystem):
             self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
         self._effort = None
         self._zeros = np.zeros(n)
+        self._residual_model = None
+        if self.evolving and params.residual_learning != "none":
+            if residual_model is None or residual_model.num_joints != n:
+                raise ValueError(f"residual_learning={params.residual_learning!r} needs the "
+                                 f"controller's {n}-joint model (residual_model)")
+            self._residual_model = residual_model
         if effort_limits is not None:
             self._effort = per_joint("effort_limits", effort_limits, n, bound="positive")
             self._effort_list = self._effort.tolist()
+        if effort_limits is not None or self._residual_model is not None:
             self._applied = self.DeclareVectorInputPort("applied_torque", n)
         empty = (params.new_bank() if self.evolving else base.new_bank()).pack()
         self._bank_index = self.DeclareDiscreteState(empty)
@@ -188,6 +198,13 @@ class FuzzyCompensator(LeafSystem):
         self._kd_index = self.DeclareDiscreteState(batch)
         if self.evolving:
             self._activity_index = self.DeclareDiscreteState(batch * base.max_rules)
+        if self._residual_model is not None:
+            # [valid, q̇, z = (x, x_d, q̈_d)] of the previous period, and the covariances
+            self._sample_index = self.DeclareDiscreteState(np.zeros(1 + 6 * n))
+            self._covariance_index = self.DeclareDiscreteState(
+                params.new_covariance().reshape(-1))
+            self._fit_index = self.DeclareDiscreteState(
+                np.zeros(batch * base.max_rules * params.weight_width))
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
@@ -201,6 +218,29 @@ class FuzzyCompensator(LeafSystem):
     @property
     def num_joints(self) -> int:
         return self._n
+
+    def _composite_sample(
+        self, context: Context, discrete_state: DiscreteValues, x: np.ndarray,
+        x_d: np.ndarray, a_d: np.ndarray | None,
+    ) -> CompositeSample:
+        """The residual measured over the last period, r̂ = τ_applied − model(q, q̇, q̈) with
+        q̈ = Δq̇/h (:mod:`~sot2_drake.core.fuzzy_composite`), and what the network saw then;
+        stores this period's state for the next one."""
+        n = self._n
+        covariance = context.get_discrete_state(self._covariance_index).get_value()
+        fit = context.get_discrete_state(self._fit_index).get_value()
+        memory = context.get_discrete_state(self._sample_index).get_value()
+        z = np.concatenate((x, x_d, self._zeros if a_d is None else a_d))
+        discrete_state.set_value(self._sample_index, np.concatenate(([1.0], x[n:], z)))
+        if memory[0] != 1.0 or not self._applied.HasValue(context):
+            return CompositeSample(covariance, fit)
+        v_before, z_before = memory[1:1 + n], memory[1 + n:]
+        v = x[n:]
+        residual = self._applied.Eval(context) - self._residual_model.inverse_dynamics(
+            z_before[:n], 0.5 * (v + v_before), (v - v_before) / self.period)
+        features, _, xi = self._inputs(z_before[:2 * n], z_before[2 * n:4 * n],
+                                       z_before[4 * n:])
+        return CompositeSample(covariance, fit, features, xi, residual)
 
     def _kind_matrix(self, kind: str) -> np.ndarray:
         """The (n, 5n) matrix of ``kind`` as a function of z = [q, q̇, q_d, q̇_d, q̈_d]."""
@@ -294,11 +334,16 @@ class FuzzyCompensator(LeafSystem):
             a_d = (None if self._desired_acceleration is None
                    else self._desired_acceleration.Eval(context))
             features, signal, xi = self._inputs(x, x_d, a_d)
+            sample = (None if self._residual_model is None
+                      else self._composite_sample(context, discrete_state, x, x_d, a_d))
             result = evolving_step_packed(
                 bank, context.get_discrete_state(self._activity_index).get_value(), features,
-                signal, xi, self.params, self._frozen(context),
+                signal, xi, self.params, self._frozen(context), sample,
             )
             discrete_state.set_value(self._activity_index, result.activity)
+            if result.covariance is not None:
+                discrete_state.set_value(self._covariance_index, result.covariance)
+                discrete_state.set_value(self._fit_index, result.fit)
         discrete_state.set_value(self._bank_index, result.vector)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
         if result.change.any():  # the count changes only with the structure (first rule: +1)

@@ -65,6 +65,8 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
                     inputs=options["inputs"], regressors=options["consequent_inputs"],
                     learning_signal=options["learning_signal"], surface_gain=smc.surface_gain,
                     effort_limits=effort if options["freeze_when_saturated"] else None,
+                    residual_model=(None if options["residual_learning"] == "none"
+                                    else wiring.controller_model.arm_model()),
                 )
             compensator = FuzzyCompensator(
                 n, params, wiring.scenario.control_period, structure, **kwargs

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, SpatialInertia
+from pydrake.multibody.tree import BodyIndex, MultibodyForces, SpatialInertia
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
@@ -49,6 +49,7 @@ class ArmModel:
         if positive_scalar("model_mass_scale", mass_scale) != 1.0:
             scale_body_inertias(plant, self.context, mass_scale)
         self._has_viscous = bool(np.any(self.viscous_friction))
+        self._forces = MultibodyForces(plant)
 
     def friction(self, v: np.ndarray) -> np.ndarray:
         """F(q̇) = λ sgn(q̇) of (18) (or λ tanh(q̇/ε) when smoothed), + b q̇ if assumed."""
@@ -77,6 +78,16 @@ class ArmModel:
         plant.SetVelocities(context, v - w)
         bias_minus = plant.CalcBiasTerm(context)
         return H, 0.25 * (bias_plus - bias_minus), G
+
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, vdot: np.ndarray) -> np.ndarray:
+        """The joint torque the model says produces ``vdot`` at (q, q̇ = v):
+        H(q) q̈ + C(q,q̇) q̇ + G(q) + F(q̇), (15) with the model's friction."""
+        plant, context = self.plant, self.context
+        plant.SetPositionsAndVelocities(context, np.concatenate((q, v)))
+        forces = self._forces
+        plant.CalcForceElementsContribution(context, forces)
+        return plant.CalcInverseDynamics(context, vdot, forces) + self.friction(v)
 
 
 def arm_bodies(plant: MultibodyPlant) -> list[BodyIndex]:

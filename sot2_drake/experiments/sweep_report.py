@@ -1,0 +1,123 @@
+"""``sweep.md`` and the figures of a sweep: configurations sorted by the study's objective.
+
+A configuration is (scenario, controller, parameter point); its objective is the mean over its
+finished seeds of the study's metric averaged over joints (lower is better). Diverged and
+failed runs are counted, never averaged. For a 2-D grid, a heatmap per scenario and controller
+(``NAME_CONTROLLER_heatmap.png``) marks the cells where a run diverged or failed: a stability map.
+"""
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sot2_drake.experiments.study import Study
+from sot2_drake.experiments.sweep_store import ResultStore, mean_objective
+
+
+def configurations(tasks: Sequence[Any], store: ResultStore) -> list[dict[str, Any]]:
+    """One row per (scenario, controller, parameter point), with its stored records."""
+    rows: dict[tuple, dict[str, Any]] = {}
+    for task in tasks:
+        ident = (task.scenario_path, task.label, task.params)
+        row = rows.setdefault(ident, {"scenario": Path(task.scenario_path).stem,
+                                      "controller": task.label, "params": dict(task.params),
+                                      "records": [], "seeds": 0})
+        row["seeds"] += 1
+        if task.key in store:
+            row["records"].append(store.records[task.key])
+    for row in rows.values():
+        records = row["records"]
+        row["objective"] = mean_objective(records)
+        row["ok"] = sum(r["status"] == "ok" for r in records)
+        row["diverged"] = sum(r["status"] == "diverged" for r in records)
+        row["failed"] = sum(r["status"] == "failed" for r in records)
+    return list(rows.values())
+
+
+def _value(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def format_report(study: Study, rows: Sequence[dict[str, Any]]) -> str:
+    """The markdown of ``sweep.md``: per scenario, configurations by objective, best first."""
+    keys = list(study.grid) + sorted(study.random.parameters)
+    lines = [f"# Sweep {study.name or Path(study.source).stem}: {study.objective} "
+             "(mean over joints and finished seeds, rad; lower is better)", ""]
+    if study.description:
+        lines += [study.description, ""]
+    runs = sum(len(r["records"]) for r in rows)
+    total = sum(r["seeds"] for r in rows)
+    lines += [f"{runs}/{total} runs stored; produced by `sot2-drake sweep {study.source}`.", ""]
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        mine = sorted((r for r in rows if r["scenario"] == scenario),
+                      key=lambda r: (not math.isfinite(r["objective"]), r["objective"]))
+        best = mine[0]
+        lines += [f"## {scenario}", ""]
+        if math.isfinite(best["objective"]):
+            point = ", ".join(f"{k} = {_value(v)}" for k, v in best["params"].items())
+            lines += [f"Best: {best['controller']}" + (f" with {point}" if point else "")
+                      + f": {best['objective']:.6g}", ""]
+        header = ["controller", *keys, study.objective, "ok", "diverged", "failed"]
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for row in mine:
+            objective = f"{row['objective']:.6g}" if math.isfinite(row["objective"]) else "—"
+            cells = [row["controller"], *(_value(row["params"].get(k, "")) for k in keys),
+                     objective, str(row["ok"]), str(row["diverged"]), str(row["failed"])]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_heatmaps(study: Study, rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
+    """For a 2-D grid (and no random search): the objective over the grid per scenario and
+    controller, diverged or failed cells marked ×."""
+    if len(study.grid) != 2 or study.random.parameters:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    (xkey, xs), (ykey, ys) = study.grid.items()
+    written = []
+    for scenario, controller in dict.fromkeys((r["scenario"], r["controller"]) for r in rows):
+        cells = {(r["params"][xkey], r["params"][ykey]): r for r in rows
+                 if r["scenario"] == scenario and r["controller"] == controller}
+        xv = list(dict.fromkeys(k[0] for k in cells))
+        yv = list(dict.fromkeys(k[1] for k in cells))
+        grid = np.full((len(yv), len(xv)), np.nan)
+        figure, axes = plt.subplots(figsize=(1.2 * len(xv) + 3, 0.8 * len(yv) + 2))
+        for (x, y), row in cells.items():
+            grid[yv.index(y), xv.index(x)] = row["objective"]
+        image = axes.imshow(grid, origin="lower", cmap="viridis", aspect="auto")
+        for (x, y), row in cells.items():
+            i, j = yv.index(y), xv.index(x)
+            if row["diverged"] or row["failed"]:
+                axes.text(j, i, "×", ha="center", va="center", color="red", fontsize=16)
+            elif math.isfinite(row["objective"]):
+                axes.text(j, i, f"{row['objective']:.3g}", ha="center", va="center",
+                          color="white", fontsize=8)
+        axes.set_xticks(range(len(xv)), [_value(v) for v in xv])
+        axes.set_yticks(range(len(yv)), [_value(v) for v in yv])
+        axes.set_xlabel(xkey)
+        axes.set_ylabel(ykey)
+        axes.set_title(f"{scenario}, {controller}: {study.objective} (× diverged/failed)")
+        figure.colorbar(image, ax=axes)
+        figure.tight_layout()
+        path = out / f"{scenario}_{controller}_heatmap.png"
+        figure.savefig(path, dpi=100)
+        plt.close(figure)
+        written.append(path)
+    return written
+
+
+def write_report(study: Study, tasks: Sequence[Any], store: ResultStore, out: Path) -> Path:
+    """Writes ``sweep.md`` (and the heatmaps of a 2-D grid); returns the markdown's path."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = configurations(tasks, store)
+    path = out / "sweep.md"
+    path.write_text(format_report(study, rows))
+    write_heatmaps(study, rows, out)
+    return path

@@ -1,0 +1,234 @@
+"""Composite learning (sot2_drake.core.fuzzy_composite) and the normalised weight rate of the
+self-evolving cycle: the per-rule fit against closed-form weighted ridge regression, the
+covariances following the structure, the normalised rate against the one-rule step, and the
+closed loop with the residual measured by the compensator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sot2_drake.core.fuzzy import _forward
+from sot2_drake.core.fuzzy_composite import CompositeSample, local_rls_update
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
+from sot2_drake.core.fuzzy_types import FuzzyParameters
+
+
+def ridge(z: np.ndarray, y: np.ndarray, a: np.ndarray, w0: np.ndarray, p0: float) -> np.ndarray:
+    """argmin_W Σ_k a_k |y_k − Wᵀz_k|² + |W − W0|²/p0, the batch solution RLS reaches."""
+    lhs = (z * a[:, None]).T @ z + np.eye(z.shape[1]) / p0
+    rhs = (z * a[:, None]).T @ y + w0 / p0
+    return np.linalg.solve(lhs, rhs)
+
+
+def test_each_rule_reaches_its_weighted_ridge_fit():
+    """Without forgetting, R rules updated on the same stream with their own firings a_jk are R
+    independent weighted ridge regressions (prior W0 = the start, 1/p0), in natural units of
+    the regressors (the normalisation by the scale is undone exactly)."""
+    rng = np.random.default_rng(3)
+    b, r, p, m, k, p0 = 2, 3, 4, 2, 300, 5.0
+    scale = np.array([1.0, 2.0, 0.5, 3.0])
+    w = rng.normal(size=(b, r, p * m))
+    w_start = w.copy()
+    covariance = np.broadcast_to(p0 * np.eye(p), (b, r, p, p)).copy()
+    active = np.ones((b, r), dtype=bool)
+    active[1, 2] = False
+    xi = rng.normal(size=(k, b, p)) * scale
+    xi[:, :, 0] = 1.0
+    true = rng.normal(size=(p, m))
+    targets = np.einsum("kbp,pm->kbm", xi, true) + 0.01 * rng.normal(size=(k, b, m))
+    phi = rng.uniform(0.0, 1.0, size=(k, b, r))
+    phi[:50, 0, 1] = 0.0  # not firing: neither updated nor forgotten
+    for step in range(k):
+        local_rls_update(w, covariance, active, phi[step], xi[step] / scale, targets[step], scale,
+                         forgetting=1.0, trace_cap=p * p0)
+    for row in range(b):
+        for j in range(r):
+            got = w[row, j].reshape(p, m)
+            if not active[row, j]:
+                np.testing.assert_array_equal(got, w_start[row, j].reshape(p, m))
+                continue
+            z = xi[:, row] / scale
+            w0 = w_start[row, j].reshape(p, m) * scale[:, None]
+            a = np.where(phi[:, row, j] >= 1e-6, phi[:, row, j], 0.0)
+            expected = ridge(z, targets[:, row], a, w0, p0) / scale[:, None]
+            np.testing.assert_allclose(got, expected, rtol=1e-8, atol=1e-10)
+            # and the covariance is the inverse of the ridge normal matrix
+            np.testing.assert_allclose(
+                np.linalg.inv(covariance[row, j]),
+                (z * a[:, None]).T @ z + np.eye(p) / p0, rtol=1e-8, atol=1e-8)
+
+
+def test_forgetting_follows_a_change_and_never_inflates_past_the_cap():
+    """With λ < 1 the fit follows a change of the target, and tr P stays at or below its cap;
+    with a direction the data never excites, forgetting stops at the cap (no wind-up)."""
+    rng = np.random.default_rng(4)
+    p, p0 = 3, 1.0
+    w = np.zeros((1, 1, p))
+    covariance = p0 * np.eye(p)[None, None].copy()
+    active = np.ones((1, 1), dtype=bool)
+    scale = np.ones(p)
+    one = np.ones((1, 1))
+    for step in range(4000):
+        z = np.array([[1.0, rng.normal(), rng.normal()]])
+        coef = np.array([1.0, 2.0, -3.0]) if step < 2000 else np.array([-1.0, 0.5, 0.7])
+        local_rls_update(w, covariance, active, one, z, (z @ coef)[:, None], scale,
+                         forgetting=0.99, trace_cap=p * p0)
+        assert np.trace(covariance[0, 0]) <= p * p0 * (1 + 1e-12)
+    np.testing.assert_allclose(w[0, 0], [-1.0, 0.5, 0.7], atol=1e-6)
+    # never excited along the third direction: P stays bounded by the cap
+    for _ in range(3000):
+        z = np.array([[1.0, rng.normal(), 0.0]])
+        local_rls_update(w, covariance, active, one, z, np.zeros((1, 1)), scale,
+                         forgetting=0.99, trace_cap=p * p0)
+        assert np.trace(covariance[0, 0]) <= p * p0 * (1 + 1e-12)
+
+
+def base(**over) -> FuzzyParameters:
+    kw = dict(n_inputs=2, n_outputs=2, initial_width=np.array([0.6, 0.6]),
+              footprint=np.array([0.1, 0.1]), max_rules=4, eta_center=0.0, eta_width=0.0,
+              eta_weight=0.3, kernel="numpy")
+    kw.update(over)
+    return FuzzyParameters(**kw)
+
+
+def test_the_covariances_follow_growth_and_pruning():
+    """A pruned rule's covariance leaves with it (the later rules' covariances shift down with
+    their rules); a new rule starts at p0·I in its slot."""
+    params = EvolvingParameters(base=base(), n_regressors=2, growth="novelty",
+                                pruning="activity", prune_threshold=0.05, novelty_threshold=0.5,
+                                residual_learning="local_rls", initial_covariance=7.0)
+    bank = params.new_bank()
+    bank.active[0, :3] = True
+    bank.centers[0, :3] = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
+    activity = np.array([[0.5, 0.01, 0.5, 0.0]])  # rule 1 fell below the threshold
+    covariance = np.stack([(j + 1.0) * np.eye(2) for j in range(4)])[None]
+    x = np.array([[0.1, 0.1]])  # near rule 0: no growth, so the pruning runs
+    fit = np.arange(16.0).reshape(1, 4, 4)
+    pruned = evolving_step(bank, activity, x, np.zeros((1, 2)), np.zeros((1, 1)), params,
+                           composite=CompositeSample(covariance, fit))
+    assert pruned.change[0] == -1 and pruned.bank.active[0].sum() == 2
+    np.testing.assert_array_equal(pruned.covariance[0, :2], [1.0 * np.eye(2), 3.0 * np.eye(2)])
+    np.testing.assert_array_equal(pruned.fit[0, :2], fit[0, [0, 2]])
+    np.testing.assert_array_equal(covariance[0, 1], 2.0 * np.eye(2))  # the caller's is intact
+    far = np.array([[5.0, -5.0]])  # fires no rule: a new one in slot 2
+    grown = evolving_step(pruned.bank, pruned.activity, far, np.zeros((1, 2)),
+                          np.zeros((1, 1)), params,
+                          composite=CompositeSample(pruned.covariance, pruned.fit))
+    assert grown.change[0] == 1
+    np.testing.assert_array_equal(grown.covariance[0, 2], 7.0 * np.eye(2))
+    np.testing.assert_array_equal(grown.covariance[0, :2], pruned.covariance[0, :2])
+    # the new rule's fitted part is the network's local fit at its centre
+    pb = pruned.bank
+    phi = _forward(pb.centers, pb.widths, pb.weights[:, :, :2], pb.active, pb.q, far,
+                   params.base).psi[0]
+    np.testing.assert_allclose(grown.fit[0, 2], phi @ pruned.fit[0], rtol=1e-12)
+
+
+def test_the_normalised_rate_moves_the_output_as_one_rule_would():
+    """ΔW_j = η φ_j ξ̃ σ / Σφ²: the output at the same input then changes by η |ξ̃|² σ whatever
+    the rules and their firing — exactly the step of a single rule (φ ≡ 1)."""
+    rng = np.random.default_rng(6)
+    fb = base(footprint=np.zeros(2))
+    for rate in ("normalized", "firing"):
+        params = EvolvingParameters(base=fb, n_regressors=3, growth="novelty",
+                                    pruning="none", novelty_threshold=0.01, weight_rate=rate)
+        bank = params.new_bank()
+        bank.active[0] = True
+        bank.centers[0] = [[0.0, 0.0], [0.5, 0.2], [-0.3, 0.6], [0.2, -0.5]]
+        bank.weights[:] = rng.normal(size=bank.weights.shape)
+        activity = np.full((1, 4), 0.25)
+        x = np.array([[0.1, 0.1]])
+        xi = rng.normal(size=(1, 2))
+        sigma = rng.normal(size=(1, 2))
+        result = evolving_step(bank, activity, x, sigma, xi, params)
+        xi_full = np.concatenate(([1.0], xi[0]))
+
+        def output(b, x=x, xi_full=xi_full):
+            values = np.einsum("rpm,p->rm", b.weights[0].reshape(4, 3, 2), xi_full)[None]
+            return _forward(b.centers, b.widths, values, b.active, b.q, x, fb).y[0]
+
+        change = output(result.bank) - output(bank)
+        one_rule = fb.eta_weight * (xi_full @ xi_full) * sigma[0]
+        if rate == "normalized":
+            np.testing.assert_allclose(change, one_rule, rtol=1e-12)
+        else:  # the shared step is smaller by Σφ² < 1 with four rules firing
+            assert np.all(np.abs(change) < 0.9 * np.abs(one_rule))
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("residual_learning", "rls", "residual_learning must be one of"),
+    ("weight_rate", "fast", "weight_rate must be one of"),
+    ("forgetting", 0.0, "forgetting must be in"),
+    ("initial_covariance", -1.0, "initial_covariance must be"),
+])
+def test_bad_options_name_themselves(option, value, message):
+    with pytest.raises(ValueError, match=message):
+        EvolvingParameters(base=base(), **{option: value})
+
+
+def test_the_compensator_fits_the_residual_it_measures():
+    """The adapter measures r̂ = τ_applied − model(q, q̇_mid, Δq̇/h) over each period (q of the
+    period's start, q̇_mid the mean of its two velocities) and hands it, with the inputs of the
+    period's start, to the core cycle: step for step the core's result, bank and covariances."""
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+    from sot2_drake.scenario.schema import scenario_from_text
+    from sot2_drake.systems.compensator import FuzzyCompensator
+
+    scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
+    model = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory))
+    arm = model.arm_model()
+    config = FuzzyConfig(residual_learning="local_rls", max_rules=5)
+    params, structure = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = config.resolved()
+    h = 0.001
+    system = FuzzyCompensator(3, params, h, structure, inputs=v["inputs"],
+                              regressors=v["consequent_inputs"],
+                              learning_signal=v["learning_signal"],
+                              surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+    context = system.CreateDefaultContext()
+    rng = np.random.default_rng(8)
+    bank, activity, covariance = params.new_bank(), np.zeros((1, 5)), params.new_covariance()
+    fit = np.zeros_like(bank.weights)
+    before = None
+    for _ in range(30):
+        x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+        tau = rng.normal(scale=20.0, size=3)
+        for name, value in (("estimated_state", x), ("desired_state", x_d),
+                            ("desired_acceleration", a_d), ("applied_torque", tau)):
+            system.GetInputPort(name).FixValue(context, value)
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+        sample = CompositeSample(covariance, fit)
+        if before is not None:
+            xb, x_db, a_db = before
+            target = tau - arm.inverse_dynamics(xb[:3], 0.5 * (xb[3:] + x[3:]),
+                                                (x[3:] - xb[3:]) / h)
+            features, _ = system.network_input(xb, x_db, a_db)
+            sample = CompositeSample(covariance, fit, features,
+                                     system.regressor_input(xb, x_db, a_db), target)
+        features, signal = system.network_input(x, x_d, a_d)
+        expected = evolving_step(bank, activity, features, signal,
+                                 system.regressor_input(x, x_d, a_d), params, composite=sample)
+        bank, activity = expected.bank, expected.activity
+        covariance, fit = expected.covariance, expected.fit
+        before = (x, x_d, a_d)
+        np.testing.assert_allclose(system.rule_bank(context).weights, bank.weights,
+                                   rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(system.GetOutputPort("compensation").Eval(context),
+                                   expected.y[0], rtol=1e-10, atol=1e-10)
+    assert bank.num_rules[0] > 1
+    assert not np.allclose(covariance, params.new_covariance())  # the fit ran
+    assert np.abs(fit).max() > 0
+
+
+def test_residual_learning_needs_the_model():
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+    from sot2_drake.systems.compensator import FuzzyCompensator
+
+    config = FuzzyConfig(residual_learning="local_rls")
+    params, structure = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = config.resolved()
+    with pytest.raises(ValueError, match="needs the controller's 3-joint model"):
+        FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                         regressors=v["consequent_inputs"], learning_signal=v["learning_signal"],
+                         surface_gain=np.ones(3))
