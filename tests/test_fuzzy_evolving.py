@@ -169,6 +169,28 @@ def test_leakage_forgets_and_the_dead_zone_ignores_small_signals():
     np.testing.assert_array_equal(results[-1].bank.weights[0, 0], [0.0, 0.0])  # as created
 
 
+def test_e_modification_leaks_in_proportion_to_the_signal():
+    """W ← W + η σ − leakage ‖σ‖ (W + η σ): with σ = (0.6, 0.8) (‖σ‖ = 1) the fixed point is
+    the σ-modification's (4.5 per unit σ with η 0.5, leakage 0.1); with σ ten times smaller
+    the leakage is too, so the same fixed point (η σ = leakage ‖σ‖ w) is reached per unit σ;
+    and a bank driven with σ = 0 keeps its weights (σ-modification decays them)."""
+    emod = evolving(leakage=0.1, leakage_modification="e", base=dict(max_rules=1),
+                    growth="index", pruning="none")
+    sigma = np.array([[0.6, 0.8]])
+    for scale in (1.0, 0.1):
+        results = run(emod, [np.zeros((1, 2))] * 2000, [scale * sigma] * 2000)
+        w = results[-1].bank.weights[0, 0]
+        # fixed point: w = (w + η σ)(1 − leak ‖σ‖) → w = η σ (1 − a) / a with a = leak ‖σ‖
+        a = 0.1 * scale
+        np.testing.assert_allclose(w, 0.5 * scale * sigma[0] * (1 - a) / a, rtol=1e-3)
+    held = results[-1].bank
+    quiet = run(emod, [np.zeros((1, 2))] * 50, [np.zeros((1, 2))] * 50, bank=held)
+    np.testing.assert_array_equal(quiet[-1].bank.weights, held.weights)
+    sigma_mod = evolving(leakage=0.1, base=dict(max_rules=1), growth="index", pruning="none")
+    decayed = run(sigma_mod, [np.zeros((1, 2))] * 50, [np.zeros((1, 2))] * 50, bank=held)
+    assert np.all(np.abs(decayed[-1].bank.weights[0, 0]) < 0.01 * np.abs(held.weights[0, 0]))
+
+
 def test_frozen_cycles_change_nothing_but_the_clock():
     params = evolving()
     first = run(params, [np.zeros((1, 2))], [np.ones((1, 2))])[-1]

@@ -30,8 +30,6 @@ and the bank converges to the local least-squares fit of the residual instead of
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 __all__ = ["RESIDUAL_LEARNING", "CompositeSample", "local_rls_update", "new_covariance"]
@@ -65,13 +63,6 @@ class CompositeSample:
         self.target = target
 
 
-class _Shape(NamedTuple):
-    b: int
-    r: int
-    p: int
-    m: int
-
-
 def new_covariance(p: int, initial: float) -> np.ndarray:
     """P of a new rule: ``initial`` × the identity (P × P)."""
     return initial * np.eye(p)
@@ -99,25 +90,28 @@ def local_rls_update(
         scale: ``(P,)`` the regressor scales (1 for the constant).
         forgetting: λ in (0, 1]; trace_cap: the largest tr P forgetting may reach.
     """
+    if not (weights.flags.c_contiguous and covariance.flags.c_contiguous):
+        raise ValueError("local_rls_update updates in place: C-contiguous arrays only")
     b, r, pm = weights.shape
     p = z.shape[1]
-    shape = _Shape(b, r, p, pm // p)
-    w = weights.reshape(shape.b, shape.r, shape.p, shape.m)
-    for row in range(shape.b):
-        zr = z[row]
-        for j in np.flatnonzero(active[row] & (phi[row] >= MIN_ACTIVATION)):
-            a = phi[row, j]
-            cov = covariance[row, j]
-            pz = cov @ zr
-            lam = 1.0 - (1.0 - forgetting) * a
-            denom = lam + a * (zr @ pz)
-            gain = (a / denom) * pz
-            wz = w[row, j] * scale[:, None]  # (P, m) in normalised coordinates
-            error = target[row] - zr @ wz
-            wz += np.outer(gain, error)
-            w[row, j] = wz / scale[:, None]
-            cov -= np.outer(gain, pz)
-            if np.trace(cov) / lam <= trace_cap:
-                cov /= lam
-            cov += cov.T
-            cov *= 0.5
+    m = pm // p
+    on = active & (phi >= MIN_ACTIVATION)
+    if not on.any():
+        return
+    a = np.where(on, phi, 0.0)  # (B, R)
+    pz = np.einsum("brpq,bq->brp", covariance, z)  # P z per rule
+    lam = 1.0 - (1.0 - forgetting) * a
+    denom = lam + a * np.einsum("bp,brp->br", z, pz)
+    gain = (a / denom)[:, :, None] * pz  # (B, R, P)
+    w = weights.reshape(b, r, p, m)
+    wz = w * scale[None, None, :, None]  # normalised coordinates
+    error = target[:, None, :] - np.einsum("bp,brpm->brm", z, wz)
+    wz += gain[:, :, :, None] * error[:, :, None, :]
+    w[...] = np.where(on[:, :, None, None], wz / scale[None, None, :, None], w)
+    updated = covariance - gain[:, :, :, None] * pz[:, :, None, :]
+    # forgetting only while tr P / λ stays within the cap
+    trace = np.einsum("brpp->br", updated)
+    divide = np.where(trace / lam <= trace_cap, lam, 1.0)
+    updated /= divide[:, :, None, None]
+    updated = 0.5 * (updated + np.swapaxes(updated, 2, 3))
+    covariance[...] = np.where(on[:, :, None, None], updated, covariance)

@@ -21,7 +21,8 @@ of :class:`EvolvingParameters`:
 * **a new rule's consequent**: ``"error"`` (W_new = [σ, 0, …], (35)), ``"output_plus_error"``
   (the network's local consequent Σ_j φ_j W_j at x plus σ) or ``"output"`` (the local
   consequent alone: the new rule does not erase what the others learnt there);
-* **bounded learning**: leakage (σ-modification, W ← W − ``leakage``·W each cycle), a
+* **bounded learning**: leakage (σ-modification, W ← W − ``leakage``·W each cycle, or
+  e-modification, W ← W − ``leakage``·‖σ‖·W, Narendra & Annaswamy 1987), a
   projection |W_{j,p,υ}| ≤ L_υ / ξ_scale,p with L the per-output ``weight_limit`` (with TSK
   consequents the output itself is also clipped to ±L), a dead zone (no adaptation while
   max|σ| < ``dead_zone``), and ``frozen`` (no adaptation and no structural change, e.g.
@@ -57,6 +58,7 @@ __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters
 
 GROWTH = ("index", "novelty")
 WEIGHT_RATES = ("firing", "normalized")
+LEAKAGE_MODIFICATIONS = ("sigma", "e")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
 
@@ -95,6 +97,7 @@ class EvolvingParameters:
     weight_limit: Any = math.inf
     dead_zone: float = 0.0
     weight_rate: str = "firing"
+    leakage_modification: str = "sigma"
     residual_learning: str = "none"
     forgetting: float = 0.999
     initial_covariance: float = 100.0
@@ -112,6 +115,7 @@ class EvolvingParameters:
         for name, options in (("growth", GROWTH), ("pruning", PRUNING),
                               ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS),
                               ("weight_rate", WEIGHT_RATES),
+                              ("leakage_modification", LEAKAGE_MODIFICATIONS),
                               ("residual_learning", RESIDUAL_LEARNING)):
             if getattr(self, name) not in options:
                 raise ValueError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
@@ -361,7 +365,10 @@ def evolving_step(
             rate = np.repeat(rate, p, axis=1).reshape(b, 1, p * m) if psi.ndim == 3 else rate
         w = w + rate * delta.reshape(b, r, p * m)
         if params.leakage:
-            w = w - params.leakage * np.where(act[:, :, None], w, 0.0)
+            leak = params.leakage
+            if params.leakage_modification == "e":  # ∝ |σ| per network (Narendra 1987)
+                leak = leak * np.sqrt(np.einsum("bm,bm->b", sigma, sigma))[:, None, None]
+            w = w - leak * np.where(act[:, :, None], w, 0.0)
         if params._cache["bounded"]:
             bound = params._cache["bound"]
             np.clip(w, -bound, bound, out=w)

@@ -49,6 +49,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_BOUNDED,
     _E_D,
     _E_DEAD,
+    _E_EMOD,
     _E_EPS,
     _E_ES2,
     _E_ETA_C,
@@ -154,6 +155,7 @@ def _config(params: Any) -> np.ndarray:
     head[_E_BOUNDED] = bool(params._cache["bounded"])
     head[_E_B], head[_E_R], head[_E_D], head[_E_M], head[_E_P] = b, r, d, m, p
     head[_E_TWO] = 2.0
+    head[_E_EMOD] = params.leakage_modification == "e"
     # ln K with NumPy's log, as `estimation_error` takes it (NaN at K = 0)
     log_k = np.concatenate(([math.nan], np.log(np.arange(1, r + 1, dtype=float))))
     cfg = np.concatenate((head, cache["theta"], cache["footprint"], cache["floor"][0, 0], log_k,

@@ -18,14 +18,14 @@ from sot2_drake.core.fuzzy_kernel_loops import _forward, _jit, numba
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
 
-# Configuration vector (float64, read-only): 26 scalars (option codes, thresholds, rates,
+# Configuration vector (float64, read-only): 27 scalars (option codes, thresholds, rates,
 # shape, the exponent 2.0), then θ_M (d), Δσ (d), the width floor (d), ln K for K = 0..R
 # (R+1, NaN at 0), the output limit L (m) and the bound of every stored weight (P·m).
 _E_NIE_TAN, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
 _E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
 _E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
-_E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO = range(20, 26)
-_E_HEAD = 26
+_E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO, _E_EMOD = range(20, 27)
+_E_HEAD = 27
 
 # Codes of the string options (pruning, new_rule_weight).
 PRUNE_CODES = {"index": 0.0, "activity": 1.0, "none": 2.0}
@@ -150,6 +150,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
     window = cfg[_E_WINDOW]
     prune_t = cfg[_E_PRUNE_T]
     leak = cfg[_E_LEAK]
+    emod = cfg[_E_EMOD] != 0.0
     bounded = cfg[_E_BOUNDED] != 0.0
     o = _E_HEAD
     theta = cfg[o : o + nd]
@@ -341,6 +342,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
         eta_s = cfg[_E_ETA_S]
         eta_w = cfg[_E_ETA_W]
         for b in range(nb):
+            # σ-modification: W ← W − leak W; e-modification: W ← W − leak |σ| W
+            lk = leak * math.sqrt(_dot2(sigma[b], sigma[b])) if emod else leak
             for j in range(nr):
                 if act[b, j]:
                     ph = psi[b, j]
@@ -358,7 +361,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
                             w[b, j, p * nm + v] = w[b, j, p * nm + v] + eta_w * (t * sigma[b, v])
                     if leak != 0.0:
                         for k in range(nw):
-                            w[b, j, k] = w[b, j, k] - leak * w[b, j, k]
+                            w[b, j, k] = w[b, j, k] - lk * w[b, j, k]
                 if bounded:
                     for k in range(nw):
                         if w[b, j, k] < -bound[k]:

@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 
 from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING
-from sot2_drake.core.fuzzy_evolving import GROWTH, PRUNING, WEIGHT_RATES, EvolvingParameters
+from sot2_drake.core.fuzzy_evolving import (
+    GROWTH,
+    LEAKAGE_MODIFICATIONS,
+    PRUNING,
+    WEIGHT_RATES,
+    EvolvingParameters,
+)
 from sot2_drake.core.fuzzy_types import FuzzyParameters
 from sot2_drake.systems.compensator import (
     LEARNING_SIGNALS,
@@ -44,6 +50,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         learning_signal="error", consequent_inputs=[], growth="index", pruning="index",
         novelty_threshold=0.3, activity_window=2000, prune_threshold=1e-3, leakage=0.0,
         dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
+        leakage_modification="sigma",
         residual_learning="none", forgetting=0.999, initial_covariance=100.0,
     ),
 }
@@ -132,7 +139,11 @@ class FuzzyConfig:
     """The projection bound as a fraction of each joint's effort limit (used when
     weight_limit is unset)."""
     leakage: float | None = None
-    """σ-modification per cycle: W ← W − leakage·W (0: none)."""
+    """Leakage per cycle: W ← W − leakage·W (σ-modification; 0: none), or with
+    ``leakage_modification: e`` W ← W − leakage·‖σ‖·W."""
+    leakage_modification: str | None = None
+    """"sigma" (a constant leakage, Ioannou & Kokotović 1983) or "e" (leakage in proportion to
+    the teaching signal's norm ‖σ‖, Narendra & Annaswamy 1987: no decay once σ → 0)."""
     dead_zone: float | None = None
     """No adaptation while max|σ| < dead_zone (unit of the learning signal)."""
     freeze_when_saturated: bool | None = None
@@ -176,6 +187,7 @@ class FuzzyConfig:
         for name, options in (("learning_signal", LEARNING_SIGNALS), ("growth", GROWTH),
                               ("pruning", PRUNING), ("structure", STRUCTURES),
                               ("weight_rate", WEIGHT_RATES),
+                              ("leakage_modification", LEAKAGE_MODIFICATIONS),
                               ("residual_learning", RESIDUAL_LEARNING)):
             if v[name] not in options:
                 raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
@@ -260,6 +272,7 @@ class FuzzyConfig:
             activity_window=v["activity_window"], prune_threshold=v["prune_threshold"],
             new_rule_weight=v["new_rule_weight"], leakage=v["leakage"], weight_limit=limit,
             dead_zone=v["dead_zone"], weight_rate=v["weight_rate"],
+            leakage_modification=v["leakage_modification"],
             residual_learning=v["residual_learning"], forgetting=v["forgetting"],
             initial_covariance=v["initial_covariance"],
         ), structure
