@@ -361,3 +361,57 @@ def test_everything_works_without_numba():
                          timeout=120, check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does():
+    """residual_learning (the per-rule RLS fit, its covariances and fitted consequents through
+    growth and pruning) and weight_rate="normalized" on the kernel: the same decisions and the
+    same numbers as the NumPy reference to round-off, over random configurations."""
+    from sot2_drake.core.fuzzy_composite import CompositeSample
+
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(24):
+        d, m, b = (int(v) for v in rng.integers(1, [4, 3, 3]))
+        p, r = int(rng.integers(1, 4)), int(rng.integers(1, 6))
+        base = dict(n_inputs=d, n_outputs=m, batch=b, initial_width=rng.uniform(0.5, 1.5, d),
+                    footprint=0.1 * np.ones(d), max_rules=r, eta_weight=0.3,
+                    eta_center=float(rng.choice([0.0, 1e-3])),
+                    eta_width=float(rng.choice([0.0, 1e-3])),
+                    type_reducer=str(rng.choice(["q_factor", "nie_tan"])))
+        options = dict(
+            n_regressors=p, growth="novelty", novelty_threshold=0.4, activity_window=5,
+            pruning=str(rng.choice(["activity", "index", "none"])), prune_threshold=0.1,
+            new_rule_weight=str(rng.choice(["error", "output", "output_plus_error"])),
+            residual_learning="local_rls", forgetting=float(rng.choice([1.0, 0.99])),
+            initial_covariance=float(rng.choice([1.0, 10.0])),
+            weight_rate=str(rng.choice(["firing", "normalized"])),
+            leakage=float(rng.choice([0.0, 1e-3])))
+        reference = EvolvingParameters(base=FuzzyParameters(**base, kernel="numpy"), **options)
+        compiled = EvolvingParameters(base=FuzzyParameters(**base, kernel="numba"), **options)
+        state = {"numpy": (reference.new_bank().pack(), np.zeros(b * r),
+                           reference.new_covariance().reshape(-1), np.zeros(b * r * p * m))}
+        state["numba"] = state["numpy"]
+        before = None
+        for _ in range(60):
+            x, sigma = rng.normal(size=(b, d)), rng.normal(size=(b, m))
+            xi = rng.normal(size=(b, p - 1))
+            frozen = bool(rng.random() < 0.1)
+            target = rng.normal(size=(b, m))
+            results = {}
+            for name, params in (("numpy", reference), ("numba", compiled)):
+                vector, activity, covariance, fit = state[name]
+                sample = (CompositeSample(covariance, fit) if before is None
+                          else CompositeSample(covariance, fit, *before, target))
+                results[name] = evolving_step_packed(vector, activity, x, sigma, xi, params,
+                                                     frozen, sample)
+                res = results[name]
+                state[name] = (res.vector, res.activity, res.covariance, res.fit)
+            np.testing.assert_array_equal(results["numba"].change, results["numpy"].change)
+            for field in ("vector", "activity", "y", "covariance", "fit"):
+                mine, oracle = getattr(results["numba"], field), getattr(results["numpy"], field)
+                np.testing.assert_allclose(mine, oracle, rtol=1e-12, atol=1e-12, err_msg=field)
+                if oracle.size:
+                    worst = max(worst, float(np.max(np.abs(mine - oracle))))
+            before = (x, xi)
+    assert worst < 1e-12  # observed ≤ 7e-16

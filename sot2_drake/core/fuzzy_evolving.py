@@ -393,14 +393,13 @@ def evolving_step_packed(
     ``"numba"`` this runs the compiled cycle of :mod:`sot2_drake.core.fuzzy_evolving_kernel`
     (the same decisions, the same numbers to round-off; ``vector``, ``activity``, ``y``,
     ``k_d`` and ``num_rules`` are then views of one new buffer); otherwise ``RuleBank.unpack``,
-    :func:`evolving_step` and :meth:`RuleBank.pack` (always with ``residual_learning``: the
-    kernel does not implement it). ``kernel="numba"`` with an option the
+    :func:`evolving_step` and :meth:`RuleBank.pack`. ``kernel="numba"`` with an option the
     kernel does not implement raises ``ValueError`` naming it.
     """
-    if params.residual_learning == "none":
-        result = fuzzy_evolving_kernel.packed_step(vector, activity, x, sigma, xi, params, frozen)
-        if result is not None:
-            return result
+    result = fuzzy_evolving_kernel.packed_step(vector, activity, x, sigma, xi, params, frozen,
+                                               composite)
+    if result is not None:
+        return result
     base = params.base
     b, r, d = base._cache["shape"]
     bank = RuleBank.unpack(vector, b, r, d, params.weight_width, copy=False)

@@ -47,6 +47,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_A2,
     _E_B,
     _E_BOUNDED,
+    _E_COMPOSITE,
     _E_D,
     _E_DEAD,
     _E_EMOD,
@@ -55,6 +56,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_ETA_C,
     _E_ETA_S,
     _E_ETA_W,
+    _E_FORGET,
     _E_HEAD,
     _E_LEAK,
     _E_LITERAL,
@@ -63,8 +65,10 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_NEW_W,
     _E_NEWEST,
     _E_NIE_TAN,
+    _E_NORMALIZED,
     _E_NOVELTY,
     _E_P,
+    _E_P0,
     _E_PRUNE,
     _E_PRUNE_T,
     _E_R,
@@ -89,8 +93,6 @@ _compiled: dict[str, float] = {}
 def unsupported_reason(params: Any) -> str | None:
     """``None`` if the kernel can run the self-evolving ``params``, else why not (numba
     missing, or an inference option of ``params.base`` it does not implement)."""
-    if getattr(params, "weight_rate", "firing") != "firing":
-        return f"weight_rate={params.weight_rate!r}"
     return kernel_unsupported_reason(params.base)
 
 
@@ -105,7 +107,8 @@ def _ensure_compiled() -> None:
         return _types.Array(_types.float64, ndim, "C", readonly=True)
 
     t0 = time.perf_counter()
-    _evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, ro(1)))
+    _evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, ro(1),
+                              ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean))
     _evolving_kernel.disable_compile()
     _compiled["evolving"] = time.perf_counter() - t0
 
@@ -156,10 +159,15 @@ def _config(params: Any) -> np.ndarray:
     head[_E_B], head[_E_R], head[_E_D], head[_E_M], head[_E_P] = b, r, d, m, p
     head[_E_TWO] = 2.0
     head[_E_EMOD] = params.leakage_modification == "e"
+    head[_E_COMPOSITE] = params.residual_learning != "none"
+    head[_E_FORGET] = params.forgetting
+    head[_E_P0] = params.initial_covariance
+    head[_E_NORMALIZED] = params.weight_rate == "normalized"
     # ln K with NumPy's log, as `estimation_error` takes it (NaN at K = 0)
     log_k = np.concatenate(([math.nan], np.log(np.arange(1, r + 1, dtype=float))))
     cfg = np.concatenate((head, cache["theta"], cache["footprint"], cache["floor"][0, 0], log_k,
-                          params._cache["limit"], params._cache["bound"]))
+                          params._cache["limit"], params._cache["bound"],
+                          params._cache["scale_full"]))
     cfg.flags.writeable = False
     return cfg
 
@@ -176,10 +184,16 @@ def _layout(params: Any) -> tuple[Any, ...] | bool:
             b, r, d = base._cache["shape"]
             m = base.n_outputs
             n = RuleBank.state_size(b, r, d, params.weight_width)
-            cuts = np.cumsum([n, b * r, b * m, b]).tolist()
+            p = params.n_regressors
+            cuts = np.cumsum([n, b * r, b * m, b, b, b * r * p * p]).tolist()
             empty = np.zeros((b, 0))
             empty.flags.writeable = False
-            layout = (_config(params), cuts, (b, m), empty if params.n_regressors == 1 else None)
+            none = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)),
+                    np.zeros((0, 0)))
+            for array in none:
+                array.flags.writeable = False
+            layout = (_config(params), cuts, (b, m), empty if p == 1 else None, none,
+                      params.residual_learning != "none")
         elif base.kernel == "numba":
             raise ValueError(f"kernel='numba' cannot run the self-evolving cycle: {reason}")
     params._cache["kernel_packed"] = layout
@@ -215,26 +229,48 @@ def packed_step(
     xi: np.ndarray,
     params: Any,
     frozen: bool = False,
+    composite: Any = None,
 ) -> PackedEvolvingResult | None:
     """The compiled self-evolving cycle, or ``None`` when the kernel does not apply to
     ``params`` (``kernel="numpy"``, numba missing, an unsupported option): the dispatching
     entry point is :func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`, whose
     arguments and result these are. ``vector``, ``activity``, ``y``, ``k_d`` and ``num_rules``
-    of the result are views of one new buffer (nothing is shared with the inputs)."""
+    of the result are views of one new buffer (nothing is shared with the inputs); with
+    ``residual_learning`` so are its ``covariance`` and ``fit``, from ``composite`` (a
+    :class:`~sot2_drake.core.fuzzy_composite.CompositeSample`)."""
     layout = params._cache.get("kernel_packed")
     if layout is None:
         layout = _layout(params)
     if layout is False:
         return None
-    cfg, (n, n_act, n_y, n_kd), shape_y, empty = layout
+    cfg, (n, n_act, n_y, n_kd, n_rules, n_cov), shape_y, empty, none, fitted = layout
     if empty is not None:  # P = 1: no regressors (xi is ignored, as in the reference)
         xi = empty
+    extra = none
+    if fitted:
+        if composite is None:
+            raise ValueError("residual_learning needs the composite sample (covariances)")
+        b, m = shape_y
+        xs, xis, target = none[2:]
+        if composite.target is not None:
+            xs = np.ascontiguousarray(composite.x, dtype=float).reshape(b, -1)
+            xis = (empty if empty is not None
+                   else np.ascontiguousarray(composite.xi, dtype=float).reshape(b, -1))
+            target = np.ascontiguousarray(composite.target, dtype=float).reshape(b, m)
+        extra = (np.ascontiguousarray(composite.covariance, dtype=float).reshape(-1),
+                 np.ascontiguousarray(composite.fit, dtype=float).reshape(-1), xs, xis, target)
+    has_target = bool(fitted and composite.target is not None)
     try:
-        out, change = _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg)
+        out, change = _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, *extra,
+                                       has_target)
     except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
         args = _converted(params, vector, activity, x, sigma, xi)
         if empty is not None:
             args.append(empty)
-        out, change = _evolving_kernel(*args, bool(frozen), cfg)
+        out, change = _evolving_kernel(*args, bool(frozen), cfg, *extra, has_target)
+    if not fitted:
+        return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
+                                    out[n_y:n_kd], change, out[n_kd:])
     return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
-                                out[n_y:n_kd], change, out[n_kd:])
+                                out[n_y:n_kd], change, out[n_kd:n_rules],
+                                out[n_rules:n_cov], out[n_cov:])

@@ -18,14 +18,16 @@ from sot2_drake.core.fuzzy_kernel_loops import _forward, _jit, numba
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
 
-# Configuration vector (float64, read-only): 27 scalars (option codes, thresholds, rates,
-# shape, the exponent 2.0), then θ_M (d), Δσ (d), the width floor (d), ln K for K = 0..R
-# (R+1, NaN at 0), the output limit L (m) and the bound of every stored weight (P·m).
+# Configuration vector (float64, read-only): 31 scalars (option codes, thresholds, rates,
+# shape, the exponent 2.0, the composite fit's λ and p0), then θ_M (d), Δσ (d), the width floor
+# (d), ln K for K = 0..R (R+1, NaN at 0), the output limit L (m), the bound of every stored
+# weight (P·m) and the regressor scales with the constant's 1 (P).
 _E_NIE_TAN, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
 _E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
 _E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
 _E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO, _E_EMOD = range(20, 27)
-_E_HEAD = 27
+_E_COMPOSITE, _E_FORGET, _E_P0, _E_NORMALIZED = range(27, 31)
+_E_HEAD = 31
 
 # Codes of the string options (pruning, new_rule_weight).
 PRUNE_CODES = {"index": 0.0, "activity": 1.0, "none": 2.0}
@@ -65,8 +67,10 @@ def _consequents(w, xi, np_, nm, vals):
 
 
 @_jit
-def _delete(c, s, w, act, act_avg, b, victim, theta):
-    """In place: drop rule ``victim`` of network ``b``, shifting the later rules down."""
+def _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite):
+    """In place: drop rule ``victim`` of network ``b``, shifting the later rules down (and
+    their covariances and fitted consequents with ``composite``; the freed last slot keeps a
+    stale copy of those, as the NumPy reference does: a new rule overwrites both)."""
     nr, nd = c.shape[1], c.shape[2]
     nw = w.shape[2]
     for j in range(victim, nr - 1):
@@ -77,6 +81,12 @@ def _delete(c, s, w, act, act_avg, b, victim, theta):
             w[b, j, k] = w[b, j + 1, k]
         act[b, j] = act[b, j + 1]
         act_avg[b, j] = act_avg[b, j + 1]
+        if composite:
+            for k in range(nw):
+                fit[b, j, k] = fit[b, j + 1, k]
+            for p in range(cov.shape[2]):
+                for q in range(cov.shape[3]):
+                    cov[b, j, p, q] = cov[b, j + 1, p, q]
     for i in range(nd):
         c[b, nr - 1, i] = 0.0
         s[b, nr - 1, i] = theta[i]
@@ -84,6 +94,59 @@ def _delete(c, s, w, act, act_avg, b, victim, theta):
         w[b, nr - 1, k] = 0.0
     act[b, nr - 1] = False
     act_avg[b, nr - 1] = 0.0
+
+
+@_jit
+def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap):
+    """In place: one firing-weighted RLS step of every active rule's fitted consequent towards
+    ``target`` (``fuzzy_composite.local_rls_update``, operation for operation)."""
+    nb, nr, nw = fit.shape
+    np_ = scale.shape[0]
+    nm = nw // np_
+    z = np.empty(np_)
+    pz = np.empty(np_)
+    gain = np.empty(np_)
+    wz = np.empty((np_, nm))
+    upd = np.empty((np_, np_))
+    for b in range(nb):
+        z[0] = 1.0 / scale[0]
+        for p in range(1, np_):
+            z[p] = xis[b, p - 1] / scale[p]
+        for j in range(nr):
+            a = psi[b, j]
+            if not act[b, j] or not a >= 1e-6:
+                continue
+            for p in range(np_):
+                pz[p] = _dot2(cov[b, j, p], z)
+            lam = 1.0 - (1.0 - forgetting) * a
+            denom = lam + a * _dot2(z, pz)
+            ratio = a / denom
+            for p in range(np_):
+                gain[p] = ratio * pz[p]
+                for v in range(nm):
+                    wz[p, v] = fit[b, j, p * nm + v] * scale[p]
+            for v in range(nm):
+                pred = 0.0
+                for p in range(np_):
+                    pred = pred + z[p] * wz[p, v]
+                err = target[b, v] - pred
+                for p in range(np_):
+                    wz[p, v] = wz[p, v] + gain[p] * err
+            for p in range(np_):
+                for v in range(nm):
+                    fit[b, j, p * nm + v] = wz[p, v] / scale[p]
+            trace = 0.0
+            for p in range(np_):
+                for q in range(np_):
+                    upd[p, q] = cov[b, j, p, q] - gain[p] * pz[q]
+                trace = trace + upd[p, p]
+            div = lam if trace / lam <= cap else 1.0
+            for p in range(np_):
+                for q in range(np_):
+                    upd[p, q] = upd[p, q] / div
+            for p in range(np_):
+                for q in range(np_):
+                    cov[b, j, p, q] = 0.5 * (upd[p, q] + upd[q, p])
 
 
 @_jit
@@ -115,9 +178,12 @@ def _index(act, sigma, cycle, cfg, kcount, kd):
 
 
 @_jit
-def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
+def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in, xs, xis,
+                     target, has_target):
     """One self-evolving cycle on the packed bank. Returns ``(out, change)`` with
-    ``out = [new vector | activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]``."""
+    ``out = [new vector | activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]`` and, with the
+    composite fit, ``| covariances (B·R·P·P) | fitted consequents (B·R·P·m)]``; ``cov_in``,
+    ``fit_in``, the sample ``xs``/``xis``/``target`` are read only then."""
     nb = int(cfg[_E_B])
     nr = int(cfg[_E_R])
     nd = int(cfg[_E_D])
@@ -136,8 +202,17 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
         raise ValueError("fuzzy_evolving_kernel: x or sigma does not match the parameters")
     if np_ > 1 and (xi.shape[0] != nb or xi.shape[1] != np_ - 1):
         raise ValueError("fuzzy_evolving_kernel: xi does not match the parameters")
-    if cfg.shape[0] != _E_HEAD + 3 * nd + nr + 1 + nm + nw:
+    if cfg.shape[0] != _E_HEAD + 3 * nd + nr + 1 + nm + nw + np_:
         raise ValueError("fuzzy_evolving_kernel: inconsistent configuration vector")
+    composite = cfg[_E_COMPOSITE] != 0.0
+    npp = np_ * np_
+    if composite and (cov_in.shape[0] != br * npp or fit_in.shape[0] != br * nw):
+        raise ValueError("fuzzy_evolving_kernel: covariances or fits do not match the bank")
+    if composite and has_target and (xs.shape[0] != nb or xs.shape[1] != nd
+                                     or target.shape[0] != nb or target.shape[1] != nm
+                                     or (np_ > 1 and (xis.shape[0] != nb
+                                                      or xis.shape[1] != np_ - 1))):
+        raise ValueError("fuzzy_evolving_kernel: the composite sample does not match")
     nie_tan = cfg[_E_NIE_TAN] != 0.0
     novelty = cfg[_E_NOVELTY] != 0.0
     prune_mode = int(cfg[_E_PRUNE])
@@ -159,8 +234,20 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
     o += 3 * nd + nr + 1
     limit = cfg[o : o + nm]
     bound = cfg[o + nm : o + nm + nw]
+    scale = cfg[o + nm + nw : o + nm + nw + np_]
 
-    out = np.empty(n + br + nb * nm + 2 * nb)
+    head = n + br + nb * nm + 2 * nb
+    out = np.empty(head + (br * (npp + nw) if composite else 0))
+    if composite:
+        cov = out[head : head + br * npp].reshape((nb, nr, np_, np_))
+        fit = out[head + br * npp :].reshape((nb, nr, nw))
+        for k in range(br * npp):
+            out[head + k] = cov_in[k]
+        for k in range(br * nw):
+            out[head + br * npp + k] = fit_in[k]
+    else:
+        cov = np.empty((0, 0, 0, 0))
+        fit = np.empty((0, 0, 0))
     for i in range(tail):
         out[i] = vector[i]
     c = out[:brd].reshape((nb, nr, nd))
@@ -190,7 +277,26 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
     f = np.empty((nb, 2, nr))
     coef = np.empty((nb, 2))
     psi = np.empty((nb, nr))
-    vals = w if np_ == 1 else np.empty((nb, nr, nm))
+    # the consequents the output sees: W ξ̃, or (W + F) ξ̃ with the composite fit
+    wt = np.empty((nb, nr, nw)) if composite else w
+    vals = wt if np_ == 1 else np.zeros((nb, nr, nm))
+
+    # The composite fit first, on the bank as it came (fuzzy_evolving.evolving_step).
+    if composite and has_target and not frozen:
+        any_rule = False
+        for b in range(nb):
+            if kcount[b] > 0:
+                any_rule = True
+        if any_rule:
+            _forward(c, s, w if np_ == 1 else vals, act, q, xs, dsig, nie_tan, logf, f, coef,
+                     psi, y)
+            _local_rls(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
+                       cfg[_E_P0] * np_)
+    if composite:
+        for b in range(nb):
+            for j in range(nr):
+                for k in range(nw):
+                    wt[b, j, k] = w[b, j, k] + fit[b, j, k]
 
     # The forward pass of the bank as it came (novelty growth reads its upper firing, index
     # pruning its activations; reused as the cycle's output when nothing changes).
@@ -201,7 +307,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
                 have_before = True
     if have_before:
         if np_ > 1:
-            _consequents(w, xi, np_, nm, vals)
+            _consequents(wt, xi, np_, nm, vals)
         _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
 
     # (34)-(36) decisions, from the bank as it came (each network's own numbers).
@@ -261,7 +367,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
         if usage_psi:
             if not have_before:
                 if np_ > 1:
-                    _consequents(w, xi, np_, nm, vals)
+                    _consequents(wt, xi, np_, nm, vals)
                 _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
             psi_before = psi.copy()
         new_weight = np.empty(nw)
@@ -275,16 +381,29 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
                     if act[b, j] and usage[b, j] < least:
                         least = usage[b, j]
                         victim = j
-                _delete(c, s, w, act, act_avg, b, victim, theta)
+                _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite)
                 kk -= 1
                 change[b] = -1
             if grow[b]:
                 for k in range(nw):
                     new_weight[k] = 0.0
-                if new_w != 0 and kk > 0:
+                local = kk > 0 and (new_w != 0 or composite)
+                if local:
                     # the local consequent at x, from the whole bank as it is now (the
-                    # consequents only matter for P = 1, where y is the local consequent)
-                    _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+                    # consequents only matter for P = 1, where y is the local consequent of W)
+                    _forward(c, s, w if np_ == 1 else vals, act, q, x, dsig, nie_tan, logf, f,
+                             coef, psi, y)
+                if composite:  # the fitted part starts from the local fit (zero at K = 0)
+                    for k in range(nw):
+                        acc = 0.0
+                        if local:
+                            for j in range(nr):
+                                acc = acc + psi[b, j] * fit[b, j, k]
+                        fit[b, kk, k] = acc
+                    for p in range(np_):
+                        for qq in range(np_):
+                            cov[b, kk, p, qq] = cfg[_E_P0] if p == qq else 0.0
+                if new_w != 0 and local:
                     if np_ == 1:
                         for v in range(nm):
                             new_weight[v] = 0.0 + y[b, v]
@@ -307,8 +426,13 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
 
     # (27)-(30) with the post-structure parameters: the output of this cycle.
     if any_change or not have_before:
+        if composite:
+            for b in range(nb):
+                for j in range(nr):
+                    for k in range(nw):
+                        wt[b, j, k] = w[b, j, k] + fit[b, j, k]
         if np_ > 1:
-            _consequents(w, xi, np_, nm, vals)
+            _consequents(wt, xi, np_, nm, vals)
         _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
     if bounded and np_ > 1:
         for b in range(nb):
@@ -340,8 +464,15 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg):
     if learn:
         eta_c = cfg[_E_ETA_C]
         eta_s = cfg[_E_ETA_S]
-        eta_w = cfg[_E_ETA_W]
+        eta_w0 = cfg[_E_ETA_W]
+        normalized = cfg[_E_NORMALIZED] != 0.0
         for b in range(nb):
+            eta_w = eta_w0
+            if normalized:  # η / Σ_j φ_j² (inactive rules have φ = 0)
+                sq = 0.0
+                for j in range(nr):
+                    sq = sq + psi[b, j] * psi[b, j]
+                eta_w = eta_w0 / sq
             # σ-modification: W ← W − leak W; e-modification: W ← W − leak |σ| W
             lk = leak * math.sqrt(_dot2(sigma[b], sigma[b])) if emod else leak
             for j in range(nr):
