@@ -48,13 +48,33 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _add_engine_arguments(parser: argparse.ArgumentParser, *aliases: str) -> None:
+    """--scheduler, --workers (and ``aliases``), --dashboard, --timeout: where the runs run
+    (sot2_drake.experiments.engine), the same for paper, suite and sweep."""
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="a running Dask scheduler, e.g. tcp://host:8786 (default: a "
+                             "LocalCluster on this machine)")
+    parser.add_argument("--workers", *aliases, dest="workers", type=_positive_int, default=None,
+                        metavar="N", help="LocalCluster worker processes (default: one per "
+                                          "core; 1: in this process, no cluster)")
+    parser.add_argument("--dashboard", action="store_true",
+                        help="start the LocalCluster's dashboard (its address is printed)")
+    parser.add_argument("--timeout", type=_positive_float, default=10.0,
+                        help="seconds to wait for --scheduler (10)")
+
+
 def _add_grid_arguments(parser: argparse.ArgumentParser, out: str, quick: str) -> None:
-    """--seeds, --jobs, --out, --quick: what every scenario × controller × seed grid takes."""
+    """--seeds, --out, --quick and the engine's: what every scenario × controller × seed grid
+    takes (--jobs is the old name of --workers)."""
     parser.add_argument("--seeds", type=_positive_int, default=5, help="seeds per run (5)")
-    parser.add_argument("--jobs", type=_positive_int, default=None,
-                        help="worker processes (default: one per core)")
+    _add_engine_arguments(parser, "--jobs")
     parser.add_argument("--out", default=out, help=f"output directory ({out})")
     parser.add_argument("--quick", action="store_true", help=quick)
+
+
+def _engine_options(args: argparse.Namespace) -> dict[str, object]:
+    return {"jobs": args.workers, "scheduler": args.scheduler, "dashboard": args.dashboard,
+            "timeout": args.timeout}
 
 
 def format_rmse_table(result: RunResult) -> str:
@@ -160,7 +180,8 @@ def command_paper(args: argparse.Namespace) -> int:
     from sot2_drake.experiments.paper import run_paper
 
     records, table = run_paper(
-        Path(args.diagrams), Path(args.out), seeds=args.seeds, jobs=args.jobs, quick=args.quick
+        Path(args.diagrams), Path(args.out), seeds=args.seeds, quick=args.quick,
+        **_engine_options(args),
     )
     print(table)
     print(f"wrote {Path(args.out) / 'table2.md'}, results.json and fig7-fig11.png "
@@ -176,7 +197,7 @@ def command_suite(args: argparse.Namespace) -> int:
         controllers = [name.strip() for name in args.controllers.split(",") if name.strip()]
     records, table = run_suite(
         Path(args.out), args.scenarios or DEFAULT_GLOB, controllers, seeds=args.seeds,
-        jobs=args.jobs, quick=args.quick, variants=args.variant,
+        quick=args.quick, variants=args.variant, **_engine_options(args),
     )
     print(table)
     diverged = sum(record.diverged for record in records)
@@ -293,19 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
         "sweep", help="a study (scenarios x parameters x controllers x seeds) on Dask"
     )
     sweep.add_argument("study", help="study YAML file (see examples/studies/)")
-    sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="a running Dask scheduler, e.g. tcp://host:8786 (default: a "
-                            "LocalCluster on this machine)")
-    sweep.add_argument("--workers", type=_positive_int, default=None,
-                       help="LocalCluster worker processes (default: one per core)")
+    _add_engine_arguments(sweep)
     sweep.add_argument("--out", default=None,
                        help="output directory (default: out/sweeps/STUDY_NAME)")
     sweep.add_argument("--resume", action="store_true",
                        help="run only the runs not stored in --out yet")
-    sweep.add_argument("--dashboard", action="store_true",
-                       help="start the LocalCluster's dashboard (its address is printed)")
-    sweep.add_argument("--timeout", type=_positive_float, default=10.0,
-                       help="seconds to wait for --scheduler (10)")
     sweep.set_defaults(handler=command_sweep)
 
     bench = commands.add_parser(

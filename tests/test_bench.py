@@ -19,6 +19,7 @@ from sot2_drake.systems.controllers import CONTROLLERS
 ROOT = Path(__file__).resolve().parents[1]
 DIAGRAMS = ROOT / "diagrams"
 HAVE_PYIT2FLS = importlib.util.find_spec("pyit2fls") is not None
+HAVE_ROBOTS = importlib.util.find_spec("cmeel") is not None  # example-robot-data (extra robots)
 
 
 def positive(value) -> bool:
@@ -56,6 +57,12 @@ def test_quick_bench_update_costs(quick):
             for controller in ("t2", "t1"):
                 for k in common.ACTIVE_RULES:
                     assert (controller, arm, k, path) in seen
+    if HAVE_ROBOTS:  # the real Panda beside the chain: its SMC and T2
+        assert results["meta"]["robot_arms"] == list(common.ROBOT_ARMS)
+        for path in ("simulator", "core"):
+            assert ("smc", "panda_7dof", None, path) in seen
+            assert all(("t2_default", "panda_7dof", k, path) in seen for k in (10, 50))
+        assert {r["dof"] for r in records if r["arm"] == "panda_7dof"} == {7}
     for r in records:
         assert positive(r["median_us"]) and positive(r["p99_us"]) and r["samples"] > 0
         assert r["p99_us"] >= r["median_us"]
@@ -118,6 +125,20 @@ def test_quick_bench_writes_the_table_and_the_plot(quick):
     assert table.strip() == report.format_table(results).strip()
     for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## Targets"):
         assert heading in table
+    # the Targets rows say what results.json says: measured (1 decimal), threshold, met
+    rows = [line.split(" | ") for line in table.split("## Targets")[1].splitlines()
+            if line.startswith("| ") and not line.startswith("| target |")]
+    assert len(rows) == len(results["targets"])
+    for row, target in zip(rows, results["targets"], strict=True):
+        assert row[0].removeprefix("| ").startswith(target["target"])
+        measured = row[1].split()[0]
+        if target["measured"] is None:
+            assert measured == "–"
+        elif math.isfinite(target["measured"]):
+            assert float(measured) == pytest.approx(target["measured"], abs=0.05)
+        assert float(row[2].split()[1]) == pytest.approx(target["threshold"], rel=1e-5)
+        assert row[3].rstrip(" |") == {True: "met", False: "**missed**", None: "n/a"}[
+            target["met"]]
     png = (out / "report" / "bench_scaling.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 10_000
 
@@ -153,6 +174,25 @@ def test_benchmark_banks_keep_their_structure():
         assert int(case.bank.num_rules[0]) == 10
         case.check_structure()
         assert case.params.alpha_grow < case.core_update().k_d[0] < case.params.alpha_prune
+
+
+@pytest.mark.skipif(not HAVE_ROBOTS, reason="example-robot-data is not installed")
+def test_the_panda_smc_case_resolves_P_from_its_own_bandwidth():
+    """P = ω h_ii on the Panda's model (smc.feedback_bandwidth), not the raw feedback_gain."""
+    from sot2_drake.systems.baselines import nominal_inertias
+
+    robots, skipped = updates.robot_scenarios(DIAGRAMS)
+    assert list(robots) == ["panda_7dof"] and skipped == ""
+    scenario = robots["panda_7dof"]
+    case = updates.smc_case(scenario, "panda_7dof", 0, model=updates.robot_model(scenario))
+    plant, context = updates.robot_model(scenario).plant_and_context()
+    np.testing.assert_allclose(case.smc.feedback_gain,
+                               scenario.smc.feedback_bandwidth * nominal_inertias(plant, context))
+    assert case.n == 7 and case.core_update() is not None
+    paper = load_scenario(DIAGRAMS / common.SCENARIO_FILE)
+    case = updates.smc_case(paper, "paper_3dof", 0)  # 5.2 gives P itself (bandwidth 0)
+    np.testing.assert_array_equal(case.smc.feedback_gain,
+                                  np.broadcast_to(paper.smc.feedback_gain, (3,)))
 
 
 def test_interleaved_times_every_case_and_power_law_fit():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.experiments.paper import PAPER_LOGS, SCENARIOS
+from sot2_drake.experiments.paper import PAPER_LOGS, SCENARIOS, experiment_grid
 from sot2_drake.experiments.runner import RunSpec, run_grid, run_one
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,8 +19,8 @@ DIAGRAMS = ROOT / "diagrams"
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    code = main(["paper", "--quick", "--jobs", "2", "--out", str(out),
-                 "--diagrams", str(DIAGRAMS)])
+    code = main(["paper", "--quick", "--workers", "2", "--out", str(out),
+                 "--diagrams", str(DIAGRAMS)])  # on the engine's LocalCluster of 2
     assert code == 0
     return out
 
@@ -45,7 +45,23 @@ def test_quick_paper_writes_tables_results_and_figures(quick_run):
         assert (quick_run / f"fig{number}.png").stat().st_size > 20_000
 
 
-def test_jobs_do_not_change_the_numbers():
+def test_paper_on_two_workers_gives_the_numbers_of_in_process_serial_runs(quick_run):
+    """`paper --quick --workers 2` (a LocalCluster of two worker processes) against the same
+    runs one after another in this process (``jobs=1``, no cluster): identical numbers."""
+    runs = {(r["scenario"], r["controller"]): r
+            for r in json.loads((quick_run / "results.json").read_text())["runs"]}
+    specs = [s for s in experiment_grid(DIAGRAMS, ["smc", "t2", "t2_default"], 1, 4.0)
+             if "5_2" in s.scenario_path]
+    serial = run_grid(specs, jobs=1)
+    assert len(serial) == 3
+    for record in serial:
+        stored = runs[(record.scenario, record.controller)]
+        for key in ("rmse", "rmse_after_transient", "max_abs_error", "final_rules",
+                    "max_rules_seen", "status"):
+            assert stored.get(key) == record.summary.get(key), (record.controller, key)
+
+
+def test_workers_do_not_change_the_numbers():
     specs = [
         RunSpec(str(DIAGRAMS / "paper_5_2_jitter_interference.yaml"), controller, seed, 2.5)
         for controller in ("smc", "t2")
@@ -124,8 +140,9 @@ def test_negative_delay_fails_with_exit_code_2(tmp_path, capsys):
 
 
 def test_parallel_runs_do_not_fork_a_threaded_process():
-    """The pool spawns its workers: Python 3.12+ warns (DeprecationWarning) when a process with
-    threads forks, and 3.14 changes the default; with warnings as errors the grid still runs."""
+    """The engine's LocalCluster spawns its workers: Python 3.12+ warns (DeprecationWarning)
+    when a process with threads forks, and 3.14 changes the default; with warnings as errors
+    the grid still runs."""
     import warnings
 
     specs = [RunSpec(str(DIAGRAMS / "paper_5_1_base_jitter.yaml"), "smc", seed, 0.3,

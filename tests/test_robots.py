@@ -175,11 +175,11 @@ def test_a_run_reports_the_time_at_the_effort_limit():
 
 # RMSE after a 0.5 s transient of a 1.5 s run, seed 0: each bound ~1.5x the observed mean.
 BOUNDS = {  # name: (smc, t2) bounds on the mean over joints, rad
-    "ur5": (6.5e-3, 3e-3),  # observed smc 4.2e-3, t2 1.9e-3
-    "panda": (1.05e-2, 3.7e-3),  # observed 7.0e-3, 2.5e-3
-    "xarm7": (1e-2, 2.3e-3),  # observed 6.7e-3, 1.5e-3
-    "kinova": (1.4e-2, 2.9e-3),  # observed 9.2e-3, 1.9e-3
-    "z1": (1.25e-2, 2.7e-3),  # observed 8.2e-3, 1.8e-3
+    "ur5": (6.5e-3, 2.2e-5),  # observed smc 4.2e-3, t2 1.47e-5
+    "panda": (4.6e-3, 2.1e-5),  # observed 3.07e-3, 1.40e-5 (Franka's rotor inertias)
+    "xarm7": (1e-2, 2.6e-5),  # observed 6.7e-3, 1.73e-5
+    "kinova": (7e-4, 6e-6),  # observed 4.6e-4, 3.9e-6 (rotor inertias 4 and 2 kg·m²)
+    "z1": (1.25e-2, 2e-5),  # observed 8.2e-3, 1.35e-5
 }
 
 
@@ -192,3 +192,62 @@ def test_short_closed_loop_smc_and_t2_track_each_arm(name):
         assert not result.diverged, result.message
         rmse = result.metrics.rmse_after_transient
         assert np.all(np.isfinite(rmse)) and rmse.mean() < bound, (controller, rmse.mean())
+
+
+def test_the_scenarios_set_the_documented_rotor_inertia_of_each_arm():
+    """Each arm's scenarios (diagrams/robots and its suite) set RobotSpec.rotor_inertia, each
+    value has its source, and the plant has it on every actuator (added to diag H exactly)."""
+    for name, spec in robots.ROBOTS.items():
+        assert len(spec.rotor_inertia) == len(EXPECTED[name]) and spec.rotor_inertia_source
+        paths = [DIAGRAMS / f"{name}.yaml", *sorted((DIAGRAMS / "suite").glob(f"{name}_*.yaml"))]
+        for path in paths:
+            recipe = load_scenario(path).arm.recipe(DIAGRAMS)
+            n = len(spec.rotor_inertia)
+            values = np.broadcast_to(np.array(recipe.rotor_inertia, dtype=float), (n,))
+            np.testing.assert_array_equal(values, spec.rotor_inertia, err_msg=str(path))
+    bare, geared = (make_arm_plant(robots.Robot("panda", rotor_inertia=r))
+                    for r in ((), robots.ROBOTS["panda"].rotor_inertia))
+    H0, H1 = (p.CalcMassMatrix(p.CreateDefaultContext()) for p in (bare, geared))
+    np.testing.assert_allclose(H1 - H0, np.diag(robots.ROBOTS["panda"].rotor_inertia),
+                               rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_t2_beats_smc_after_the_transient_over_3_seeds(name):
+    """Each arm's scenario (disturbances at 2 % of its effort limits), 3 s runs, transient 1 s:
+    for every seed t2's RMSE is far below smc's on every joint."""
+    scenario = load_scenario(DIAGRAMS / f"{name}.yaml")
+    for seed in range(3):
+        rmse = {}
+        for controller in ("smc", "t2"):
+            run = with_overrides(scenario, controller=controller, seed=seed, duration=3.0,
+                                 transient=1.0)
+            result = simulate(run)
+            assert not result.diverged, result.message
+            rmse[controller] = result.metrics.rmse_after_transient
+        ratio = rmse["t2"] / rmse["smc"]
+        assert np.all(ratio < 0.05), (seed, ratio)  # observed at most 0.021 (ur5), 0.018 (panda)
+        assert rmse["t2"].mean() < 0.01 * rmse["smc"].mean(), seed  # observed 0.0050, 0.0051
+
+
+def test_cosim_of_a_real_arm_exchanges_its_joint_count():
+    """The arm side publishes the Panda's 7 joints and the controller answers 7 torques."""
+    from drake import lcmt_iiwa_command, lcmt_iiwa_status
+    from pydrake.lcm import DrakeLcm
+
+    from sot2_drake.deploy.cosim import run_in_process
+    from sot2_drake.deploy.messages import COMMAND_CHANNEL, STATUS_CHANNEL
+
+    scenario = with_overrides(load_scenario(DIAGRAMS / "panda.yaml"), controller="smc",
+                              duration=0.2, transient=0.1)
+    lcm = DrakeLcm("memq://")
+    joints, torques = [], []
+    lcm.Subscribe(STATUS_CHANNEL, lambda data: joints.append(
+        lcmt_iiwa_status.decode(data).num_joints))
+    lcm.Subscribe(COMMAND_CHANNEL, lambda data: torques.append(
+        lcmt_iiwa_command.decode(data).num_torques))
+    result = run_in_process(scenario, lcm=lcm)
+    # one status per 1 ms period (and one empty status before the arm's first sample)
+    assert joints.count(7) >= 190 and set(joints) <= {0, 7} and joints.count(0) <= 1
+    assert len(torques) >= 190 and set(torques) == {7}
+    assert len(result.summary["rmse"]) == 7 and np.all(np.isfinite(result.summary["rmse"]))

@@ -13,8 +13,13 @@ import pytest
 
 from sot2_drake.cli import main
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.experiments.runner import RunRecord, mean_std
-from sot2_drake.experiments.suite import format_suite, geometric_mean, ratios_to_reference
+from sot2_drake.experiments.runner import RunRecord, mean_std, run_grid
+from sot2_drake.experiments.suite import (
+    format_suite,
+    geometric_mean,
+    ratios_to_reference,
+    suite_grid,
+)
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text
 from sot2_drake.scenario.wiring import simulate
 
@@ -134,13 +139,29 @@ def test_suite_table_numbers_come_from_the_runs():
 
 
 def test_suite_quick_end_to_end(tmp_path, capsys):
+    """On a running 2-worker Dask cluster by its address (``--scheduler``): the same numbers as
+    the same runs one after another in this process."""
+    from dask.distributed import LocalCluster
+
     out = tmp_path / "suite"
-    code = main(["suite", "--quick", "--jobs", "2", "--out", str(out), "--controllers",
-                 "smc,smc_i,t2", "--scenarios", str(DIAGRAMS / "suite" / "mass_*.yaml")])
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        code = main(["suite", "--quick", "--scheduler", cluster.scheduler_address,
+                     "--out", str(out), "--controllers", "smc,smc_i,t2",
+                     "--scenarios", str(DIAGRAMS / "suite" / "mass_*.yaml")])
     printed = capsys.readouterr().out
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     assert len(results["runs"]) == 2 * 3 and results["seeds"] == 1
+    assert results["scheduler"] == cluster.scheduler_address
+    paths = [DIAGRAMS / "suite" / "mass_under_30.yaml"]
+    serial = run_grid(suite_grid(paths, [("t2", "t2", ""), ("smc_i", "smc_i", "")], 1, True),
+                      jobs=1)
+    for record in serial:
+        stored = next(r for r in results["runs"]
+                      if (r["scenario"], r["controller"]) == (record.scenario, record.controller))
+        for key in ("rmse", "rmse_after_transient", "max_abs_error", "final_rules"):
+            assert stored.get(key) == record.summary.get(key), (record.controller, key)
     assert (out / "suite.md").read_text() in printed
     for name in ("mass_over_30", "mass_under_30"):
         assert (out / f"{name}_errors.png").stat().st_size > 10_000
@@ -157,6 +178,8 @@ def test_suite_quick_end_to_end(tmp_path, capsys):
         (["--controllers", "smc,nope"], "unknown controller(s) nope"),
         (["--scenarios", "/nonexistent/*.yaml"], "no scenario file matches"),
         (["--controllers", ","], "--controllers: empty list"),
+        (["--controllers", "smc", "--scheduler", "tcp://127.0.0.1:9", "--timeout", "1"],
+         "cannot reach scheduler at tcp://127.0.0.1:9"),
     ],
 )
 def test_bad_suite_input_exits_2_with_one_line(tmp_path, capsys, argv, message):

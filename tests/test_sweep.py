@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 from pathlib import Path
@@ -182,3 +183,38 @@ def test_the_example_studies_load_and_expand(name, runs):
     study = load_study(ROOT / "examples" / "studies" / f"{name}.yaml")
     tasks = study_tasks(study)  # every run built and checked, none run
     assert len(tasks) == runs and len({t.key for t in tasks}) == runs
+
+
+def test_a_random_search_plots_each_configuration_against_each_parameter(tmp_path,
+                                                                         monkeypatch):
+    """write_marginals: one panel per sampled parameter; every finished configuration at its
+    objective, the one with a diverged run as × at the top of the panel (1.5 × the worst)."""
+    from matplotlib.axes import Axes
+
+    from sot2_drake.experiments.sweep_report import write_marginals
+
+    study = load_study(write_study(tmp_path, (
+        "random: {samples: 3, parameters: {fuzzy.leakage: {log_uniform: [1e-5, 1e-3]},"
+        " fuzzy.learning_signal: {choice: [error, sliding_surface]}}}\n")))
+    rows = [
+        {"scenario": "s", "controller": "t2", "objective": objective, "diverged": diverged,
+         "failed": 0, "params": {"fuzzy.leakage": leakage, "fuzzy.learning_signal": signal}}
+        for leakage, signal, objective, diverged in (
+            (1e-5, "error", 0.01, 0), (1e-4, "sliding_surface", 0.04, 0),
+            (1e-3, "error", math.nan, 1))
+    ]
+    drawn = []
+    original = Axes.scatter
+
+    def record(self, xs, ys, **kwargs):
+        drawn.append((list(xs), list(ys), kwargs["marker"]))
+        return original(self, xs, ys, **kwargs)
+
+    monkeypatch.setattr(Axes, "scatter", record)
+    written = write_marginals(study, rows, tmp_path)
+    assert [p.name for p in written] == ["s_marginals.png"]
+    assert written[0].stat().st_size > 10_000
+    assert drawn == [  # panels in sorted key order (leakage, learning_signal); choices by index
+        ([1e-5, 1e-4], [0.01, 0.04], "o"), ([1e-3], [0.04 * 1.5], "x"),
+        ([0, 1], [0.01, 0.04], "o"), ([0], [0.04 * 1.5], "x"),
+    ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import subprocess
 import tempfile
@@ -59,3 +60,81 @@ def test_replay_checks_the_shape_of_the_positions():
         replay_html(recipe, np.array([0.0, 0.1]), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="shaped"):
         replay_html(recipe, np.array([0.0, 0.1]), np.zeros((3, 5)))
+
+
+ROBOTS_DIR = Path(__file__).resolve().parents[1] / "diagrams" / "robots"
+HAVE_ROBOTS = importlib.util.find_spec("cmeel") is not None  # example-robot-data (extra robots)
+HAVE_TRIMESH = importlib.util.find_spec("trimesh") is not None  # extra robots too
+
+
+def _short_robot_scenario(tmp_path: Path, name: str) -> Path:
+    text = (ROBOTS_DIR / f"{name}.yaml").read_text()
+    text = text.replace("duration: 10.0", "duration: 0.3").replace("transient: 2.0",
+                                                                     "transient: 0.1")
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(text)
+    return path
+
+
+def _illustration_meshes(recipe) -> list[str]:
+    """The file of every illustration mesh of the arm ``recipe`` makes."""
+    from pydrake.geometry import Mesh, Role
+    from pydrake.systems.framework import DiagramBuilder
+
+    from sot2_drake.systems.arm import add_arm
+
+    _, scene_graph = add_arm(DiagramBuilder(), recipe)
+    inspector = scene_graph.model_inspector()
+    shapes = [inspector.GetShape(i) for i in inspector.GetAllGeometryIds(Role.kIllustration)]
+    return [str(s.source().path()) for s in shapes if isinstance(s, Mesh)]
+
+
+@pytest.mark.skipif(not (HAVE_ROBOTS and HAVE_TRIMESH), reason="needs the extra robots")
+def test_a_real_arm_with_stl_meshes_is_drawn_from_converted_obj(tmp_path):
+    from sot2_drake.systems.robots import Robot
+    from sot2_drake.views.replay import display_recipe
+
+    notes = []
+    meshes = _illustration_meshes(display_recipe(Robot("xarm7"), notes.append))
+    assert len(meshes) == 8 and all(m.endswith(".obj") for m in meshes)  # xarm7: 8 .stl
+    assert notes and "8 .stl visual meshes converted to .obj with trimesh" in notes[0]
+    assert all(m.endswith(".stl") for m in _illustration_meshes(Robot("xarm7")))  # the plant's
+    notes.clear()
+    ur5 = _illustration_meshes(display_recipe(Robot("ur5"), notes.append))
+    assert len(ur5) == 7 and all(m.endswith(".dae") for m in ur5) and notes == []  # as they are
+
+
+@pytest.mark.skipif(not HAVE_ROBOTS, reason="needs example-robot-data (the extra robots)")
+def test_without_trimesh_the_stl_meshes_are_left_out_with_one_line(monkeypatch):
+    import sys
+
+    from sot2_drake.systems import robots
+    from sot2_drake.views.replay import display_recipe
+
+    monkeypatch.setitem(sys.modules, "trimesh", None)  # import raises ImportError
+    robots._display_urdf.cache_clear()
+    try:
+        notes = []
+        assert _illustration_meshes(display_recipe(robots.Robot("xarm7"), notes.append)) == []
+        assert notes == ["robot xarm7: 8 .stl visual meshes left out of the replay (Meshcat "
+                         "draws .obj, .gltf, .dae; converting them needs trimesh: pip install "
+                         "'sot2-drake[robots]' (trimesh))"]
+    finally:
+        robots._display_urdf.cache_clear()
+
+
+@pytest.mark.skipif(CHROMIUM is None or not (HAVE_ROBOTS and HAVE_TRIMESH),
+                    reason="needs chromium and the extra robots")
+def test_run_html_replay_of_xarm7_draws_its_converted_meshes(tmp_path, capsys):
+    html = tmp_path / "xarm7.html"
+    code = main(["run", str(_short_robot_scenario(tmp_path, "xarm7")), "--controller", "smc",
+                 "--html", str(html)])
+    captured = capsys.readouterr()
+    assert code == 0 and f"wrote {html}" in captured.out
+    assert "converted to .obj with trimesh" in captured.err
+    empty = tmp_path / "empty.html"
+    empty.write_text(empty_scene_html())
+    arm = screenshot(html, tmp_path / "arm.png")
+    blank = screenshot(empty, tmp_path / "empty.png")
+    differs = np.abs(arm - blank).max(axis=2) > 0.1
+    assert differs.mean() > 0.002, "no arm drawn"  # observed 0.0030 (0.0 without the meshes)

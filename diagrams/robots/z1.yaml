@@ -4,16 +4,18 @@
 #   joint with a 2π range or more), A = min(0.5 rad, a quarter of the range), so the reference
 #   keeps a quarter of the range (or more) away from each limit and |q̇_d| <= 0.5 rad/s (inside
 #   every velocity limit);
-# - rotor inertia: 0.1 kg·m² on every joint, a typical reflected motor inertia and a choice of
-#   this scenario, not of the URDF (which has none): without it the wrist links (h_ii down to
-#   1e-4 kg·m²) make the loop too stiff for the 1 ms step and xarm7, kinova, z1 diverge;
+# - rotor inertia (reflected, kg·m²; the URDF has none): 0.1 on every joint, a guess: no documented
+#   value found (MuJoCo Menagerie's unitree_z1 has no armature), the 0.1 that Menagerie gives ur5
+#   and xarm7: RobotSpec.rotor_inertia in sot2_drake/systems/robots.py; without one the wrist links
+#   (h_ii down to 1e-4 kg·m²) make the loop too stiff for the 1 ms step and xarm7, kinova, z1
+#   diverge;
 # - disturbances: 5.2's base jitter and signal interference, each U[0, 2 % of the joint's URDF
 #   effort limit] (N·m), both opposing the torque;
 # - gains: Λ = 10/s and P_i = ω h_ii with ω = smc.feedback_bandwidth = 50/s and h_ii the
 #   model's mass-matrix diagonal at q = 0 (ω·control_period = 0.05; the matched idc/pid gains
-#   follow from Λ and P); the fuzzy weights learn at eta_weight = 0.01 (the default 10 is sized
-#   for the paper arm's h_ii ~ 70 kg·m²: on these arms, h_ii ~ 1e-4 to 4 kg·m², it makes t2
-#   saturate, e.g. panda's joint 2 for 39 % of the time);
+#   follow from Λ and P); the fuzzy compensator runs its defaults (eta_weight 10; an earlier
+#   version set 0.01 because with a guessed 0.1 kg·m² rotor inertia on panda t2 saturated
+#   joint 2 for 39 % of the time: with the documented rotor inertias no joint saturates);
 # - torques saturate at the URDF effort limits ([30, 60, 30, 30, 30, 30] N·m); `run` prints the
 #   fraction of time at the limit per joint, the JSON has saturated_fraction.
 name: robot_z1
@@ -24,7 +26,6 @@ reference: {amplitude: [0.5, 0.5, 0.5, 0.5, 0.5, 0.5], angular_frequency: [1.0],
 initial_state: {on_reference: true}
 controller: t2
 smc: {surface_gain: [10.0], feedback_bandwidth: 50.0}
-fuzzy: {eta_weight: 0.01}
 disturbances:
   base_jitter: {enabled: true, low: [0.0], high: [0.6, 1.2, 0.6, 0.6, 0.6, 0.6], sign: -1.0}
   signal_interference: {enabled: true, low: [0.0], high: [0.6, 1.2, 0.6, 0.6, 0.6, 0.6], sign: -1.0}

@@ -2,8 +2,8 @@
 # T2-SOFNNEC over the weight learning rate η_ω and the index's experience scale e_s, seed 0,
 # 20 s runs, RMSE after t >= 2 s. sweep.md lists the 21 points best first and
 # paper_5_2_jitter_interference_t2_heatmap.png maps them (SMC alone: `sot2-drake run
-# diagrams/paper_5_2_jitter_interference.yaml --controller smc`). The same grid as
-# examples/sweep_paper_preset.py:
+# diagrams/paper_5_2_jitter_interference.yaml --controller smc`). It replaces the script
+# examples/sweep_paper_preset.py (the same grid, on a process pool of its own):
 #
 #     sot2-drake sweep examples/studies/paper_preset.yaml
 name: paper_preset

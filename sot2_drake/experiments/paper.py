@@ -1,7 +1,8 @@
 """The paper's Section 5 experiments: every scenario × controller × seed, tables and figures.
 
 ``sot2-drake paper`` runs the checked-in ``diagrams/paper_5_*.yaml`` scenarios with each
-controller over several seeds, in parallel worker processes (each builds its own diagram:
+controller over several seeds, on the engine of :mod:`~sot2_drake.experiments.engine` (a Dask
+LocalCluster of worker processes, or any Dask scheduler; each run builds its own diagram:
 Drake's MonteCarloSimulation runs Python systems serially), and writes ``table2.md``,
 ``results.json`` and the figures ``fig7.png`` … ``fig11.png`` in the paper's numbering.
 """
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.core.checks import ScenarioError
+from sot2_drake.experiments.engine import DEFAULT_TIMEOUT
 from sot2_drake.experiments.runner import (
     VARIANTS,
     RunRecord,
@@ -200,8 +202,13 @@ def run_paper(
     jobs: int | None = None,
     quick: bool = False,
     progress: Callable[[int, int, RunSpec, float], None] | None = terminal_progress,
+    scheduler: str | None = None,
+    dashboard: bool = False,
+    timeout: float = DEFAULT_TIMEOUT,
 ) -> tuple[list[RunRecord], str]:
-    """Runs the grid and writes ``table2.md``, ``results.json`` and the figures into ``out``."""
+    """Runs the grid and writes ``table2.md``, ``results.json`` and the figures into ``out``:
+    on the Dask scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker processes
+    (default one per core; 1: in this process)."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -214,7 +221,8 @@ def run_paper(
     controllers = [c for c in PAPER_CONTROLLERS if c in known]
     specs = experiment_grid(diagrams, controllers, seeds, duration)
     start = time.perf_counter()
-    records = run_grid(specs, jobs, progress)
+    records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
+                       timeout=timeout)
     wall = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
     table = format_tables(records, controllers)
@@ -224,6 +232,7 @@ def run_paper(
             {
                 "seeds": seeds,
                 "jobs": jobs,
+                **({"scheduler": scheduler} if scheduler else {}),
                 "quick": quick,
                 "wall_time_s": wall,
                 "paper_table2": TABLE2,

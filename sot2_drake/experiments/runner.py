@@ -1,24 +1,29 @@
-"""The one parallel runner under every study: scenario × controller × seed in worker processes.
+"""Scenario × controller × seed grids (``paper``, ``suite``) on the one engine.
 
-Each worker builds its own diagram (Drake's MonteCarloSimulation runs Python systems serially
-from Python, RobotLocomotion/drake#17363, so runs are processes). A run that diverges is a
-record with ``status: diverged`` and no metrics, and the grid goes on; :func:`ok_records` and
-:func:`mean_std` summarise only the runs that finished.
+Each run is a task of :mod:`~sot2_drake.experiments.engine` (a Dask LocalCluster of worker
+processes by default, any Dask scheduler by address, or this process for one worker), each
+building its own diagram. A run that diverges is a record with ``status: diverged`` and no
+metrics, and the grid goes on; :func:`ok_records` and :func:`mean_std` summarise only the runs
+that finished.
 """
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
+from sot2_drake.experiments.engine import (
+    DEFAULT_TIMEOUT,
+    completed,
+    engine,
+    progress_line,
+    warm_worker,
+)
 from sot2_drake.scenario.schema import load_scenario, with_overrides, with_text
 from sot2_drake.scenario.wiring import simulate
 
@@ -108,7 +113,8 @@ class RunRecord:
 
 
 def run_one(spec: RunSpec) -> RunRecord:
-    """Simulates one (scenario, controller, seed); runs in a worker process."""
+    """Simulates one (scenario, controller, seed): the engine's task of a grid."""
+    warm_worker()
     scenario = with_overrides(
         with_text(load_scenario(spec.scenario_path), spec.overrides, spec.label or "overrides"),
         controller=spec.controller,
@@ -137,46 +143,43 @@ def run_one(spec: RunSpec) -> RunRecord:
 
 def run_grid(
     specs: Sequence[RunSpec],
-    jobs: int,
+    jobs: int | None = None,
     progress: Callable[[int, int, RunSpec, float], None] | None = None,
+    *,
+    scheduler: str | None = None,
+    client: Any | None = None,
+    dashboard: bool = False,
+    timeout: float = DEFAULT_TIMEOUT,
 ) -> list[RunRecord]:
-    """Runs every spec (in ``jobs`` worker processes when > 1), results in spec order. The
-    fuzzy kernels are compiled (or loaded) here once, not in every worker."""
-    fuzzy_kernel.warm_up()
-    fuzzy_evolving_kernel.warm_up()
+    """Runs every spec on the engine and returns the records in spec order: on ``client`` if
+    given, else on the scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker
+    processes (default one per core; ``jobs=1``: in this process, no cluster; ``dashboard``:
+    the LocalCluster's, its address printed). ``progress`` is called as each run finishes. A
+    run that raises stops the grid with its error (paper and suite check every scenario and
+    variant before the grid starts)."""
     start = time.perf_counter()
-    records: list[RunRecord] = []
-    if jobs <= 1:
-        for index, spec in enumerate(specs):
-            records.append(run_one(spec))
+    records: list[RunRecord | None] = [None] * len(specs)
+
+    def run_on(target: Any | None) -> None:
+        for done, (index, record, error) in enumerate(completed(run_one, specs, target), 1):
+            if error is not None:
+                raise error
+            records[index] = record
             if progress:
-                progress(index + 1, len(specs), spec, time.perf_counter() - start)
-        return records
-    # spawn, not fork: the parent may hold threads (Drake, numba, BLAS), and forking a threaded
-    # process can deadlock the child (Python 3.12 warns; 3.14 changes the default).
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        for index, record in enumerate(pool.map(run_one, specs)):
-            records.append(record)
-            if progress:
-                progress(index + 1, len(specs), specs[index], time.perf_counter() - start)
-    return records
+                progress(done, len(specs), specs[index], time.perf_counter() - start)
+
+    if client is not None:
+        run_on(client)
+    elif specs:
+        with engine(scheduler, jobs, dashboard, timeout) as target:
+            run_on(target)
+    return [record for record in records if record is not None]
 
 
 def terminal_progress(done: int, total: int, spec: RunSpec, elapsed: float) -> None:
-    """A one-line progress display on stderr (rewritten in place on a terminal)."""
-    width = 24
-    filled = int(width * done / total)
-    bar = "#" * filled + "." * (width - filled)
-    line = (
-        f"[{bar}] {done}/{total}  {Path(spec.scenario_path).stem} "
-        f"{spec.label or spec.controller} seed {spec.seed}  {elapsed:.0f} s"
-    )
-    if sys.stderr.isatty():
-        end = "\n" if done == total else ""
-        sys.stderr.write("\r" + line.ljust(100) + end)
-    else:
-        sys.stderr.write(line + "\n")
-    sys.stderr.flush()
+    """The engine's progress line (done/total, ETA) naming the run that just finished."""
+    progress_line(done, total, f"{Path(spec.scenario_path).stem} {spec.label or spec.controller}"
+                  f" seed {spec.seed}", elapsed)
 
 
 def group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:

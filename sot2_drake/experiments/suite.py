@@ -3,7 +3,8 @@
 Every scenario of ``diagrams/suite/*.yaml`` (state-dependent model error, an unknown payload,
 unmodeled friction, sensor noise, a non-periodic reference, a 7-link chain, and paper 5.2 as
 the control) × every controller (``smc``, ``smc_i``, ``t1``, ``t2``, ``idc``, ``pid``,
-``adaptive``) × seeds, on the runner the paper command uses. Writes:
+``adaptive``) × seeds, on the engine the paper and sweep commands use
+(:mod:`~sot2_drake.experiments.engine`). Writes:
 
 - ``suite.md``: per scenario and joint the RMSE after the scenario's transient, mean ± std over
   the seeds, and each controller's ratio to ``smc``; per controller a summary row: the geometric
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.core.checks import ScenarioError
+from sot2_drake.experiments.engine import DEFAULT_TIMEOUT
 from sot2_drake.experiments.runner import (
     VARIANTS,
     RunRecord,
@@ -248,8 +250,13 @@ def run_suite(
     quick: bool = False,
     progress: Callable[[int, int, RunSpec, float], None] | None = terminal_progress,
     variants: Sequence[str] = (),
+    scheduler: str | None = None,
+    dashboard: bool = False,
+    timeout: float = DEFAULT_TIMEOUT,
 ) -> tuple[list[RunRecord], str]:
-    """Runs the suite and writes ``suite.md``, ``results.json`` and the figures into ``out``."""
+    """Runs the suite and writes ``suite.md``, ``results.json`` and the figures into ``out``:
+    on the Dask scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker processes
+    (default one per core; 1: in this process)."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -263,13 +270,15 @@ def run_suite(
         seeds = 1
     specs = suite_grid(paths, resolved, seeds, quick)
     start = time.perf_counter()
-    records = run_grid(specs, jobs, progress)
+    records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
+                       timeout=timeout)
     wall = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
     table = format_suite(records, labels)
     (out / "suite.md").write_text(table)
     (out / "results.json").write_text(json.dumps({
-        "seeds": seeds, "jobs": jobs, "quick": quick, "wall_time_s": wall,
+        "seeds": seeds, "jobs": jobs, **({"scheduler": scheduler} if scheduler else {}),
+        "quick": quick, "wall_time_s": wall,
         "controllers": labels, "variants": {name: [c, o] for name, c, o in resolved if o},
         "scenarios": [str(p) for p in paths],
         "runs": [r.summary for r in records],

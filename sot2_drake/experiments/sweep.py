@@ -6,6 +6,7 @@ worker processes (one per core) by default, or on any running Dask scheduler by 
 (dask-scheduler/dask-worker, dask-jobqueue, Kubernetes): runs are processes, each building its
 own diagram, because Drake's MonteCarloSimulation runs Python systems serially
 (RobotLocomotion/drake#17363). Each worker process compiles (or loads) the fuzzy kernels once.
+The engine is :mod:`~sot2_drake.experiments.engine`, the one under ``paper`` and ``suite`` too.
 
 Every run's record is stored as soon as it finishes (:mod:`~sot2_drake.experiments.sweep_store`),
 so ``--resume`` after an interrupt runs only the keys not stored. A run that raises is stored
@@ -16,14 +17,10 @@ Writes ``DIR/records.jsonl``, ``DIR/results.parquet`` and ``DIR/sweep.md``.
 
 import hashlib
 import json
-import logging
-import math
 import os
 import socket
-import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -31,8 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
 from sot2_drake.core.checks import ScenarioError
+from sot2_drake.experiments.engine import (
+    DEFAULT_TIMEOUT,
+    completed,
+    engine,
+    progress_line,
+    warm_worker,
+)
 from sot2_drake.experiments.runner import resolve_controllers
 from sot2_drake.experiments.study import Study, base_scenarios, load_study, points_for
 from sot2_drake.experiments.sweep_store import ResultStore, mean_objective
@@ -45,9 +48,6 @@ from sot2_drake.scenario.schema import (
 )
 from sot2_drake.scenario.wiring import simulate
 from sot2_drake.systems.controllers import CONTROLLERS
-
-DEFAULT_TIMEOUT = 10.0
-"""Seconds to wait for a ``--scheduler`` before giving up."""
 
 
 def package_version() -> str:
@@ -121,18 +121,6 @@ def study_tasks(study: Study) -> list[Task]:
 # --------------------------------------------------------------------------------------------
 # The worker side
 
-_WARM = False
-
-
-def warm_worker() -> bool:
-    """Compiles (or loads from numba's cache) the fuzzy kernels, once per process."""
-    global _WARM
-    if not _WARM:
-        fuzzy_kernel.warm_up()
-        fuzzy_evolving_kernel.warm_up()
-        _WARM = True
-    return True
-
 
 def run_task(task: Task) -> dict[str, Any]:
     """Runs one task; always returns its record (a run that raises: ``status: failed``)."""
@@ -173,65 +161,10 @@ def task_record(task: Task, status: str = "running", message: str = "") -> dict[
     }
 
 
-# --------------------------------------------------------------------------------------------
-# The cluster
-
-
-@contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None,
-                dashboard: bool = False, timeout: float = DEFAULT_TIMEOUT) -> Iterator[Any]:
-    """A Dask client: on the scheduler at ``scheduler``, or on a new LocalCluster of
-    ``workers`` single-threaded processes (default one per core), dashboard off unless asked.
-    An unreachable scheduler is a ScenarioError within ``timeout`` seconds."""
-    from dask.distributed import Client, LocalCluster
-
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout=timeout)
-        except (OSError, TimeoutError) as error:
-            raise ScenarioError(
-                f"--scheduler: cannot reach scheduler at {scheduler} within {timeout:g} s "
-                f"({first_line(error)})"
-            ) from None
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-        dashboard_address=":0" if dashboard else None, silence_logs=logging.ERROR,
-    )
-    client = Client(cluster)
-    if dashboard:
-        print(f"sot2-drake: dashboard at {client.dashboard_link}", file=sys.stderr)
-    try:
-        yield client
-    finally:
-        client.close()
-        cluster.close()
-
-
 def terminal_progress(done: int, total: int, record: dict[str, Any], elapsed: float) -> None:
-    """done/total, the ETA and the last finished run, on one stderr line."""
-    eta = elapsed / done * (total - done) if done else math.nan
-    width = 24
-    bar = "#" * int(width * done / total) + "." * (width - int(width * done / total))
-    line = (f"[{bar}] {done}/{total}  ETA {_duration(eta)}  {record['scenario']} "
-            f"{record['controller']} seed {record['seed']}: {record['status']}")
-    if sys.stderr.isatty():
-        sys.stderr.write("\r" + line.ljust(100) + ("\n" if done == total else ""))
-    else:
-        sys.stderr.write(line + "\n")
-    sys.stderr.flush()
-
-
-def _duration(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "?"
-    minutes, secs = divmod(int(round(seconds)), 60)
-    hours, minutes = divmod(minutes, 60)
-    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
+    """The engine's progress line (done/total, ETA) naming the run that just finished."""
+    progress_line(done, total, f"{record['scenario']} {record['controller']} seed "
+                  f"{record['seed']}: {record['status']}", elapsed)
 
 
 @dataclass
@@ -248,28 +181,19 @@ class SweepOutcome:
 
 def run_tasks(
     tasks: Sequence[Task],
-    client: Any,
+    client: Any | None,
     store: ResultStore,
     progress: Callable[[int, int, dict[str, Any], float], None] | None = None,
 ) -> int:
-    """Runs ``tasks`` on ``client``, storing each record as it completes; returns how many
-    records were stored. A task Dask gives up on (a worker killed too often) is stored failed."""
-    from dask.distributed import as_completed
-
-    if not tasks:
-        return 0
-    client.run(warm_worker)
-    by_key = {f"sot2-run-{task.key}": task for task in tasks}
-    futures = [client.submit(run_task, task, key=key, pure=False) for key, task in
-               by_key.items()]
+    """Runs ``tasks`` on ``client`` (None: in this process), storing each record as it
+    completes; returns how many records were stored. A task Dask gives up on (a worker killed
+    too often) is stored failed."""
     start, stored = time.perf_counter(), 0
-    for future in as_completed(futures):
-        task = by_key[future.key]
-        try:
-            record = future.result()
-        except Exception as error:
-            record = task_record(task, "failed", f"{type(error).__name__}: {first_line(error)}")
-        future.release()
+    keys = [f"sot2-run-{task.key}" for task in tasks]
+    for index, record, error in completed(run_task, tasks, client, keys):
+        if error is not None:
+            record = task_record(tasks[index], "failed",
+                                 f"{type(error).__name__}: {first_line(error)}")
         stored += store.add(record)
         if progress:
             progress(stored, len(tasks), record, time.perf_counter() - start)
@@ -301,7 +225,7 @@ def run_sweep(
     executed = 0
     try:
         if todo:
-            with dask_client(scheduler, workers, dashboard, timeout) as client:
+            with engine(scheduler, workers, dashboard, timeout) as client:
                 executed = run_tasks(todo, client, store, progress)
     finally:
         written = [p for p in (store.write_parquet(),) if p]

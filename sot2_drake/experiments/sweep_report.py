@@ -4,6 +4,9 @@ A configuration is (scenario, controller, parameter point); its objective is the
 finished seeds of the study's metric averaged over joints (lower is better). Diverged and
 failed runs are counted, never averaged. For a 2-D grid, a heatmap per scenario and controller
 (``NAME_CONTROLLER_heatmap.png``) marks the cells where a run diverged or failed: a stability map.
+A random search gets per scenario ``NAME_marginals.png``: the objective of every configuration
+against each sampled parameter, one panel per parameter, one colour per controller, the
+configurations with a diverged or failed run drawn × at the top of their panel.
 """
 
 import math
@@ -113,11 +116,67 @@ def write_heatmaps(study: Study, rows: Sequence[dict[str, Any]], out: Path) -> l
     return written
 
 
+def write_marginals(study: Study, rows: Sequence[dict[str, Any]], out: Path) -> list[Path]:
+    """For a random search: per scenario, the objective against each sampled parameter (see
+    the module docstring); a log axis for ``log_uniform`` draws and for the objective."""
+    names = sorted(study.random.parameters)
+    if not names:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    colours = {c: f"C{i % 10}" for i, c in enumerate(controllers)}
+    written = []
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        mine = [r for r in rows if r["scenario"] == scenario]
+        finite = [r["objective"] for r in mine if math.isfinite(r["objective"])]
+        top = max(finite) * 1.5 if finite else 1.0
+        figure, panels = plt.subplots(1, len(names), figsize=(4.0 * len(names) + 1, 3.6),
+                                      squeeze=False, sharey=True)
+        for panel, name in zip(panels[0], names, strict=True):
+            distribution = study.random.parameters[name]
+            labels = [_value(v) for v in distribution.choice]
+            for controller in controllers:
+                for bad in (False, True):
+                    chosen = [r for r in mine if r["controller"] == controller
+                              and bool(r["diverged"] or r["failed"]
+                                       or not math.isfinite(r["objective"])) == bad]
+                    if not chosen:
+                        continue
+                    xs = [labels.index(_value(r["params"][name])) if labels
+                          else r["params"][name] for r in chosen]
+                    ys = [top if bad else r["objective"] for r in chosen]
+                    panel.scatter(xs, ys, color=colours[controller], marker="x" if bad else "o",
+                                  s=36 if bad else 18,
+                                  label=None if bad else controller)
+            if labels:
+                panel.set_xticks(range(len(labels)), labels, rotation=20)
+            elif distribution.log_uniform:
+                panel.set_xscale("log")
+            panel.set_yscale("log")
+            panel.set_xlabel(name)
+            panel.grid(True, alpha=0.3)
+        panels[0][0].set_ylabel(f"{study.objective} (× diverged/failed)")
+        panels[0][0].legend(fontsize=8)
+        figure.suptitle(f"{scenario}: random search, {study.random.samples} samples")
+        figure.tight_layout()
+        path = out / f"{scenario}_marginals.png"
+        figure.savefig(path, dpi=100)
+        plt.close(figure)
+        written.append(path)
+    return written
+
+
 def write_report(study: Study, tasks: Sequence[Any], store: ResultStore, out: Path) -> Path:
-    """Writes ``sweep.md`` (and the heatmaps of a 2-D grid); returns the markdown's path."""
+    """Writes ``sweep.md`` (and the heatmaps of a 2-D grid, the marginal plots of a random
+    search); returns the markdown's path."""
     out.mkdir(parents=True, exist_ok=True)
     rows = configurations(tasks, store)
     path = out / "sweep.md"
     path.write_text(format_report(study, rows))
     write_heatmaps(study, rows, out)
+    write_marginals(study, rows, out)
     return path

@@ -120,7 +120,8 @@ class RobotConfig:
     """g (m/s²)."""
     rotor_inertia: list[float] = field(default_factory=list)
     """Reflected rotor inertia per joint (kg·m², one value or one per joint); empty: the
-    URDF's (none of the five arms has one: 0)."""
+    URDF's (none of the five arms has one: 0). The documented value of each arm, with its
+    source, is ``RobotSpec.rotor_inertia`` (what ``diagrams/robots/*.yaml`` set)."""
 
     def recipe(self, base: Path) -> ArmRecipe:
         return Robot(self.name, tuple(self.coulomb_friction), self.gravity,

@@ -25,10 +25,31 @@ XML, parsed with the package map; the files are never changed):
   they are reported (:class:`RobotInfo`) and the scenarios' references keep inside them, but a
   continuous plant does not enforce them.
 - **Rotor inertia.** ``drake:rotor_inertia`` would be read if a URDF had it; none of these five
-  does, so every rotor inertia is 0 (missing, not guessed). ``<mechanicalReduction>`` (xarm7:
-  100, kinova: 160) is dropped: Drake ignores it anyway (gear ratio 1) and, with no rotor
-  inertia, a gear ratio changes nothing (the reflected inertia is ρ² I_m = 0); the effort
-  limits are joint-side torques.
+  does, so the loader's rotor inertias are 0 (missing, not guessed). ``<mechanicalReduction>``
+  (xarm7: 100, kinova: 160) is dropped: Drake ignores it anyway (gear ratio 1) and, with no
+  rotor inertia, a gear ratio changes nothing (the reflected inertia is ρ² I_m = 0); the effort
+  limits are joint-side torques. A scenario sets the reflected rotor inertia (armature) with
+  ``rotor_inertia``; :attr:`RobotSpec.rotor_inertia` holds the documented value per arm, which
+  the scenarios of ``diagrams/robots`` use, and :attr:`RobotSpec.rotor_inertia_source` says
+  where it comes from:
+
+  ======  ==================================  ===============================================
+  arm     kg·m², base to tip                  source
+  ======  ==================================  ===============================================
+  panda   0.606, 0.606, 0.462, 0.462,         Franka's reflected inertias of the FR3 (the
+          0.206, 0.206, 0.206                 Panda's successor), as Drake's own Panda model
+                                              uses them (``manipulation/models/
+                                              franka_description/README.md``)
+  ur5     0.1 each                            MuJoCo Menagerie's UR5e (``armature="0.1"``,
+                                              "not carefully tuned", its README says)
+  xarm7   0.1 each                            MuJoCo Menagerie's xArm7 (``armature="0.1"``)
+  kinova  4, 4, 4, 2, 2, 2                    dm_control's Jaco arm (``third_party/kinova/
+                                              jaco_arm.xml``: 4 on the large joints, 2 on the
+                                              small ones); I_m = 4/160² = 1.6e-4 kg·m² behind
+                                              the URDF's reduction 160
+  z1      0.1 each                            none found (Menagerie's Z1 has no armature): a
+                                              guess, the value of the arms above
+  ======  ==================================  ===============================================
 - **Friction and damping.** ``<dynamics friction>`` (xarm7 and z1: 1-2 N·m) becomes the arm's
   Coulomb friction λ (the plant's ``coulomb_friction`` system, and what the controllers' model
   assumes, as for every recipe), unless ``friction`` overrides it. ``<dynamics damping>`` is
@@ -39,6 +60,11 @@ XML, parsed with the package map; the files are never changed):
 - **Collision geometry** is dropped (the arms do not touch anything; Drake filters contact
   between adjacent links only, and the .stl collision meshes would be convex hulls): the plant
   has visual geometry only, the URDF's .dae/.stl meshes.
+- **Meshes for display.** Meshcat draws .obj, .gltf and .dae meshes, not .stl (xarm7's visual
+  meshes are all .stl; the other four arms' are .dae). :meth:`Robot.for_display` gives the
+  recipe whose .stl visual meshes are converted to .obj with ``trimesh`` (in the extra
+  ``robots``; cached by content under :func:`mesh_cache`), or, without ``trimesh``, left out,
+  with a one-line message saying which (no fallback: the collision meshes are .stl too).
 
 The joints are the arm's moving joints in Drake's velocity order, which for a serial chain is
 the order from the base to the tip (:attr:`RobotInfo.joint_names`).
@@ -46,8 +72,11 @@ the order from the base to the tip (:attr:`RobotInfo.joint_names`).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import importlib.metadata
+import os
 import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,29 +98,58 @@ MOVING = ("revolute", "continuous", "prismatic")
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """One arm of :data:`ROBOTS`: its URDF (relative to the package's share folder) and the
-    joints the loader locks (gripper, fingers)."""
+    """One arm of :data:`ROBOTS`: its URDF (relative to the package's share folder), the
+    joints the loader locks (gripper, fingers) and the documented reflected rotor inertia
+    (not in the URDF; see the module's table)."""
 
     urdf: str
     description: str
     locked: tuple[str, ...] = ()
+    rotor_inertia: tuple[float, ...] = ()
+    """kg·m² per arm joint, base to tip: what the scenarios of ``diagrams/robots`` set."""
+    rotor_inertia_source: str = ""
 
 
 ROBOTS: dict[str, RobotSpec] = {
-    "ur5": RobotSpec("robots/ur_description/urdf/ur5_robot.urdf", "Universal Robots UR5"),
+    "ur5": RobotSpec(
+        "robots/ur_description/urdf/ur5_robot.urdf", "Universal Robots UR5",
+        rotor_inertia=(0.1,) * 6,
+        rotor_inertia_source="MuJoCo Menagerie universal_robots_ur5e/ur5e.xml, armature 0.1 "
+        "(for the UR5e; 'not carefully tuned', its README says); no manufacturer value",
+    ),
     "panda": RobotSpec(
         "robots/panda_description/urdf/panda.urdf", "Franka Emika Panda (hand, fingers locked)",
         ("panda_finger_joint1", "panda_finger_joint2"),
+        rotor_inertia=(0.605721456, 0.605721456, 0.462474144, 0.462474144,
+                       0.205544064, 0.205544064, 0.205544064),
+        rotor_inertia_source="Franka's reflected inertias of the FR3, as used by Drake's "
+        "Panda model (manipulation/models/franka_description/README.md); MuJoCo Menagerie's "
+        "panda.xml uses armature 0.1",
     ),
-    "xarm7": RobotSpec("robots/xarm_description/urdf/xarm7.urdf", "UFactory xArm7"),
+    "xarm7": RobotSpec(
+        "robots/xarm_description/urdf/xarm7.urdf", "UFactory xArm7",
+        rotor_inertia=(0.1,) * 7,
+        rotor_inertia_source="MuJoCo Menagerie ufactory_xarm7/xarm7.xml, armature 0.1; no "
+        "manufacturer value",
+    ),
     "kinova": RobotSpec(
-        "robots/kinova_description/robots/kinova.urdf", "Kinova Jaco2 j2s6s200 (fingers fixed)"
+        "robots/kinova_description/robots/kinova.urdf", "Kinova Jaco2 j2s6s200 (fingers fixed)",
+        rotor_inertia=(4.0, 4.0, 4.0, 2.0, 2.0, 2.0),
+        rotor_inertia_source="dm_control third_party/kinova/jaco_arm.xml (Jaco v2 6-DOF): "
+        "armature 4 on the large joints 1-3, 2 on the small joints 4-6; no manufacturer value",
     ),
     "z1": RobotSpec(
-        "robots/z1_description/urdf/z1.urdf", "Unitree Z1 (gripper locked)", ("jointGripper",)
+        "robots/z1_description/urdf/z1.urdf", "Unitree Z1 (gripper locked)", ("jointGripper",),
+        rotor_inertia=(0.1,) * 6,
+        rotor_inertia_source="a guess (no value found: MuJoCo Menagerie's unitree_z1 has no "
+        "armature), the 0.1 of ur5 and xarm7",
     ),
 }
 """The real arms by name (``arm: !RobotConfig {name: ...}``)."""
+
+MESHCAT_FORMATS = (".obj", ".gltf", ".dae")
+"""The mesh files Drake's Meshcat draws (.stl is not drawn)."""
+MESH_HINT = "pip install 'sot2-drake[robots]' (trimesh)"
 
 
 def data_root() -> Path:
@@ -197,6 +255,78 @@ def _rewritten(path: str, locked: tuple[str, ...]) -> tuple[str, tuple[UrdfJoint
     return ElementTree.tostring(robot, encoding="unicode"), tuple(joints)
 
 
+def mesh_cache() -> Path:
+    """The folder of converted meshes: ``$SOT2_DRAKE_CACHE/meshes``, else
+    ``$XDG_CACHE_HOME/sot2-drake/meshes`` (``~/.cache/sot2-drake/meshes``)."""
+    base = os.environ.get("SOT2_DRAKE_CACHE") or Path(
+        os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sot2-drake"
+    return Path(base) / "meshes"
+
+
+def _as_obj(source: Path) -> Path:
+    """``source`` converted to .obj by trimesh, cached by the hash of its content."""
+    import io
+
+    import trimesh
+
+    data = source.read_bytes()
+    target = mesh_cache() / f"{source.stem}-{hashlib.sha256(data).hexdigest()[:16]}.obj"
+    if not target.is_file():
+        mesh = trimesh.load(io.BytesIO(data), file_type=source.suffix[1:].lower(), force="mesh")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f"{target.name}.{os.getpid()}.part")
+        partial.write_text(mesh.export(file_type="obj"))
+        os.replace(partial, target)  # atomic: concurrent processes may convert the same file
+    return target
+
+
+@functools.lru_cache(maxsize=16)
+def _display_urdf(name: str) -> tuple[str, str]:
+    """The loader's URDF of robot ``name`` with each visual mesh Meshcat does not draw
+    converted to .obj (or, without trimesh, left out), and the one line saying which."""
+    root, spec = data_root(), robot_spec(name)
+    text, _ = _rewritten(str(root / spec.urdf), spec.locked)
+    robot = ElementTree.fromstring(text)
+    prefix = f"package://{PACKAGE}/"
+    found = []
+    for link in robot.findall("link"):
+        for visual in link.findall("visual"):
+            mesh = visual.find("geometry/mesh")
+            filename = "" if mesh is None else mesh.get("filename", "")
+            if mesh is not None and not filename.lower().endswith(MESHCAT_FORMATS):
+                found.append((link, visual, mesh, filename))
+    if not found:
+        return text, ""
+    kinds = "/".join(sorted({Path(f).suffix.lower() for *_, f in found}))
+    try:
+        import trimesh
+    except ImportError:
+        trimesh = None
+    converted, failed = 0, []
+    for link, visual, mesh, filename in found:
+        source = (root / filename[len(prefix):] if filename.startswith(prefix)
+                  else root / Path(spec.urdf).parent / filename)
+        if trimesh is not None:
+            try:
+                mesh.set("filename", _as_obj(source).as_uri())
+                converted += 1
+                continue
+            except Exception as error:  # trimesh raises many kinds; the mesh is left out
+                failed.append(f"{source.name}: {error}")
+        link.remove(visual)
+    drawn = ", ".join(MESHCAT_FORMATS)
+    if trimesh is None:
+        message = (f"robot {name}: {len(found)} {kinds} visual meshes left out of the replay "
+                   f"(Meshcat draws {drawn}; converting them needs trimesh: {MESH_HINT})")
+    else:
+        message = (f"robot {name}: {converted} {kinds} visual meshes converted to .obj with "
+                   f"trimesh {trimesh.__version__} (Meshcat draws {drawn}; cached in "
+                   f"{mesh_cache()})")
+        if failed:
+            message += f"; {len(failed)} left out ({failed[0]})"
+    return ElementTree.tostring(robot, encoding="unicode"), message
+
+
 def urdf_path(name: str) -> Path:
     """The URDF file of robot ``name`` in the installed package."""
     return data_root() / robot_spec(name).urdf
@@ -221,14 +351,18 @@ class Robot:
         gravity: m/s² along the world's -z.
         rotor_inertia: the reflected rotor inertia (armature) per joint, kg·m² (one value or
             one per joint), set on each actuator (gear ratio 1); empty: the URDF's (none of
-            the five gives one, so 0). Without it a wrist link of 1e-4 kg·m² makes the loop
-            stiff at a 1 ms step (xarm7, kinova, z1 diverge under the matched gains).
+            the five gives one, so 0; :attr:`RobotSpec.rotor_inertia` is the documented
+            value). Without it a wrist link of 1e-4 kg·m² makes the loop stiff at a 1 ms
+            step (xarm7, kinova, z1 diverge under the matched gains).
+        display_meshes: visual meshes Meshcat does not draw (.stl) converted to .obj
+            (:meth:`for_display`); the dynamics are the same either way.
     """
 
     name: str
     friction: tuple[float, ...] = ()
     gravity: float = STANDARD_GRAVITY
     rotor_inertia: tuple[float, ...] = ()
+    display_meshes: bool = False
 
     def __post_init__(self) -> None:
         robot_spec(self.name)
@@ -236,7 +370,10 @@ class Robot:
     def populate(self, plant: MultibodyPlant) -> None:
         root = data_root()
         spec = robot_spec(self.name)
-        text, _ = _rewritten(str(root / spec.urdf), spec.locked)
+        if self.display_meshes:
+            text, _ = _display_urdf(self.name)
+        else:
+            text, _ = _rewritten(str(root / spec.urdf), spec.locked)
         parser = Parser(plant)
         parser.package_map().Add(PACKAGE, str(root))
         try:
@@ -262,6 +399,11 @@ class Robot:
 
     def describe(self) -> str:
         return f"robot {self.name} ({ROBOTS[self.name].description})"
+
+    def for_display(self) -> tuple[Robot, str]:
+        """This arm with :attr:`display_meshes` on, and one line saying which meshes were
+        converted or left out ("" when Meshcat draws every one as it is)."""
+        return dataclasses.replace(self, display_meshes=True), _display_urdf(self.name)[1]
 
 
 @dataclass(frozen=True)

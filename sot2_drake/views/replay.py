@@ -6,10 +6,17 @@ SceneGraph). A replay is made from a logged state trajectory: the arm's position
 sample by sample in a small diagram (the same arm, a SceneGraph and a ``MeshcatVisualizer``)
 while the visualizer records, and ``Meshcat.StaticHtml()`` then writes one HTML file with the
 animation and every script inlined, which any browser opens offline.
+
+Meshcat draws .obj, .gltf and .dae meshes. A real arm (:class:`~sot2_drake.systems.robots.Robot`)
+is drawn from :meth:`~sot2_drake.systems.robots.Robot.for_display`: its .stl visual meshes
+(xarm7's) converted to .obj with ``trimesh``, or left out without it; one line on stderr says
+which.
 """
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +31,7 @@ from pydrake.geometry import (
 from pydrake.systems.framework import DiagramBuilder
 
 from sot2_drake.systems.arm import ArmRecipe, add_arm
+from sot2_drake.systems.robots import Robot
 
 REPLAY_FRAME_RATE = 32.0
 """Frames per second of an HTML replay (the samples of the log are thinned to this)."""
@@ -42,15 +50,34 @@ def add_meshcat_visualizer(
     return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
 
 
+def _to_stderr(message: str) -> None:
+    print(f"sot2-drake: {message}", file=sys.stderr)
+
+
+def display_recipe(
+    recipe: ArmRecipe, log: Callable[[str], None] = _to_stderr
+) -> ArmRecipe:
+    """The recipe to draw: a real arm's with its meshes made drawable (the note goes to
+    ``log``); any other recipe as it is."""
+    if not isinstance(recipe, Robot):
+        return recipe
+    recipe, note = recipe.for_display()
+    if note:
+        log(note)
+    return recipe
+
+
 def replay_html(
     recipe: ArmRecipe,
     times: np.ndarray,
     positions: np.ndarray,
     meshcat: Meshcat | None = None,
+    log: Callable[[str], None] = _to_stderr,
 ) -> str:
     """A self-contained HTML replay of the arm moving through ``positions`` (n × samples).
 
     ``times`` are the samples' times (s); they are thinned to :data:`REPLAY_FRAME_RATE`.
+    ``log`` receives the note on converted or missing meshes (:func:`display_recipe`).
     """
     times = np.asarray(times, dtype=float)
     positions = np.asarray(positions, dtype=float)
@@ -60,7 +87,7 @@ def replay_html(
         )
     meshcat = meshcat or start_meshcat()
     builder = DiagramBuilder()
-    plant, scene_graph = add_arm(builder, recipe)
+    plant, scene_graph = add_arm(builder, display_recipe(recipe, log))
     if positions.shape[0] != plant.num_positions():
         raise ValueError(
             f"{positions.shape[0]} joint positions for an arm with {plant.num_positions()}"

@@ -5,13 +5,12 @@
 # frame, picked up at t = 4 s (no controller's model has it). Transient window: t >= 2 s.
 name: panda_payload
 description: panda, unknown 3 kg payload picked up at t = 4 s, sinusoid inside the joint limits.
-arm: !RobotConfig {name: panda, rotor_inertia: [0.1]}
+arm: !RobotConfig {name: panda, rotor_inertia: [0.605721456, 0.605721456, 0.462474144, 0.462474144, 0.205544064, 0.205544064, 0.205544064]}
 reference: {amplitude: [0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5], angular_frequency: [1.0], phase: [0.0],
             offset: [0, 0, 0, -1.571, 0, 1.867, 0]}
 initial_state: {on_reference: true}
 controller: t2
 smc: {surface_gain: [10.0], feedback_bandwidth: 50.0}
-fuzzy: {eta_weight: 0.01}
 plant_uncertainty: {payload: {mass: 3.0, t_on: 4.0}}
 duration: 10.0
 metrics: {transient: 2.0}

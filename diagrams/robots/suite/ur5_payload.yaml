@@ -11,7 +11,6 @@ reference: {amplitude: [0.5, 0.5, 0.5, 0.5, 0.5, 0.5], angular_frequency: [1.0],
 initial_state: {on_reference: true}
 controller: t2
 smc: {surface_gain: [10.0], feedback_bandwidth: 50.0}
-fuzzy: {eta_weight: 0.01}
 plant_uncertainty: {payload: {mass: 5.0, t_on: 4.0}}
 duration: 10.0
 metrics: {transient: 2.0}

@@ -5,7 +5,10 @@ of a part is run in short blocks, round-robin in a shuffled order, so slow phase
 machine hit all cases alike, and ratios are taken between cases of the same run):
 
 1. **Controller updates** (median and p99, µs): the SMC, the T2 and the T1 compensator, on the
-   paper's 3-DOF arm and a 7-DOF chain, with 1, 10 and 50 active rules, along two paths:
+   paper's 3-DOF arm and a 7-DOF chain, with 1, 10 and 50 active rules, and the SMC and the
+   default-preset T2 of the real 7-DOF Panda (``panda_7dof``: ``diagrams/robots/panda.yaml``,
+   its own model, its P resolved from ``smc.feedback_bandwidth``; skipped with a note without
+   example-robot-data), along two paths:
 
    * ``simulator``: the periodic discrete update as Drake dispatches it. The system sits in a
      small Diagram with its inputs fed by ``ConstantVectorSource`` s; each repetition sets the

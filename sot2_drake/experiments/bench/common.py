@@ -21,6 +21,9 @@ from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 SCENARIO_FILE = "paper_5_2_jitter_interference.yaml"
 CLOSED_LOOP_CONTROLLERS: tuple[str, ...] = ("smc", "t2", "idc")
 ARMS: dict[str, int] = {"paper_3dof": 3, "chain_7dof": 7}
+ROBOT_ARMS: dict[str, tuple[str, int]] = {"panda_7dof": ("robots/panda.yaml", 7)}
+"""Real arms whose SMC and T2 updates part 1 also times: (scenario under ``--diagrams``, DOF);
+skipped, with a note, without example-robot-data (the extra ``robots``)."""
 ACTIVE_RULES: tuple[int, ...] = (1, 10, 50)
 SCALING_DOF: tuple[int, ...] = (3, 7, 12)
 SCALING_DOF_RULES = 10

@@ -121,19 +121,25 @@ def format_table(results: dict[str, Any]) -> str:
         "simulator: Drake-dispatched periodic update (EvalUniquePeriodicDiscreteUpdate in a "
         "diagram with constant inputs); core: `fuzzy.step` / `SlidingModeController.compute`. "
         "R = capacity, K = active rules; thresholds around k_d, no structural change (checked). "
-        "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after).",
+        "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after). "
+        "panda_7dof: the real Panda's SMC (diagrams/robots/panda.yaml: its model, its P from "
+        "smc.feedback_bandwidth) beside the 7-link chain; its T2 (the defaults, as its "
+        "scenario runs it) is in the t2_default table.",
         "",
         "| controller | arm | K | R | simulator median | simulator p99 | core median | core p99 |",
         "|---|---|--:|--:|--:|--:|--:|--:|",
     ]
     updates = results["updates"]
+    arms = list(ARMS) + [a for a in results["meta"].get("robot_arms", []) if a not in ARMS]
     for controller in ("smc", "t2", "t1", "t2_numpy"):
-        for arm in ARMS:
+        for arm in arms:
             for k in ((None,) if controller == "smc" else ACTIVE_RULES):
                 sim = _find(updates, controller=controller, arm=arm, active_rules=k,
                             path="simulator")
                 core = _find(updates, controller=controller, arm=arm, active_rules=k,
                              path="core")
+                if sim is None or core is None:  # a real arm has smc and t2 rows only
+                    continue
                 lines.append(
                     f"| {controller} | {arm} | {_f(k, 0) if k else '–'} | "
                     f"{_f(sim['max_rules'], 0) if k else '–'} | {_f(sim['median_us'])} | "

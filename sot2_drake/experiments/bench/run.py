@@ -20,7 +20,7 @@ from sot2_drake.experiments.bench.evolving import bench_evolving
 from sot2_drake.experiments.bench.inference import bench_pyit2fls
 from sot2_drake.experiments.bench.report import evaluate_targets, update_ratios
 from sot2_drake.experiments.bench.scaling import bench_scaling
-from sot2_drake.experiments.bench.updates import bench_updates
+from sot2_drake.experiments.bench.updates import bench_updates, robot_scenarios
 from sot2_drake.scenario.schema import (
     load_scenario,
 )
@@ -61,7 +61,12 @@ def run_bench(
                      "checked: change == 0 and num_rules == K after timing",
     }
     log("bench: 1/4 controller updates")
-    updates, breakdown = bench_updates(scenario, settings)
+    robots, skipped = robot_scenarios(diagrams)
+    meta["robot_arms"] = list(robots)
+    if skipped:
+        meta["robot_arms_skipped"] = skipped
+        log(f"bench: real arms skipped: {skipped}")
+    updates, breakdown = bench_updates(scenario, settings, robots)
     updates += bench_evolving(scenario, settings)
     log("bench: 2/4 closed loop of scenario 5.2")
     closed = bench_closed_loop(path, settings, log)

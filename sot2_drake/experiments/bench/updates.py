@@ -7,6 +7,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,9 +16,11 @@ from pydrake.systems.framework import Context, Diagram
 from sot2_drake.core.fuzzy import network_output
 from sot2_drake.core.fuzzy_learning import step, step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.paper_model import PaperArmParameters
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
     ARMS,
+    ROBOT_ARMS,
     BenchSettings,
     fill_bank,
     in_diagram,
@@ -27,10 +30,13 @@ from sot2_drake.experiments.bench.common import (
     steady_parameters,
     timing_stats,
 )
+from sot2_drake.experiments.bench.evolving import EVOLVING_RULES, evolving_case
+from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.plant_config import PaperArmConfig, SerialChainConfig
-from sot2_drake.scenario.schema import Scenario
-from sot2_drake.systems.arm import paper_arm_plant, serial_chain_plant
+from sot2_drake.scenario.schema import Scenario, load_scenario
+from sot2_drake.systems.arm import ArmError, PaperArm, SerialChain, serial_chain_links
 from sot2_drake.systems.compensator import FuzzyCompensator
+from sot2_drake.systems.controller_model import ControllerModel
 from sot2_drake.systems.smc import ArmModel, SlidingModeController
 
 
@@ -109,21 +115,52 @@ class SmcCase:
         return self.smc.compute(self.x, self.x_d, self.a_d)
 
 
-def smc_case(scenario: Scenario, arm: str, seed: int) -> SmcCase:
-    n = ARMS[arm]
-    if arm == "paper_3dof":
-        plant, friction = paper_arm_plant(), PaperArmConfig().coulomb_friction
-    else:
-        plant, friction = serial_chain_plant(n), SerialChainConfig().coulomb_friction
-    model = ArmModel(plant, coulomb_friction=friction)
+def smc_case(scenario: Scenario, arm: str, seed: int, model: ControllerModel | None = None
+             ) -> SmcCase:
+    """The scenario's SMC on ``arm`` (its P resolved from ``smc.feedback_bandwidth`` on that
+    arm's model, as a run resolves it); ``model``: the arm's, else the paper arm's or the
+    chain's by the name."""
+    if model is None:
+        if arm == "paper_3dof":
+            recipe, friction = PaperArm(PaperArmParameters()), PaperArmConfig().coulomb_friction
+        else:
+            recipe = SerialChain(tuple(serial_chain_links(ARMS[arm])))
+            friction = SerialChainConfig().coulomb_friction
+        model = ControllerModel(recipe, coulomb_friction=tuple(friction))
+    config = resolve_feedback_gain(scenario.smc, model)
+    arm_model = model.arm_model()
+    n = arm_model.plant.num_velocities()
     smc = SlidingModeController(
-        model, scenario.smc.surface_gain, scenario.smc.feedback_gain, scenario.control_period
+        arm_model, config.surface_gain, config.feedback_gain, scenario.control_period
     )
     x, x_d, a_d = reference_state(n, np.random.default_rng(seed))
     diagram, context = in_diagram(
         smc, {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d}
     )
-    return SmcCase(n, model, smc, diagram, context, x, x_d, a_d)
+    return SmcCase(n, arm_model, smc, diagram, context, x, x_d, a_d)
+
+
+def robot_scenarios(diagrams: str | Path) -> tuple[dict[str, Scenario], str]:
+    """The scenarios of :data:`ROBOT_ARMS` found under ``diagrams``, and a note on those
+    skipped (example-robot-data missing, or no file)."""
+    found, skipped = {}, []
+    for arm, (name, _) in ROBOT_ARMS.items():
+        path = Path(diagrams) / name
+        if not path.is_file():
+            path = Path(__file__).resolve().parents[3] / "diagrams" / name
+        try:
+            scenario = load_scenario(path)
+            robot_model(scenario).plant_and_context()  # ArmError when the package is missing
+        except (ArmError, OSError) as error:
+            skipped.append(f"{arm}: {str(error).splitlines()[0]}")
+            continue
+        found[arm] = scenario
+    return found, "; ".join(skipped)
+
+
+def robot_model(scenario: Scenario) -> ControllerModel:
+    """The controllers' model of a real-arm scenario (its ``controller_model``)."""
+    return scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory))
 
 
 # --------------------------------------------------------------------------------------------
@@ -144,13 +181,31 @@ def _record(controller: str, arm: str, n: int, active: int | None, max_rules: in
 
 
 def bench_updates(
-    scenario: Scenario, settings: BenchSettings
+    scenario: Scenario, settings: BenchSettings, robots: dict[str, Scenario] | None = None
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Part 1: the per-update cost table, and the decomposition of two of its updates."""
+    """Part 1: the per-update cost table, and the decomposition of two of its updates.
+
+    ``robots`` (:func:`robot_scenarios`): real arms timed beside the chain, interleaved with
+    the other cases: their scenario's SMC (its model, its P resolved from the bandwidth) and
+    T2 with the general defaults (``t2_default``, as their scenarios run it)."""
     cases: dict[str, Callable[[], object]] = {}
     labels: dict[str, tuple] = {}
     fuzzy_cases: list[CompensatorCase] = []
     smcs: dict[str, SmcCase] = {}
+    robot_t2: list[dict[str, Any]] = []
+    for arm_index, (arm, robot) in enumerate((robots or {}).items()):
+        smc = smc_case(robot, arm, seed=20 + arm_index, model=robot_model(robot))
+        n = smc.n
+        for path, fn in (("simulator", smc.simulator_update), ("core", smc.core_update)):
+            cases[f"smc/{arm}/{path}"] = fn
+            labels[f"smc/{arm}/{path}"] = ("smc", arm, n, None, None, path)
+        for k in EVOLVING_RULES["chain_7dof"]:  # its scenario's T2: the general defaults
+            case = evolving_case(robot, n, k, seed=300 + k + arm_index)
+            robot_t2.append(case)
+            for path in ("simulator", "core"):
+                cases[f"t2_default/{arm}/{k}/{path}"] = case[path]
+                labels[f"t2_default/{arm}/{k}/{path}"] = ("t2_default", arm, n, k,
+                                                          case["capacity"], path)
     for arm_index, (arm, n) in enumerate(ARMS.items()):
         smc = smc_case(scenario, arm, seed=10 + arm_index)
         smcs[arm] = smc
@@ -174,6 +229,9 @@ def bench_updates(
     times = interleaved(cases, settings.update_samples, settings.block, seed=1)
     for case in fuzzy_cases:
         case.check_structure()
+    for case in robot_t2:
+        if np.any(case["core"]().num_rules != case["active"]):
+            raise RuntimeError(f"bench: the {case['active']}-rule default bank changed")
     records = [_record(*labels[key], times[key]) for key in cases]
     t2 = next(
         c for c in fuzzy_cases if c.n == 3 and c.active == 10 and c.params.footprint_vector.any()
