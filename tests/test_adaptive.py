@@ -212,7 +212,7 @@ def test_adapts_away_a_thirty_percent_mass_error() -> None:
     result = run("adaptive", text)
     adaptive = result.metrics.rmse_after_transient
     # Measured: smc 0.083 / 0.40 / 0.051 rad, adaptive 7.6e-4 / 5.0e-5 / 2.3e-4 rad.
-    assert np.all(adaptive <= 0.1 * smc), (adaptive, smc)
+    assert np.all(adaptive <= 0.025 * smc), (adaptive, smc)  # observed ratio <= 0.0092
     assert np.all(adaptive < 2e-3)
     _, estimate = result.logs["parameter_estimate"]
     built = build_diagram(scenario_from_text("controller: adaptive\n" + text))
@@ -247,5 +247,5 @@ def test_with_the_exact_model_adaptation_does_not_hurt() -> None:
     assert math.hypot(*adaptive) <= math.hypot(*smc)
     assert np.all(adaptive <= smc + 5e-5)
     _, estimate = result.logs["parameter_estimate"]
-    # Measured: θ̂ moves by 0.031 at most (θ up to 34).
+    # Measured: θ̂ moves by 0.067 at most (θ up to 34).
     assert np.max(np.abs(estimate - estimate[:, :1])) < 0.1

@@ -283,23 +283,25 @@ def test_exact_coulomb_friction_stops_the_joint_at_the_predicted_time(omega0: fl
     assert t_star == pytest.approx(0.8)
     # Constant deceleration λ/I until the stop: v(t) = ω0 (1 - t/t*).
     before = t < t_star - 0.01
-    np.testing.assert_allclose(v[before], omega0 * (1.0 - t[before] / t_star), atol=1e-6)
+    # (v is linear in t: integrated to roundoff, observed 7.5e-14 rad/s)
+    np.testing.assert_allclose(v[before], omega0 * (1.0 - t[before] / t_star), atol=1e-9)
     stopped = np.flatnonzero(np.sign(omega0) * v <= 1e-6)
     assert stopped.size > 0
     assert t[stopped[0]] == pytest.approx(t_star, abs=2e-3)
-    # It stays stopped (the exact sign only chatters around zero) ...
-    assert np.max(np.abs(v[t > t_star + 0.01])) < 1e-3
-    # ... having travelled ½ ω0 t*.
-    assert q[-1] == pytest.approx(0.5 * omega0 * t_star, abs=1e-3)
+    # It stays stopped (the exact sign only chatters around zero: max |v| 6.0e-6 rad/s
+    # observed) ...
+    assert np.max(np.abs(v[t > t_star + 0.01])) < 2e-5
+    # ... having travelled ½ ω0 t* (observed within 7.8e-7 rad).
+    assert q[-1] == pytest.approx(0.5 * omega0 * t_star, abs=2.5e-6)
 
 
 def test_smoothed_coulomb_friction_stops_the_joint_at_nearly_the_same_time() -> None:
     t_star, t, q, v = _spin_down(3.0, smoothing=1e-3)
     slow = np.flatnonzero(np.abs(v) < 1e-2)
     assert slow.size > 0
-    assert t[slow[0]] == pytest.approx(t_star, abs=1e-2)
-    assert np.max(np.abs(v[t > t_star + 0.05])) < 1e-6
-    assert q[-1] == pytest.approx(0.5 * 3.0 * t_star, abs=1e-3)
+    assert t[slow[0]] == pytest.approx(t_star, abs=6e-3)  # observed 2.5 ms early
+    assert np.max(np.abs(v[t > t_star + 0.05])) < 1e-12  # observed 8.8e-72: at rest
+    assert q[-1] == pytest.approx(0.5 * 3.0 * t_star, abs=7e-7)  # observed off by 2.1e-7 rad
 
 
 def test_coulomb_friction_output_is_minus_lambda_sign_v() -> None:
@@ -766,5 +768,6 @@ def test_effort_limit_comes_from_the_parameters_and_binds_in_both_plant_kinds() 
         h11 = plant.CalcMassMatrix(context)[0, 0]
         h = 1e-3
         Simulator(plant, context).AdvanceTo(h)
-        # After one short step from rest, q̇1 ≈ h · 50 / h11 (not h · 1e5 / h11).
-        assert plant.GetVelocities(context)[0] == pytest.approx(h * 50.0 / h11, rel=1e-4)
+        # After one short step from rest, q̇1 ≈ h · 50 / h11 (not h · 1e5 / h11): observed
+        # 1.2e-6 off (continuous) and 2e-16 (discrete)
+        assert plant.GetVelocities(context)[0] == pytest.approx(h * 50.0 / h11, rel=3e-6)

@@ -137,7 +137,7 @@ def test_gravity_compensation_holds_the_arm_still():
     assert np.all(result.metrics.max_abs_error < 1e-9), result.metrics.max_abs_error
     _, torque = result.logs["controller_torque"]
     G = pm.gravity_vector([0.3, 0.5, -0.4])
-    np.testing.assert_allclose(torque[:, -1], G, atol=1e-6)
+    np.testing.assert_allclose(torque[:, -1], G, atol=1e-9)  # observed 5.7e-14 N·m
 
 
 @pytest.mark.parametrize(
@@ -185,8 +185,10 @@ def test_idc_tracks_like_the_smc_without_disturbance(clean):
     # Exact model + friction feedforward: only the 1 ms hold is left; observed RMSE after the
     # 2 s transient <= 1.7e-4 rad (the SMC's <= 1.7e-4 rad).
     result = clean["idc"]
-    assert np.all(result.metrics.rmse_after_transient < 1e-3), result.metrics
-    assert np.all(result.metrics.max_abs_error < 2e-3), result.metrics.max_abs_error
+    # observed 1.04e-4 / 9.7e-5 / 1.65e-4 rad
+    assert np.all(result.metrics.rmse_after_transient < 4e-4), result.metrics
+    # observed 1.9e-4 / 1.8e-4 / 2.8e-4 rad
+    assert np.all(result.metrics.max_abs_error < 7.5e-4), result.metrics.max_abs_error
     _, state = result.logs["state"]
     assert np.max(state[0]) > 0.99 and np.min(state[0]) < -0.95  # it really follows sin t
     _, controller = result.logs["controller_torque"]
@@ -209,7 +211,8 @@ def test_pid_tracks_sin_t_within_its_matched_bandwidth(clean):
 def test_idc_without_friction_feedforward_pays_for_the_unmodelled_friction(clean):
     result = run("controller: idc\nduration: 5.0\nidc: {friction_feedforward: false}")
     # ±5 N·m of friction as a square wave: observed RMSE after 2 s ≈ [0.025, 0.023, 0.011].
-    assert np.all(result.metrics.rmse_after_transient > 20 * clean["idc"].metrics.
+    # observed ratio 241 / 249 / 63
+    assert np.all(result.metrics.rmse_after_transient > 30 * clean["idc"].metrics.
                   rmse_after_transient)
     assert np.all(result.metrics.max_abs_error < 0.1)
 
@@ -248,9 +251,11 @@ def test_integral_action_of_idc_removes_the_mean_error():
     # A whole period of the π-periodic H(q(t)): the periodic part of the error averages out.
     mean = {key: window(r, 5.0 - np.pi).mean(axis=1)
             for key, r in (("smc", smc), ("idc", idc), ("ki0", no_integral))}
-    np.testing.assert_allclose(mean["smc"], 5.0 / (5.0 * 500.0), rtol=0.15)
-    assert np.all(np.abs(mean["idc"]) < 0.1 * np.abs(mean["smc"])), mean
-    assert np.all(np.abs(mean["idc"]) < 0.1 * np.abs(mean["ki0"])), mean
+    # observed over seeds 0-2: smc within 1.7 % of 2e-3 rad; |idc/smc| <= 0.028 and
+    # |idc/ki0| <= 0.023 (seed 0, the one run here: 1.3 %, 0.028, 0.023)
+    np.testing.assert_allclose(mean["smc"], 5.0 / (5.0 * 500.0), rtol=0.05)
+    assert np.all(np.abs(mean["idc"]) < 0.06 * np.abs(mean["smc"])), mean
+    assert np.all(np.abs(mean["idc"]) < 0.05 * np.abs(mean["ki0"])), mean
 
 
 # --------------------------------------------------------------------------------------------

@@ -117,7 +117,7 @@ def test_t2_beats_smc_on_every_joint_under_jitter(jitter_runs):
         smc = jitter_runs["smc", seed].metrics.rmse_after_transient
         t2 = jitter_runs["t2", seed].metrics.rmse_after_transient
         print(f"seed {seed}: smc {smc}, t2 {t2}")
-        assert np.all(t2 < 0.5 * smc), (smc, t2)
+        assert np.all(t2 < 0.4 * smc), (smc, t2)  # observed ratio <= 0.19 (joint 2)
 
 
 def test_compensation_is_added_to_the_smc_torque(jitter_runs):

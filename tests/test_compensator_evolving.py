@@ -111,8 +111,8 @@ def test_bad_inputs_name_the_field():
 
 def test_no_windup_during_the_outage():
     """5.3 with the defaults: adaptation is frozen while no torque reaches the arm, so the
-    compensation stays near zero through the 1 s outage (observed max 2.0 N·m); without the
-    freeze it integrates the falling arm's error."""
+    compensation stays near zero through the 1 s outage (observed max 4.0 N·m); without the
+    freeze it integrates the falling arm's error (observed 248× that)."""
     base = with_text(load_scenario(DIAGRAMS / "paper_5_3_outage.yaml"),
                      "fuzzy: {preset: default}\nduration: 1.5\nmetrics: {transient: 1.2}")
     frozen = simulate(base)
@@ -123,7 +123,7 @@ def test_no_windup_during_the_outage():
         return np.abs(u[:, times < 1.0]).max()
 
     assert during_outage(frozen) < 10.0
-    assert during_outage(free) > 10 * during_outage(frozen)
+    assert during_outage(free) > 100 * during_outage(frozen)
 
 
 def test_t1_and_t2_differ_once_several_rules_fire():
@@ -135,7 +135,7 @@ def test_t1_and_t2_differ_once_several_rules_fire():
     t2 = simulate(scenario_from_text(text + "controller: t2\n"))
     assert t2.logs["num_rules"][1].max() > 2
     difference = np.abs(t1.logs["compensation"][1] - t2.logs["compensation"][1]).max()
-    assert difference > 1e-3
+    assert difference > 100.0  # N·m; observed 221
 
 
 def test_the_defaults_learn_the_model_error():
@@ -146,5 +146,6 @@ def test_the_defaults_learn_the_model_error():
             "duration: 6.0\nmetrics: {transient: 2.0}\n")
     rmse = {c: simulate(scenario_from_text(text + f"controller: {c}\n")).metrics
             .rmse_after_transient for c in ("smc", "smc_i", "t2")}
-    assert np.all(rmse["t2"] < 0.1 * rmse["smc"])
-    assert np.all(rmse["t2"] < rmse["smc_i"])
+    # observed ratios: t2/smc <= 0.004, t2/smc_i <= 0.028
+    assert np.all(rmse["t2"] < 0.01 * rmse["smc"])
+    assert np.all(rmse["t2"] < 0.07 * rmse["smc_i"])

@@ -42,8 +42,10 @@ def test_hand_composed_diagram_matches_the_scenario():
     assert printed.shape == (3,)
     scenario = simulate(load_scenario(ROOT / "diagrams" / "smc_sine.yaml"))
     # The example uses Drake's default error-controlled integrator, the scenario fixed-step RK3.
+    # observed |Δ| 3.1e-7 / 1.3e-6 / 7.8e-6 rad (printed to 6 decimals); RMSE 8.7e-5 / 1.76e-4
+    # / 1.30e-4 rad
     np.testing.assert_allclose(printed, scenario.metrics.rmse, atol=1e-5)
-    assert np.all(printed < 1e-3)
+    assert np.all(printed < 4.5e-4)
 
 
 def run_example(name: str, *args: str) -> str:

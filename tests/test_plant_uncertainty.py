@@ -220,7 +220,7 @@ def test_mass_scale_residual_is_the_two_plants_difference():
     expected = rows(true, true.CreateDefaultContext(), x, a) - rows(
         model, model.CreateDefaultContext(), x, a)
     np.testing.assert_allclose(r, expected, rtol=0, atol=1e-9)  # observed 2.3e-13
-    assert np.max(np.abs(r)) > 50.0
+    assert np.max(np.abs(r)) > 70.0  # observed 146 N·m
 
 
 def test_residual_includes_the_payload_from_t_on():
@@ -253,7 +253,7 @@ def test_residual_is_the_actuation_minus_the_model_terms():
         params, link_masses=[0.7 * m for m in params.link_masses]))
     model_terms = rows(model, model.CreateDefaultContext(), x, a) + 5.0 * np.sign(x[3:])
     np.testing.assert_allclose(r, actuation - model_terms, rtol=0, atol=1e-9)  # obs. 2.3e-13
-    assert np.max(np.abs(r)) > 50.0
+    assert np.max(np.abs(r)) > 80.0  # observed 196 N·m
 
 
 # --------------------------------------------------------------------------------------------

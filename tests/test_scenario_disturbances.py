@@ -49,8 +49,10 @@ def test_outage_gives_zero_torque_then_the_controller_and_the_error_recovers():
     np.testing.assert_array_equal(actuation[:, after], controller[:, after])
     _, error = result.logs["tracking_error"]
     e = np.abs(error[:3])
-    assert e[:, np.searchsorted(times, 0.95)].max() > 0.2  # the arm falls during the outage
-    assert np.all(e[:, times > 7.0].max(axis=1) < 0.01)  # and is recovered afterwards
+    # the arm falls during the outage (observed |e(0.95 s)| 2.70 / 2.08 / 1.80 rad) ...
+    assert np.all(e[:, np.searchsorted(times, 0.95)] > 0.9)
+    # ... and is recovered afterwards (observed max |e| for t > 7 s 1.3e-3 / 4.4e-3 / 6e-4)
+    assert np.all(e[:, times > 7.0].max(axis=1) < [3e-3, 0.01, 1.5e-3])
 
 
 def test_command_delay_shifts_the_command_by_whole_periods():

@@ -40,7 +40,8 @@ def test_measurement_noise_reaches_the_controller_and_jitter_the_plant():
     _, state = result.logs["state"]
     _, measured = result.logs["estimated_state"]
     noise = measured - state
-    assert 0.005 < noise[:3].std() < 0.02 and 0.05 < noise[3:].std() < 0.2
+    # observed over seeds 0-2: std 0.0098-0.0102 rad and 0.099-0.101 rad/s (≤ 2.4 % off)
+    np.testing.assert_allclose([noise[:3].std(), noise[3:].std()], [0.01, 0.1], rtol=0.06)
     _, jitter = result.logs["base_jitter"]
     assert np.all(jitter[:, 1:] <= 0.0) and np.all(jitter[:, 1:] >= -10.0)
     # the jitter reaches the plant: the same run without it tracks differently
@@ -52,11 +53,13 @@ def test_measurement_noise_reaches_the_controller_and_jitter_the_plant():
 
 def test_friction_smoothing_plant_time_step_and_simulator_change_the_run():
     base = simulate(scenario_from_text(SHORT)).logs["state"][1]
-    for key in ("friction_smoothing: 0.5", "plant_time_step: 0.001",
-                "simulator: {integration_scheme: runge_kutta2, max_step_size: 0.001}"):
+    # a different run, the same motion: observed max |Δx| 4.7e-3, 2.0e-3, 3.4e-6
+    for key, bound in (("friction_smoothing: 0.5", 0.012), ("plant_time_step: 0.001", 5e-3),
+                       ("simulator: {integration_scheme: runge_kutta2, max_step_size: 0.001}",
+                        1e-5)):
         other = simulate(scenario_from_text(SHORT + key + "\n")).logs["state"][1]
         difference = np.abs(other - base).max()
-        assert 0.0 < difference < 0.05, (key, difference)  # a different run, the same motion
+        assert 0.0 < difference < bound, (key, difference)
 
 
 def test_a_failed_simulation_exits_1_with_one_line(tmp_path, capsys):
@@ -73,3 +76,29 @@ def test_paper_seeds_sets_the_number_of_runs():
                             seeds=3, duration=None)
     assert len(specs) == 3 * 2 * 3 and sorted({s.seed for s in specs}) == [0, 1, 2]
     assert all(bool(s.keep_logs) == (s.seed == 0) for s in specs)
+
+
+def test_controller_model_coulomb_friction_is_the_smcs_not_the_arms():
+    """controller_model.coulomb_friction sets the λ of the SMC's F(q̇) = λ sgn q̇ (18), apart
+    from the arm's (the paper arm's 5 N·m): the first command, computed at the shared initial
+    state (on the reference, q̇(0) = [1, −1, 1]), moves by exactly (λ_model − 5) sgn q̇(0);
+    changing the arm's λ leaves it unchanged, but not the motion that follows."""
+    text = ("reference: {amplitude: [1.0], phase: [0.0, 3.141592653589793, 0.0]}\n"
+            "duration: 0.01\nmetrics: {transient: 0.005}\n")
+
+    def run(extra: str) -> tuple[np.ndarray, np.ndarray]:
+        logs = simulate(scenario_from_text(text + "controller: smc\n" + extra)).logs
+        return logs["controller_torque"][1], logs["state"][1]
+
+    own, state = run("")
+    np.testing.assert_allclose(state[3:, 0], [1.0, -1.0, 1.0], atol=1e-12)
+    model = "controller_model: {coulomb_friction: [1.0, 2.0, 3.0]}\n"
+    other, _ = run(model)
+    # samples 0 and 1: the command of the update at t = 0 (before the runs part)
+    np.testing.assert_allclose(other[:, :2] - own[:, :2],
+                               [[1.0 - 5.0] * 2, [-(2.0 - 5.0)] * 2, [3.0 - 5.0] * 2], atol=1e-9)
+    other_arm, other_arm_state = run("arm: !PaperArmConfig {coulomb_friction: [0.5, 0.5, 0.5]}\n"
+                                     + model)
+    np.testing.assert_array_equal(other_arm[:, :2], other[:, :2])
+    assert not np.allclose(other_arm[:, 2:], other[:, 2:])  # the arm's own λ moved the arm
+    assert not np.allclose(other_arm_state[:, 2:], state[:, 2:])

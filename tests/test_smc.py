@@ -126,7 +126,7 @@ def test_from_rest_the_error_converges():
     for earlier, later in zip(window_max, window_max[1:], strict=False):
         assert np.all(later < earlier), window_max
     assert np.all(window_max[-1] < 0.02 * window_max[0]), window_max
-    assert np.all(np.abs(error[:3, -1]) < 1e-3)
+    assert np.all(np.abs(error[:3, -1]) < 7.5e-4)  # observed 2.9e-5 / 3.1e-4 / 3.9e-5 rad
 
 
 def test_ten_percent_model_error_stays_bounded():
@@ -136,13 +136,17 @@ def test_ten_percent_model_error_stays_bounded():
     # No integral action: a 10 % gravity error ΔG leaves s ≈ ΔG/P, so |e| ≈ ΔG/(PΛ); on joint 2
     # ΔG ≤ 0.1 (b1 + b2) ≈ 56 N·m gives |e2| ≲ 0.23 rad.
     bound = 0.1 * (431.2 + 127.4) / (50.0 * 5.0)
-    assert np.all(wrong.metrics.max_abs_error < 1.2 * bound), wrong.metrics.max_abs_error
+    # observed max |e| 0.049 / 0.176 / 0.036 rad: joint 2 under the closed form, the others
+    # (less gravity) within ~2× of what they show
+    assert np.all(wrong.metrics.max_abs_error < [0.1, 1.2 * bound, 0.075]), \
+        wrong.metrics.max_abs_error
     assert np.all(wrong.metrics.rmse > exact.metrics.rmse)  # the model error is felt
     _, error = wrong.logs["tracking_error"]
     times = wrong.logs["tracking_error"][0]
-    # Bounded: the last seconds are no worse than the middle of the run.
+    # Bounded: the last seconds are no worse than the middle of the run (observed ratio
+    # 0.80 / 0.78 / 0.54).
     assert np.all(np.abs(error[:3, times > 8]).max(axis=1)
-                  <= 1.5 * np.abs(error[:3, (times > 2) & (times < 8)]).max(axis=1))
+                  <= np.abs(error[:3, (times > 2) & (times < 8)]).max(axis=1))
 
 
 def test_same_seed_gives_identical_logs():
@@ -173,4 +177,5 @@ def test_urdf_arm_under_smc_has_bounded_error(tmp_path):
     )
     result = simulate(load_scenario(tmp_path / "scenario.yaml"))
     assert result.metrics.rmse.shape == (4,)
-    assert np.all(result.metrics.max_abs_error < 5e-3), result.metrics.max_abs_error
+    # observed max |e| 4.4e-5 / 1.1e-5 / 2.9e-4 / 3.4e-4 rad
+    assert np.all(result.metrics.max_abs_error < 7.5e-4), result.metrics.max_abs_error
