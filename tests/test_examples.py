@@ -159,3 +159,22 @@ def test_a_users_controller_runs_through_the_registry_without_editing_the_librar
     np.testing.assert_allclose(late, rmse(error[:, times >= 2.0]), rtol=1e-11, atol=1e-15)
     # observed (drake 1.51.1, exact model): 1.7e-5, 1.1e-5, 9.0e-5 rad after 2 s
     assert np.all(late < 2e-4)
+
+
+def test_the_learning_windows_example_measures_what_the_docs_say():
+    """examples/learning_windows.py (the docs' composite-learning numbers): a window's RMSE is
+    the logged error's over that window, and the fit of a richer basis leaves less."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("learning_windows",
+                                                  ROOT / "examples" / "learning_windows.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    scenario = str(ROOT / "diagrams" / "suite" / "mass_under_30.yaml")
+    (line,) = module.windows(scenario, 5.0, ["t2=t2:"])
+    # observed: [4, 5) 0.00045 / 0.0013 / 0.00027 (t2, masses −30 %)
+    values = [float(v) for v in line.split(") ")[1].split("  ")[0].split(" / ")]
+    assert line.startswith("t2: [4, 5) ") and all(0 < v < 3e-3 for v in values)
+    lines = module.fit(scenario, rules=(1, 27))
+    one, many = ([float(v) for v in text.split("error ")[1].split(" / ")] for text in lines[1:])
+    assert all(m < 0.2 * o for m, o in zip(many, one, strict=True))  # observed ≤ 0.06×

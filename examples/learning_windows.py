@@ -1,0 +1,107 @@
+"""How a learning compensator's error evolves: RMSE per time window, and what its basis could fit.
+
+The numbers of docs/fuzzy.md "Where the error floor comes from, and composite learning":
+
+    python examples/learning_windows.py windows diagrams/suite/mass_under_30.yaml 60 \\
+        'one_rule=t2:fuzzy: {max_rules: 1}' 't2=t2:' \\
+        'composite=t2:fuzzy: {residual_learning: local_rls, initial_covariance: 10.0}'
+    python examples/learning_windows.py fit diagrams/suite/mass_under_30.yaml
+
+``windows``: each ``LABEL=CONTROLLER:YAML`` (YAML layered on the scenario, as the suite's
+``--variant``) run for DURATION s; the position RMSE per joint in the windows [transient, 20),
+[20, 40), [40, 60), … up to DURATION, and the final rule count. ``fit``: a t2 run of 20 s with
+the scenario's ``model_residual`` logged, and the least-squares fit of that residual (after the
+transient) on the default network's basis — K normalised Gaussians over q (width 0.5, centres
+drawn from the visited states) times the TSK regressors [1, q̈_d, q̇_d] — for K = 1, 9, 27, 81:
+what a bank of K rules could represent at best.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from sot2_drake import load_scenario
+from sot2_drake.scenario.schema import with_overrides, with_text
+from sot2_drake.scenario.wiring import simulate
+
+EDGES = (20.0, 40.0, 60.0, 90.0, 120.0, 180.0, 240.0, 300.0, 600.0)
+
+
+def windows(path: str, duration: float, variants: list[str]) -> list[str]:
+    """One line per variant: RMSE per joint in each window, and the rule count."""
+    lines = []
+    for variant in variants:
+        label, _, rest = variant.partition("=")
+        controller, _, text = rest.partition(":")
+        scenario = with_overrides(load_scenario(path), controller=controller, duration=duration)
+        if text.strip():
+            scenario = with_text(scenario, text, label=label)
+        result = simulate(scenario)
+        t, error = result.logs["tracking_error"]
+        n = error.shape[0] // 2
+        edges = ([scenario.metrics.transient] + [e for e in EDGES if e < duration]
+                 + [duration])
+        cells = []
+        for start, end in zip(edges[:-1], edges[1:], strict=True):
+            inside = (t >= start) & (t < end)
+            rmse = np.sqrt((error[:n, inside] ** 2).mean(axis=1))
+            cells.append(f"[{start:g}, {end:g}) " + " / ".join(f"{v:.2g}" for v in rmse))
+        rules = result.rule_counts()
+        lines.append(f"{label}: " + "  ".join(cells)
+                     + (f"  rules {rules['final_rules']}" if rules else ""))
+    return lines
+
+
+def fit(path: str, rules: tuple[int, ...] = (1, 9, 27, 81), seed: int = 0) -> list[str]:
+    """The residual's RMS and the least-squares fit error of K-rule bases, per joint (N·m)."""
+    scenario = with_text(with_overrides(load_scenario(path), controller="t2", duration=20.0),
+                         "logging: {model_residual: true}")
+    logs = simulate(scenario).logs
+    t, state = logs["state"]
+    n = state.shape[0] // 2
+    q = state[:n].T
+    _, desired = logs["desired_state"]
+    residual = np.stack([np.interp(t, *_row(logs["model_residual"], j)) for j in range(n)]).T
+    acceleration = np.gradient(desired[n:], t, axis=1).T  # q̈_d of the logged reference
+    regressors = np.hstack([np.ones((t.size, 1)), acceleration, desired[n:].T])
+    after = t >= scenario.metrics.transient
+    rng = np.random.default_rng(seed)
+    lines = ["residual RMS " + " / ".join(f"{v:.3g}" for v in
+                                         np.sqrt((residual[after] ** 2).mean(axis=0)))]
+    for k in rules:
+        if k == 1:
+            phi = np.ones((t.size, 1))
+        else:
+            centres = q[after][rng.choice(after.sum(), k, replace=False)]
+            firing = np.exp(-0.5 * (((q[:, None, :] - centres[None]) / 0.5) ** 2).sum(-1))
+            phi = firing / firing.sum(axis=1, keepdims=True)
+        basis = (phi[:, :, None] * regressors[:, None, :]).reshape(t.size, -1)
+        coefficients, *_ = np.linalg.lstsq(basis[after], residual[after], rcond=None)
+        left = np.sqrt(((basis[after] @ coefficients - residual[after]) ** 2).mean(axis=0))
+        lines.append(f"{k} rules: fit error " + " / ".join(f"{v:.2g}" for v in left))
+    return lines
+
+
+def _row(log: tuple[np.ndarray, np.ndarray], j: int) -> tuple[np.ndarray, np.ndarray]:
+    return log[0], log[1][j]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    w = sub.add_parser("windows")
+    w.add_argument("scenario")
+    w.add_argument("duration", type=float)
+    w.add_argument("variants", nargs="+", help="LABEL=CONTROLLER:YAML")
+    f = sub.add_parser("fit")
+    f.add_argument("scenario")
+    args = parser.parse_args()
+    lines = (windows(args.scenario, args.duration, args.variants) if args.command == "windows"
+             else fit(args.scenario))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
