@@ -8,18 +8,33 @@ import random
 import re
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from drake import lcmt_iiwa_command
+from drake import lcmt_iiwa_command, lcmt_iiwa_status
 from pydrake.lcm import DrakeLcm
 
 from sot2_drake.cli import main
-from sot2_drake.deploy.cosim import CosimOptions, collect, run_in_process, start_processes
-from sot2_drake.deploy.messages import COMMAND_CHANNEL, command_problem
-from sot2_drake.scenario.schema import load_scenario, scenario_from_text
+from sot2_drake.core.metrics import rmse
+from sot2_drake.deploy.controller_side import ControllerSide
+from sot2_drake.deploy.cosim import (
+    CosimOptions,
+    collect,
+    format_summary,
+    run_in_process,
+    start_processes,
+)
+from sot2_drake.deploy.messages import (
+    COMMAND_CHANNEL,
+    STATUS_CHANNEL,
+    StatusToState,
+    TorqueCommandSender,
+    command_problem,
+)
+from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,6 +77,49 @@ def random_udpm_url() -> str:
     return f"udpm://239.241.129.92:{port}?ttl=0"
 
 
+class Listener:
+    """A third LCM participant on ``url`` in a thread: records the utime of every command
+    and counts the statuses it sees; after every ``garbage_every``-th command it publishes a
+    garbage datagram on the status channel (events, not wall-clock times, drive it: right
+    after a command the controller waits for the next status, so the garbage is not the
+    second message of a burst, which a DrakeLcm subscription — it queues one — would drop)."""
+
+    def __init__(self, url: str, garbage_every: int = 0) -> None:
+        self.command_utimes: list[int] = []
+        self.statuses = self.garbage_sent = 0
+        self._garbage_every = garbage_every
+        self._stop = threading.Event()
+        self._lcm = DrakeLcm(url)
+        self._lcm.Subscribe(COMMAND_CHANNEL, self._on_command)
+        self._lcm.Subscribe(STATUS_CHANNEL, self._on_status)
+        self._lcm.HandleSubscriptions(0)  # joins the group before the processes start
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _on_command(self, data: bytes) -> None:
+        self.command_utimes.append(lcmt_iiwa_command.decode(data).utime)
+        if self._garbage_every and len(self.command_utimes) % self._garbage_every == 0:
+            self._lcm.Publish(STATUS_CHANNEL, b"\x00garbage, not an lcmt_iiwa_status")
+            self.garbage_sent += 1
+
+    def _on_status(self, data: bytes) -> None:
+        try:
+            lcmt_iiwa_status.decode(data)
+        except ValueError:
+            return  # our own garbage, looped back
+        self.statuses += 1
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._lcm.HandleSubscriptions(10)
+
+    def stop(self) -> None:
+        """Stops the thread and closes the socket (the DrakeLcm is dropped)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._lcm = None
+
+
 def test_lockstep_is_the_single_diagram_with_one_period_of_delay(tmp_path):
     # A frictionless arm without disturbances (exact Coulomb friction would amplify the
     # rounding differences): the co-simulated loop equals build_diagram's loop with one more
@@ -97,14 +155,21 @@ def test_in_process_5_4_tracks_like_the_single_diagram():
     for key in SUMMARY_KEYS:
         assert key in cosim
     assert cosim["arm"]["first_command_applied_at"] == pytest.approx(2.0)
-    # The recovery after the outage dominates: within 1 %. Steady tracking after 4 s differs
-    # by the extra period of transport and different random draws: within 25 %.
-    np.testing.assert_allclose(cosim["rmse"], single.metrics.rmse, rtol=0.01)
+    # The co-simulated loop has one more period of transport delay (and its own draws of the
+    # signal interference). Observed relative differences: whole run ≤ 2.1e-4, after the
+    # outage ≤ 1.1e-3 (joint 2: 1.2814 vs 1.2800), after the transient ≤ 2.6e-2 (joint 3:
+    # 0.02375 vs 0.02314); bounded at ~2.5× those.
+    times, error = single.logs["tracking_error"]
+    after_outage = rmse(error[:3, times >= scenario.disturbances.outage_until])
+    np.testing.assert_allclose(cosim["rmse"], single.metrics.rmse, rtol=5e-4)
+    np.testing.assert_allclose(cosim["rmse_after_outage"], after_outage, rtol=3e-3)
     np.testing.assert_allclose(cosim["rmse_after_transient"],
-                               single.metrics.rmse_after_transient, rtol=0.25)
-    assert max(cosim["rmse_after_transient"]) < 0.2
+                               single.metrics.rmse_after_transient, rtol=0.06)
     assert cosim["messages_lost"] == 0 and cosim["commands_rejected"] == 0
-    assert 0 < cosim["controller_cycle_us"]["median"] < 2000  # the paper's 2 ms
+    # Lockstep: every status answered, one cycle each (the wall time is reported, not tested).
+    assert cosim["controller_cycle_us"]["count"] == round(5.0 / 0.001)
+    # The statuses of t = 1.999 s (outage − h) to 4.999 s, each answered.
+    assert cosim["arm"]["statuses_answered"] == round((5.0 - 2.0) / 0.001) + 1
 
 
 def test_a_stopped_controller_is_detected_within_the_timeout(tmp_path):
@@ -188,53 +253,200 @@ def test_command_problem_reasons():
     assert command_problem(good, 2, tick=5, now_tick=6, last_tick=4) == "non_finite"
 
 
+def status_message(utime: int, n: int = 3) -> lcmt_iiwa_status:
+    """A stand-in driver's status: joint j at 0.1·j rad, at rest."""
+    message = lcmt_iiwa_status()
+    message.utime, message.num_joints = utime, n
+    q = [0.1 * j for j in range(n)]
+    message.joint_position_measured = message.joint_position_commanded = q
+    message.joint_position_ipo = q
+    message.joint_velocity_estimated = message.joint_torque_external = [0.0] * n
+    message.joint_torque_measured = message.joint_torque_commanded = [0.0] * n
+    return message
+
+
+def test_the_command_echoes_the_status_utime_exactly():
+    # Every utime of 20 s at 1 ms, the µs around them, and random large ones up to 2^62 µs
+    # (a driver stamping Unix time is at ~1.7e15 µs): the command carries the integer.
+    # (Through seconds and back without rounding, 1001000 came back as 1000999.)
+    sender, receiver = TorqueCommandSender(3), StatusToState(3)
+    context, receiver_context = sender.CreateDefaultContext(), receiver.CreateDefaultContext()
+    sender.GetInputPort("torque").FixValue(context, [1.0, -2.0, 3.0])
+    status = sender.GetInputPort("lcmt_iiwa_status").FixValue(context, lcmt_iiwa_status())
+    output = sender.get_output_port()
+    rng = np.random.default_rng(14)
+    utimes = [*range(0, 20_000_001, 1000), *range(1_000_990, 1_001_011),
+              *(int(u) for u in rng.integers(0, 2**62, 2000)), 2**63 - 1]
+    echoed = []
+    for utime in utimes:
+        status.GetMutableData().set_value(status_message(utime))
+        echoed.append(output.Eval(context).utime)
+    assert echoed == utimes
+    command = lcmt_iiwa_command.decode(output.Eval(context).encode())
+    assert (command.num_joints, command.num_torques, command.joint_torque) == (0, 3, (1, -2, 3))
+    receiver.get_input_port().FixValue(receiver_context, lcmt_iiwa_status.decode(
+        status_message(5, 3).encode()))  # decoded: tuples, as the controller receives it
+    np.testing.assert_array_equal(receiver.get_output_port().Eval(receiver_context),
+                                  [0.0, 0.1, 0.2, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("origin", [0, 1_700_000_000_123_000])
+def test_the_controller_answers_every_status_of_a_lockstep_driver_with_its_utime(
+        tmp_path, origin):
+    """A stand-in driver with its own clock (``--time-origin first``): it publishes one status
+    and takes the command that answers it before the next; every status from the outage's
+    end on gets exactly one command, echoing its utime."""
+    path = short_5_4(tmp_path, outage=0.1, duration=2.1, transient=1.0)
+    scenario = with_overrides(load_scenario(path), controller="smc")
+    lcm = DrakeLcm("memq://")
+    controller = ControllerSide(scenario, lcm, time_origin=None, log=lambda message: None)
+    answers: list[int] = []
+    lcm.Subscribe(COMMAND_CHANNEL, lambda data: answers.append(
+        lcmt_iiwa_command.decode(data).utime))
+    missing = []
+    for k in range(2100):
+        utime = origin + 1000 * k
+        before = len(answers)
+        lcm.Publish(STATUS_CHANNEL, status_message(utime).encode())
+        lcm.HandleSubscriptions(0)
+        controller.step()
+        lcm.HandleSubscriptions(0)
+        if k >= 99 and answers[before:] != [utime]:  # publishing from outage − h = 0.099 s
+            missing.append((utime, answers[before:]))
+    assert missing == []
+    assert len(answers) == 2100 - 99
+    assert controller.time_origin == origin * 1e-6
+
+
+def test_garbage_bytes_on_the_status_channel_are_counted_and_change_nothing(tmp_path):
+    path = short_5_4(tmp_path, outage=0.1, duration=0.5, transient=0.2)
+    sent = {"garbage": 0}
+
+    def inject(arm, controller):
+        if arm.k >= 50 and arm.k % 7 == 0:  # after the status: the newest bytes are garbage
+            lcm.Publish(STATUS_CHANNEL, b"not an lcmt_iiwa_status")
+            sent["garbage"] += 1
+            arm.poll()
+
+    lcm = DrakeLcm("memq://")
+    clean = run_in_process(load_scenario(path))
+    result = run_in_process(load_scenario(path), lcm=lcm, before_controller_step=inject)
+    assert sent["garbage"] > 40
+    assert result.summary["controller_side"]["statuses_undecodable"] == sent["garbage"]
+    assert result.summary["controller_side"]["statuses_received"] == round(0.5 / 0.001)
+    for name, (times, data) in clean.logs.items():
+        np.testing.assert_array_equal(result.logs[name][0], times)
+        np.testing.assert_array_equal(result.logs[name][1], data, err_msg=name)
+    assert "undecodable bytes ignored: 0 on the command channel" in format_summary(
+        result.summary)
+
+
 def test_two_processes_over_udp_loopback_from_the_command_line(tmp_path):
     """Two processes over UDP, paced by the wall clock. What is tested is the protocol (the
-    first command answers the status of the outage's end, nothing is rejected, the sockets are
-    released), so the period is 4 ms: at 1 ms a controller process starved of CPU by other jobs
-    falls behind the real-time arm and the run ends as a real-time failure (seen once with two
-    test runs sharing both cores)."""
+    first command answers the status of the outage's end, every command echoes a status's
+    utime exactly, nothing is rejected, the sockets are released) and that the loop is the
+    lockstep loop, so the period is 4 ms: at 1 ms a controller process starved of CPU by
+    other jobs falls behind the real-time arm. No wall-clock bound is asserted (the round
+    trips and cycles are reported): a late command is applied a period later, which moves
+    the RMSE a little (bounded below)."""
     period = 0.004
     path = short_5_4(tmp_path, outage=0.3, duration=1.5, transient=1.0, control_period=period)
     url = random_udpm_url()
     port = int(url.split(":")[2].split("?")[0])
     out = tmp_path / "cosim.json"
-    completed = subprocess.run(
-        [sys.executable, "-m", "sot2_drake.cli", "cosim", str(path), "--lcm", url,
-         "--json", str(out)],
-        capture_output=True, text=True, timeout=120,
-    )
+    listener = Listener(url)
+    try:
+        completed = subprocess.run(
+            [sys.executable, "-m", "sot2_drake.cli", "cosim", str(path), "--lcm", url,
+             "--json", str(out)],
+            capture_output=True, text=True, timeout=120,
+        )
+    finally:
+        listener.stop()
     assert completed.returncode == 0, completed.stderr[-2000:]
     assert "round trip" in completed.stdout and "controller cycle" in completed.stdout
     summary = json.loads(out.read_text())
     for key in SUMMARY_KEYS:
         assert key in summary
     assert summary["processes"] == 2 and summary["exit_codes"] == {"arm": 0, "controller": 0}
-    # Real time on a shared machine: a late first answer is applied a period or two later.
-    assert 0.3 - 1e-9 <= summary["arm"]["first_command_applied_at"] <= 0.3 + 2.5 * period
-    assert summary["round_trip_ms"]["count"] > 0.5 * (1.5 - 0.3) / period
-    assert summary["commands_rejected"] == 0
-    assert len(summary["rmse_after_outage"]) == 3 and max(summary["rmse_after_transient"]) < 2
+    # Orderings, not times: no torque before the outage's end; the first command answers a
+    # status from outage − h on (that one unless the controller skipped it); every command
+    # echoes the utime of a status, exactly, in order (a controller that skipped a status
+    # answers the newest twice).
+    assert summary["arm"]["first_command_applied_at"] >= 0.3 - 1e-9
+    utimes = listener.command_utimes
+    assert utimes and utimes[0] >= round((0.3 - period) * 1e6)
+    assert all(u % round(period * 1e6) == 0 for u in utimes) and utimes == sorted(utimes)
+    arm = summary["arm"]
+    assert arm["commands_accepted"] > 0 and summary["commands_rejected"] == 0
+    assert arm["statuses_answered"] <= arm["statuses_sent"] == round(1.5 / period)
+    # Against the deterministic in-process run of the same scenario (RMSE 0.18 / 0.43 / 0.50
+    # rad): equal when every command was in time. Each late command (applied a period later)
+    # moves it; worst relative differences observed in 9 runs, with the machine's load at 4–8
+    # (two CPU hogs, up to 98 of 300 statuses unanswered): whole run 1.4e-2, after the outage
+    # 2.7e-2, after the transient 0.11 (idle: ≤ 3e-3). Bounded at ~2.2×.
+    lockstep = run_in_process(load_scenario(path)).summary
+    for key, rtol in (("rmse", 0.03), ("rmse_after_outage", 0.06),
+                      ("rmse_after_transient", 0.25)):
+        np.testing.assert_allclose(summary[key], lockstep[key], rtol=rtol, err_msg=key)
     time.sleep(0.2)
     assert port not in udp_ports_bound(), "an LCM socket is still bound after the run"
+
+
+def test_garbage_on_the_status_channel_of_a_two_process_run_is_counted(tmp_path):
+    """A third participant follows every 10th command with a garbage datagram on the status
+    channel: the controller counts and ignores them and keeps answering, and the arm's link
+    is never lost (timeout 0.2 s: a long stall of a process on a busy machine is not what
+    is tested here)."""
+    period = 0.004
+    scenario = load_scenario(short_5_4(tmp_path, outage=0.2, duration=1.5, transient=1.0,
+                                       control_period=period))
+    options = CosimOptions(lcm_url=random_udpm_url(), command_timeout=0.2)
+    listener = Listener(options.lcm_url, garbage_every=10)
+    try:
+        processes = start_processes(scenario, options, tmp_path)
+        codes = processes.wait(timeout=120)
+    finally:
+        listener.stop()
+    assert codes == {"arm": 0, "controller": 0}, processes.controller_log[-3:]
+    summary = collect(scenario, processes, codes, options.lcm_url).summary
+    controller, arm = summary["controller_side"], summary["arm"]
+    assert listener.garbage_sent >= 10  # ≈ 325 commands / 10
+    # A controller that is busy when the garbage arrives (a loaded machine) drops it with the
+    # other late messages (its subscription queues one): counted ≤ sent. Observed: 32 of
+    # 32 in 3 runs at load 6–9; 23 of 28 and 30 of 31 with two CPU hogs added. (Counted
+    # exactly: the in-process test above.)
+    assert 1 <= controller["statuses_undecodable"] <= listener.garbage_sent
+    assert arm["command_losses"] == [] and summary["commands_rejected"] == 0
+    assert arm["commands_accepted"] > 0 and listener.command_utimes[-1] > 1_000_000
 
 
 def test_killing_the_controller_process_makes_the_arm_apply_zero_torque(tmp_path):
     scenario = load_scenario(short_5_4(tmp_path, outage=0.2, duration=2.0, transient=1.0))
     options = CosimOptions(lcm_url=random_udpm_url(), command_timeout=0.05)
-    processes = start_processes(scenario, options, tmp_path)
-    deadline = time.monotonic() + 60
-    while not any("running" in line for line in processes.arm_log):
-        assert time.monotonic() < deadline and processes.arm.poll() is None
-        time.sleep(0.01)
-    time.sleep(0.8)
-    processes.controller.kill()
-    codes = processes.wait(timeout=60)
+    listener = Listener(options.lcm_url)
+    try:
+        processes = start_processes(scenario, options, tmp_path)
+        deadline = time.monotonic() + 60
+        while len(listener.command_utimes) < 100:  # the controller is answering
+            assert time.monotonic() < deadline and processes.arm.poll() is None
+            time.sleep(0.01)
+        processes.controller.kill()
+        codes = processes.wait(timeout=60)
+    finally:
+        listener.stop()
     assert codes["arm"] == 0 and codes["controller"] == -9
-    arm = collect(scenario, processes, codes, options.lcm_url).summary["arm"]
-    (loss,) = arm["command_losses"]
-    assert loss["detected_at"] - loss["last_command_at"] <= 0.05 + 0.002
+    result = collect(scenario, processes, codes, options.lcm_url)
+    arm = result.summary["arm"]
+    # The kill is the last loss (a stall on a busy machine may have caused an earlier one,
+    # recovered): detected one timeout after the last command, in arm time, to a period.
+    *_, loss = arm["command_losses"]
+    assert "recovered_at" not in loss
+    assert 0.05 - 1e-9 <= loss["detected_at"] - loss["last_command_at"] <= 0.05 + 0.001 + 1e-9
     assert arm["max_abs_torque_after_loss"] == 0.0
+    times, torque = result.logs["actuation"]
+    assert np.all(torque[:, times > loss["detected_at"]] == 0.0)
+    assert np.any(torque[:, times < loss["last_command_at"]] != 0.0)
     assert any("controller lost, applying zero torque" in line for line in processes.arm_log)
 
 

@@ -27,8 +27,6 @@ from sot2_drake.deploy.messages import (
     ArmStatusSender,
     TorqueCommandReceiver,
     log_line,
-    make_subscriber,
-    refresh_subscriber,
     summary_stats,
     tracking_summary,
 )
@@ -45,9 +43,13 @@ class ArmSide:
     """The arm's diagram (plant, friction, disturbances, driver, LCM) and its simulator.
 
     :meth:`step` advances one control period (latch, sample, integrate, publish the status);
-    the caller paces the steps and delivers LCM messages in between (:meth:`poll`). A raw
-    subscription to the command channel records each command's arrival (wall clock) against
-    the status it echoes, for the round-trip latency.
+    the caller paces the steps and delivers LCM messages in between (:meth:`poll`). The
+    command channel has one subscriber, this side's own: it decodes each command, records its
+    arrival (wall clock) against the status it echoes, for the round-trip latency, and keeps
+    the newest one that decodes, which :meth:`step` sets on the diagram's
+    ``lcmt_iiwa_command`` input. Bytes that do not decode are counted (``undecodable``) and
+    never replace it. (No ``LcmSubscriberSystem``: for a Python message type it deep-copies
+    the message four times a period, ~75 µs.)
     """
 
     def __init__(
@@ -65,13 +67,10 @@ class ArmSide:
         self.sent: dict[int, float] = {}
         n = arm_joint_count(scenario)
         builder = DiagramBuilder()
-        self.make_subscriber = builder.AddNamedSystem(
-            "command_subscriber", make_subscriber(command_channel, lcmt_iiwa_command, lcm)
-        )
         self.receiver = builder.AddNamedSystem(
             "command_receiver", TorqueCommandReceiver(n, h, command_timeout)
         )
-        builder.Connect(self.make_subscriber.get_output_port(), self.receiver.get_input_port())
+        builder.ExportInput(self.receiver.get_input_port(), "lcmt_iiwa_command")
         torque = self.receiver.GetOutputPort("generalized_force")
         self.side: LoopSide = add_loop_side(builder, scenario, "arm", torque)
         sender = builder.AddNamedSystem(
@@ -103,6 +102,10 @@ class ArmSide:
         self.simulator = Simulator(self.diagram)
         ApplySimulatorConfig(scenario.simulator, self.simulator)
         self.context = self.simulator.get_mutable_context()
+        self._command_input = self.diagram.GetInputPort("lcmt_iiwa_command").FixValue(
+            self.context, lcmt_iiwa_command()
+        )
+        self._newest: lcmt_iiwa_command | None = None  # the newest command that decoded
         self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed))
         plant = self.side.plant
         plant.SetPositionsAndVelocities(
@@ -133,11 +136,12 @@ class ArmSide:
         now = time.perf_counter()
         self.commands_received += 1
         try:
-            utime = lcmt_iiwa_command.decode(data).utime
-        except Exception:  # a garbled message: counted (TolerantSerializer keeps the last one)
+            message = lcmt_iiwa_command.decode(data)
+        except Exception:  # garbage bytes: counted; the newest command that decoded is kept
             self.undecodable += 1
             return
-        tick = self.receiver.tick(utime)
+        self._newest = message
+        tick = self.receiver.tick(message.utime)
         if tick in self.sent and tick not in self.arrived:
             self.arrived[tick] = now
 
@@ -158,7 +162,9 @@ class ArmSide:
 
     def step(self) -> None:
         """One control period: latch the newest command, sample, integrate, publish."""
-        refresh_subscriber(self.make_subscriber, self.context)
+        if self._newest is not None:
+            self._command_input.GetMutableData().set_value(self._newest)
+            self._newest = None
         target = (self.k + 1) * self.period
         try:
             while self._switches and self._switches[0][0] <= target:
@@ -187,6 +193,7 @@ class ArmSide:
                 "torque (motors off)"
             )
         elif self._lost and not link.lost:
+            self.losses[-1]["recovered_at"] = float(link.last_time)
             self.log_line(f"t = {self.time:.3f} s: valid commands again, control resumed")
         self._lost = bool(link.lost)
 
@@ -218,9 +225,12 @@ class ArmSide:
             window = range(answered[0], answered[-1] + 1)
             lost = sum(1 for k in window if k not in self.arrived)
         times, torque = logs["actuation"]
-        after_loss = None
+        after_loss = None  # max |τ| while the link was lost (from detection to recovery)
         if self.losses:
-            mask = times > self.losses[0]["detected_at"] + 0.5 * self.period
+            mask = np.zeros(times.shape, dtype=bool)
+            for loss in self.losses:
+                mask |= (times > loss["detected_at"] + 0.5 * self.period) & (
+                    times < loss.get("recovered_at", math.inf) - 0.5 * self.period)
             after_loss = float(np.max(np.abs(torque[:, mask]))) if np.any(mask) else 0.0
         rejected = {reason: int(getattr(link, f"rejected_{reason}")) for reason in
                     REJECTION_REASONS}

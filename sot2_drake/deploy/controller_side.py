@@ -1,5 +1,6 @@
-"""The controller side of the co-simulation: the scenario's controller between Drake's
-IiwaStatusReceiver and IiwaCommandSender, driven by the arm's status messages."""
+"""The controller side of the co-simulation: the scenario's controller between the arm's
+status (:class:`StatusToState`) and the torque command (:class:`TorqueCommandSender`), driven
+by the arm's status messages."""
 
 from __future__ import annotations
 
@@ -9,20 +10,20 @@ from collections.abc import Callable
 from drake import lcmt_iiwa_command, lcmt_iiwa_status
 from pydrake.common import RandomGenerator
 from pydrake.lcm import DrakeLcm
-from pydrake.manipulation import IiwaCommandSender, IiwaControlMode, IiwaStatusReceiver
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (
     DiagramBuilder,
 )
-from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer
+from pydrake.systems.lcm import LcmPublisherSystem
+from pydrake.systems.primitives import LogVectorOutput
 
 from sot2_drake.deploy.messages import (
     COMMAND_CHANNEL,
     PUBLISH_PHASE,
     STATUS_CHANNEL,
+    StatusToState,
+    TorqueCommandSender,
     log_line,
-    refresh_subscriber,
     summary_stats,
 )
 from sot2_drake.scenario.schema import Scenario
@@ -38,10 +39,17 @@ class ControllerSide:
 
     Driven by the status, like Drake's ``LcmDrivenLoop``: :meth:`step` takes the newest status
     (after the caller delivered LCM messages), sets the controller's clock to its time
-    (``utime·1e-6 − time_origin``; ``time_origin=None`` takes the first status's time, for a
-    real driver whose clock does not start at 0) and advances to t + h/2, which runs the
-    controller's update at t and publishes the command at t + h/4. Nothing is published
-    before ``outage_until − h`` (scenario 5.3/5.4).
+    (``(utime − origin)·1e-6``, origin = ``time_origin`` in µs; ``time_origin=None`` takes the
+    first status's utime, for a real driver whose clock does not start at 0), sets it on the
+    diagram's ``lcmt_iiwa_status`` input and advances to t + h/2, which runs the controller's
+    update at t and publishes the command at t + h/4; the command's utime is the status's,
+    the integer (:class:`TorqueCommandSender`). Nothing is published before
+    ``outage_until − h`` (scenario 5.3/5.4).
+
+    The status channel has one subscriber, this side's own: bytes that do not decode as an
+    ``lcmt_iiwa_status`` (a foreign publisher, a corrupted datagram) are counted
+    (``statuses_undecodable``) and ignored, as the arm does on the command channel; they
+    never replace the newest valid status.
     """
 
     def __init__(
@@ -57,28 +65,18 @@ class ControllerSide:
         self.period = h = scenario.control_period
         self.num_joints = n = arm_joint_count(scenario)
         builder = DiagramBuilder()
-        self.make_subscriber = builder.AddNamedSystem(
-            "status_subscriber",
-            LcmSubscriberSystem.Make(status_channel, lcmt_iiwa_status, lcm,
-                                     use_cpp_serializer=True),
-        )
-        receiver = builder.AddNamedSystem("status_receiver", IiwaStatusReceiver(n))
-        builder.Connect(self.make_subscriber.get_output_port(), receiver.get_input_port())
-        state = builder.AddNamedSystem("stack_estimated_state", Multiplexer([n, n]))
-        builder.Connect(receiver.GetOutputPort("position_measured"), state.get_input_port(0))
-        builder.Connect(receiver.GetOutputPort("velocity_estimated"), state.get_input_port(1))
-        self.side = add_loop_side(builder, scenario, "controller", state.get_output_port())
-        sender = builder.AddNamedSystem(
-            "command_sender", IiwaCommandSender(n, IiwaControlMode.kTorqueOnly)
-        )
+        receiver = builder.AddNamedSystem("status_receiver", StatusToState(n))
+        sender = builder.AddNamedSystem("command_sender", TorqueCommandSender(n))
+        status = builder.ExportInput(receiver.get_input_port(), "lcmt_iiwa_status")
+        builder.ConnectInput(status, sender.GetInputPort("lcmt_iiwa_status"))
+        self.side = add_loop_side(builder, scenario, "controller", receiver.get_output_port())
         builder.Connect(self.side.signals["command"], sender.GetInputPort("torque"))
-        builder.Connect(receiver.GetOutputPort("time_measured"), sender.GetInputPort("time"))
         self.first_publish = max(scenario.disturbances.outage_until - h, 0.0) + PUBLISH_PHASE * h
         publisher = builder.AddNamedSystem(
             "command_publisher",
             LcmPublisherSystem.Make(
                 command_channel, lcmt_iiwa_command, lcm, publish_period=h,
-                publish_offset=self.first_publish, use_cpp_serializer=True,
+                publish_offset=self.first_publish,
             ),
         )
         builder.Connect(sender.get_output_port(), publisher.get_input_port())
@@ -93,15 +91,20 @@ class ControllerSide:
         self.diagram.set_name(f"{scenario.name or 'sot2_drake'}_controller")
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
+        self._status_input = self.diagram.get_input_port().FixValue(
+            self.context, lcmt_iiwa_status()
+        )
         # A seed of its own: the signal interference must not replay the arm's base jitter.
         self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed + 1_000_003))
         self.simulator.Initialize()
         # One update on a copy: lazy imports and compiled kernels load now, not in cycle 1.
         self.diagram.EvalUniquePeriodicDiscreteUpdate(self.context.Clone())
         self.time_origin = time_origin
-        self._latest: tuple[int, int] | None = None  # (utime, num_joints) of the newest
+        self._origin_utime = None if time_origin is None else round(time_origin * 1e6)
+        self._latest: lcmt_iiwa_status | None = None  # the newest valid status
         self._answered_utime: int | None = None
         self.statuses_received = 0
+        self.statuses_undecodable = 0
         self.cycles: list[float] = []
         self.last_status_wall: float | None = None
         self._probe = lcm.Subscribe(status_channel, self._on_status)
@@ -113,38 +116,41 @@ class ControllerSide:
     def _on_status(self, data: bytes) -> None:
         try:
             message = lcmt_iiwa_status.decode(data)
-        except Exception:  # a garbled message: ignored here and by TolerantSerializer
+        except Exception:  # garbage bytes: counted, and the newest valid status is kept
+            self.statuses_undecodable += 1
             return
         if message.num_joints == 0:
             return  # the arm has not sampled yet
         self.statuses_received += 1
         self.last_status_wall = time.perf_counter()
-        self._latest = (int(message.utime), int(message.num_joints))
+        self._latest = message
 
     @property
     def status_time(self) -> float | None:
         """The controller-clock time of the newest status received, or None."""
-        if self._latest is None or self.time_origin is None:
+        if self._latest is None or self._origin_utime is None:
             return None
-        return self._latest[0] * 1e-6 - self.time_origin
+        return (self._latest.utime - self._origin_utime) * 1e-6
 
     def step(self) -> bool:
         """Answers the newest status if it is new; returns whether it did."""
-        if self._latest is None or self._latest[0] == self._answered_utime:
+        message = self._latest
+        if message is None or message.utime == self._answered_utime:
             return False
-        utime, joints = self._latest
-        if joints != self.num_joints:
+        if message.num_joints != self.num_joints:
             raise ValueError(
-                f"the arm's status has {joints} joints; the scenario's arm has {self.num_joints}"
+                f"the arm's status has {message.num_joints} joints; the scenario's arm has "
+                f"{self.num_joints}"
             )
-        if self.time_origin is None:
-            self.time_origin = utime * 1e-6
-        t = utime * 1e-6 - self.time_origin
-        self._answered_utime = utime
+        if self._origin_utime is None:
+            self._origin_utime = message.utime
+            self.time_origin = message.utime * 1e-6
+        t = (message.utime - self._origin_utime) * 1e-6
+        self._answered_utime = message.utime
         if t + 0.5 * self.period <= self.time:
             return False  # older than the controller's clock: a stale or repeated status
         start = time.perf_counter()
-        refresh_subscriber(self.make_subscriber, self.context)
+        self._status_input.GetMutableData().set_value(message)
         try:
             self.simulator.AdvanceTo(t + 0.5 * self.period)
         except RuntimeError as error:
@@ -163,6 +169,7 @@ class ControllerSide:
         return {
             "controller_cycle_us": summary_stats(self.cycles, 1e6),
             "statuses_received": self.statuses_received,
+            "statuses_undecodable": self.statuses_undecodable,
             "first_publish_at": self.first_publish,
             **rules,
         }

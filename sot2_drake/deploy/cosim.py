@@ -13,10 +13,13 @@ side is its own Diagram (:mod:`.arm_side`, :mod:`.controller_side`, messages in
   commands and applies zero torque until the first command and after a command timeout.
 - **controller**: the scenario's controller (SMC + fuzzy compensator, or any in
   :data:`~sot2_drake.systems.controllers.CONTROLLERS`), the reference and the signal
-  interference and command delay, between Drake's own ``IiwaStatusReceiver`` and
-  ``IiwaCommandSender`` (whose ``time`` input echoes the status ``utime`` it answers). It
-  runs *driven by the status*, like Drake's C++ ``LcmDrivenLoop``: its clock is the status
-  time, and each status advances it by one period.
+  interference and command delay, between :class:`StatusToState` (the status's positions and
+  velocities, like Drake's ``IiwaStatusReceiver``) and :class:`TorqueCommandSender` (whose
+  command carries the answered status's ``utime``, the integer: Drake's ``IiwaCommandSender``
+  goes through seconds and truncates, echoing 1000999 for 1001000). Bytes on the status
+  channel that do not decode are counted (``statuses_undecodable``) and ignored. It runs
+  *driven by the status*, like Drake's C++ ``LcmDrivenLoop``: its clock is the status time,
+  and each status advances it by one period.
 
 Timing (the contract both runners keep; h = ``control_period``): at t_k = k·h the arm latches
 the newest valid command it has received, samples x(t_k), integrates to t_{k+1} and publishes
@@ -54,17 +57,20 @@ Measured (the ``--json`` keys): ``controller_cycle_us``, the wall time of one co
 arm, from publishing the status of t_k to receiving the command that echoes it (the arm polls
 LCM every ~15 µs); ``messages_lost``, the statuses sent between the first and the last
 answered one that got no answer (lost in transport, or skipped by a controller that fell
-behind: a ``DrakeLcm`` subscription keeps only the newest message); ``commands_rejected``, the
+behind: a ``DrakeLcm`` subscription queues one message — the first that arrived while it was
+not handled — and drops the later ones, so a controller busy for more than a period answers
+that older status next and never sees the ones in between); ``commands_rejected``, the
 commands :class:`TorqueCommandReceiver` refused.
 
 A real arm driver instead of the simulated arm: run only ``python -m sot2_drake.deploy.cosim
 controller SCENARIO --lcm URL --status-channel IIWA_STATUS --command-channel IIWA_COMMAND
 --time-origin first --report FILE``. The driver must publish ``lcmt_iiwa_status`` (num_joints =
 n, measured positions and velocities) every control period and apply torque-only
-``lcmt_iiwa_command`` s (num_joints = 0, num_torques = n; a KUKA iiwa's FRI torque mode also
-wants the positions: use ``IiwaControlMode.kPositionAndTorque``); the scenario's arm must model
-the real one (e.g. ``!ArmFileConfig`` with its URDF), with its reference starting where the arm
-is, and its disturbances off.
+``lcmt_iiwa_command`` s (num_joints = 0, num_torques = n, utime = the utime of the status
+it answers, exactly; a KUKA iiwa's FRI torque mode also wants the positions, which
+:class:`TorqueCommandSender` does not send); the scenario's arm must model the real one
+(e.g. ``!ArmFileConfig`` with its URDF), with its reference starting where the arm is, and its
+disturbances off.
 """
 
 from __future__ import annotations
@@ -156,6 +162,7 @@ def run_in_process(
     stop_controller_at: float | None = None,
     before_arm_step: Callable[[ArmSide, ControllerSide], None] | None = None,
     lcm: DrakeLcm | None = None,
+    before_controller_step: Callable[[ArmSide, ControllerSide], None] | None = None,
 ) -> CosimResult:
     """Both sides in this process on one ``memq://`` LCM, stepped in lockstep (deterministic).
 
@@ -163,7 +170,9 @@ def run_in_process(
     controller answers, the messages are delivered. ``stop_controller_at`` (s) stops stepping
     the controller from then on (a dead controller); ``before_arm_step(arm, controller)`` runs
     before each arm step, e.g. to inject commands on :data:`COMMAND_CHANNEL` of ``lcm`` (by
-    default a new ``DrakeLcm("memq://")``).
+    default a new ``DrakeLcm("memq://")``); ``before_controller_step(arm, controller)`` after
+    the arm's status was delivered, before the controller answers it (e.g. garbage on
+    :data:`STATUS_CHANNEL`).
     """
     options = options or CosimOptions(lcm_url="memq://")
     lcm = lcm or DrakeLcm("memq://")
@@ -189,6 +198,8 @@ def run_in_process(
             before_arm_step(arm, controller)
         arm.step()
         arm.poll()
+        if before_controller_step is not None:
+            before_controller_step(arm, controller)
         if stop_controller_at is None or arm.time <= stop_controller_at + 1e-9:
             controller.step()
         arm.poll()
@@ -383,6 +394,11 @@ def format_summary(summary: dict[str, object]) -> str:
         f"{arm['commands_accepted']}, rejected {summary['commands_rejected']}; controller "
         f"losses: {len(arm['command_losses'])}"
     )
+    garbage = (arm.get("commands_undecodable", 0),
+               summary["controller_side"].get("statuses_undecodable", 0))
+    if any(garbage):
+        lines.append(f"undecodable bytes ignored: {garbage[0]} on the command channel, "
+                     f"{garbage[1]} on the status channel")
     return "\n".join(lines)
 
 
@@ -447,19 +463,31 @@ def _run_controller(scenario: Scenario, args: argparse.Namespace) -> int:
     started = time.perf_counter()
     end = scenario.duration - 1.5 * scenario.control_period
     code = 0
+    # When the last wait delivered a valid status (not when a slow step ended: statuses that
+    # queued meanwhile are delivered by the next wait).
+    heard, received = started, 0
     while True:
         lcm.HandleSubscriptions(10)
         while lcm.HandleSubscriptions(0) > 0:
             pass
+        now = time.perf_counter()
+        if controller.statuses_received != received:
+            heard, received = now, controller.statuses_received
         controller.step()
         status_time = controller.status_time
         if status_time is not None and status_time >= end:
             break
-        last = controller.last_status_wall
-        idle = time.perf_counter() - (last if last is not None else started)
-        if idle > (args.idle_timeout if last is not None else args.startup_timeout):
-            log_line("controller", f"no status for {idle:.1f} s: stopping")
-            code = 1
+        idle = now - heard
+        started_talking = controller.last_status_wall is not None
+        if idle > (args.idle_timeout if started_talking else args.startup_timeout):
+            # Silent within idle_timeout of the arm's end: the arm is done (real time) and
+            # its last statuses did not arrive (dropped datagrams): not a failure.
+            near_end = status_time is not None and (
+                status_time >= scenario.duration - args.idle_timeout
+            )
+            log_line("controller", f"no status for {idle:.1f} s after t = "
+                     f"{status_time if status_time is not None else math.nan:.4f} s: stopping")
+            code = 0 if near_end else 1
             break
     report = controller.report()
     Path(args.report).write_text(json.dumps(report, indent=2) + "\n")

@@ -1,6 +1,9 @@
 """The LCM side of the co-simulation: channels and URL, Drake's iiwa messages adapted to an
-n-joint arm (the torque-command receiver that rejects and counts bad commands, the status
-sender), a serializer that tolerates garbage bytes, and the helpers both sides share."""
+n-joint arm (the arm's torque-command receiver that rejects and counts bad commands and its
+status sender; the controller's status-to-state and command sender, which echoes the status
+utime exactly), and the helpers both sides share. Each side decodes the messages it receives
+in its own LCM subscription, which counts and drops garbage bytes, and sets the newest valid
+message on its diagram's input port."""
 
 from __future__ import annotations
 
@@ -14,14 +17,12 @@ import numpy as np
 from drake import lcmt_iiwa_command, lcmt_iiwa_status
 from pydrake.common.containers import namedview
 from pydrake.common.value import AbstractValue
-from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import (
     Context,
     DiscreteValues,
     LeafSystem,
     State,
 )
-from pydrake.systems.lcm import LcmSubscriberSystem, SerializerInterface
 
 from sot2_drake.core.metrics import rmse, tracking_metrics
 from sot2_drake.scenario.schema import Scenario
@@ -111,7 +112,8 @@ class TorqueCommandReceiver(LeafSystem):
 
     Every ``period`` (an unrestricted update at t_k = k·period, so the discrete updates at t_k,
     e.g. :class:`ArmStatusSender`'s sample, see its result) it looks at the newest
-    ``lcmt_iiwa_command`` from an ``LcmSubscriberSystem``. A command it has not seen before is
+    ``lcmt_iiwa_command`` on its input (the arm side sets the newest it received). A command
+    it has not seen before is
     checked by :func:`command_problem`; a valid one is latched into ``generalized_force`` (joint
     order) and held, an invalid one is counted by reason and never applied. Its ``utime`` must
     echo the status it answers (a status tick, ``round(utime·1e-6 / period)``). Zero torque is
@@ -259,42 +261,89 @@ class ArmStatusSender(LeafSystem):
 
 
 # --------------------------------------------------------------------------------------------
-# The two sides as diagrams with their simulators
+# The controller's adapters: status in, command out
 
 
-def refresh_subscriber(subscriber: LcmSubscriberSystem, root: Context) -> None:
-    """Copies the subscriber's newest received message into the context now (forced update)."""
-    subscriber.ExecuteForcedEvents(subscriber.GetMyMutableContextFromRoot(root), publish=False)
+class StatusToState(LeafSystem):
+    """The controller's status input: ``estimated_state`` [q, q̇] of an ``lcmt_iiwa_status``.
 
+    The measured positions and the estimated velocities of the newest status the controller
+    took (the controller side sets its ``lcmt_iiwa_status`` input, a Python LCM message, each
+    cycle); zeros for the empty status (num_joints = 0) the port holds before the first one.
+    Drake's ``IiwaStatusReceiver`` does the same on the C++ message type; this one reads the
+    message the controller's own subscription already decoded (and screened: garbage bytes
+    never reach it), so no second decode and no C++ deserializer that throws on garbage.
 
-class TolerantSerializer(SerializerInterface):
-    """Drake's LCM serializer for a Python message type, except that bytes which do not decode
-    leave the previous message in place instead of raising.
+    .. pydrake_system::
 
-    Garbage on a channel (a foreign publisher, a corrupted datagram) is then ignored — and
-    counted by the sides' raw probes — rather than a crash of the arm or controller process.
+        name: StatusToState
+        input_ports:
+        - lcmt_iiwa_status
+        output_ports:
+        - estimated_state
     """
 
-    def __init__(self, lcm_type: type) -> None:
-        SerializerInterface.__init__(self)
-        self._type = lcm_type
+    def __init__(self, num_joints: int) -> None:
+        super().__init__()
+        self._n = int(num_joints)
+        self._status = self.DeclareAbstractInputPort(
+            "lcmt_iiwa_status", AbstractValue.Make(lcmt_iiwa_status())
+        )
+        self.DeclareVectorOutputPort(
+            "estimated_state", 2 * self._n, self._calc,
+            prerequisites_of_calc={self._status.ticket()},
+        )
 
-    def CreateDefaultValue(self) -> AbstractValue:
-        return AbstractValue.Make(self._type())
-
-    def Deserialize(self, message_bytes: bytes, abstract_value: AbstractValue) -> None:
-        try:
-            message = self._type.decode(message_bytes)
-        except ValueError:  # the LCM types' "Decode error": keep the last good message
+    def _calc(self, context: Context, output) -> None:
+        message = self._status.Eval(context)
+        if message.num_joints == 0:
+            output.SetZero()
             return
-        abstract_value.set_value(message)
-
-    def Serialize(self, abstract_value: AbstractValue) -> bytes:
-        return abstract_value.get_value().encode()
+        output.SetFromVector([*message.joint_position_measured, *message.joint_velocity_estimated])
 
 
-def make_subscriber(channel: str, lcm_type: type, lcm: DrakeLcm) -> LcmSubscriberSystem:
-    return LcmSubscriberSystem(channel=channel, serializer=TolerantSerializer(lcm_type), lcm=lcm)
+class TorqueCommandSender(LeafSystem):
+    """The controller's command output: a torque-only ``lcmt_iiwa_command`` that echoes the
+    ``utime`` of the status it answers, exactly.
+
+    ``lcmt_iiwa_command`` is utime = the ``lcmt_iiwa_status`` input's utime (the integer,
+    carried through: Drake's ``IiwaCommandSender`` takes the time in seconds and truncates
+    t·1e6, which turns the status 1001000 into 1000999), num_joints = 0 (no positions),
+    num_torques = n, joint_torque = ``torque``.
+
+    .. pydrake_system::
+
+        name: TorqueCommandSender
+        input_ports:
+        - lcmt_iiwa_status
+        - torque
+        output_ports:
+        - lcmt_iiwa_command
+    """
+
+    def __init__(self, num_joints: int) -> None:
+        super().__init__()
+        self._n = int(num_joints)
+        self._status = self.DeclareAbstractInputPort(
+            "lcmt_iiwa_status", AbstractValue.Make(lcmt_iiwa_status())
+        )
+        self._torque = self.DeclareVectorInputPort("torque", self._n)
+        self.DeclareAbstractOutputPort(
+            "lcmt_iiwa_command", lambda: AbstractValue.Make(lcmt_iiwa_command()), self._calc,
+            prerequisites_of_calc={self._status.ticket(), self._torque.ticket()},
+        )
+
+    def _calc(self, context: Context, output: AbstractValue) -> None:
+        message = lcmt_iiwa_command()
+        message.utime = self._status.Eval(context).utime
+        message.num_joints = 0
+        message.num_torques = self._n
+        message.joint_torque = self._torque.Eval(context).tolist()
+        output.set_value(message)
+
+
+# --------------------------------------------------------------------------------------------
+# The two sides as diagrams with their simulators
 
 
 def summary_stats(values: Sequence[float], scale: float = 1.0) -> dict[str, float | int | None]:

@@ -1,5 +1,5 @@
 """Joint friction as Drake systems feeding the plant's ``applied_generalized_force``: the
-Coulomb term of (18)."""
+Coulomb term of (18), compiled (:class:`CoulombFriction`), and its Python reference."""
 
 from __future__ import annotations
 
@@ -7,17 +7,45 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, Context, LeafSystem
+from pydrake.symbolic import MakeVectorVariable, tanh
+from pydrake.systems.framework import BasicVector, Context, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Gain, MatrixGain, Saturation, SymbolicVectorSystem
 
 from sot2_drake.systems.arm import ArmError
 
 
-class CoulombFriction(LeafSystem):
+def _checked(coefficients: Sequence[float], smoothing: float) -> tuple[np.ndarray, float]:
+    """λ as a finite, non-negative vector and ε as a finite float ≥ 0; else ``ArmError``."""
+    lam = np.asarray(coefficients, dtype=float).copy()
+    if lam.ndim != 1 or not np.all(np.isfinite(lam)):
+        raise ArmError("coulomb_friction must be a finite vector, one entry per joint")
+    if np.any(lam < 0.0):
+        raise ArmError(f"coulomb_friction must be >= 0, got {lam.tolist()}")
+    if not (math.isfinite(smoothing) and smoothing >= 0.0):
+        raise ArmError(f"friction smoothing must be finite and >= 0, got {smoothing}")
+    return lam, float(smoothing)
+
+
+_SIGN_GAINS = (2.0**1000, 2.0**100)
+"""Two gains whose product takes every non-zero finite q̇, down to the smallest subnormal
+(2^-1074), beyond ±1 (and large ones to ±inf): clamped to [−1, 1] they are exactly sgn(q̇)."""
+
+
+class CoulombFriction(Diagram):
     """Joint Coulomb friction −λ_i sgn(q̇_i) of (18), optionally smoothed to −λ_i tanh(q̇_i/ε).
 
     Its output goes to the plant's ``applied_generalized_force`` port (joint velocity order).
     With ε = 0 the sign is exact (sgn(0) = 0); a continuous integrator then chatters around a
     stopped joint, which ε > 0 (e.g. 1e-3 rad/s) avoids at the cost of a slight creep.
+
+    Compiled, so the plant's derivatives (evaluated at every integrator stage) call no Python:
+
+    - ε = 0: Drake primitives, ``MatrixGain`` [0 | 2^1000·I] (the velocities, scaled),
+      ``Gain`` 2^100, ``Saturation`` to [−1, 1] — exactly sgn(q̇) for every finite q̇ — and
+      ``MatrixGain`` −diag(λ); equal, bit for bit, to :class:`CoulombFrictionReference`.
+    - ε > 0: a ``SymbolicVectorSystem`` evaluating −λ_i tanh(q̇_i/ε) in C++ (to an ulp of
+      NumPy's tanh). Drake's SymbolicVectorSystem cannot be stateless inside a diagram with
+      continuous state, so it carries one constant state z (ż = 0, z = 0) that nothing reads.
 
     .. pydrake_system::
 
@@ -30,16 +58,46 @@ class CoulombFriction(LeafSystem):
 
     def __init__(self, coefficients: Sequence[float], smoothing: float = 0.0) -> None:
         super().__init__()
-        self._coefficients = np.asarray(coefficients, dtype=float).copy()
-        if self._coefficients.ndim != 1 or not np.all(np.isfinite(self._coefficients)):
-            raise ArmError("coulomb_friction must be a finite vector, one entry per joint")
-        if np.any(self._coefficients < 0.0):
-            raise ArmError(f"coulomb_friction must be >= 0, got {self._coefficients.tolist()}")
-        if not (math.isfinite(smoothing) and smoothing >= 0.0):
-            raise ArmError(f"friction smoothing must be finite and >= 0, got {smoothing}")
-        self._smoothing = float(smoothing)
-        n = self._coefficients.size
-        self._n = n
+        lam, eps = _checked(coefficients, smoothing)
+        n = lam.size
+        builder = DiagramBuilder()
+        if eps > 0.0:
+            x, z = MakeVectorVariable(2 * n, "x"), MakeVectorVariable(1, "z")
+            force = [-lam[i] * tanh(x[n + i] / eps) for i in range(n)]
+            law = builder.AddNamedSystem("coulomb_law", SymbolicVectorSystem(
+                state=z, input=x, dynamics=[0.0 * z[0]], output=force))
+            first = last = law
+        else:
+            select = np.hstack([np.zeros((n, n)), _SIGN_GAINS[0] * np.eye(n)])
+            first = builder.AddNamedSystem("velocity_scaled", MatrixGain(select))
+            gain = builder.AddNamedSystem("velocity_scaled_more", Gain(_SIGN_GAINS[1], n))
+            sign = builder.AddNamedSystem("sign", Saturation(-np.ones(n), np.ones(n)))
+            last = builder.AddNamedSystem("minus_lambda", MatrixGain(-np.diag(lam)))
+            builder.Connect(first.get_output_port(), gain.get_input_port())
+            builder.Connect(gain.get_output_port(), sign.get_input_port())
+            builder.Connect(sign.get_output_port(), last.get_input_port())
+        builder.ExportInput(first.get_input_port(), "state")
+        builder.ExportOutput(last.get_output_port(), "generalized_force")
+        builder.BuildInto(self)
+
+
+class CoulombFrictionReference(LeafSystem):
+    """:class:`CoulombFriction` as a Python ``LeafSystem`` (NumPy ``sign`` / ``tanh``): the
+    reference the compiled system is tested against; not used in the scenarios' diagrams.
+
+    .. pydrake_system::
+
+        name: CoulombFrictionReference
+        input_ports:
+        - state
+        output_ports:
+        - generalized_force
+    """
+
+    def __init__(self, coefficients: Sequence[float], smoothing: float = 0.0) -> None:
+        super().__init__()
+        self._coefficients, self._smoothing = _checked(coefficients, smoothing)
+        n = self._n = self._coefficients.size
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self.DeclareVectorOutputPort("generalized_force", n, self._calc_force)
 
