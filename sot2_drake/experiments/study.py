@@ -37,7 +37,13 @@ from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.experiments.runner import resolve_controllers
-from sot2_drake.scenario.schema import Scenario, first_line, load_scenario, with_text
+from sot2_drake.scenario.schema import (
+    Scenario,
+    check_keys,
+    first_line,
+    load_scenario,
+    with_text,
+)
 from sot2_drake.systems.controllers import CONTROLLERS
 
 Value = typing.Union[bool, int, float, str]  # noqa: UP007 (yaml_load_typed reads typing.Union)
@@ -103,56 +109,24 @@ class Point:
 # Keys
 
 
-def _check_study_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> None:
-    """Unknown keys and the shape of every value (mapping, list, scalar) against the schema."""
-    label = where or "the top level"
-    origin = typing.get_origin(schema)
+def _study_leaf(raw: typing.Any, schema: typing.Any, label: str, source: str) -> bool:
+    """The study's own leaves for :func:`~sot2_drake.scenario.schema.check_keys`: a scalar
+    ``Value`` (no mappings or lists: a per-joint list is written as a string), finite numbers,
+    integers that are integers."""
     if schema == Value:
         if isinstance(raw, dict | list) or raw is None:
             raise ScenarioError(
                 f"{source}: {label}: expected a number, a string or true/false, got {raw!r} "
                 "(write a per-joint list as a string, e.g. '[1.0, 2.0]')"
             )
-        return
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
-        if raw is None:
-            return
-        _check_study_keys(raw, next(a for a in typing.get_args(schema) if a is not type(None)),
-                          where, source)
-        return
-    if origin is dict:
-        if not isinstance(raw, dict):
-            raise ScenarioError(f"{source}: {label}: expected a mapping, got {raw!r}")
-        _, item = typing.get_args(schema)
-        for key, value in raw.items():
-            _check_study_keys(value, item, f"{where}.{key}" if where else str(key), source)
-        return
-    if origin is list:
-        if not isinstance(raw, list):
-            raise ScenarioError(f"{source}: {label}: expected a list, got {raw!r}")
-        (item,) = typing.get_args(schema)
-        for index, value in enumerate(raw):
-            _check_study_keys(value, item, f"{where}[{index}]", source)
-        return
-    if dataclasses.is_dataclass(schema):
-        if not isinstance(raw, dict):
-            raise ScenarioError(f"{source}: {label}: expected a mapping, got {raw!r}")
-        hints = typing.get_type_hints(schema)
-        fields = {f.name for f in dataclasses.fields(schema) if f.metadata.get("yaml", True)}
-        for key, value in raw.items():
-            path = f"{where}.{key}" if where else str(key)
-            if key not in fields:
-                raise ScenarioError(
-                    f"{source}: {path}: unknown key; expected one of " + ", ".join(sorted(fields))
-                )
-            _check_study_keys(value, hints[key], path, source)
-        return
-    if schema in (float, int) and (isinstance(raw, bool) or not _number(raw)):
-        raise ScenarioError(f"{source}: {label}: expected a number, got {raw!r}")
-    if schema is int and float(raw) != int(float(raw)):
-        raise ScenarioError(f"{source}: {label}: expected an integer, got {raw!r}")
-    if schema is str and not isinstance(raw, str):
-        raise ScenarioError(f"{source}: {label}: expected a string, got {raw!r}")
+        return True
+    if schema in (float, int):
+        if isinstance(raw, bool) or not _number(raw):
+            raise ScenarioError(f"{source}: {label}: expected a number, got {raw!r}")
+        if schema is int and float(raw) != int(float(raw)):
+            raise ScenarioError(f"{source}: {label}: expected an integer, got {raw!r}")
+        return True
+    return False
 
 
 def _number(raw: typing.Any) -> bool:
@@ -228,7 +202,7 @@ def load_study(path: str | Path) -> Study:
         raw = yaml_load_data(text) or {}
     except Exception as error:
         raise ScenarioError(f"{path}: not valid YAML: {first_line(error)}") from None
-    _check_study_keys(raw, Study, "", str(path))
+    check_keys(raw, Study, "", str(path), leaf=_study_leaf)
     try:
         study = yaml_load_typed(schema=Study, data=text) if raw else Study()
     except Exception as error:

@@ -165,9 +165,18 @@ MOVED_KEYS = {
 """Keys that moved: their old spelling is an error that names the new one."""
 
 
-def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> None:
-    """Checks a raw YAML tree against a schema: unknown keys, wrong tags, lists vs scalars."""
+LeafCheck = typing.Callable[[typing.Any, typing.Any, str, str], bool]
+"""``leaf(raw, schema, label, source)``: a caller's own check of one node (e.g. a study's
+scalar values); True when it handled the node (raising ScenarioError if it is wrong)."""
+
+
+def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str,
+               leaf: LeafCheck | None = None) -> None:
+    """Checks a raw YAML tree against a schema: unknown keys, wrong tags, lists vs scalars,
+    mappings; ``leaf`` first gets every node (see :data:`LeafCheck`)."""
     label = where or "the top level"
+    if leaf is not None and leaf(raw, schema, label, source):
+        return
     origin = typing.get_origin(schema)
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
         options = typing.get_args(schema)
@@ -185,7 +194,7 @@ def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> 
                     + ", ".join(f"!{name}" for name in names)
                 )
             chosen = matches[0]
-        check_keys(raw, chosen, where, source)
+        check_keys(raw, chosen, where, source, leaf)
         return
     if origin is list:
         if not isinstance(raw, list):
@@ -194,7 +203,14 @@ def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> 
             )
         (item_type,) = typing.get_args(schema) or (typing.Any,)
         for index, item in enumerate(raw):
-            check_keys(item, item_type, f"{where}[{index}]", source)
+            check_keys(item, item_type, f"{where}[{index}]", source, leaf)
+        return
+    if origin is dict:
+        if not isinstance(raw, dict):
+            raise ScenarioError(f"{source}: {label}: expected a mapping, got {raw!r}")
+        _, item_type = typing.get_args(schema) or (str, typing.Any)
+        for key, item in raw.items():
+            check_keys(item, item_type, _join(where, str(key)), source, leaf)
         return
     if dataclasses.is_dataclass(schema):
         if not isinstance(raw, dict):
@@ -213,7 +229,7 @@ def check_keys(raw: typing.Any, schema: typing.Any, where: str, source: str) -> 
                     f"{source}: {_join(where, key)}: unknown key; expected one of "
                     + ", ".join(sorted(fields))
                 )
-            check_keys(value, fields[key], _join(where, key), source)
+            check_keys(value, fields[key], _join(where, key), source, leaf)
         return
     if schema in (float, int) and (isinstance(raw, bool) or not _is_number(raw)):
         raise ScenarioError(f"{source}: {label}: expected a number, got {raw!r}")
