@@ -100,7 +100,7 @@ class EvolvingParameters:
     leakage_modification: str = "sigma"
     residual_learning: str = "none"
     forgetting: float = 0.999
-    initial_covariance: float = 100.0
+    initial_covariance: float = 10.0
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:

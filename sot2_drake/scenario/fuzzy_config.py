@@ -51,7 +51,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         novelty_threshold=0.3, activity_window=2000, prune_threshold=1e-3, leakage=0.0,
         dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
         leakage_modification="sigma",
-        residual_learning="none", forgetting=0.999, initial_covariance=100.0,
+        residual_learning="none", forgetting=0.999, initial_covariance=10.0,
     ),
 }
 PRESETS["default"] = dict(
