@@ -14,6 +14,7 @@ The diagram (see ``DESIGN.md``)::
 Controllers are registered by name in :data:`CONTROLLERS`; each is a function that adds its
 systems to the builder and returns its torque port and its diagnostic ports.
 """
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -539,6 +540,10 @@ def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult
     if built.tracking_error is not None and bound != math.inf:
         simulator.set_monitor(_divergence_monitor(built, bound, diverged))
     source = scenario.source or "<scenario>"
+    # The diagram's objects, made once, leave the collector's generations for the run: a
+    # collection during a controller update then walks only what the run itself allocates.
+    gc.collect()
+    gc.freeze()
     start = time.perf_counter()
     try:
         simulator.Initialize()
@@ -552,6 +557,8 @@ def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult
             f"{source}: simulation failed at t = {context.get_time():.4f} s: "
             f"{first_line(error)}"
         ) from None
+    finally:
+        gc.unfreeze()
     wall = time.perf_counter() - start
     logs = {}
     for name, logger in built.loggers.items():
