@@ -47,6 +47,25 @@ def test_torque_law_matches_the_closed_form_with_the_christoffel_term():
         np.testing.assert_allclose(s, lam * (x_d[:3] - x[:3]) + x_d[3:] - x[3:], atol=1e-12)
 
 
+def test_the_models_inverse_dynamics_is_the_closed_form():
+    """ArmModel.inverse_dynamics (the composite learning's model torque) equals the paper's
+    H(q) q̈ + C(q,q̇) q̇ + G(q) + F(q̇) of the closed form, with the model's mass scale too."""
+    rng = np.random.default_rng(9)
+    for scale in (1.0, 0.7):
+        model = ArmModel(paper_arm_plant(), coulomb_friction=5.0, mass_scale=scale)
+        for _ in range(50):
+            q, v, a = rng.uniform(-np.pi, np.pi, 3), rng.uniform(-3, 3, 3), rng.uniform(-5, 5, 3)
+            H, Cv, G = model.terms(q, v, v)
+            expected = H @ a + Cv + G + model.friction(v)
+            np.testing.assert_allclose(model.inverse_dynamics(q, v, a), expected, rtol=1e-12,
+                                       atol=1e-9)
+            if scale == 1.0:
+                closed = (pm.mass_matrix(q) @ a + pm.coriolis_matrix(q, v) @ v
+                          + pm.gravity_vector(q) + pm.friction_torque(v))
+                np.testing.assert_allclose(model.inverse_dynamics(q, v, a), closed, rtol=1e-9,
+                                           atol=1e-8)
+
+
 def test_the_christoffel_term_is_not_the_plain_coriolis_product():
     """C(q,q̇)q̇_r differs from C(q,q̇)q̇ when q̇_r ≠ q̇: the test above would catch the swap."""
     q, v, v_r = np.array([0.1, 0.4, -0.3]), np.array([1.0, -2.0, 0.5]), np.array([0.2, 1.0, -1.0])
