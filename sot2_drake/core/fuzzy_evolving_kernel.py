@@ -12,7 +12,8 @@ and give the same numbers to round-off (``<= 1e-12``) over long random runs of e
 Supported: the type reducers ``"q_factor"`` and ``"nie_tan"`` (not ``"karnik_mendel"``), the
 indices ``"ratio"`` and ``"literal"`` (not a callable), every ``growth``, ``pruning``,
 ``new_rule_weight``, ``at_capacity`` and ``new_rule_width`` option, any P (TSK consequents),
-leakage, weight limits, dead zone, frozen cycles, any batch ``B``, type-1 (``Δσ = 0``) and
+leakage (σ- and e-modification), weight limits, dead zone, frozen cycles, the normalised weight
+rate, the composite fit (``residual_learning``), any batch ``B``, type-1 (``Δσ = 0``) and
 type-2 — i.e. whatever :func:`sot2_drake.core.fuzzy_types.kernel_unsupported_reason` accepts
 for ``params.base``.
 

@@ -199,8 +199,11 @@ class FuzzyCompensator(LeafSystem):
         if self.evolving:
             self._activity_index = self.DeclareDiscreteState(batch * base.max_rules)
         if self._residual_model is not None:
-            # [valid, q̇, z = (x, x_d, q̈_d)] of the previous period, and the covariances
-            self._sample_index = self.DeclareDiscreteState(np.zeros(1 + 6 * n))
+            # the previous period's [valid, q̇, q, antecedent inputs, regressors], and the fit
+            regressors = batch * (params.n_regressors - 1)
+            self._sample_cuts = np.cumsum([1, n, n, batch * width]).tolist()
+            self._sample_index = self.DeclareDiscreteState(
+                np.zeros(self._sample_cuts[-1] + regressors))
             self._covariance_index = self.DeclareDiscreteState(
                 params.new_covariance().reshape(-1))
             self._fit_index = self.DeclareDiscreteState(
@@ -221,26 +224,26 @@ class FuzzyCompensator(LeafSystem):
 
     def _composite_sample(
         self, context: Context, discrete_state: DiscreteValues, x: np.ndarray,
-        x_d: np.ndarray, a_d: np.ndarray | None,
+        features: np.ndarray, xi: np.ndarray,
     ) -> CompositeSample:
         """The residual measured over the last period, r̂ = τ_applied − model(q, q̇, q̈) with
         q̈ = Δq̇/h (:mod:`~sot2_drake.core.fuzzy_composite`), and what the network saw then;
-        stores this period's state for the next one."""
+        stores this period's state and network inputs for the next one."""
         n = self._n
         covariance = context.get_discrete_state(self._covariance_index).get_value()
         fit = context.get_discrete_state(self._fit_index).get_value()
         memory = context.get_discrete_state(self._sample_index).get_value()
-        z = np.concatenate((x, x_d, self._zeros if a_d is None else a_d))
-        discrete_state.set_value(self._sample_index, np.concatenate(([1.0], x[n:], z)))
+        discrete_state.set_value(self._sample_index, np.concatenate(
+            ([1.0], x[n:], x[:n], features.reshape(-1), xi.reshape(-1))))
         if memory[0] != 1.0 or not self._applied.HasValue(context):
             return CompositeSample(covariance, fit)
-        v_before, z_before = memory[1:1 + n], memory[1 + n:]
+        one, velocity, position, inputs = self._sample_cuts
+        v_before, q_before = memory[one:velocity], memory[velocity:position]
         v = x[n:]
         residual = self._applied.Eval(context) - self._residual_model.inverse_dynamics(
-            z_before[:n], 0.5 * (v + v_before), (v - v_before) / self.period)
-        features, _, xi = self._inputs(z_before[:2 * n], z_before[2 * n:4 * n],
-                                       z_before[4 * n:])
-        return CompositeSample(covariance, fit, features, xi, residual)
+            q_before, 0.5 * (v + v_before), (v - v_before) / self.period)
+        return CompositeSample(covariance, fit, memory[position:inputs], memory[inputs:],
+                               residual)
 
     def _kind_matrix(self, kind: str) -> np.ndarray:
         """The (n, 5n) matrix of ``kind`` as a function of z = [q, q̇, q_d, q̇_d, q̈_d]."""
@@ -335,7 +338,7 @@ class FuzzyCompensator(LeafSystem):
                    else self._desired_acceleration.Eval(context))
             features, signal, xi = self._inputs(x, x_d, a_d)
             sample = (None if self._residual_model is None
-                      else self._composite_sample(context, discrete_state, x, x_d, a_d))
+                      else self._composite_sample(context, discrete_state, x, features, xi))
             result = evolving_step_packed(
                 bank, context.get_discrete_state(self._activity_index).get_value(), features,
                 signal, xi, self.params, self._frozen(context), sample,
