@@ -54,6 +54,7 @@ def test_quick_bench_update_costs(quick):
     for arm in common.ARMS:
         for path in ("simulator", "core"):
             assert ("smc", arm, None, path) in seen
+            assert ("smc_reference", arm, None, path) in seen  # the Python SMC, side by side
             for controller in ("t2", "t1"):
                 for k in common.ACTIVE_RULES:
                     assert (controller, arm, k, path) in seen
@@ -66,7 +67,7 @@ def test_quick_bench_update_costs(quick):
     for r in records:
         assert positive(r["median_us"]) and positive(r["p99_us"]) and r["samples"] > 0
         assert r["p99_us"] >= r["median_us"]
-        if r["controller"] != "smc":
+        if not r["controller"].startswith("smc"):
             assert r["max_rules"] >= r["active_rules"]
     for row in results["update_ratios"]:
         assert all(positive(v) for k, v in row.items() if k not in ("arm", "active_rules"))
@@ -74,28 +75,33 @@ def test_quick_bench_update_costs(quick):
         part = results["breakdown"][name]
         assert positive(part["whole_median_us"]) and positive(part["direct_call_median_us"])
         assert all(p["median_us"] >= 0 and math.isfinite(p["share"]) for p in part["parts"])
+    assert positive(results["breakdown"]["smc"]["compiled_whole_median_us"])
 
 
 def test_quick_bench_closed_loop(quick):
     _, _, results = quick
     loop = results["closed_loop"]
     expected = [c for c in common.CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
-    assert list(loop["controllers"]) == expected
+    python_smc = [c + " (Python SMC)" for c in ("smc", "t2") if c in expected]
+    assert list(loop["controllers"]) == expected + python_smc
     for row in loop["controllers"].values():
         assert len(row["wall_s"]) == loop["rounds"]
         assert positive(row["median_wall_s"]) and positive(row["realtime_factor"])
+        if "idc" in expected:
+            assert len(row["over_idc"]["per_round"]) == loop["rounds"]
     if "idc" in expected:
         assert positive(loop["t2_over_idc"]["median"])
+        assert loop["controllers"]["idc"]["over_idc"]["median"] == 1.0
     longest = loop["longest_update"]
-    for name in ("smc", "compensator", "smc_plus_compensator"):
+    for name in ("compensator", "whole_period"):
         stats = longest[name]
-        assert stats["updates"] >= loop["duration_s"] / 0.001
+        assert stats["updates"] >= loop["duration_s"] / 0.001 - 1
         assert positive(stats["max_us"]) and stats["max_us"] >= stats["median_us"] > 0
+    # a whole period holds the compensator's update (and the plant's integration)
+    assert longest["whole_period"]["median_us"] > longest["compensator"]["median_us"]
     assert longest["gc"]["total_ms"] >= 0
     for rows in longest["longest_updates"].values():
         assert rows and all(positive(r["wall_us"]) and r["gc_us"] >= 0 for r in rows)
-    idle = loop["t2_diagram_with_idle_controllers"]
-    assert positive(idle["wall_per_period_us"]) and positive(idle["realtime_factor"])
 
 
 def test_quick_bench_scaling_and_targets(quick):

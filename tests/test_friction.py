@@ -65,7 +65,9 @@ def test_compiled_friction_has_no_python_system():
         # Scenario 5.2 (t2, base jitter, interference), the exact sign: identical.
         ({}, 0.0),
         # Smoothed friction (ε = 1e-3 rad/s), smc: the tanh ulps. Observed max |Δx| 1.7e-18
-        # (libm's and NumPy's tanh may differ by an ulp elsewhere: two ulps of an O(1) state).
+        # (libm's and NumPy's tanh may differ by an ulp elsewhere: two ulps of an O(1) state;
+        # the actuation, up to 560 N·m, to as many ulps of its largest entry: observed 7.1e-15,
+        # the compiled SMC's own tanh friction against NumPy's).
         ({"friction_smoothing": 1e-3, "controller": "smc"}, 4.4e-16),
     ],
 )
@@ -84,5 +86,6 @@ def test_closed_loop_with_the_compiled_friction_is_the_reference_loop(monkeypatc
     for name in ("state", "actuation"):
         times, data = compiled.logs[name]
         np.testing.assert_array_equal(times, reference.logs[name][0])
-        np.testing.assert_allclose(data, reference.logs[name][1], rtol=0, atol=atol,
+        scale = max(1.0, float(np.abs(data).max()))
+        np.testing.assert_allclose(data, reference.logs[name][1], rtol=0, atol=atol * scale,
                                    err_msg=name)

@@ -7,11 +7,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import sot2_drake.systems.controllers as controllers
 from sot2_drake.core import paper_model as pm
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text
 from sot2_drake.scenario.wiring import simulate
-from sot2_drake.systems.arm import paper_arm_plant, serial_arm_urdf, serial_chain_links
-from sot2_drake.systems.smc import ArmModel, SlidingModeController
+from sot2_drake.systems.arm import (
+    SerialChain,
+    make_arm_plant,
+    paper_arm_plant,
+    serial_arm_urdf,
+    serial_chain_links,
+)
+from sot2_drake.systems.smc import (
+    ArmModel,
+    SlidingModeController,
+    SlidingModeControllerReference,
+)
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 
@@ -102,6 +113,126 @@ def test_bad_gains_are_rejected_with_their_name(kwargs, message):
     assert message in str(error.value)
 
 
+def sampled(system, x, x_d, a_d) -> tuple[np.ndarray, np.ndarray]:
+    """τ and s one periodic update of ``system`` (alone, its inputs fixed) computes."""
+    context = system.CreateDefaultContext()
+    for name, value in (("estimated_state", x), ("desired_state", x_d),
+                        ("desired_acceleration", a_d)):
+        system.GetInputPort(name).FixValue(context, value)
+    values = system.EvalUniquePeriodicDiscreteUpdate(context)
+    return values.get_vector(0).value().copy(), values.get_vector(1).value().copy()
+
+
+def damped_urdf_plant(tmp_path: Path):
+    """A 4-link URDF arm whose joints carry Drake joint damping (the law ignores it)."""
+    text = serial_arm_urdf(serial_chain_links(4, mass=[4.0, 3.0, 2.0, 1.0]))
+    text = text.replace('<limit effort="1000"/>', '<limit effort="1000"/><dynamics damping="0.7"/>')
+    path = tmp_path / "damped.urdf"
+    path.write_text(text)
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(path))
+    plant.Finalize()
+    damping = [plant.get_joint(j).default_damping() for j in plant.GetJointIndices()
+               if plant.get_joint(j).num_velocities()]
+    assert np.count_nonzero(damping) == 4  # the case is what it claims
+    return plant
+
+
+@pytest.mark.parametrize("arm", ["paper_sign", "paper_smoothed_viscous", "paper_lighter",
+                                 "chain7", "urdf_damped"])
+def test_the_compiled_controller_samples_the_reference_law(arm, tmp_path):
+    """One sample of the compiled Diagram equals the Python reference's update, to rounding,
+    at random states (joints at rest included: sgn(0) = 0), for every kind of model."""
+    models = {
+        "paper_sign": lambda: ArmModel(paper_arm_plant(), coulomb_friction=[5.0, 2.0, 0.0]),
+        "paper_smoothed_viscous": lambda: ArmModel(
+            paper_arm_plant(), coulomb_friction=[1.0, 2.0, 3.0], friction_smoothing=1e-2,
+            viscous_friction=[0.5, 0.1, 0.2]),
+        "paper_lighter": lambda: ArmModel(paper_arm_plant(), coulomb_friction=2.0,
+                                          mass_scale=0.7),
+        "chain7": lambda: ArmModel(make_arm_plant(SerialChain(tuple(serial_chain_links(7)))),
+                                   coulomb_friction=1.0),
+        "urdf_damped": lambda: ArmModel(damped_urdf_plant(tmp_path), coulomb_friction=1.0),
+    }
+    model = models[arm]()
+    n = model.num_joints
+    gains = dict(surface_gain=np.linspace(4.0, 6.0, n), feedback_gain=np.linspace(40, 60, n),
+                 period=0.001)
+    compiled, reference = SlidingModeController(model, **gains), \
+        SlidingModeControllerReference(model, **gains)
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        x = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n)])
+        if trial % 4 == 0:
+            x[n + rng.integers(n)] = 0.0
+        x_d = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n)])
+        a_d = rng.uniform(-3, 3, n)
+        torque, s = sampled(compiled, x, x_d, a_d)
+        expected_torque, expected_s = sampled(reference, x, x_d, a_d)
+        scale = max(1.0, np.abs(expected_torque).max())
+        # observed ≤ 1.4e-14 relative (the paper arm, torques up to ~700 N·m)
+        np.testing.assert_allclose(torque, expected_torque, rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(s, expected_s, rtol=0, atol=1e-13)
+
+
+def leaf_systems(diagram) -> list:
+    """Every leaf system inside ``diagram``, through nested diagrams."""
+    from pydrake.systems.framework import Diagram
+
+    leaves = []
+    for system in diagram.GetSystems():
+        leaves += leaf_systems(system) if isinstance(system, Diagram) else [system]
+    return leaves
+
+
+def test_the_compiled_controller_has_no_python_system():
+    model = ArmModel(paper_arm_plant(), coulomb_friction=5.0)
+    for smoothing in (0.0, 1e-3):
+        model.friction_smoothing = smoothing
+        smc = SlidingModeController(model, 5.0, 50.0, 0.001)
+        leaves = leaf_systems(smc)
+        assert len(leaves) >= 10
+        for system in leaves:
+            assert type(system).__module__.startswith("pydrake."), type(system)
+
+
+def test_a_model_with_other_force_elements_is_refused():
+    """The compiled law assumes gravity is the model's only force element (a spring would
+    enter Drake's inverse dynamics at the fictitious velocities w₁, w₂)."""
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import RevoluteSpring
+
+    from sot2_drake.systems.arm import PaperArm
+
+    plant = MultibodyPlant(0.0)
+    PaperArm().populate(plant)
+    plant.AddForceElement(RevoluteSpring(plant.GetJointByName("joint1"), 0.0, 10.0))
+    plant.Finalize()
+    with pytest.raises(ValueError, match="force elements besides gravity"):
+        SlidingModeController(ArmModel(plant), 5.0, 50.0, 0.001)
+
+
+def test_closed_loop_with_the_compiled_controller_is_the_reference_loop(monkeypatch):
+    """Scenario 5.2 (t2 over the SMC, jitter and interference), 3 s: the same trajectory."""
+    scenario = scenario_from_text(
+        (DIAGRAMS / "paper_5_2_jitter_interference.yaml").read_text()
+        + "\nduration: 3.0\nmetrics: {transient: 1.0}\n")
+    compiled = simulate(scenario)
+    monkeypatch.setattr(controllers, "SlidingModeController", SlidingModeControllerReference)
+    reference = simulate(scenario)
+    for name in ("state", "tracking_error", "compensation"):
+        # observed max |Δ| 1e-15 (rad, rad/s, N·m)
+        np.testing.assert_allclose(compiled.logs[name][1], reference.logs[name][1], rtol=0,
+                                   atol=1e-11, err_msg=name)
+    # Only the logged sample at t = 0 (before the first update) differs: the hold's zero.
+    torque, expected = compiled.logs["smc_torque"][1], reference.logs["smc_torque"][1]
+    assert np.all(torque[:, 0] == 0.0) and np.abs(expected[:, 0]).max() > 1.0
+    np.testing.assert_allclose(torque[:, 1:], expected[:, 1:], rtol=0, atol=1e-10)
+
+
 @pytest.fixture(scope="module")
 def on_reference_run():
     return simulate(load_scenario(DIAGRAMS / "smc_sine.yaml"))
@@ -126,10 +257,11 @@ def test_the_plant_receives_the_controller_torque(on_reference_run):
     _, s = on_reference_run.logs["sliding_surface"]
     _, error = on_reference_run.logs["tracking_error"]
     # s = Λe + ė computed at update k is logged one sample later (loggers publish before the
-    # discrete updates of an instant): equal to the sample before, exactly. (|s| ≲ 2e-3 here, so
-    # a tolerance like 5e-2 would pass an all-zero log.)
+    # discrete updates of an instant): equal to the sample before, to rounding (the compiled
+    # controller forms s in a MatrixGain: observed 1.3e-15; |s| ≲ 2e-3 here, so a tolerance
+    # like 5e-2 would pass an all-zero log).
     surface = 5.0 * error[:3] + error[3:]
-    np.testing.assert_array_equal(s[:, 1:], surface[:, :-1])
+    np.testing.assert_allclose(s[:, 1:], surface[:, :-1], rtol=0.0, atol=1e-13)
     assert np.all(s[:, 0] == 0.0) and np.abs(s).max() > 1e-4
 
 

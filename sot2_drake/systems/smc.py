@@ -1,4 +1,7 @@
-"""The sliding-mode controller of Section 3.1 (SPEC §2) as a discrete Drake LeafSystem."""
+"""The sliding-mode controller of Section 3.1 (SPEC §2): its torque law on arrays
+(:func:`sliding_mode_law`), as a discrete Diagram of compiled Drake systems
+(:class:`SlidingModeController`, the one the scenarios wire) and as a Python LeafSystem
+(:class:`SlidingModeControllerReference`, the reference the compiled one is tested against)."""
 
 from __future__ import annotations
 
@@ -7,10 +10,20 @@ from collections.abc import Sequence
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, MultibodyForces, SpatialInertia
-from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
+from pydrake.multibody.tree import BodyIndex, JointIndex, MultibodyForces, SpatialInertia
+from pydrake.systems.controllers import InverseDynamics
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, DiscreteValues, LeafSystem
+from pydrake.systems.primitives import (
+    Demultiplexer,
+    Gain,
+    MatrixGain,
+    Multiplexer,
+    Saturation,
+    ZeroOrderHold,
+)
 
 from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.systems.friction import CoulombFriction
 
 
 class ArmModel:
@@ -110,10 +123,36 @@ def scale_body_inertias(
         )
 
 
-class SlidingModeController(LeafSystem):
-    """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period.
+def sliding_mode_law(
+    model: ArmModel,
+    surface_gain: np.ndarray,
+    feedback_gain: np.ndarray,
+    x: np.ndarray,
+    x_d: np.ndarray,
+    a_d: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """τ and s of SPEC §2 for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d (Λ =
+    ``surface_gain``, P = ``feedback_gain``, per joint), from ``model``'s terms:
 
-    Each period it computes, from the arm's state (q, q̇) and the reference (q_d, q̇_d, q̈_d),
+        e = q_d − q,   s = Λe + ė,   q̇_r = q̇_d + Λe,   q̈_r = q̈_d + Λė,
+        τ = H(q) q̈_r + C(q,q̇) q̇_r + G(q) + F(q̇) + P s.
+    """
+    n = model.num_joints
+    q, v = x[:n], x[n:]
+    e, e_dot = x_d[:n] - q, x_d[n:] - v
+    s = surface_gain * e + e_dot
+    v_r = x_d[n:] + surface_gain * e
+    a_r = a_d + surface_gain * e_dot
+    H, C_v_r, G = model.terms(q, v, v_r)
+    torque = H @ a_r + C_v_r + G + model.friction(v) + feedback_gain * s
+    return torque, s
+
+
+class SlidingModeControllerReference(LeafSystem):
+    """The sliding-mode controller of Section 3.1 (SPEC §2) as a Python LeafSystem: the
+    reference :class:`SlidingModeController` is tested against (the scenarios wire the
+    compiled one). Each period it computes, from the arm's state (q, q̇) and the reference
+    (q_d, q̇_d, q̈_d),
 
         e = q_d − q,   s = Λe + ė,   q̇_r = q̇_d + Λe,   q̈_r = q̈_d + Λė,
         τ = H(q) q̈_r + C(q,q̇) q̇_r + G(q) + F(q̇) + P s,
@@ -128,7 +167,7 @@ class SlidingModeController(LeafSystem):
 
     .. pydrake_system::
 
-        name: SlidingModeController
+        name: SlidingModeControllerReference
         input_ports:
         - estimated_state
         - desired_state
@@ -171,15 +210,7 @@ class SlidingModeController(LeafSystem):
         self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """τ and s of SPEC §2 for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d."""
-        n = self._n
-        q, v = x[:n], x[n:]
-        e, e_dot = x_d[:n] - q, x_d[n:] - v
-        s = self.surface_gain * e + e_dot
-        v_r = x_d[n:] + self.surface_gain * e
-        a_r = a_d + self.surface_gain * e_dot
-        H, C_v_r, G = self._model.terms(q, v, v_r)
-        torque = H @ a_r + C_v_r + G + self._model.friction(v) + self.feedback_gain * s
-        return torque, s
+        return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
@@ -192,3 +223,154 @@ class SlidingModeController(LeafSystem):
         )
         discrete_state.set_value(self._torque_index, torque)
         discrete_state.set_value(self._surface_index, s)
+
+
+_SIGN_GAINS = (2.0**1000, 2.0**100)
+"""As in :class:`~sot2_drake.systems.friction.CoulombFriction`: two gains whose product takes
+every non-zero finite q̇ beyond ±1; clamped to [−1, 1] they are exactly sgn(q̇)."""
+
+
+def _inverse_dynamics_context(model: ArmModel) -> Context:
+    """A copy of the model's context for Drake's ``InverseDynamics``: its joint damping set to
+    zero, since :meth:`ArmModel.terms` (the law's H, C, G) sees gravity only."""
+    plant = model.plant
+    if plant.num_force_elements() != 1:
+        raise ValueError(
+            "SlidingModeController: the model plant has force elements besides gravity "
+            f"({plant.num_force_elements() - 1}); the compiled law assumes gravity only "
+            "(use SlidingModeControllerReference)"
+        )
+    context = model.context.Clone()
+    for index in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(index))
+        if joint.num_velocities() > 0:
+            joint.SetDampingVector(context, np.zeros(joint.num_velocities()))
+    return context
+
+
+class SlidingModeController(Diagram):
+    """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period, as a
+    Diagram of compiled Drake systems: no Python runs in its update.
+
+    Each period it samples, from the arm's state (q, q̇) and the reference (q_d, q̇_d, q̈_d),
+
+        e = q_d − q,   s = Λe + ė,   q̇_r = q̇_d + Λe,   q̈_r = q̈_d + Λė,
+        τ = H(q) q̈_r + C(q,q̇) q̇_r + G(q) + F(q̇) + P s,
+
+    the Slotine–Li form of the paper's τ_smc = H q̈_d + HΛė + Cq̇ + G + F + Cs + Ps, with the
+    true Christoffel term C(q,q̇)q̇_r of its own model (:class:`ArmModel`). How, with Drake's
+    ``InverseDynamics`` (ID(q, w, α) = H(q)α + C(q,w)w + G(q)) on the model's context, twice:
+    C(q,·)· is a symmetric bilinear form, so with w₁ = (q̇ + q̇_r)/(2√2), w₂ = (q̇ − q̇_r)/2,
+
+        2·ID(q, w₁, q̈_r) − ID(q, w₂, q̈_r) = H q̈_r + C(q,q̇) q̇_r + G   (exactly, in exact
+        arithmetic; to rounding in floating point);
+
+    the linear parts (e, s, q̇_r, q̈_r, w₁, w₂, P s, the viscous b q̇) are one ``MatrixGain`` of
+    the stacked inputs, the Coulomb λ sgn(q̇) the saturated-gain sign of
+    :class:`~sot2_drake.systems.friction.CoulombFriction` (or its λ tanh(q̇/ε) when the model
+    smooths it). τ and s go through ``ZeroOrderHold`` s at the period (offset 0): the outputs
+    are their state, held between samples, no direct feedthrough. As with any Drake
+    ``ZeroOrderHold``, the outputs are zero until the first sample at t = 0 (only what reads
+    them *before* that instant's updates sees it: a logger's sample at t = 0); the torque over
+    [0, h) is the sample at t = 0. Equal to :class:`SlidingModeControllerReference` to
+    rounding (tests/test_smc.py). A non-finite state gives a non-finite τ (the Simulator's
+    divergence monitor of :func:`~sot2_drake.scenario.wiring.simulate` stops such a run).
+
+    ``generalized_force`` is in the plant's velocity (joint) order.
+
+    .. pydrake_system::
+
+        name: SlidingModeController
+        input_ports:
+        - estimated_state
+        - desired_state
+        - desired_acceleration
+        output_ports:
+        - generalized_force
+        - sliding_surface
+    """
+
+    def __init__(
+        self,
+        model: ArmModel,
+        surface_gain: Sequence[float] | float,
+        feedback_gain: Sequence[float] | float,
+        period: float,
+    ) -> None:
+        super().__init__()
+        n = model.num_joints
+        self._model = model  # Drake's InverseDynamics keeps a pointer to the model's plant
+        self._n = n
+        self.surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="positive")
+        self.feedback_gain = per_joint("feedback_gain (P)", feedback_gain, n, bound="positive")
+        self.period = positive_scalar("control_period", period)
+        context = _inverse_dynamics_context(model)
+        smoothed = model.friction_smoothing > 0.0
+        one, Z, L = np.eye(n), np.zeros((n, n)), np.diag(self.surface_gain)
+        # Rows of the stacked input u = [q, q̇, q_d, q̇_d, q̈_d].
+        q, v = np.hstack([one, Z, Z, Z, Z]), np.hstack([Z, one, Z, Z, Z])
+        v_r, a_r = np.hstack([-L, Z, L, one, Z]), np.hstack([Z, -L, Z, L, one])
+        s = np.hstack([-L, -one, L, one, Z])
+        linear = np.diag(self.feedback_gain) @ s + np.diag(model.viscous_friction) @ v
+        blocks = [q, (v + v_r) / (2.0 * math.sqrt(2.0)), a_r, q, 0.5 * (v - v_r), linear, s]
+        sizes = [2 * n, n, 2 * n, n, n]
+        if not smoothed:
+            blocks.append(_SIGN_GAINS[0] * v)
+            sizes.append(n)
+        builder = DiagramBuilder()
+        stack = builder.AddNamedSystem("stack_inputs", Multiplexer([2 * n, 2 * n, n]))
+        rows = builder.AddNamedSystem("linear_terms", MatrixGain(np.vstack(blocks)))
+        split = builder.AddNamedSystem("split", Demultiplexer(sizes))
+        builder.Connect(stack.get_output_port(), rows.get_input_port())
+        builder.Connect(rows.get_output_port(), split.get_input_port())
+        law = builder.AddNamedSystem("torque_law", MatrixGain(np.hstack(
+            [2.0 * one, -one, -one if smoothed else np.diag(model.coulomb_friction), one])))
+        terms = builder.AddNamedSystem("stack_terms", Multiplexer([n, n, n, n]))
+        for sign, (state_out, name) in enumerate(((0, "plus"), (2, "minus"))):
+            dynamics = builder.AddNamedSystem(f"inverse_dynamics_{name}", InverseDynamics(
+                model.plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics, context))
+            builder.Connect(split.get_output_port(state_out),
+                            dynamics.get_input_port_estimated_state())
+            builder.Connect(split.get_output_port(1),
+                            dynamics.get_input_port_desired_acceleration())
+            builder.Connect(dynamics.get_output_port_generalized_force(),
+                            terms.get_input_port(sign))
+        if smoothed:
+            friction = builder.AddNamedSystem("model_friction", CoulombFriction(
+                model.coulomb_friction, model.friction_smoothing))
+        else:
+            more = builder.AddNamedSystem("velocity_scaled_more", Gain(_SIGN_GAINS[1], n))
+            friction = builder.AddNamedSystem("sign", Saturation(-np.ones(n), np.ones(n)))
+            builder.Connect(split.get_output_port(5), more.get_input_port())
+            builder.Connect(more.get_output_port(), friction.get_input_port())
+        builder.Connect(friction.get_output_port(), terms.get_input_port(2))
+        builder.Connect(split.get_output_port(3), terms.get_input_port(3))
+        builder.Connect(terms.get_output_port(), law.get_input_port())
+        torque_hold = builder.AddNamedSystem("torque_hold", ZeroOrderHold(self.period, n))
+        surface_hold = builder.AddNamedSystem("surface_hold", ZeroOrderHold(self.period, n))
+        builder.Connect(law.get_output_port(), torque_hold.get_input_port())
+        builder.Connect(split.get_output_port(4), surface_hold.get_input_port())
+        builder.ExportInput(stack.get_input_port(0), "estimated_state")
+        if smoothed:
+            builder.ConnectInput("estimated_state", friction.get_input_port())
+        builder.ExportInput(stack.get_input_port(1), "desired_state")
+        builder.ExportInput(stack.get_input_port(2), "desired_acceleration")
+        builder.ExportOutput(torque_hold.get_output_port(), "generalized_force")
+        builder.ExportOutput(surface_hold.get_output_port(), "sliding_surface")
+        builder.BuildInto(self)
+
+    @property
+    def num_joints(self) -> int:
+        return self._n
+
+    @property
+    def model(self) -> ArmModel:
+        """The controller's model of the arm."""
+        return self._model
+
+    def compute(
+        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """τ and s of SPEC §2 on arrays (:func:`sliding_mode_law` with this controller's model
+        and gains): what one sample of the diagram computes."""
+        return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)

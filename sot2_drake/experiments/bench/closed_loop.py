@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+import sot2_drake.systems.controllers as controllers
 from sot2_drake.experiments.bench.common import (
     CLOSED_LOOP_CONTROLLERS,
     PAPER_UPDATE_BUDGET_US,
@@ -21,58 +22,48 @@ from sot2_drake.experiments.bench.common import (
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
-from sot2_drake.systems.smc import SlidingModeController
+from sot2_drake.systems.smc import SlidingModeControllerReference
 
 
 @contextmanager
 def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int]]]]:
-    """Patches the compensator's and the SMC's update callbacks (for systems built inside the
-    ``with``: a LeafSystem binds its callback when constructed) to record (simulated time,
-    duration ns, start ns, thread CPU ns) of every call; restores the classes after. A wall
-    time well above the CPU time is time the thread was not running (preempted)."""
-    records: dict[str, list[tuple[float, int, int, int]]] = {"compensator": [], "smc": []}
-    originals = {FuzzyCompensator: FuzzyCompensator._update,
-                 SlidingModeController: SlidingModeController._update}
+    """Patches the compensator's update callback (for systems built inside the ``with``: a
+    LeafSystem binds its callback when constructed) to record (simulated time, duration ns,
+    start ns, thread CPU ns) of every call; restores the class after. A wall time well above
+    the CPU time is time the thread was not running (preempted). The SMC is compiled (no
+    Python callback to wrap): its cost is inside the whole period, from one compensator
+    update's start to the next (:func:`_periods`)."""
+    records: dict[str, list[tuple[float, int, int, int]]] = {"compensator": []}
+    original = FuzzyCompensator._update
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    log = records["compensator"]
 
-    def wrap(original: Callable, log: list) -> Callable:
-        def timed(self, context, discrete_state):
-            c0 = cpu()
-            t0 = clock()
-            original(self, context, discrete_state)
-            elapsed = clock() - t0
-            used = cpu() - c0
-            log.append((context.get_time(), elapsed, t0, used))
+    def timed(self, context, discrete_state):
+        c0 = cpu()
+        t0 = clock()
+        original(self, context, discrete_state)
+        elapsed = clock() - t0
+        used = cpu() - c0
+        log.append((context.get_time(), elapsed, t0, used))
 
-        return timed
-
-    FuzzyCompensator._update = wrap(originals[FuzzyCompensator], records["compensator"])
-    SlidingModeController._update = wrap(originals[SlidingModeController], records["smc"])
+    FuzzyCompensator._update = timed
     try:
         yield records
     finally:
-        for cls, original in originals.items():
-            cls._update = original
+        FuzzyCompensator._update = original
 
 
 @contextmanager
-def idle_controllers() -> Iterator[None]:
-    """Replaces the compensator's and the SMC's update callbacks by no-ops (for systems built
-    inside the ``with``): their state, and so the torque, is held at its initial value. The
-    diagram's cost without the controllers' work: the floor of the closed loop's wall time."""
-    originals = {FuzzyCompensator: FuzzyCompensator._update,
-                 SlidingModeController: SlidingModeController._update}
-
-    def idle(self, context, discrete_state) -> None:
-        return None
-
-    for cls in originals:
-        cls._update = idle
+def reference_smc() -> Iterator[None]:
+    """Scenarios built inside the ``with`` get the Python
+    :class:`~sot2_drake.systems.smc.SlidingModeControllerReference` instead of the compiled
+    SMC: the before/after of the closed loop, side by side."""
+    original = controllers.SlidingModeController
+    controllers.SlidingModeController = SlidingModeControllerReference
     try:
         yield
     finally:
-        for cls, original in originals.items():
-            cls._update = original
+        controllers.SlidingModeController = original
 
 
 @contextmanager
@@ -137,31 +128,39 @@ def _update_stats(log: list[tuple], period: float) -> dict[str, Any]:
     }
 
 
-def _per_period(records: dict[str, list[tuple]], period: float) -> list[tuple]:
-    """SMC + compensator time in each control period (the controller's work per tick)."""
-    total: dict[int, list[int]] = {}
-    for log in records.values():
-        for t, ns, _, used in log:
-            entry = total.setdefault(int(round(t / period)), [0, 0])
-            entry[0] += ns
-            entry[1] += used
-    return sorted((key * period, ns, 0, used) for key, (ns, used) in total.items())
+def _periods(log: list[tuple]) -> list[tuple]:
+    """Each control period's whole wall time, from one compensator update's start to the next
+    (the plant's integration, the compiled SMC, the loggers and the compensator: everything a
+    period costs), as (time, ns, start, 0) rows for :func:`_update_stats`."""
+    return [(t, later - start, start, 0)
+            for (t, _, start, _), (_, _, later, _) in zip(log, log[1:], strict=False)]
+
+
+REFERENCE_SUFFIX = " (Python SMC)"
+"""Closed-loop rows run with :func:`reference_smc`: the SMC before it was compiled."""
 
 
 def bench_closed_loop(
     path: Path, settings: BenchSettings, log: Callable[[str], None]
 ) -> dict[str, Any]:
     """Part 2: real-time factors, t2/idc, and the longest single update of a t2 run."""
-    controllers = [c for c in CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
+    registered = [c for c in CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
     skipped = [c for c in CLOSED_LOOP_CONTROLLERS if c not in CONTROLLERS]
-    walls: dict[str, list[float]] = {c: [] for c in controllers}
+    runs = registered + [c + REFERENCE_SUFFIX for c in ("smc", "t2") if c in registered]
+    walls: dict[str, list[float]] = {c: [] for c in runs}
     rules: dict[str, Any] = {}
     duration = settings.duration
     for round_index in range(settings.rounds):
-        shift = round_index % len(controllers)
-        for controller in controllers[shift:] + controllers[:shift]:
-            scenario = closed_loop_scenario(path, controller, duration)
-            result = simulate(scenario, build_diagram(scenario))
+        shift = round_index % len(runs)
+        for controller in runs[shift:] + runs[:shift]:
+            name = controller.removesuffix(REFERENCE_SUFFIX)
+            scenario = closed_loop_scenario(path, name, duration)
+            if controller.endswith(REFERENCE_SUFFIX):
+                with reference_smc():
+                    built = build_diagram(scenario)
+            else:
+                built = build_diagram(scenario)
+            result = simulate(scenario, built)
             walls[controller].append(result.wall_time_s)
             rules.setdefault(controller, result.rule_counts())
             log(f"bench: closed loop round {round_index + 1}/{settings.rounds} {controller}: "
@@ -173,16 +172,20 @@ def bench_closed_loop(
         "skipped": skipped,
         "controllers": {},
     }
-    periods = duration / closed_loop_scenario(path, controllers[0], duration).control_period
+    periods = duration / closed_loop_scenario(path, registered[0], duration).control_period
     for controller, values in walls.items():
         median = float(np.median(values))
-        out["controllers"][controller] = {
+        row = {
             "wall_s": values,
             "median_wall_s": median,
             "realtime_factor": duration / median,
             "wall_per_period_us": median / periods * 1e6,
             **rules.get(controller, {}),
         }
+        if "idc" in walls:  # the all-compiled diagram: the floor every row is measured against
+            ratios = [a / b for a, b in zip(values, walls["idc"], strict=True)]
+            row["over_idc"] = {"per_round": ratios, "median": float(np.median(ratios))}
+        out["controllers"][controller] = row
     if "t2" in walls and "idc" in walls:
         ratios = [a / b for a, b in zip(walls["t2"], walls["idc"], strict=True)]
         out["t2_over_idc"] = {"per_round": ratios, "median": float(np.median(ratios))}
@@ -196,11 +199,12 @@ def bench_closed_loop(
         with gc_pauses() as pauses:
             result = simulate(scenario, built)
         period = scenario.control_period
-        combined = _per_period(records, period)
         longest = {name: _update_stats(log_, period) for name, log_ in records.items()}
-        longest["smc_plus_compensator"] = _update_stats(combined, period)
-        for stats in longest.values():
-            stats["share_of_wall"] = stats["total_s"] / result.wall_time_s
+        longest["whole_period"] = _update_stats(_periods(records["compensator"]), period)
+        for name in records:
+            longest[name]["share_of_wall"] = longest[name]["total_s"] / result.wall_time_s
+        longest["whole_period"]["share_of_wall"] = (
+            longest["whole_period"]["total_s"] / result.wall_time_s)
         out["longest_update"] = {
             "wall_s": result.wall_time_s,
             "realtime_factor": result.realtime_factor,
@@ -209,16 +213,9 @@ def bench_closed_loop(
             "gc": _gc_stats(pauses),
             "longest_updates": {name: _longest(log_, pauses) for name, log_ in records.items()},
         }
-        log(f"bench: instrumented t2 run: longest update "
-            f"{longest['smc_plus_compensator']['max_us']:.0f} µs")
-        with idle_controllers():
-            built = build_diagram(scenario)
-        idle = simulate(scenario, built)
-        out["t2_diagram_with_idle_controllers"] = {
-            "wall_s": idle.wall_time_s,
-            "realtime_factor": idle.realtime_factor,
-            "wall_per_period_us": idle.wall_time_s / periods * 1e6,
-        }
+        log(f"bench: instrumented t2 run: longest compensator update "
+            f"{longest['compensator']['max_us']:.0f} µs, longest period "
+            f"{longest['whole_period']['max_us']:.0f} µs")
     return out
 
 

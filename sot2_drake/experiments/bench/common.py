@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import ConstantVectorSource
 
 from sot2_drake.core.fuzzy_learning import step
@@ -20,6 +20,8 @@ from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 
 SCENARIO_FILE = "paper_5_2_jitter_interference.yaml"
 CLOSED_LOOP_CONTROLLERS: tuple[str, ...] = ("smc", "t2", "idc")
+"""The controllers of part 2; ``idc`` (Drake's InverseDynamicsController, the compiled
+friction: no Python system in its diagram) is the reference every wall time is divided by."""
 ARMS: dict[str, int] = {"paper_3dof": 3, "chain_7dof": 7}
 ROBOT_ARMS: dict[str, tuple[str, int]] = {"panda_7dof": ("robots/panda.yaml", 7)}
 """Real arms whose SMC and T2 updates part 1 also times: (scenario under ``--diagrams``, DOF);
@@ -163,7 +165,7 @@ def steady_parameters(
     return dataclasses.replace(params, alpha_grow=alpha_grow, alpha_prune=alpha_prune)
 
 
-def in_diagram(system: LeafSystem, inputs: dict[str, np.ndarray]) -> tuple[Diagram, Context]:
+def in_diagram(system: System, inputs: dict[str, np.ndarray]) -> tuple[Diagram, Context]:
     """``system`` with every named input fed by a constant source; the root context."""
     builder = DiagramBuilder()
     builder.AddSystem(system)
@@ -175,11 +177,16 @@ def in_diagram(system: LeafSystem, inputs: dict[str, np.ndarray]) -> tuple[Diagr
 
 
 def periodic_update(diagram: Diagram, context: Context) -> Callable[[], object]:
-    """One Drake-dispatched periodic discrete update of ``diagram`` (computed, not applied)."""
+    """One Drake-dispatched periodic discrete update of ``diagram`` (computed, not applied).
+
+    Setting the time invalidates the cached update and every output whose prerequisites are
+    Drake's default (all sources, time included), so a compiled controller's chain is
+    recomputed too, as from a new state (measured: within 0.4 µs of writing a new state into
+    the source each time)."""
     set_time, evaluate = context.SetTime, diagram.EvalUniquePeriodicDiscreteUpdate
 
     def update() -> object:
-        set_time(1.0)  # invalidates the cached update: the next Eval runs the handlers again
+        set_time(1.0)
         return evaluate(context)
 
     return update

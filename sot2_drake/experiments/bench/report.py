@@ -50,13 +50,20 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
         row = _find(updates, controller="t2_default", dof=7, active_rules=50, path=path)
         targets.append(_target(f"T2 (defaults) update median, 7 DOF, 50 rules ({path})",
                                row["median_us"] if row else None, 100.0, "µs", False))
+    smc = _find(updates, controller="smc", dof=3, path="simulator")
+    targets.append(_target("SMC update median, 3 DOF (simulator)",
+                           smc["median_us"] if smc else None, 15.0, "µs", False))
+    t2_10 = _find(updates, controller="t2", dof=3, active_rules=10, path="simulator")
+    targets.append(_target("T2 update median, 3 DOF, 10 rules (simulator)",
+                           t2_10["median_us"] if t2_10 else None, 12.0, "µs", False))
     loop = results["closed_loop"]
-    t2 = loop["controllers"].get("t2")
-    targets.append(_target("scenario 5.2 with t2, real-time factor",
-                           t2["realtime_factor"] if t2 else None, 20.0, "x", True))
+    for controller, factor in (("t2", 20.0), ("smc", 30.0)):
+        row = loop["controllers"].get(controller)
+        targets.append(_target(f"scenario 5.2 with {controller}, real-time factor",
+                               row["realtime_factor"] if row else None, factor, "x", True))
     ratio = loop.get("t2_over_idc", {}).get("median")
-    targets.append(_target("t2 wall time / idc wall time", ratio, 3.0, "x", False,
-                           "median of per-round ratios"))
+    targets.append(_target("t2 wall time / idc wall time", ratio, 2.5, "x", False,
+                           "median of per-round ratios; idc: no Python system"))
     it2 = results["pyit2fls"]
     if it2.get("available"):
         km = min(r["karnik_mendel_speedup"] for r in it2["cases"])
@@ -68,13 +75,21 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
     else:
         targets.append(_target("IT2 inference speed-up over pyit2fls", None, 20.0, "x", True,
                                it2["message"]))
-    combined = loop.get("longest_update", {}).get("smc_plus_compensator", {})
-    targets.append(_target("longest controller update (SMC + compensator) in the t2 run, wall",
-                           combined.get("max_us"), LONGEST_UPDATE_TARGET_US, "µs", False,
-                           "≪ 2 ms read as <= 0.2 ms"))
-    targets.append(_target("longest controller update in the t2 run, thread CPU time",
-                           combined.get("max_cpu_us"), LONGEST_UPDATE_TARGET_US, "µs", False,
-                           "without the time the thread was preempted"))
+    longest = loop.get("longest_update", {})
+    whole = longest.get("whole_period", {})
+    note = ("each whole 1 ms period: plant, compiled SMC, loggers and compensator, an upper "
+            "bound of the SMC + compensator update")
+    targets.append(_target("controller period p99.9 in the t2 run, wall", whole.get("p999_us"),
+                           150.0, "µs", False, note))
+    targets.append(_target("controller period max in the t2 run, wall", whole.get("max_us"),
+                           400.0, "µs", False, note))
+    compensator = longest.get("compensator", {})
+    targets.append(_target("longest compensator update in the t2 run, thread CPU time",
+                           compensator.get("max_cpu_us"), LONGEST_UPDATE_TARGET_US, "µs", False,
+                           "≪ 2 ms read as <= 0.2 ms; without the time the thread was preempted"))
+    gen2 = longest.get("gc", {}).get("collections", {}).get("2")
+    targets.append(_target("generation-2 collections during the t2 run",
+                           None if gen2 is None else float(gen2), 0.0, "", False))
     return targets
 
 
@@ -119,7 +134,9 @@ def format_table(results: dict[str, Any]) -> str:
         "## 1. One controller update (µs)",
         "",
         "simulator: Drake-dispatched periodic update (EvalUniquePeriodicDiscreteUpdate in a "
-        "diagram with constant inputs); core: `fuzzy.step` / `SlidingModeController.compute`. "
+        "diagram with constant inputs); core: `fuzzy.step` / `sliding_mode_law`. smc: the "
+        "compiled SMC (a Diagram of Drake systems, what the scenarios wire); smc_reference: "
+        "the Python LeafSystem it replaced, side by side. "
         "R = capacity, K = active rules; thresholds around k_d, no structural change (checked). "
         "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after). "
         "panda_7dof: the real Panda's SMC (diagrams/robots/panda.yaml: its model, its P from "
@@ -131,9 +148,9 @@ def format_table(results: dict[str, Any]) -> str:
     ]
     updates = results["updates"]
     arms = list(ARMS) + [a for a in results["meta"].get("robot_arms", []) if a not in ARMS]
-    for controller in ("smc", "t2", "t1", "t2_numpy"):
+    for controller in ("smc", "smc_reference", "t2", "t1", "t2_numpy"):
         for arm in arms:
-            for k in ((None,) if controller == "smc" else ACTIVE_RULES):
+            for k in ((None,) if controller.startswith("smc") else ACTIVE_RULES):
                 sim = _find(updates, controller=controller, arm=arm, active_rules=k,
                             path="simulator")
                 core = _find(updates, controller=controller, arm=arm, active_rules=k,
@@ -177,26 +194,29 @@ def format_table(results: dict[str, Any]) -> str:
         for part in bd[name]["parts"]:
             lines.append(f"| {name} | {part['part']} | {_f(part['median_us'])} | "
                          f"{100 * part['share']:.0f}% |")
-    lines.append(f"\nFor reference, the T2 forward pass alone (`network_output`, warm loop): "
+    lines.append(f"\nThe smc rows are the Python reference's statements; the compiled SMC's "
+                 f"whole update, interleaved with them: "
+                 f"{_f(bd['smc'].get('compiled_whole_median_us'))} µs. For reference, the T2 "
+                 f"forward pass alone (`network_output`, warm loop): "
                  f"{_f(bd['t2']['forward_pass_alone_us'])} µs.")
 
     loop = results["closed_loop"]
     lines += ["", f"## 2. Closed loop: {loop['scenario']}, {loop['duration_s']:g} s simulated, "
               f"{loop['rounds']} interleaved rounds", "",
               "| controller | wall per round (s) | median wall (s) | µs per 1 ms period | "
-              "real-time factor | rules |",
-              "|---|---|--:|--:|--:|--:|"]
+              "real-time factor | wall / idc | rules |",
+              "|---|---|--:|--:|--:|--:|--:|"]
     for controller, row in loop["controllers"].items():
         walls = ", ".join(f"{w:.2f}" for w in row["wall_s"])
         rules = (f"{row['final_rules']} final, {row['max_rules_seen']} max"
                  if "final_rules" in row else "–")
+        over = _f(row["over_idc"]["median"], 2) if "over_idc" in row else "–"
         lines.append(f"| {controller} | {walls} | {row['median_wall_s']:.2f} | "
-                     f"{row['wall_per_period_us']:.0f} | {row['realtime_factor']:.1f} | {rules} |")
-    if "t2_diagram_with_idle_controllers" in loop:
-        idle = loop["t2_diagram_with_idle_controllers"]
-        lines.append(f"| t2 diagram, controller callbacks no-ops (floor) | {idle['wall_s']:.2f} | "
-                     f"{idle['wall_s']:.2f} | {idle['wall_per_period_us']:.0f} | "
-                     f"{idle['realtime_factor']:.1f} | – |")
+                     f"{row['wall_per_period_us']:.0f} | {row['realtime_factor']:.1f} | {over} | "
+                     f"{rules} |")
+    lines.append("\nidc: Drake's InverseDynamicsController with the compiled friction, no Python "
+                 "system in the diagram (the floor); '(Python SMC)': the same scenario with the "
+                 "SMC before it was compiled; wall / idc: median of per-round ratios.")
     if loop["skipped"]:
         lines.append(f"\nnot registered, skipped: {', '.join(loop['skipped'])}")
     for key, label in (("t2_over_idc", "t2 / idc"), ("t2_over_smc", "t2 / smc")):
@@ -205,14 +225,15 @@ def format_table(results: dict[str, Any]) -> str:
             lines.append(f"\n{label} wall time: median {loop[key]['median']:.2f} (rounds: {per})")
     if "longest_update" in loop:
         lu = loop["longest_update"]
-        lines += ["", f"Every update of one more t2 run, timed by wrapping the update callbacks "
+        lines += ["", "Every compensator update of one more t2 run, timed by wrapping its "
+                  f"callback, and every whole period (one update's start to the next) "
                   f"({lu['realtime_factor']:.1f}x real time with the wrappers; µs, wall clock "
                   f"unless CPU; 'its CPU time' is the thread CPU time of the longest update); "
                   f"paper: {lu['paper_budget_us'] / 1000:g} ms.", "",
                   "| system | updates | median | p99 | p99.9 | max | max at t (s) | "
                   "max after t=0 | its CPU time | max CPU time | share of wall |",
                   "|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|"]
-        for name in ("smc", "compensator", "smc_plus_compensator"):
+        for name in ("compensator", "whole_period"):
             s = lu[name]
             lines.append(f"| {name} | {s['updates']} | {_f(s['median_us'])} | {_f(s['p99_us'])} "
                          f"| {_f(s['p999_us'])} | {_f(s['max_us'])} | {s['max_at_s']:.3f} | "

@@ -37,7 +37,11 @@ from sot2_drake.scenario.schema import Scenario, load_scenario
 from sot2_drake.systems.arm import ArmError, PaperArm, SerialChain, serial_chain_links
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controller_model import ControllerModel
-from sot2_drake.systems.smc import ArmModel, SlidingModeController
+from sot2_drake.systems.smc import (
+    ArmModel,
+    SlidingModeController,
+    SlidingModeControllerReference,
+)
 
 
 @dataclasses.dataclass
@@ -98,11 +102,17 @@ def compensator_case(
 
 @dataclasses.dataclass
 class SmcCase:
+    """The compiled SMC and its Python reference (same model, gains and inputs), each alone
+    in a diagram with constant inputs."""
+
     n: int
     model: ArmModel
     smc: SlidingModeController
     diagram: Diagram
     context: Context
+    reference: SlidingModeControllerReference
+    reference_diagram: Diagram
+    reference_context: Context
     x: np.ndarray
     x_d: np.ndarray
     a_d: np.ndarray
@@ -110,6 +120,10 @@ class SmcCase:
     @property
     def simulator_update(self) -> Callable[[], object]:
         return periodic_update(self.diagram, self.context)
+
+    @property
+    def reference_update(self) -> Callable[[], object]:
+        return periodic_update(self.reference_diagram, self.reference_context)
 
     def core_update(self) -> object:
         return self.smc.compute(self.x, self.x_d, self.a_d)
@@ -130,14 +144,15 @@ def smc_case(scenario: Scenario, arm: str, seed: int, model: ControllerModel | N
     config = resolve_feedback_gain(scenario.smc, model)
     arm_model = model.arm_model()
     n = arm_model.plant.num_velocities()
-    smc = SlidingModeController(
-        arm_model, config.surface_gain, config.feedback_gain, scenario.control_period
-    )
+    gains = (config.surface_gain, config.feedback_gain, scenario.control_period)
+    smc, reference = SlidingModeController(arm_model, *gains), \
+        SlidingModeControllerReference(arm_model, *gains)
     x, x_d, a_d = reference_state(n, np.random.default_rng(seed))
-    diagram, context = in_diagram(
-        smc, {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d}
-    )
-    return SmcCase(n, arm_model, smc, diagram, context, x, x_d, a_d)
+    inputs = {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d}
+    diagram, context = in_diagram(smc, inputs)
+    reference_diagram, reference_context = in_diagram(reference, inputs)
+    return SmcCase(n, arm_model, smc, diagram, context, reference, reference_diagram,
+                   reference_context, x, x_d, a_d)
 
 
 def robot_scenarios(diagrams: str | Path) -> tuple[dict[str, Scenario], str]:
@@ -196,9 +211,9 @@ def bench_updates(
     for arm_index, (arm, robot) in enumerate((robots or {}).items()):
         smc = smc_case(robot, arm, seed=20 + arm_index, model=robot_model(robot))
         n = smc.n
-        for path, fn in (("simulator", smc.simulator_update), ("core", smc.core_update)):
-            cases[f"smc/{arm}/{path}"] = fn
-            labels[f"smc/{arm}/{path}"] = ("smc", arm, n, None, None, path)
+        for key, fn in _smc_paths(smc).items():
+            cases[f"{key[0]}/{arm}/{key[1]}"] = fn
+            labels[f"{key[0]}/{arm}/{key[1]}"] = (key[0], arm, n, None, None, key[1])
         for k in EVOLVING_RULES["chain_7dof"]:  # its scenario's T2: the general defaults
             case = evolving_case(robot, n, k, seed=300 + k + arm_index)
             robot_t2.append(case)
@@ -209,10 +224,9 @@ def bench_updates(
     for arm_index, (arm, n) in enumerate(ARMS.items()):
         smc = smc_case(scenario, arm, seed=10 + arm_index)
         smcs[arm] = smc
-        for path, fn in (("simulator", smc.simulator_update), ("core", smc.core_update)):
-            key = f"smc/{arm}/{path}"
-            cases[key] = fn
-            labels[key] = ("smc", arm, n, None, None, path)
+        for key, fn in _smc_paths(smc).items():
+            cases[f"{key[0]}/{arm}/{key[1]}"] = fn
+            labels[f"{key[0]}/{arm}/{key[1]}"] = (key[0], arm, n, None, None, key[1])
         for k in ACTIVE_RULES:
             capacity = max(k, scenario.fuzzy.resolved()["max_rules"])
             for controller, type2, options in (
@@ -238,6 +252,15 @@ def bench_updates(
     )
     breakdown = bench_breakdown(t2, smcs["paper_3dof"], settings)
     return records, breakdown
+
+
+def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
+    """(controller, path) → the timed call: ``smc`` is the compiled Diagram the scenarios
+    wire, ``smc_reference`` the Python LeafSystem it replaced (before/after, side by side);
+    both core paths are the law on arrays (:func:`~sot2_drake.systems.smc.sliding_mode_law`)."""
+    return {("smc", "simulator"): smc.simulator_update, ("smc", "core"): smc.core_update,
+            ("smc_reference", "simulator"): smc.reference_update,
+            ("smc_reference", "core"): smc.core_update}
 
 
 T2_PARTS: tuple[str, ...] = (
@@ -290,9 +313,10 @@ def _compensator_pass(
 
 
 def _smc_pass(case: SmcCase, values: Any, log: list) -> Callable[[], None]:
-    """The statements of ``SlidingModeController._update`` and ``compute`` (as written)."""
-    smc, model, n = case.smc, case.model, case.n
-    context = smc.GetMyContextFromRoot(case.context)
+    """The statements of ``SlidingModeControllerReference._update`` and
+    :func:`~sot2_drake.systems.smc.sliding_mode_law` (as written)."""
+    smc, model, n = case.reference, case.model, case.n
+    context = smc.GetMyContextFromRoot(case.reference_context)
     ports = [smc.GetInputPort(name)
              for name in ("estimated_state", "desired_state", "desired_acceleration")]
     lam, gain = smc.surface_gain, smc.feedback_gain
@@ -324,8 +348,9 @@ def _smc_pass(case: SmcCase, values: Any, log: list) -> Callable[[], None]:
 
 
 def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings) -> dict:
-    """Where the time of one T2 and one SMC update goes. The statements of the update callbacks
-    (``FuzzyCompensator._update``, ``SlidingModeController._update`` and ``compute``, mirrored
+    """Where the time of one T2 and one Python SMC update goes. The statements of the update
+    callbacks (``FuzzyCompensator._update``, ``SlidingModeControllerReference._update`` and
+    the law, mirrored
     here as written) run in sequence with a timestamp after each, interleaved with the whole
     Drake-dispatched update; the whole minus the direct call is Drake's event dispatch into
     Python. (Parts timed alone, in a tight loop, come out faster: warm caches.)"""
@@ -335,8 +360,9 @@ def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings
         "t2 whole": case.simulator_update,
         "t2 direct": _compensator_pass(case, case.compensator.AllocateDiscreteVariables(), t2_log),
         "t2 forward": lambda: network_output(case.bank, case.features, case.params),
-        "smc whole": smc.simulator_update,
-        "smc direct": _smc_pass(smc, smc.smc.AllocateDiscreteVariables(), smc_log),
+        "smc whole": smc.reference_update,
+        "smc direct": _smc_pass(smc, smc.reference.AllocateDiscreteVariables(), smc_log),
+        "smc compiled": smc.simulator_update,
     }
     times = interleaved(cases, settings.update_samples, settings.block, seed=2)
     med = {k: float(np.median(t)) for k, t in times.items()}
@@ -357,7 +383,8 @@ def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings
     return {
         "t2": {"dof": case.n, "active_rules": case.active, "max_rules": case.params.max_rules,
                **t2},
-        "smc": {"dof": smc.n, **table("smc", SMC_PARTS, smc_log)},
+        "smc": {"dof": smc.n, **table("smc", SMC_PARTS, smc_log),
+                "compiled_whole_median_us": med["smc compiled"]},
     }
 
 
