@@ -21,7 +21,7 @@ def test_the_run_collects_only_what_it_allocates():
     built = build_diagram(scenario)
     before = gc.get_freeze_count()
     thresholds = gc.get_threshold()
-    gc.set_threshold(10)  # a collection every few allocations, so some fall inside the run
+    gc.set_threshold(2)  # a collection every few allocations, so some fall inside the run
     gc.callbacks.append(callback)
     try:
         result = simulate(scenario, built)
@@ -32,7 +32,7 @@ def test_the_run_collects_only_what_it_allocates():
     # collections before the freeze (simulate's own full one among them), then the run's, all
     # with the diagram frozen, then those after it (the logs copied out, nothing frozen)
     during = [i for i, count in enumerate(seen) if count != before]
-    assert len(during) >= 3  # observed: 5 of 8 collections with the threshold at 10
+    assert len(during) >= 3, seen  # observed 33–58 of 47–71 with the threshold at 2
     assert during == list(range(during[0], during[-1] + 1))
     assert min(seen[i] for i in during) > before + 1000  # observed: 156568 objects frozen
     assert gc.get_freeze_count() == before

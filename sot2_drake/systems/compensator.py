@@ -27,7 +27,7 @@ from typing import Any, Literal
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
+from sot2_drake.core import compensator_inputs, fuzzy_evolving_kernel, fuzzy_kernel
 from sot2_drake.core.checks import per_joint, positive_scalar
 from sot2_drake.core.fuzzy_composite import CompositeSample
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
@@ -208,6 +208,12 @@ class FuzzyCompensator(LeafSystem):
                 params.new_covariance().reshape(-1))
             self._fit_index = self.DeclareDiscreteState(
                 np.zeros(batch * base.max_rules * params.weight_width))
+        self._whole_arm = structure == "whole_arm"
+        self._limits = self._effort if self._effort is not None else np.full(n, math.inf)
+        # the inputs and the update's checks in one compiled call (NumPy with kernel: numpy)
+        self._compiled_inputs = compensator_inputs.AVAILABLE and base.kernel != "numpy"
+        if self._compiled_inputs:
+            compensator_inputs.warm_up()
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
@@ -324,24 +330,39 @@ class FuzzyCompensator(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
-        if not math.isfinite(x.sum()):
+        x_d = self._desired_state.Eval(context)
+        a_d = (self._zeros if self._desired_acceleration is None
+               else self._desired_acceleration.Eval(context))
+        check_applied = self._effort is not None and self._applied.HasValue(context)
+        applied = self._applied.Eval(context) if check_applied else self._zeros
+        state = context.get_discrete_state()
+        if self._compiled_inputs:
+            features, signal, xi, status = compensator_inputs.form_inputs(
+                x, x_d, a_d, self._map["matrix"], self._map["k_in"], self._whole_arm,
+                applied, self._limits, check_applied)
+        else:
+            status = compensator_inputs.NON_FINITE if not math.isfinite(x.sum()) else (
+                compensator_inputs.RUNNING)
+            if status == compensator_inputs.RUNNING:
+                features, signal, xi = self._inputs(x, x_d, a_d)
+                if check_applied and self._frozen(context):
+                    status = compensator_inputs.SATURATED
+        if status == compensator_inputs.NON_FINITE:
             raise RuntimeError(
                 f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}"
             )
-        x_d = self._desired_state.Eval(context)
-        bank = context.get_discrete_state(self._bank_index).get_value()
+        bank = state.get_value(self._bank_index)
         if not self.evolving:
-            features, error = self.network_input(x, x_d)
-            result = step_packed(bank, features, error, self.params)
+            result = step_packed(bank, features, signal, self.params)
         else:
-            a_d = (None if self._desired_acceleration is None
-                   else self._desired_acceleration.Eval(context))
-            features, signal, xi = self._inputs(x, x_d, a_d)
+            frozen = status == compensator_inputs.SATURATED or (
+                status == compensator_inputs.CUT_OFF
+                and bool(state.get_value(self._compensation_index).any()))
             sample = (None if self._residual_model is None
                       else self._composite_sample(context, discrete_state, x, features, xi))
             result = evolving_step_packed(
-                bank, context.get_discrete_state(self._activity_index).get_value(), features,
-                signal, xi, self.params, self._frozen(context), sample,
+                bank, state.get_value(self._activity_index), features, signal, xi,
+                self.params, frozen, sample,
             )
             discrete_state.set_value(self._activity_index, result.activity)
             if result.covariance is not None:

@@ -1,0 +1,112 @@
+"""The compiled input formation of the compensator's update against its NumPy reference: the
+inputs, signal and regressors of every network (FuzzyCompensator._inputs), the freeze check
+(FuzzyCompensator._frozen) and the non-finite state."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from sot2_drake.core import compensator_inputs as ci
+from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+from sot2_drake.systems.compensator import INPUT_KINDS, FuzzyCompensator
+
+pytestmark = pytest.mark.skipif(not ci.AVAILABLE, reason="numba is not installed")
+LAMBDA = np.array([5.0, 4.0, 3.0])
+EFFORT = np.array([100.0, 80.0, 60.0])
+
+
+def compensator(structure: str, inputs: list[str], regressors: list[str],
+                learning_signal: str = "sliding_surface") -> FuzzyCompensator:
+    widths = [0.5] * len(inputs)
+    fuzzy = FuzzyConfig(structure=structure, inputs=inputs, consequent_inputs=regressors,
+                        initial_width=widths, learning_signal=learning_signal)
+    params, _ = fuzzy.parameters(3, type2=True, effort_limits=EFFORT)
+    v = fuzzy.resolved()
+    return FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                            regressors=v["consequent_inputs"],
+                            learning_signal=v["learning_signal"], surface_gain=LAMBDA,
+                            effort_limits=EFFORT)
+
+
+CASES = [
+    ("whole_arm", ["q"], ["q_ddot_r", "q_dot_r"]),
+    ("whole_arm", ["e", "e_dot", "q", "q_dot"], []),
+    ("per_joint", ["q", "s"], ["q_ddot_r"]),
+    ("per_joint", ["q_d", "q_dot_d", "q_ddot_d"], ["s", "q_dot"]),
+]
+
+
+@pytest.mark.parametrize("structure, inputs, regressors", CASES)
+def test_the_compiled_inputs_are_the_numpy_inputs(structure, inputs, regressors):
+    system = compensator(structure, inputs, regressors)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        x, x_d = rng.uniform(-3, 3, 6), rng.uniform(-3, 3, 6)
+        a_d = rng.uniform(-5, 5, 3)
+        expected = system._inputs(x, x_d, a_d)
+        *got, status = ci.form_inputs(x, x_d, a_d, system._map["matrix"], system._map["k_in"],
+                                      structure == "whole_arm", np.zeros(3), EFFORT, False)
+        assert status == ci.RUNNING
+        for name, mine, reference in zip(("features", "signal", "xi"), got, expected,
+                                         strict=True):
+            assert mine.shape == reference.shape, name
+            # a sequential sum against BLAS: the last bit (observed ≤ 4.4e-16 relative)
+            np.testing.assert_allclose(mine, reference, rtol=4e-15, atol=1e-14, err_msg=name)
+
+
+def test_the_papers_inputs_are_exact():
+    system = compensator("whole_arm", ["e", "e_dot", "q", "q_dot"], [], "error")
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        x, x_d = rng.normal(size=6) * 10.0 ** rng.integers(-8, 3), rng.normal(size=6)
+        features, signal, _, _ = ci.form_inputs(x, x_d, np.zeros(3), system._map["matrix"],
+                                                system._map["k_in"], True, np.zeros(3), EFFORT,
+                                                False)
+        error = x_d - x
+        np.testing.assert_array_equal(features[0], np.concatenate([error, x]))
+        np.testing.assert_array_equal(signal[0], error[:3])
+
+
+def test_the_freeze_check_is_the_numpy_check():
+    """Saturated on any joint (|τ| ≥ limit, either sign), cut off (exactly zero everywhere),
+    or running: the compiled status against FuzzyCompensator._frozen on every pattern."""
+    system = compensator("whole_arm", ["q"], [])
+    context = system.CreateDefaultContext()
+    port = system.GetInputPort("applied_torque")
+    x, x_d, a_d = np.zeros(6), np.zeros(6), np.zeros(3)
+    values = [0.0, 10.0, -10.0, 100.0, -100.0, 99.99, 1e-300, 250.0]
+    for compensating in (False, True):
+        context.SetDiscreteState(system._compensation_index,
+                                 np.full(3, 1.0 if compensating else 0.0))
+        for torque in itertools.product(values, repeat=3):
+            torque = np.array(torque)
+            port.FixValue(context, torque)
+            *_, status = ci.form_inputs(x, x_d, a_d, system._map["matrix"],
+                                        system._map["k_in"], True, torque, EFFORT, True)
+            frozen = status == ci.SATURATED or (status == ci.CUT_OFF and compensating)
+            assert frozen == system._frozen(context), (torque, compensating, status)
+            assert (status == ci.SATURATED) == bool(np.any(np.abs(torque) >= EFFORT))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_state_is_flagged_and_the_update_names_it(bad):
+    system = compensator("whole_arm", ["q"], ["q_dot_r"])
+    x = np.zeros(6)
+    x[4] = bad
+    *_, status = ci.form_inputs(x, np.zeros(6), np.zeros(3), system._map["matrix"],
+                                system._map["k_in"], True, np.zeros(3), EFFORT, True)
+    assert status == ci.NON_FINITE
+    context = system.CreateDefaultContext()
+    for name, value in (("estimated_state", x), ("desired_state", np.zeros(6)),
+                        ("applied_torque", np.zeros(3))):
+        system.GetInputPort(name).FixValue(context, value)
+    with pytest.raises(RuntimeError, match=r"non-finite estimated_state at t = 0"):
+        system.EvalUniquePeriodicDiscreteUpdate(context)
+
+
+def test_every_input_kind_is_covered():
+    kinds = {k for _, inputs, regressors in CASES for k in inputs + regressors}
+    assert kinds == set(INPUT_KINDS)
