@@ -89,3 +89,11 @@ def test_closed_loop_with_the_compiled_friction_is_the_reference_loop(monkeypatc
         scale = max(1.0, float(np.abs(data).max()))
         np.testing.assert_allclose(data, reference.logs[name][1], rtol=0, atol=atol * scale,
                                    err_msg=name)
+
+
+def test_a_coulomb_coefficient_beyond_the_exact_clamp_is_refused():
+    from sot2_drake.systems.arm import ArmError
+
+    CoulombFriction([2.0**26])  # the largest λ whose clamp is exactly λ sgn(q̇)
+    with pytest.raises(ArmError, match="coulomb_friction above"):
+        CoulombFriction([1.0, 2.0**27])

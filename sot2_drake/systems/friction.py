@@ -28,7 +28,9 @@ def _checked(coefficients: Sequence[float], smoothing: float) -> tuple[np.ndarra
 
 _SIGN_GAINS = (2.0**1000, 2.0**100)
 """Two gains whose product takes every non-zero finite q̇, down to the smallest subnormal
-(2^-1074), beyond ±1 (and large ones to ±inf): clamped to [−1, 1] they are exactly sgn(q̇)."""
+(2^-1074), beyond ±2^26 (and large ones to ±inf): clamped to [−1, 1] they are exactly sgn(q̇),
+clamped to [−λ, λ] exactly λ sgn(q̇) for λ ≤ 2^26."""
+_LARGEST_EXACT_LAMBDA = 2.0**26
 
 
 class CoulombFriction(Diagram):
@@ -40,9 +42,11 @@ class CoulombFriction(Diagram):
 
     Compiled, so the plant's derivatives (evaluated at every integrator stage) call no Python:
 
-    - ε = 0: Drake primitives, ``MatrixGain`` [0 | 2^1000·I] (the velocities, scaled),
-      ``Gain`` 2^100, ``Saturation`` to [−1, 1] — exactly sgn(q̇) for every finite q̇ — and
-      ``MatrixGain`` −diag(λ); equal, bit for bit, to :class:`CoulombFrictionReference`.
+    - ε = 0: Drake primitives, ``MatrixGain`` [0 | −2^1000·I] (the velocities, scaled and
+      negated), ``Gain`` 2^100 and ``Saturation`` to [−λ, λ]: every non-zero finite q̇ is
+      scaled beyond ±2^26 (the smallest subnormal 2^-1074 to 2^26), so for any λ_i ≤ 2^26 N·m
+      the clamp is exactly −λ_i sgn(q̇_i); equal, bit for bit, to
+      :class:`CoulombFrictionReference` (three systems in the plant's derivative path).
     - ε > 0: a ``SymbolicVectorSystem`` evaluating −λ_i tanh(q̇_i/ε) in C++ (to an ulp of
       NumPy's tanh). Drake's SymbolicVectorSystem cannot be stateless inside a diagram with
       continuous state, so it carries one constant state z (ż = 0, z = 0) that nothing reads.
@@ -68,14 +72,15 @@ class CoulombFriction(Diagram):
                 state=z, input=x, dynamics=[0.0 * z[0]], output=force))
             first = last = law
         else:
-            select = np.hstack([np.zeros((n, n)), _SIGN_GAINS[0] * np.eye(n)])
+            if np.any(lam > _LARGEST_EXACT_LAMBDA):
+                raise ArmError(f"coulomb_friction above {_LARGEST_EXACT_LAMBDA:g} N·m is not "
+                               f"supported, got {lam.tolist()}")
+            select = np.hstack([np.zeros((n, n)), -_SIGN_GAINS[0] * np.eye(n)])
             first = builder.AddNamedSystem("velocity_scaled", MatrixGain(select))
             gain = builder.AddNamedSystem("velocity_scaled_more", Gain(_SIGN_GAINS[1], n))
-            sign = builder.AddNamedSystem("sign", Saturation(-np.ones(n), np.ones(n)))
-            last = builder.AddNamedSystem("minus_lambda", MatrixGain(-np.diag(lam)))
+            last = builder.AddNamedSystem("clamp_to_lambda", Saturation(-lam, lam))
             builder.Connect(first.get_output_port(), gain.get_input_port())
-            builder.Connect(gain.get_output_port(), sign.get_input_port())
-            builder.Connect(sign.get_output_port(), last.get_input_port())
+            builder.Connect(gain.get_output_port(), last.get_input_port())
         builder.ExportInput(first.get_input_port(), "state")
         builder.ExportOutput(last.get_output_port(), "generalized_force")
         builder.BuildInto(self)
