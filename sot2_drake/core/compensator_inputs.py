@@ -33,10 +33,21 @@ RUNNING, SATURATED, CUT_OFF, NON_FINITE = 0, 1, 2, -1
 checked); saturated on a joint; exactly zero on every joint; the state is not finite."""
 
 
-def _form_inputs(
+def form_inputs(
     x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, matrix: np.ndarray, k_in: int,
     whole_arm: bool, applied: np.ndarray, limits: np.ndarray, check_applied: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(features, signal, ξ, status) of every network from ``matrix`` @ [x, x_d, q̈_d].
+
+    ``matrix``: (rows, 5n) float64, C order: whole arm, kind-major rows (k_in antecedent kinds,
+    the signal, then the regressors; each n rows); per joint, joint-major (n blocks of the
+    kinds). Shapes returned: whole arm (1, k_in·n), (1, n), (1, rest); per joint (n, k_in),
+    (n, 1), (n, rest). ``status``: :data:`NON_FINITE` (and empty arrays) if ``x`` is not
+    finite; else, when ``check_applied``, :data:`SATURATED` / :data:`CUT_OFF` /
+    :data:`RUNNING` for ``applied`` against ``limits``; :data:`RUNNING` otherwise. Compiled
+    with numba when it is installed (then every array must be float64 and contiguous: numba
+    raises ``TypeError`` otherwise); interpreted, and slow, without it (the compensator then
+    keeps its NumPy path)."""
     n = a_d.size
     for value in x:
         if not math.isfinite(value):
@@ -73,23 +84,8 @@ def _form_inputs(
             np.ascontiguousarray(table[:, k_in + 1 :]), status)
 
 
-_compiled = numba.njit(cache=True)(_form_inputs) if AVAILABLE else None
-
-
-def form_inputs(
-    x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, matrix: np.ndarray, k_in: int,
-    whole_arm: bool, applied: np.ndarray, limits: np.ndarray, check_applied: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """(features, signal, ξ, status) of every network from ``matrix`` @ [x, x_d, q̈_d].
-
-    ``matrix``: (rows, 5n) float64, C order: whole arm, kind-major rows (k_in antecedent kinds,
-    the signal, then the regressors; each n rows); per joint, joint-major (n blocks of the
-    kinds). Shapes returned: whole arm (1, k_in·n), (1, n), (1, rest); per joint (n, k_in),
-    (n, 1), (n, rest). ``status``: :data:`NON_FINITE` (and empty arrays) if ``x`` is not
-    finite; else, when ``check_applied``, :data:`SATURATED` / :data:`CUT_OFF` /
-    :data:`RUNNING` for ``applied`` against ``limits``; :data:`RUNNING` otherwise. Every array
-    must be float64 and contiguous (numba raises ``TypeError`` otherwise)."""
-    return _compiled(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied)
+if AVAILABLE:
+    form_inputs = numba.njit(cache=True)(form_inputs)
 
 
 def warm_up() -> None:

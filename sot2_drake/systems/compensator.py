@@ -209,11 +209,14 @@ class FuzzyCompensator(LeafSystem):
             self._fit_index = self.DeclareDiscreteState(
                 np.zeros(batch * base.max_rules * params.weight_width))
         self._whole_arm = structure == "whole_arm"
+        self._single = batch == 1
         self._limits = self._effort if self._effort is not None else np.full(n, math.inf)
         # the inputs and the update's checks in one compiled call (NumPy with kernel: numpy)
         self._compiled_inputs = compensator_inputs.AVAILABLE and base.kernel != "numpy"
         if self._compiled_inputs:
             compensator_inputs.warm_up()
+            self._form_inputs = compensator_inputs.form_inputs
+            self._input_matrix, self._k_in = self._map["matrix"], self._map["k_in"]
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
@@ -337,9 +340,9 @@ class FuzzyCompensator(LeafSystem):
         applied = self._applied.Eval(context) if check_applied else self._zeros
         state = context.get_discrete_state()
         if self._compiled_inputs:
-            features, signal, xi, status = compensator_inputs.form_inputs(
-                x, x_d, a_d, self._map["matrix"], self._map["k_in"], self._whole_arm,
-                applied, self._limits, check_applied)
+            features, signal, xi, status = self._form_inputs(
+                x, x_d, a_d, self._input_matrix, self._k_in, self._whole_arm, applied,
+                self._limits, check_applied)
         else:
             status = compensator_inputs.NON_FINITE if not math.isfinite(x.sum()) else (
                 compensator_inputs.RUNNING)
@@ -370,6 +373,7 @@ class FuzzyCompensator(LeafSystem):
                 discrete_state.set_value(self._fit_index, result.fit)
         discrete_state.set_value(self._bank_index, result.vector)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
-        if result.change.any():  # the count changes only with the structure (first rule: +1)
+        # the count changes only with the structure (first rule: +1)
+        if (result.change[0] if self._single else result.change.any()):
             discrete_state.set_value(self._rules_index, result.num_rules)
         discrete_state.set_value(self._kd_index, result.k_d)
