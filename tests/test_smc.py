@@ -223,14 +223,25 @@ def test_closed_loop_with_the_compiled_controller_is_the_reference_loop(monkeypa
     compiled = simulate(scenario)
     monkeypatch.setattr(controllers, "SlidingModeController", SlidingModeControllerReference)
     reference = simulate(scenario)
-    for name in ("state", "tracking_error", "compensation"):
-        # observed max |Δ| 1e-15 (rad, rad/s, N·m)
+    for name in ("state", "tracking_error", "compensation", "smc_torque", "sliding_surface"):
+        # observed max |Δ| 1e-15 rad, rad/s; 8e-13 N·m of torques up to ~560 N·m
         np.testing.assert_allclose(compiled.logs[name][1], reference.logs[name][1], rtol=0,
-                                   atol=1e-11, err_msg=name)
-    # Only the logged sample at t = 0 (before the first update) differs: the hold's zero.
-    torque, expected = compiled.logs["smc_torque"][1], reference.logs["smc_torque"][1]
-    assert np.all(torque[:, 0] == 0.0) and np.abs(expected[:, 0]).max() > 1.0
-    np.testing.assert_allclose(torque[:, 1:], expected[:, 1:], rtol=0, atol=1e-10)
+                                   atol=1e-10, err_msg=name)
+    # the logged sample at t = 0 (before the first update) is τ(x(0)) too: the latched holds
+    assert np.abs(compiled.logs["smc_torque"][1][:, 0]).max() > 1.0
+
+
+def test_a_discrete_plant_gets_the_first_command_in_its_first_step(monkeypatch):
+    """A discrete plant reads its actuation before the updates of an instant: over [0, h) it
+    applies the holds' initial value, which latch_initial_sample sets to τ(x(0)) as the
+    reference's initialization event does (without it: zero torque, the arm drops)."""
+    scenario = scenario_from_text("controller: smc\nplant_time_step: 0.001\nduration: 0.05\n"
+                                  "metrics: {transient: 0.01}\n")
+    compiled = simulate(scenario)
+    monkeypatch.setattr(controllers, "SlidingModeController", SlidingModeControllerReference)
+    reference = simulate(scenario)
+    np.testing.assert_allclose(compiled.logs["state"][1], reference.logs["state"][1], rtol=0,
+                               atol=1e-12)  # observed 0 to 1e-16
 
 
 @pytest.fixture(scope="module")

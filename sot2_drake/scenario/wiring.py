@@ -55,6 +55,7 @@ from sot2_drake.systems.disturbances import (
 from sot2_drake.systems.friction import CoulombFriction
 from sot2_drake.systems.reference import Reference
 from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
+from sot2_drake.systems.smc import latch_initial_samples
 
 # --------------------------------------------------------------------------------------------
 # Building
@@ -535,6 +536,7 @@ def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult
     plant.SetPositionsAndVelocities(
         plant.GetMyMutableContextFromRoot(context), built.initial_state()
     )
+    latch_initial_samples(diagram, context)  # the compiled SMC's holds start at τ(x(0))
     diverged: list[tuple[float, str]] = []
     bound = scenario.metrics.divergence_bound
     if built.tracking_error is not None and bound != math.inf:

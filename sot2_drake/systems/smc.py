@@ -348,6 +348,7 @@ class SlidingModeController(Diagram):
         builder.Connect(terms.get_output_port(), law.get_input_port())
         torque_hold = builder.AddNamedSystem("torque_hold", ZeroOrderHold(self.period, n))
         surface_hold = builder.AddNamedSystem("surface_hold", ZeroOrderHold(self.period, n))
+        self._holds = (torque_hold, surface_hold)
         builder.Connect(law.get_output_port(), torque_hold.get_input_port())
         builder.Connect(split.get_output_port(4), surface_hold.get_input_port())
         builder.ExportInput(stack.get_input_port(0), "estimated_state")
@@ -368,9 +369,25 @@ class SlidingModeController(Diagram):
         """The controller's model of the arm."""
         return self._model
 
+    def latch_initial_sample(self, root_context: Context) -> None:
+        """Sets the held τ and s in ``root_context`` (a context of the diagram this controller
+        is in) to what a sample of its current inputs gives: call it once the initial state is
+        set, before the simulator's ``Initialize``."""
+        for hold in self._holds:
+            context = hold.GetMyMutableContextFromRoot(root_context)
+            context.SetDiscreteState(0, hold.get_input_port().Eval(context))
+
     def compute(
         self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """τ and s of SPEC §2 on arrays (:func:`sliding_mode_law` with this controller's model
         and gains): what one sample of the diagram computes."""
         return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)
+
+
+def latch_initial_samples(diagram: Diagram, root_context: Context) -> None:
+    """:meth:`SlidingModeController.latch_initial_sample` for every SMC directly in
+    ``diagram``."""
+    for system in diagram.GetSystems():
+        if isinstance(system, SlidingModeController):
+            system.latch_initial_sample(root_context)
