@@ -103,7 +103,9 @@ def _load(args: argparse.Namespace):
 
 def command_run(args: argparse.Namespace) -> int:
     scenario = _load(args)
-    result = simulate(scenario)
+    wanted = scenario.logging.signals
+    # --html replays the state log, whatever logging.signals keeps
+    result = simulate(scenario, logs=[*wanted, "state"] if wanted and args.html else None)
     summary = result.summary()
     if result.diverged:
         if args.json:  # the record says diverged, with null metrics: not a number

@@ -47,7 +47,7 @@ def run_one(path: str, controller: str, seed: int, duration: float | None = None
     """Simulates the scenario at ``path`` with ``controller`` and ``seed``."""
     scenario = with_overrides(load_scenario(path), controller=controller, seed=seed,
                               duration=duration)
-    result = simulate(scenario)
+    result = simulate(scenario, logs=("tracking_error", "actuation"))  # what ArmRun reads
     metrics = result.metrics
     arm = scenario.arm.name
     if result.diverged or metrics is None:

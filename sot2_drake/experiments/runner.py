@@ -24,11 +24,13 @@ from sot2_drake.experiments.engine import (
     progress_line,
     warm_worker,
 )
+from sot2_drake.scenario.loggers import SUMMARY_LOGS
 from sot2_drake.scenario.schema import load_scenario, with_overrides, with_text
 from sot2_drake.scenario.wiring import simulate
 
 FIGURE_SAMPLE_STRIDE = 5
-"""Figures keep every 5th logged sample (5 ms): enough for the curves, small to pickle."""
+"""Figures keep one sample every 5 control periods (5 ms), every logged one if the log is
+sparser (``logging.period``): enough for the curves, small to pickle."""
 
 
 VARIANTS: dict[str, tuple[str, str]] = {
@@ -88,7 +90,8 @@ class RunSpec:
     seed: int
     duration: float | None
     keep_logs: tuple[str, ...] = ()
-    """Names of the logs to send back (thinned by :data:`FIGURE_SAMPLE_STRIDE`), if present."""
+    """Names of the logs to send back (thinned by :data:`FIGURE_SAMPLE_STRIDE`), if present;
+    the run logs only these and what the summary reads (:data:`SUMMARY_LOGS`)."""
     transient: float | None = None
     """Overrides ``metrics.transient`` (the start of the second RMSE window)."""
     overrides: str = ""
@@ -122,7 +125,7 @@ def run_one(spec: RunSpec) -> RunRecord:
         duration=spec.duration,
         transient=spec.transient,
     )
-    result = simulate(scenario)
+    result = simulate(scenario, logs=(*SUMMARY_LOGS, *spec.keep_logs))
     summary = result.summary()
     summary["controller"] = spec.label or spec.controller
     record = RunRecord(
@@ -131,13 +134,12 @@ def run_one(spec: RunSpec) -> RunRecord:
         seed=spec.seed,
         summary=summary,
     )
+    logged = scenario.logging.period or scenario.control_period
+    stride = max(1, round(FIGURE_SAMPLE_STRIDE * scenario.control_period / logged))
     for name in spec.keep_logs:
         if name in result.logs:
             times, data = result.logs[name]
-            record.logs[name] = (
-                times[::FIGURE_SAMPLE_STRIDE].copy(),
-                data[:, ::FIGURE_SAMPLE_STRIDE].copy(),
-            )
+            record.logs[name] = (times[::stride].copy(), data[:, ::stride].copy())
     return record
 
 

@@ -121,13 +121,16 @@ def study_tasks(study: Study) -> list[Task]:
 # --------------------------------------------------------------------------------------------
 # The worker side
 
+SWEEP_LOGS: tuple[str, ...] = ("tracking_error", "num_rules")
+"""What a run's record reads (the metrics and the rule counts): the only signals it logs."""
+
 
 def run_task(task: Task) -> dict[str, Any]:
     """Runs one task; always returns its record (a run that raises: ``status: failed``)."""
     warm_worker()
     record = task_record(task)
     try:
-        result = simulate(task_scenario(task))
+        result = simulate(task_scenario(task), logs=SWEEP_LOGS)
     except Exception as error:  # the record says what happened; the sweep goes on
         record.update(status="failed", message=f"{type(error).__name__}: {first_line(error)}")
         return record

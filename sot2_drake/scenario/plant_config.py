@@ -307,10 +307,19 @@ class PlantUncertaintyConfig:
 
 @dataclass
 class LoggingConfig:
-    """How often the VectorLogSinks sample; 0 means once per control period."""
+    """Which signals the VectorLogSinks log and how often (see
+    :mod:`sot2_drake.scenario.loggers`); by default every signal, once per control period."""
 
     period: float = 0.0
-    """Sample period of the VectorLogSinks (s, >= 0); 0 = the control period."""
+    """Sample period of every VectorLogSink (s, >= 0): a whole number of control periods;
+    0 = the control period. The metrics (RMSE, max |e|, saturated fraction, rule counts) are
+    over the logged samples."""
+    signals: list[str] = field(default_factory=list)
+    """The signals to log, by name (``[tracking_error, num_rules]``); empty = every signal of
+    the diagram. ``tracking_error`` is always logged (the metrics read it); a name this diagram
+    lacks (``num_rules`` of ``smc``) is skipped, a name that is no signal at all (the project's
+    are listed in ``sot2_drake.scenario.loggers.LOG_SIGNALS``) is an error naming it. Fewer
+    loggers cost less: each samples and copies its signal every period."""
     model_residual: bool = False
     """Also log ``model_residual`` (the torque the controllers' model misses, N·m, see
     :class:`~sot2_drake.systems.model_residual.ModelResidual`) and ``acceleration`` (the

@@ -277,6 +277,10 @@ def validate_scenario(scenario: Scenario) -> None:
             nonnegative_scalar(name, value)
     except ValueError as error:
         raise ScenarioError(f"{source}: {error}") from None
+    ratio = scenario.logging.period / scenario.control_period  # see scenario.loggers
+    if ratio and (round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio):
+        raise ScenarioError(f"{source}: logging.period must be a whole number of control periods "
+                            f"({scenario.control_period:g} s), got {scenario.logging.period:g}")
     disturbances = scenario.disturbances
     field_name = "disturbances"
     try:

@@ -17,7 +17,7 @@ systems to the builder and returns its torque port and its diagnostic ports.
 import gc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -26,8 +26,8 @@ from pydrake.common import RandomGenerator
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, OutputPort
-from pydrake.systems.primitives import Adder, Gain, LogVectorOutput, MatrixGain, VectorLogSink
+from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.primitives import Adder, Gain, MatrixGain, VectorLogSink
 
 from sot2_drake.core.checks import (
     ScenarioError,
@@ -35,6 +35,8 @@ from sot2_drake.core.checks import (
 )
 from sot2_drake.core.metrics import TrackingMetrics, saturated_fraction, tracking_metrics
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
+from sot2_drake.scenario.divergence import divergence_monitor
+from sot2_drake.scenario.loggers import add_loggers, select_signals
 from sot2_drake.scenario.plant_config import UniformNoiseConfig
 from sot2_drake.scenario.plant_side import (
     Action,
@@ -84,8 +86,14 @@ class BuiltDiagram:
         return _initial_state(self.scenario, self.reference, self.num_joints)
 
 
-def build_diagram(scenario: Scenario) -> BuiltDiagram:
-    """Wires ``scenario`` into a Diagram with named loggers (the only wiring in the project)."""
+def build_diagram(scenario: Scenario, logs: Collection[str] | None = None) -> BuiltDiagram:
+    """Wires ``scenario`` into a Diagram with named loggers (the only wiring in the project).
+
+    ``logs`` names the signals to log (:data:`~sot2_drake.scenario.loggers.LOG_SIGNALS`;
+    ``tracking_error`` always is), in place of ``logging.signals``; None: the scenario's
+    ``logging.signals``, and when that is empty every signal. See
+    :mod:`~sot2_drake.scenario.loggers`.
+    """
     source = scenario.source or "<scenario>"
     builder = DiagramBuilder()
     recipe, plant, _ = _add_plant(builder, scenario)
@@ -110,7 +118,6 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
     builder.Connect(negate.get_output_port(), error.get_input_port(0))
     builder.Connect(wiring.desired_state, error.get_input_port(1))
 
-    period = scenario.logging.period or scenario.control_period
     signals = {
         "state": plant.get_state_output_port(),
         "desired_state": wiring.desired_state,
@@ -121,11 +128,12 @@ def build_diagram(scenario: Scenario) -> BuiltDiagram:
         **disturbance_signals,
         **plant_side.signals,
     }
-    loggers = {}
-    for name, port in signals.items():
-        logger = LogVectorOutput(port, builder, period)
-        logger.set_name(f"log_{name}")
-        loggers[name] = logger
+    if logs is None:
+        wanted, where = scenario.logging.signals or None, f"{source}: logging.signals"
+    else:
+        wanted, where = logs, f"{source}: logs"
+    loggers = add_loggers(builder, select_signals(signals, wanted, where),
+                          scenario.logging.period or scenario.control_period)
     diagram = builder.Build()
     diagram.set_name(scenario.name or "sot2_drake")
     return BuiltDiagram(scenario, diagram, plant, reference, loggers, error.get_output_port(),
@@ -486,48 +494,20 @@ class RunResult:
         return {"final_rules": int(rules[-1]), "max_rules_seen": int(rules.max())}
 
 
-DIVERGENCE_CHECK_STRIDE = 10
-"""The bound is checked every 10th simulator step (finiteness of the state at every step)."""
-
-
-def _divergence_monitor(
-    built: BuiltDiagram, bound: float, found: list[tuple[float, str]]
-) -> Callable[[Context], EventStatus]:
-    """A Simulator monitor that ends the run when the position error leaves ±``bound`` on a
-    joint or the state is not finite; it appends (time, reason) to ``found``."""
-    port, n, diagram, plant = built.tracking_error, built.num_joints, built.diagram, built.plant
-    system = port.get_system()
-    steps = [0]
-
-    def monitor(root: Context) -> EventStatus:
-        steps[0] += 1
-        state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(root))
-        finite = math.isfinite(float(state.sum()))
-        if finite and steps[0] % DIVERGENCE_CHECK_STRIDE:
-            return EventStatus.DidNothing()
-        error = port.Eval(system.GetMyContextFromRoot(root))
-        worst = float(np.max(np.abs(error[:n])))
-        if finite and worst <= bound:
-            return EventStatus.DidNothing()
-        reason = (
-            "the state is not finite" if not finite
-            else f"|e| = {worst:.3g} rad exceeds the divergence bound {bound:.3g} rad"
-        )
-        found.append((root.get_time(), reason))
-        return EventStatus.ReachedTermination(diagram, reason)
-
-    return monitor
-
-
-def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult:
+def simulate(
+    scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None
+) -> RunResult:
     """Builds (unless given) and simulates ``scenario``; returns its logs and metrics.
 
     A run whose position error leaves ±``metrics.divergence_bound`` or becomes non-finite is
     stopped there and returned with ``status == "diverged"``, the time and the reason, and no
     metrics: a diverged run is a result, not a number. A failure inside Drake raises
-    :class:`SimulationError`.
+    :class:`SimulationError`. ``logs``: the signals to log, as :func:`build_diagram` takes
+    them (only when it builds; ``built`` has its loggers already).
     """
-    built = built or build_diagram(scenario)
+    if built is not None and logs is not None:
+        raise ValueError("simulate: pass logs to build_diagram when passing built")
+    built = built or build_diagram(scenario, logs)
     diagram, plant = built.diagram, built.plant
     simulator = Simulator(diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
@@ -540,7 +520,8 @@ def simulate(scenario: Scenario, built: BuiltDiagram | None = None) -> RunResult
     diverged: list[tuple[float, str]] = []
     bound = scenario.metrics.divergence_bound
     if built.tracking_error is not None and bound != math.inf:
-        simulator.set_monitor(_divergence_monitor(built, bound, diverged))
+        simulator.set_monitor(divergence_monitor(context, diagram, plant, built.tracking_error,
+                                                 bound, diverged))
     source = scenario.source or "<scenario>"
     # The diagram's objects, made once, leave the collector's generations for the run: a
     # collection during a controller update then walks only what the run itself allocates.
