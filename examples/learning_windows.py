@@ -9,11 +9,11 @@ The numbers of docs/fuzzy.md "Where the error floor comes from, and composite le
 
 ``windows``: each ``LABEL=CONTROLLER:YAML`` (YAML layered on the scenario, as the suite's
 ``--variant``) run for DURATION s; the position RMSE per joint in the windows [transient, 20),
-[20, 40), [40, 60), … up to DURATION, and the final rule count. ``fit``: a t2 run of 20 s with
-the scenario's ``model_residual`` logged, and the least-squares fit of that residual (after the
-transient) on the default network's basis — K normalised Gaussians over q (width 0.5, centres
-drawn from the visited states) times the TSK regressors [1, q̈_d, q̇_d] — for K = 1, 9, 27, 81:
-what a bank of K rules could represent at best.
+[20, 40), [40, 60), … up to DURATION (or ``--edges``), and the final rule count. ``fit``: a t2
+run of 20 s with the scenario's ``model_residual`` logged, and the least-squares fit of that
+residual (after the transient) on the default network's basis — K normalised Gaussians over q
+(width 0.5, centres drawn from the visited states) times the TSK regressors [1, q̈_d, q̇_d] — for
+K = 1, 9, 27, 81: what a bank of K rules could represent at best.
 """
 
 from __future__ import annotations
@@ -29,8 +29,10 @@ from sot2_drake.scenario.wiring import simulate
 EDGES = (20.0, 40.0, 60.0, 90.0, 120.0, 180.0, 240.0, 300.0, 600.0)
 
 
-def windows(path: str, duration: float, variants: list[str]) -> list[str]:
-    """One line per variant: RMSE per joint in each window, and the rule count."""
+def windows(path: str, duration: float, variants: list[str],
+            edges: list[float] | None = None) -> list[str]:
+    """One line per variant: RMSE per joint in each window (``edges``, default the
+    transient, 20, 40, … s), and the rule count."""
     lines = []
     for variant in variants:
         label, _, rest = variant.partition("=")
@@ -41,10 +43,10 @@ def windows(path: str, duration: float, variants: list[str]) -> list[str]:
         result = simulate(scenario)
         t, error = result.logs["tracking_error"]
         n = error.shape[0] // 2
-        edges = ([scenario.metrics.transient] + [e for e in EDGES if e < duration]
-                 + [duration])
+        cuts = edges or ([scenario.metrics.transient] + [e for e in EDGES if e < duration]
+                         + [duration])
         cells = []
-        for start, end in zip(edges[:-1], edges[1:], strict=True):
+        for start, end in zip(cuts[:-1], cuts[1:], strict=True):
             inside = (t >= start) & (t < end)
             rmse = np.sqrt((error[:n, inside] ** 2).mean(axis=1))
             cells.append(f"[{start:g}, {end:g}) " + " / ".join(f"{v:.2g}" for v in rmse))
@@ -95,11 +97,16 @@ def main() -> None:
     w.add_argument("scenario")
     w.add_argument("duration", type=float)
     w.add_argument("variants", nargs="+", help="LABEL=CONTROLLER:YAML")
+    w.add_argument("--edges", help="window edges in s, e.g. 4,8,20 (default: the transient, "
+                   "20, 40, … up to DURATION)")
     f = sub.add_parser("fit")
     f.add_argument("scenario")
     args = parser.parse_args()
-    lines = (windows(args.scenario, args.duration, args.variants) if args.command == "windows"
-             else fit(args.scenario))
+    if args.command == "windows":
+        edges = None if not args.edges else [float(v) for v in args.edges.split(",")]
+        lines = windows(args.scenario, args.duration, args.variants, edges)
+    else:
+        lines = fit(args.scenario)
     print("\n".join(lines))
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
+from sot2_drake.core.fuzzy_types import numba_available
 from sot2_drake.experiments.bench import common, inference, report, scaling, updates
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.systems.controllers import CONTROLLERS
@@ -82,8 +83,9 @@ def test_quick_bench_closed_loop(quick):
     _, _, results = quick
     loop = results["closed_loop"]
     expected = [c for c in common.CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
-    python_smc = [c + " (Python SMC)" for c in ("smc", "t2") if c in expected]
-    assert list(loop["controllers"]) == expected + python_smc
+    extra = [c + suffix for suffix in (" (Python SMC)", " (every logger)")
+             for c in ("smc", "t2") if c in expected]
+    assert list(loop["controllers"]) == expected + extra
     for row in loop["controllers"].values():
         assert len(row["wall_s"]) == loop["rounds"]
         assert positive(row["median_wall_s"]) and positive(row["realtime_factor"])
@@ -155,11 +157,13 @@ def test_pyit2fls_agrees_where_the_type_reduction_is_the_same(quick):
     it2 = results["pyit2fls"]
     assert it2["available"] is True
     agreement = it2["agreement_max_abs_diff"]
-    assert agreement["karnik_mendel_vs_eiasc"] < 1e-9
+    assert agreement["karnik_mendel_vs_eiasc"] <= 1e-12  # the same interval (observed 1.8e-15)
     assert agreement["nie_tan_vs_nt"] < 1e-9
     # the q-factor is another type reduction: it must not agree by accident
     assert agreement["q_factor_vs_eiasc_not_same_reduction"] > 1e-6
     assert it2["agreement_inputs"] > 0
+    if numba_available():  # every reducer, the exact KM included, timed on the kernel
+        assert it2["compiled"] == dict.fromkeys(("q_factor", "nie_tan", "karnik_mendel"), True)
     for row in it2["cases"]:
         for key in ("pyit2fls_median_us", "q_factor_speedup", "karnik_mendel_speedup"):
             assert positive(row[key])

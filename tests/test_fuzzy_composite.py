@@ -1,7 +1,8 @@
 """Composite learning (sot2_drake.core.fuzzy_composite) and the normalised weight rate of the
 self-evolving cycle: the per-rule fit against closed-form weighted ridge regression, the
 covariances following the structure, the normalised rate against the one-rule step, and the
-closed loop with the residual measured by the compensator."""
+closed loop with the residual measured by the compensator, and the residual sampler
+(unfiltered, realized regressors, the filtered regression)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.core.fuzzy import _forward
-from sot2_drake.core.fuzzy_composite import CompositeSample, local_rls_update
+from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler, local_rls_update
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
 from sot2_drake.core.fuzzy_types import FuzzyParameters
 
@@ -161,10 +162,134 @@ def test_the_normalised_rate_moves_the_output_as_one_rule_would():
     ("weight_rate", "fast", "weight_rate must be one of"),
     ("forgetting", 0.0, "forgetting must be in"),
     ("initial_covariance", -1.0, "initial_covariance must be"),
+    ("residual_regressors", "measured", "residual_regressors must be one of"),
+    ("residual_filter", -0.01, "residual_filter must be"),
 ])
 def test_bad_options_name_themselves(option, value, message):
     with pytest.raises(ValueError, match=message):
         EvolvingParameters(base=base(), **{option: value})
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("residual_regressors", "measured", "residual_regressors must be one of"),
+    ("residual_filter", -0.01, "residual_filter must be"),
+    ("residual_filter", "fast", "residual_filter must be"),
+])
+def test_bad_config_options_name_themselves(option, value, message):
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+
+    with pytest.raises(ValueError, match=message):
+        FuzzyConfig(residual_learning="local_rls", **{option: value}).check()
+
+
+def linear_model(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray):
+    """An inverse dynamics linear in (q, q̇, q̈): M q̈ + D q̇ + K q."""
+    return lambda q, v, a: mass @ a + damping @ v + stiffness @ q
+
+
+def drive(sampler: ResidualSampler, xs: np.ndarray, applied: np.ndarray, model, realized=None):
+    """The sampler's samples over a run of states ``xs`` (inputs: q, regressors: q̇)."""
+    memory, samples = sampler.initial(), []
+    for x, tau in zip(xs, applied, strict=True):
+        memory, sample = sampler.step(memory, x, x[:3], x[3:], tau, model, realized)
+        samples.append(sample)
+    return samples
+
+
+def test_the_unfiltered_sample_is_the_last_period():
+    """τ = 0: r̂ = τ_applied − model(q, q̇_mid, Δq̇/h) with q of the period's start, and the
+    inputs of the period's start; ``realized``: the regressors of the motion (q, q̇_mid, Δq̇/h)."""
+    rng = np.random.default_rng(3)
+    h, xs, applied = 0.001, rng.normal(size=(6, 6)), rng.normal(size=(6, 3))
+    model = linear_model(*rng.normal(size=(3, 3, 3)))
+    motion = []
+    for mode in ("reference", "realized"):
+        samples = drive(ResidualSampler(3, 3, 3, h, mode), xs, applied, model,
+                        lambda q, v, a: (motion.append((q, v, a)), np.concatenate((a, v)))[1])
+        assert samples[0] is None
+        for k in range(1, 6):
+            q, v, a = xs[k - 1, :3], 0.5 * (xs[k, 3:] + xs[k - 1, 3:]), (
+                xs[k, 3:] - xs[k - 1, 3:]) / h
+            inputs, xi, target = samples[k]
+            np.testing.assert_array_equal(inputs, xs[k - 1, :3])
+            np.testing.assert_array_equal(target, applied[k] - model(q, v, a))
+            np.testing.assert_array_equal(xi, xs[k - 1, 3:] if mode == "reference"
+                                          else np.concatenate((a, v)))
+    assert len(motion) == 5
+
+
+def test_the_filter_is_two_first_order_stages_on_every_quantity():
+    """τ > 0: each of q, q̇_mid, Δq̇/h, τ_applied, the inputs and ξ passes the same two stages
+    y ← y + α(u − y), α = h/(τ + h), started at the first input; r̂_f = L[τ] − model(L[q],
+    L[q̇], L[q̈]). With a model and a plant both linear the filtered target is the filtered true
+    residual (the filter commutes with a constant fit), to round-off."""
+    rng = np.random.default_rng(4)
+    h, tau = 0.001, 0.02
+    alpha = h / (tau + h)
+    steps = 400
+    t = h * np.arange(steps)
+    q = np.stack([np.sin(t), np.cos(2 * t), 0.3 * t], axis=1)
+    v = np.stack([np.cos(t), -2 * np.sin(2 * t), 0.3 + 0 * t], axis=1) + rng.normal(
+        scale=0.01, size=(steps, 3))  # a noisy velocity
+    xs = np.hstack([q, v])
+    true_m, true_d = np.diag([2.0, 1.5, 1.0]), rng.normal(size=(3, 3))
+    model_m, model_d, model_k = 0.7 * true_m, 0.5 * true_d, rng.normal(size=(3, 3))
+    truth = linear_model(true_m, true_d, model_k)  # the same K: the residual is ΔM q̈ + ΔD q̇
+    # τ_applied over period k (between states k − 1 and k) from the true dynamics of that period
+    applied = np.zeros((steps, 3))
+    for k in range(1, steps):
+        applied[k] = truth(q[k - 1], 0.5 * (v[k] + v[k - 1]), (v[k] - v[k - 1]) / h)
+    samples = drive(ResidualSampler(3, 3, 3, h, "reference", tau), xs, applied,
+                    linear_model(model_m, model_d, model_k))
+    first = second = None
+    for k in range(1, steps):
+        u = np.concatenate((q[k - 1], 0.5 * (v[k] + v[k - 1]), (v[k] - v[k - 1]) / h, applied[k],
+                            q[k - 1], v[k - 1]))
+        if first is None:
+            first = second = u
+        else:
+            first = first + alpha * (u - first)
+            second = second + alpha * (first - second)
+        inputs, xi, target = samples[k]
+        np.testing.assert_allclose(inputs, second[12:15], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(xi, second[15:], rtol=1e-12, atol=1e-12)
+        residual = (true_m - model_m) @ second[6:9] + (true_d - model_d) @ second[3:6]
+        np.testing.assert_allclose(target, residual, rtol=1e-9, atol=1e-9)
+
+    # the filtered acceleration's noise: the same sampler on the velocity noise alone
+    noise = np.hstack([np.zeros((steps, 3)), v - np.stack(
+        [np.cos(t), -2 * np.sin(2 * t), 0.3 + 0 * t], axis=1)])
+    zero = lambda q, v, a: a  # noqa: E731  (the target is −L[Δq̇/h])
+    filtered = np.array([-s[2] for s in drive(ResidualSampler(3, 3, 3, h, "reference", tau), noise,
+                                              np.zeros((steps, 3)), zero)[100:]])
+    raw = np.diff(noise[:, 3:], axis=0) / h
+    assert np.std(filtered) < 0.02 * np.std(raw)  # measured 0.0106 (14 rad/s² → 0.15)
+
+
+def test_the_compensator_regresses_on_the_realized_motion():
+    """With ``residual_regressors: realized`` the compensator's sample holds ξ of the motion
+    as if it were the reference: for the default regressors [q̈_r, q̇_r] that is [Δq̇/h, q̇_mid]."""
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+    from sot2_drake.scenario.schema import scenario_from_text
+    from sot2_drake.systems.compensator import FuzzyCompensator
+
+    scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
+    arm = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory)).arm_model()
+    config = FuzzyConfig(residual_learning="local_rls", residual_regressors="realized",
+                         residual_filter=0.005)
+    params, structure = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = config.resolved()
+    system = FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                              regressors=v["consequent_inputs"],
+                              learning_signal=v["learning_signal"],
+                              surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+    rng = np.random.default_rng(5)
+    q, qd, a = rng.normal(size=(3, 3))
+    np.testing.assert_allclose(system._realized_regressors(q, qd, a)[0], np.concatenate((a, qd)),
+                               rtol=1e-15, atol=1e-15)
+    context = system.CreateDefaultContext()
+    assert system._sampler.filter_time == 0.005
+    assert context.get_discrete_state(system._sample_index).size() == system._sampler.size
 
 
 def test_the_compensator_fits_the_residual_it_measures():

@@ -24,7 +24,7 @@ needs_numba = pytest.mark.skipif(not fuzzy_evolving_kernel.AVAILABLE,
 # Every option combination the kernel implements: reducer, growth, pruning, new rule's
 # consequent, growth at capacity.
 OPTIONS = list(itertools.product(
-    ("q_factor", "nie_tan"), ("index", "novelty"), ("index", "activity", "none"),
+    ("q_factor", "nie_tan", "karnik_mendel"), ("index", "novelty"), ("index", "activity", "none"),
     ("error", "output_plus_error", "output"), ("skip", "replace_least_active"),
 ))
 
@@ -201,7 +201,8 @@ def test_compensator_sized_networks(d, m, p, r, active):
     """The shapes of the cost targets (d=3, m=3, P=7 with 10/40 rules; d=7, m=7, P=15 with
     50 rules) and a per-joint one, type-1 and type-2, 60 cycles from a bank with rules."""
     rng = np.random.default_rng(d * 100 + r)
-    for footprint, reducer in itertools.product((0.0, 0.2), ("q_factor", "nie_tan")):
+    for footprint, reducer in itertools.product((0.0, 0.2),
+                                                ("q_factor", "nie_tan", "karnik_mendel")):
         ref_p, ker_p = pair(
             dict(n_regressors=p, growth="novelty", pruning="activity",
                  new_rule_weight="output", leakage=1e-4, weight_limit=20.0,
@@ -303,7 +304,7 @@ def test_read_only_lists_flat_and_integer_inputs():
 
 
 @needs_numba
-def test_auto_uses_the_kernel_and_karnik_mendel_stays_on_numpy():
+def test_auto_uses_the_kernel_for_every_reducer():
     kw = dict(n_inputs=2, n_outputs=1, initial_width=1.0, footprint=0.1)
     auto = EvolvingParameters(base=FuzzyParameters(**kw), n_regressors=2)
     args = (auto.new_bank().pack(), np.zeros(10), np.zeros((1, 2)), np.ones((1, 1)),
@@ -315,14 +316,15 @@ def test_auto_uses_the_kernel_and_karnik_mendel_stays_on_numpy():
     assert numpy._cache["kernel_packed"] is False
     km = EvolvingParameters(base=FuzzyParameters(type_reducer="karnik_mendel", **kw),
                             n_regressors=2)
-    assert "karnik_mendel" in fuzzy_evolving_kernel.unsupported_reason(km)
+    assert fuzzy_evolving_kernel.unsupported_reason(km) is None
     km_res = evolving_step_packed(*args, km)
-    assert km._cache["kernel_packed"] is False and km_res.num_rules.tolist() == [1.0]
-    with pytest.raises(ValueError, match="kernel='numba' cannot be used: type_reducer"):
-        FuzzyParameters(type_reducer="karnik_mendel", kernel="numba", **kw)
+    assert km._cache["kernel_packed"] is not False and km_res.num_rules.tolist() == [1.0]
+    with pytest.raises(ValueError, match="kernel='numba' cannot be used: index"):
+        FuzzyParameters(index=lambda k, tg, rho2: k * 0.0, kernel="numba", **kw)
     assert set(fuzzy_evolving_kernel.warm_up()) == {"evolving"}
     assert set(fuzzy_evolving_kernel.warm_up(auto)) == {"evolving"}
-    assert fuzzy_evolving_kernel.warm_up(numpy) == {} and fuzzy_evolving_kernel.warm_up(km) == {}
+    assert set(fuzzy_evolving_kernel.warm_up(km)) == {"evolving"}
+    assert fuzzy_evolving_kernel.warm_up(numpy) == {}
 
 
 def test_everything_works_without_numba():

@@ -375,7 +375,6 @@ def test_kernel_parameter_is_validated():
     with pytest.raises(ValueError, match="kernel"):
         FuzzyParameters(n_inputs=1, n_outputs=1, initial_width=1.0, footprint=0.0, kernel="c")
     for unsupported in (
-        dict(type_reducer="karnik_mendel"),
         dict(index=lambda k, tg, rho2: np.full(np.shape(k), 0.5)),
         dict(adapt_q=True, eta_q=0.1),
     ):
@@ -419,7 +418,11 @@ def test_auto_uses_the_kernel_when_supported():
     assert set(fuzzy_kernel.warm_up()) == {"packed", "bank"}
     assert set(fuzzy_kernel.warm_up(p, bank=False)) == {"packed"}
     assert fuzzy_kernel.warm_up(dataclasses.replace(p, kernel="numpy")) == {}
-    assert fuzzy_kernel.warm_up(dataclasses.replace(p, type_reducer="karnik_mendel")) == {}
+    assert fuzzy_kernel.warm_up(dataclasses.replace(p, adapt_q=True, eta_q=0.1)) == {}
+    km = dataclasses.replace(p, type_reducer="karnik_mendel")  # compiled too
+    assert set(fuzzy_kernel.warm_up(km)) == {"packed", "bank"}
+    step(km.new_bank(), np.zeros((1, 2)), np.ones((1, 1)), km)
+    assert km._cache["kernel_step"] is fuzzy_kernel._step_checked
 
 
 def test_everything_works_without_numba():

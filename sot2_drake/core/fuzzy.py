@@ -50,6 +50,12 @@ Choices this module makes (the paper leaves them open; see SPEC section 3)
   Karnik-Mendel, per output ``υ``, ``½(θˡ_jυ/Σθˡ + θʳ_jυ/Σθʳ)`` with ``θ`` the firing levels
   chosen by the active switch points (pruning uses its mean over outputs). With this ``φ_j``
   the weight update ``Δω = η_ω φ e`` of (38) is the exact gradient for every reducer.
+* Karnik-Mendel ties: where several switch points give the optimal centroid (rules whose
+  consequent equals it, e.g. weights clipped to the same ``weight_limit``; or ``f̄_j = f_j``),
+  the interval is the same whichever is taken but ``θ`` (so ``φ_j``) is not. The first switch
+  point whose centroid is within ``KM_TIE·max_j|ω_jυ|`` (≈ 9e-13 relative) of the optimum is
+  taken — with all consequents equal ``φ_j = ½(f_j/Σf + f̄_j/Σf̄)`` — rather than the one the
+  round-off favours, so that the compiled kernel and this code agree.
 * ``gradient="exact"`` is supported for all three reducers; for Karnik-Mendel it
   differentiates through the active switch points (exact almost everywhere: the switch points
   are piecewise constant).
@@ -71,6 +77,7 @@ import numpy as np
 
 from sot2_drake.core import fuzzy_kernel
 from sot2_drake.core.fuzzy_types import (
+    KM_TIE,
     TINY_SUM,
     TYPE_REDUCERS,
     FuzzyParameters,
@@ -210,8 +217,15 @@ def _km_core(
     cand_r = np.where(ok_r, num_r / np.where(ok_r, den_r, 1.0), -np.inf)
     kl = np.argmin(cand_l, axis=-2)[..., None, :]
     kr = np.argmax(cand_r, axis=-2)[..., None, :]
-    y_l = np.take_along_axis(cand_l, kl, axis=-2)[..., 0, :]
-    y_r = np.take_along_axis(cand_r, kr, axis=-2)[..., 0, :]
+    y_l = np.take_along_axis(cand_l, kl, axis=-2)
+    y_r = np.take_along_axis(cand_r, kr, axis=-2)
+    # Ties (equal consequents at the optimum: the centroid is the same whichever firing they
+    # take): the first switch point within KM_TIE·max|ω| of the optimum, not the one round-off
+    # favours, so that the activations ψ below do not hang on the last bits of the firing.
+    tol = KM_TIE * np.abs(w).max(axis=-2, keepdims=True)
+    kl = np.where(np.isnan(y_l), kl, np.argmax(cand_l <= y_l + tol, axis=-2)[..., None, :])
+    kr = np.where(np.isnan(y_r), kr, np.argmax(cand_r >= y_r - tol, axis=-2)[..., None, :])
+    y_l, y_r = y_l[..., 0, :], y_r[..., 0, :]
     dl = np.take_along_axis(den_l, kl, axis=-2)[..., 0, :]
     dr = np.take_along_axis(den_r, kr, axis=-2)[..., 0, :]
     empty = dl <= 0
@@ -296,6 +310,12 @@ def _safe_reciprocal(a: np.ndarray) -> np.ndarray:
     return np.divide(1.0, a, out=np.zeros_like(a), where=a > 0)
 
 
+def _safe_ratio(a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``a / d``, 0 where ``d`` is not > 0 (``d`` broadcast to ``a``)."""
+    d = np.broadcast_to(d, a.shape)
+    return np.divide(a, d, out=np.zeros_like(a), where=d > 0)
+
+
 def _forward(
     c: np.ndarray,
     s: np.ndarray,
@@ -333,15 +353,14 @@ def _forward(
         psi = fs * inv_s[:, None]
         y = np.vecmat(psi, w)
         return _Forward(logf, diff, d2, sb, f, psi, y, inv_s, None)
-    km = _km_core(f[:, 1], f[:, 0], w)
-    y_l, y_r, up_l, up_r, dl, dr = km
+    y_l, y_r, up_l, up_r, dl, dr = _km_core(f[:, 1], f[:, 0], w)
     fu, fl = f[:, 0, :, None], f[:, 1, :, None]
-    theta_l = np.where(up_l, fu, fl)
-    theta_r = np.where(up_r, fu, fl)
-    inv_l, inv_r = _safe_reciprocal(dl)[:, None, :], _safe_reciprocal(dr)[:, None, :]
-    psi = 0.5 * (theta_l * inv_l + theta_r * inv_r)  # (B, R, m)
+    # θ_j/Σθ at the active switch points (<= 1; θ·(1/Σθ) could overflow at subnormal Σθ)
+    ql = _safe_ratio(np.where(up_l, fu, fl), dl[:, None, :])
+    qr = _safe_ratio(np.where(up_r, fu, fl), dr[:, None, :])
+    psi = 0.5 * (ql + qr)  # (B, R, m)
     y = np.where(np.isfinite(y_l), 0.5 * (y_l + y_r), 0.0)
-    return _Forward(logf, diff, d2, sb, f, psi, y, None, km)
+    return _Forward(logf, diff, d2, sb, f, psi, y, None, (y_l, y_r, up_l, up_r, ql, qr))
 
 
 def type_reduce(
@@ -408,13 +427,12 @@ def activations(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.nd
 def _log_sensitivities(fw: _Forward, w: np.ndarray) -> np.ndarray:
     """``G[b, k, j, υ] = ∂y_υ / ∂ ln f^k_j`` (k = 0 upper, 1 lower), shape ``(B, 2, R, m)``."""
     f = fw.f
-    if fw.km is not None:
-        y_l, y_r, up_l, up_r, dl, dr = fw.km
-        a_l = (w - y_l[:, None, :]) / dl[:, None, :]  # (B, R, m)
-        a_r = (w - y_r[:, None, :]) / dr[:, None, :]
-        fu, fl = f[:, 0, :, None], f[:, 1, :, None]
-        g_up = 0.5 * fu * (np.where(up_l, a_l, 0.0) + np.where(up_r, a_r, 0.0))
-        g_lo = 0.5 * fl * (np.where(up_l, 0.0, a_l) + np.where(up_r, 0.0, a_r))
+    if fw.km is not None:  # ∂y_l/∂ln θ_j = θ_j (ω_j - y_l)/Σθ, the same for y_r
+        y_l, y_r, up_l, up_r, ql, qr = fw.km
+        a_l = ql * (w - y_l[:, None, :])  # (B, R, m)
+        a_r = qr * (w - y_r[:, None, :])
+        g_up = 0.5 * (np.where(up_l, a_l, 0.0) + np.where(up_r, a_r, 0.0))
+        g_lo = 0.5 * (np.where(up_l, 0.0, a_l) + np.where(up_r, 0.0, a_r))
         return np.stack((g_up, g_lo), axis=1)
     if fw.coef is not None and fw.coef.ndim == 2:  # q-factor
         wphi = fw.coef[:, :, None] * f  # ((1-q)φ̄, qφ)  (B, 2, R)

@@ -46,6 +46,7 @@ from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.fuzzy import _forward
 from sot2_drake.core.fuzzy_composite import (
     RESIDUAL_LEARNING,
+    RESIDUAL_REGRESSORS,
     CompositeSample,
     local_rls_update,
     new_covariance,
@@ -82,6 +83,11 @@ class EvolvingParameters:
         leakage: σ-modification per cycle, in [0, 1).
         weight_limit: L, per output ``(m,)`` or scalar, > 0 (inf for none).
         dead_zone: no adaptation while max|σ| < dead_zone (same unit as σ).
+        residual_learning, forgetting, initial_covariance: the composite fit
+            (:mod:`~sot2_drake.core.fuzzy_composite`), its λ and p0.
+        residual_regressors, residual_filter: how the controller forms the fit's samples
+            (:class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`: ``"reference"`` or
+            ``"realized"`` regressors, the filter's τ in s); the cycle itself does not read them.
     """
 
     base: FuzzyParameters
@@ -101,6 +107,8 @@ class EvolvingParameters:
     residual_learning: str = "none"
     forgetting: float = 0.999
     initial_covariance: float = 10.0
+    residual_regressors: str = "reference"
+    residual_filter: float = 0.0
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -116,7 +124,8 @@ class EvolvingParameters:
                               ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS),
                               ("weight_rate", WEIGHT_RATES),
                               ("leakage_modification", LEAKAGE_MODIFICATIONS),
-                              ("residual_learning", RESIDUAL_LEARNING)):
+                              ("residual_learning", RESIDUAL_LEARNING),
+                              ("residual_regressors", RESIDUAL_REGRESSORS)):
             if getattr(self, name) not in options:
                 raise ValueError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
         if not (0.0 < self.novelty_threshold < 1.0):
@@ -135,6 +144,9 @@ class EvolvingParameters:
         if not (math.isfinite(self.initial_covariance) and self.initial_covariance > 0.0):
             raise ValueError(f"initial_covariance must be finite and > 0, got "
                              f"{self.initial_covariance}")
+        if not (math.isfinite(self.residual_filter) and self.residual_filter >= 0.0):
+            raise ValueError(f"residual_filter must be finite and >= 0 (s), got "
+                             f"{self.residual_filter}")
         if self.residual_learning != "none" and base.type_reducer == "karnik_mendel":
             raise ValueError("residual_learning needs one firing per rule: type_reducer "
                              "'q_factor' or 'nie_tan', not 'karnik_mendel'")

@@ -9,9 +9,11 @@ importable and the configuration supported) or ``"numba"``. The NumPy code stays
 ``tests/test_fuzzy_evolving_kernel.py`` checks that both take the same structural decisions
 and give the same numbers to round-off (``<= 1e-12``) over long random runs of every option.
 
-Supported: the type reducers ``"q_factor"`` and ``"nie_tan"`` (not ``"karnik_mendel"``), the
-indices ``"ratio"`` and ``"literal"`` (not a callable), every ``growth``, ``pruning``,
-``new_rule_weight``, ``at_capacity`` and ``new_rule_width`` option, any P (TSK consequents),
+Supported: the type reducers ``"q_factor"``, ``"nie_tan"`` and the exact ``"karnik_mendel"``
+(:mod:`sot2_drake.core.type_reduction_kernel`; not with the composite fit, which the
+parameters refuse for it), the indices ``"ratio"`` and ``"literal"`` (not a callable), every
+``growth``, ``pruning``, ``new_rule_weight``, ``at_capacity`` and ``new_rule_width`` option,
+any P (TSK consequents),
 leakage (σ- and e-modification), weight limits, dead zone, frozen cycles, the normalised weight
 rate, the composite fit (``residual_learning``), any batch ``B``, type-1 (``Δσ = 0``) and
 type-2 — i.e. whatever :func:`sot2_drake.core.fuzzy_types.kernel_unsupported_reason` accepts
@@ -27,9 +29,10 @@ TSK rule (``φ @ W``, BLAS in NumPy) is a sequential sum, so it can differ in th
 
 Compilation: on first use (a few seconds) or from the on-disk cache next to the loops module;
 :func:`warm_up` does it ahead of time (call it in a parent process before starting workers).
-The loops call ``fuzzy_kernel_loops._forward``: numba's cache does not notice edits to that
-other file, so after changing it delete ``sot2_drake/core/__pycache__/fuzzy_evolving_loops.*``
-(or touch ``fuzzy_evolving_loops.py``) to recompile.
+The loops call ``fuzzy_kernel_loops._forward`` (and through it
+``type_reduction_kernel``): numba's cache does not notice edits to those other files, so after
+changing them delete ``sot2_drake/core/__pycache__/fuzzy_evolving_loops.*`` (or touch
+``fuzzy_evolving_loops.py``) to recompile.
 
 This module does not import :mod:`sot2_drake.core.fuzzy_evolving` (which imports it): it reads
 the :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters` it is given by attribute.
@@ -65,7 +68,6 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_M,
     _E_NEW_W,
     _E_NEWEST,
-    _E_NIE_TAN,
     _E_NORMALIZED,
     _E_NOVELTY,
     _E_P,
@@ -73,6 +75,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_PRUNE,
     _E_PRUNE_T,
     _E_R,
+    _E_REDUCER,
     _E_REPLACE,
     _E_TWO,
     _E_WINDOW,
@@ -80,7 +83,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     PRUNE_CODES,
     _evolving_kernel,
 )
-from sot2_drake.core.fuzzy_kernel_loops import _types, numba
+from sot2_drake.core.fuzzy_kernel_loops import REDUCER_CODES, _types, numba
 from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank, kernel_unsupported_reason
 
 __all__ = ["AVAILABLE", "packed_step", "unsupported_reason", "warm_up"]
@@ -137,7 +140,7 @@ def _config(params: Any) -> np.ndarray:
     b, r, d = cache["shape"]
     m, p = base.n_outputs, params.n_regressors
     head = np.zeros(_E_HEAD)
-    head[_E_NIE_TAN] = base.type_reducer == "nie_tan"
+    head[_E_REDUCER] = REDUCER_CODES[base.type_reducer]
     head[_E_LITERAL] = base.index == "literal"
     head[_E_NOVELTY] = params.growth == "novelty"
     head[_E_PRUNE] = PRUNE_CODES[params.pruning]

@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_kernel_loops import _forward, _jit, numba
+from sot2_drake.core.fuzzy_kernel_loops import _KM, _forward, _jit, numba
+from sot2_drake.core.type_reduction_kernel import km_size, km_views
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
@@ -22,7 +23,7 @@ AVAILABLE: bool = numba is not None
 # shape, the exponent 2.0, the composite fit's λ and p0), then θ_M (d), Δσ (d), the width floor
 # (d), ln K for K = 0..R (R+1, NaN at 0), the output limit L (m), the bound of every stored
 # weight (P·m) and the regressor scales with the constant's 1 (P).
-_E_NIE_TAN, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
+_E_REDUCER, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
 _E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
 _E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
 _E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO, _E_EMOD = range(20, 27)
@@ -213,7 +214,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                                      or (np_ > 1 and (xis.shape[0] != nb
                                                       or xis.shape[1] != np_ - 1))):
         raise ValueError("fuzzy_evolving_kernel: the composite sample does not match")
-    nie_tan = cfg[_E_NIE_TAN] != 0.0
+    mode = int(cfg[_E_REDUCER])
+    km = mode == _KM
     novelty = cfg[_E_NOVELTY] != 0.0
     prune_mode = int(cfg[_E_PRUNE])
     new_w = int(cfg[_E_NEW_W])
@@ -276,7 +278,10 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     logf = np.empty((nb, 2, nr))
     f = np.empty((nb, 2, nr))
     coef = np.empty((nb, 2))
-    psi = np.empty((nb, nr))
+    psi = np.empty((nb, nr))  # Karnik-Mendel: the mean over outputs of psik
+    kmb = np.empty(km_size(nb, nr, nm)) if km else kd[:0]  # Karnik-Mendel's scratch
+    if km:
+        psik, _, _, _, _, _ = km_views(kmb, nb, nr, nm)
     # the consequents the output sees: W ξ̃, or (W + F) ξ̃ with the composite fit
     wt = np.empty((nb, nr, nw)) if composite else w
     vals = wt if np_ == 1 else np.zeros((nb, nr, nm))
@@ -288,8 +293,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
             if kcount[b] > 0:
                 any_rule = True
         if any_rule:
-            _forward(c, s, w if np_ == 1 else vals, act, q, xs, dsig, nie_tan, logf, f, coef,
-                     psi, y)
+            _forward(c, s, w if np_ == 1 else vals, act, q, xs, dsig, mode, logf, f, coef,
+                     psi, y, kmb)
             _local_rls(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
                        cfg[_E_P0] * np_)
     if composite:
@@ -308,7 +313,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     if have_before:
         if np_ > 1:
             _consequents(wt, xi, np_, nm, vals)
-        _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+        _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
 
     # (34)-(36) decisions, from the bank as it came (each network's own numbers).
     grow = np.zeros(nb, dtype=np.bool_)
@@ -368,7 +373,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
             if not have_before:
                 if np_ > 1:
                     _consequents(wt, xi, np_, nm, vals)
-                _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+                _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
             psi_before = psi.copy()
         new_weight = np.empty(nw)
         for b in range(nb):
@@ -390,9 +395,12 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                 local = kk > 0 and (new_w != 0 or composite)
                 if local:
                     # the local consequent at x, from the whole bank as it is now (the
-                    # consequents only matter for P = 1, where y is the local consequent of W)
-                    _forward(c, s, w if np_ == 1 else vals, act, q, x, dsig, nie_tan, logf, f,
-                             coef, psi, y)
+                    # consequents only matter for P = 1, where y is the local consequent of W,
+                    # and for Karnik-Mendel, whose activations depend on them)
+                    if km and np_ > 1:
+                        _consequents(wt, xi, np_, nm, vals)
+                    _forward(c, s, w if np_ == 1 else vals, act, q, x, dsig, mode, logf, f,
+                             coef, psi, y, kmb)
                 if composite:  # the fitted part starts from the local fit (zero at K = 0)
                     for k in range(nw):
                         acc = 0.0
@@ -433,7 +441,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                         wt[b, j, k] = w[b, j, k] + fit[b, j, k]
         if np_ > 1:
             _consequents(wt, xi, np_, nm, vals)
-        _forward(c, s, vals, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+        _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
     if bounded and np_ > 1:
         for b in range(nb):
             for v in range(nm):
@@ -466,19 +474,32 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         eta_s = cfg[_E_ETA_S]
         eta_w0 = cfg[_E_ETA_W]
         normalized = cfg[_E_NORMALIZED] != 0.0
+        rate = np.empty(nm if km else 0)
         for b in range(nb):
             eta_w = eta_w0
-            if normalized:  # η / Σ_j φ_j² (inactive rules have φ = 0)
+            if normalized and not km:  # η / Σ_j φ_j² (inactive rules have φ = 0)
                 sq = 0.0
                 for j in range(nr):
                     sq = sq + psi[b, j] * psi[b, j]
                 eta_w = eta_w0 / sq
+            elif normalized:  # Karnik-Mendel: η / Σ_j ψ_jυ² per output, kept in rate
+                for v in range(nm):
+                    sq = 0.0
+                    for j in range(nr):
+                        sq = sq + psik[b, j, v] * psik[b, j, v]
+                    rate[v] = eta_w0 / sq
             # σ-modification: W ← W − leak W; e-modification: W ← W − leak |σ| W
             lk = leak * math.sqrt(_dot2(sigma[b], sigma[b])) if emod else leak
             for j in range(nr):
                 if act[b, j]:
                     ph = psi[b, j]
-                    g = _dot2(vals[b, j], sigma[b]) * (ph - ph * ph)
+                    if km:  # Σ_υ c_jυ ψ_jυ(1-ψ_jυ) σ_υ, as einsum sums it (sequentially)
+                        g = 0.0
+                        for v in range(nm):
+                            pk = psik[b, j, v]
+                            g = g + (vals[b, j, v] * (pk - pk * pk)) * sigma[b, v]
+                    else:
+                        g = _dot2(vals[b, j], sigma[b]) * (ph - ph * ph)
                     for i in range(nd):
                         sv = s[b, j, i]
                         r_ = (x[b, i] - c[b, j, i]) / sv
@@ -489,6 +510,11 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                     for p in range(np_):
                         t = ph if p == 0 else ph * xi[b, p - 1]
                         for v in range(nm):
+                            if km:  # ψ_jυ ξ̃_p σ_υ at the rate of output υ
+                                pk = psik[b, j, v]
+                                t = pk if p == 0 else pk * xi[b, p - 1]
+                                if normalized:
+                                    eta_w = rate[v]
                             w[b, j, p * nm + v] = w[b, j, p * nm + v] + eta_w * (t * sigma[b, v])
                     if leak != 0.0:
                         for k in range(nw):

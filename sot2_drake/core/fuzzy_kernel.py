@@ -10,7 +10,9 @@ the same numbers to round-off (``<= 1e-12``).
 
 Supported configurations (everything else runs on the NumPy path under ``kernel="auto"``):
 
-* ``type_reducer``: ``"q_factor"`` and ``"nie_tan"`` (not ``"karnik_mendel"``);
+* ``type_reducer``: ``"q_factor"``, ``"nie_tan"`` and the exact ``"karnik_mendel"`` (the
+  compiled reducer of :mod:`sot2_drake.core.type_reduction_kernel`, which reproduces the
+  oracle's switch-point enumeration operation by operation);
 * ``gradient``: ``"paper"`` and ``"exact"``;
 * ``index``: ``"ratio"`` and ``"literal"`` (not a callable), any ``experience_scale``;
 * ``new_rule_width`` ``"preset"``/``"newest"``, ``new_rule_weight`` ``"error"``/
@@ -26,7 +28,11 @@ the structure are computed as the NumPy path does: ``ln² T_g`` with libm ``pow`
 log firing sums) as a fused multiply-add chain, which is what NumPy's ``vecdot`` (OpenBLAS
 ``ddot``) computes for fewer than 16 terms. Other sums are sequential loops and ``exp`` is
 libm's, so results can differ from NumPy in the last bits (amplified only where the problem
-itself is ill-conditioned, e.g. the learning step for inputs thousands of widths away).
+itself is ill-conditioned, e.g. the learning step for inputs thousands of widths away). With
+Karnik-Mendel the interval's switch points are chosen as NumPy chooses them, ties (several
+switch points within ``fuzzy_types.KM_TIE`` of the optimum: equal consequents) to the first,
+so that those last bits do not change the activations; the mean over outputs that pruning
+reads is NumPy's pairwise sum.
 
 Two entry points:
 
@@ -68,11 +74,12 @@ from sot2_drake.core.fuzzy_kernel_loops import (
     _C_LITERAL,
     _C_M,
     _C_NEWEST,
-    _C_NIE_TAN,
     _C_OPE,
     _C_R,
+    _C_REDUCER,
     _C_REPLACE,
     _C_TWO,
+    REDUCER_CODES,
     _bank_kernel,
     _output_kernel,
     _packed_kernel,
@@ -177,7 +184,7 @@ def _config(params: FuzzyParameters) -> np.ndarray:
     if reason is not None:
         raise ValueError(f"kernel: {reason}")
     values = np.zeros(_C_HEAD)
-    values[_C_NIE_TAN] = params.type_reducer == "nie_tan"
+    values[_C_REDUCER] = REDUCER_CODES[params.type_reducer]
     values[_C_EXACT] = params.gradient == "exact"
     values[_C_LITERAL] = params.index == "literal"
     values[_C_NEWEST] = params.new_rule_width == "newest"

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy_types import TINY_SUM as _TINY_SUM
+from sot2_drake.core.type_reduction_kernel import km_network, km_size, km_views, mean_last
 
 try:
     import numba
@@ -59,13 +60,17 @@ else:  # pragma: no cover - plain Python stand-ins so that the module imports wi
 # Configuration vector (float64, read-only, one argument to keep the call cheap): 19 scalars
 # (codes, thresholds, rates, shape, the exponent 2.0), then θ_M (d), Δσ (d), the width floor
 # (d) and ln K for K = 0..R (R+1, NaN at 0).
-_C_NIE_TAN, _C_EXACT, _C_LITERAL, _C_NEWEST, _C_OPE, _C_REPLACE = range(6)
+_C_REDUCER, _C_EXACT, _C_LITERAL, _C_NEWEST, _C_OPE, _C_REPLACE = range(6)
 _C_A1, _C_A2, _C_ETA_C, _C_ETA_S, _C_ETA_W, _C_EPS, _C_ES, _C_LIMIT = range(6, 14)
 _C_B, _C_R, _C_D, _C_M, _C_TWO = range(14, 19)
 _C_HEAD = 19
 
 _NAN = math.nan
 _INF = math.inf
+
+REDUCER_CODES = {"q_factor": 0.0, "nie_tan": 1.0, "karnik_mendel": 2.0}
+"""The type reducer's code in the configuration vectors (paper and self-evolving kernels)."""
+_KM = 2
 
 
 # --------------------------------------------------------------------------------------------
@@ -74,12 +79,14 @@ _INF = math.inf
 
 
 @_jit
-def _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y):
+def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
     """Eqs. (27)-(30) into the scratch arrays (the NumPy ``_forward``, scalar loops).
 
-    ``logf``/``f``: ``(B, 2, R)`` (0 = upper, 1 = lower; ``f`` possibly shifted); ``coef``:
-    ``(B, 2)`` q-factor ``((1-q)/S̄, q/S)`` or Nie-Tan ``(1/S, 1/S)``; ``psi``: ``(B, R)``;
-    ``y``: ``(B, m)``.
+    ``mode``: the reducer's code (:data:`REDUCER_CODES`). ``logf``/``f``: ``(B, 2, R)``
+    (0 = upper, 1 = lower; ``f`` possibly shifted); ``coef``: ``(B, 2)`` q-factor
+    ``((1-q)/S̄, q/S)`` or Nie-Tan ``(1/S, 1/S)``; ``psi``: ``(B, R)`` (Karnik-Mendel: the
+    mean over outputs of its per-output activations); ``y``: ``(B, m)``; ``kmb``: the
+    Karnik-Mendel scratch (``type_reduction_kernel.km_views``; empty for the other reducers).
     """
     nb, nr, nd = c.shape
     nm = w.shape[2]
@@ -101,7 +108,7 @@ def _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y):
                 logf[b, 0, j] = -_INF
                 logf[b, 1, j] = -_INF
     tiny = False
-    if not nie_tan:
+    if mode == 0:
         # q-factor: each branch normalised (and, if needed, shifted) on its own.
         for b in range(nb):
             for k in range(2):
@@ -137,7 +144,7 @@ def _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y):
             for j in range(nr):
                 psi[b, j] = _fma(coef[b, 1], f[b, 1, j], coef[b, 0] * f[b, 0, j])
     else:
-        # Nie-Tan: one common shift (the upper maximum) for both branches.
+        # Nie-Tan and Karnik-Mendel: one common shift (the upper maximum) for both branches.
         for b in range(nb):
             tot = 0.0
             for j in range(nr):
@@ -158,6 +165,8 @@ def _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y):
                 for k in range(2):
                     for j in range(nr):
                         f[b, k, j] = math.exp(logf[b, k, j] - mx)
+            if mode == _KM:
+                continue
             tot = 0.0
             for j in range(nr):
                 tot += f[b, 0, j] + f[b, 1, j]
@@ -166,6 +175,13 @@ def _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y):
             coef[b, 1] = inv
             for j in range(nr):
                 psi[b, j] = (f[b, 0, j] + f[b, 1, j]) * inv
+    if mode == _KM:  # the exact interval's midpoint; ψ for pruning: the mean over outputs
+        psik, up, qs, kmv, order, suf = km_views(kmb, nb, nr, nm)
+        for b in range(nb):
+            km_network(f[b, 1], f[b, 0], w[b], y[b], psik[b], up[b], qs[b], kmv[b], order, suf)
+            for j in range(nr):
+                psi[b, j] = mean_last(psik[b, j], nm)
+        return
     for b in range(nb):
         for v in range(nm):
             acc = 0.0
@@ -180,7 +196,8 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
     change``."""
     nb, nr, nd = c.shape
     nm = w.shape[2]
-    nie_tan = cfg[_C_NIE_TAN] != 0.0
+    mode = int(cfg[_C_REDUCER])
+    km = mode == _KM
     exact = cfg[_C_EXACT] != 0.0
     literal = cfg[_C_LITERAL] != 0.0
     newest = cfg[_C_NEWEST] != 0.0
@@ -207,6 +224,9 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
     kd = np.empty(nb)
     change = np.zeros(nb, dtype=np.int8)
     kcount = np.empty(nb, dtype=np.int64)
+    kmb = np.empty(km_size(nb, nr, nm)) if km else kd[:0]  # Karnik-Mendel's scratch
+    if km:
+        psik, up, qs, kmv, _, _ = km_views(kmb, nb, nr, nm)
 
     # (31)-(33): the index and the structural decision (the Python-scalar code of fuzzy.step).
     tg = float(cycle) if cycle > 2 else 2.0
@@ -266,7 +286,7 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
             any_grow = any_grow or g
             any_remove = any_remove or p or rep
         if any_remove:
-            _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+            _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
             for b in range(nb):
                 if not remove[b]:
                     continue
@@ -291,7 +311,7 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
                 act[b, nr - 1] = False
         if any_grow:
             if plus_output:
-                _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+                _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
             for b in range(nb):
                 if not grow[b]:
                     continue
@@ -316,7 +336,7 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
                 act[b, slot] = True
 
     # (27)-(30) with the post-structure parameters: the output of this cycle.
-    _forward(c, s, w, act, q, x, dsig, nie_tan, logf, f, coef, psi, y)
+    _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
 
     # (37)-(38): one gradient step (the pre-update w is needed by both forms).
     if not exact:
@@ -324,9 +344,15 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
             for j in range(nr):
                 ph = psi[b, j]
                 we = 0.0
-                for v in range(nm):
-                    we = _fma(w[b, j, v], e[b, v], we)
-                g = we * (ph - ph * ph)
+                if km:  # Σ_υ (ω_jυ ψ_jυ(1-ψ_jυ)) e_υ
+                    for v in range(nm):
+                        pk = psik[b, j, v]
+                        we = _fma(w[b, j, v] * (pk - pk * pk), e[b, v], we)
+                    g = we
+                else:
+                    for v in range(nm):
+                        we = _fma(w[b, j, v], e[b, v], we)
+                    g = we * (ph - ph * ph)
                 for i in range(nd):
                     sv = s[b, j, i]
                     r_ = (x[b, i] - c[b, j, i]) / sv
@@ -337,7 +363,22 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
         ge = np.empty((2, nr))
         yb = np.empty((2, nm))
         for b in range(nb):
-            if not nie_tan:  # y of each branch, with φ = f / Σf
+            if km:  # fuzzy._log_sensitivities at the active switch points
+                for j in range(nr):
+                    gu = 0.0
+                    gl = 0.0
+                    for v in range(nm):
+                        a_l = qs[b, 0, j, v] * (w[b, j, v] - kmv[b, v, 0])
+                        a_r = qs[b, 1, j, v] * (w[b, j, v] - kmv[b, v, 1])
+                        ul = up[b, 0, j, v] != 0.0
+                        ur = up[b, 1, j, v] != 0.0
+                        gu = _fma(0.5 * ((a_l if ul else 0.0) + (a_r if ur else 0.0)), e[b, v],
+                                  gu)
+                        gl = _fma(0.5 * ((0.0 if ul else a_l) + (0.0 if ur else a_r)), e[b, v],
+                                  gl)
+                    ge[0, j] = gu
+                    ge[1, j] = gl
+            elif mode == 0:  # y of each branch, with φ = f / Σf
                 for k in range(2):
                     tot = 0.0
                     for j in range(nr):
@@ -351,7 +392,7 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
                 for k in range(2):
                     for v in range(nm):
                         yb[k, v] = y[b, v]
-            for k in range(2):
+            for k in range(2 if not km else 0):
                 ck = coef[b, k]
                 for j in range(nr):
                     wphi = ck * f[b, k, j]
@@ -381,6 +422,8 @@ def _core(c, s, w, act, q, cycle, x, e, cfg):
                     s[b, j, i] = floor[i]
             ph = psi[b, j]
             for v in range(nm):
+                if km:
+                    ph = psik[b, j, v]
                 wv = w[b, j, v] + ph * (eta_w * e[b, v])
                 if limit != _INF:
                     if wv < -limit:
@@ -492,7 +535,9 @@ def _output_kernel(c, s, w, act, q, x, cfg):
     coef = np.empty((nb, 2))
     psi = np.empty((nb, nr))
     y = np.empty((nb, nm))
-    _forward(c, s, w, act, q, x, dsig, cfg[_C_NIE_TAN] != 0.0, logf, f, coef, psi, y)
+    mode = int(cfg[_C_REDUCER])
+    kmb = np.empty(km_size(nb, nr, nm)) if mode == _KM else coef[0, :0]
+    _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
     return y
 
 

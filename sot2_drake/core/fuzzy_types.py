@@ -24,13 +24,17 @@ NEW_RULE_WIDTHS = ("preset", "newest")
 AT_CAPACITY = ("skip", "replace_least_active")
 NEW_RULE_WEIGHTS = ("error", "output_plus_error")
 KERNELS = ("auto", "numpy", "numba")
-SUPPORTED_TYPE_REDUCERS = ("q_factor", "nie_tan")
+SUPPORTED_TYPE_REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
 """Type reducers the compiled kernel implements (:mod:`sot2_drake.core.fuzzy_kernel`)."""
 SUPPORTED_GRADIENTS = ("paper", "exact")
 SUPPORTED_INDICES = ("ratio", "literal")
 
 TINY_SUM = 1e-250
 """Below this firing sum the normalisation (28) switches to the max-shifted form."""
+
+KM_TIE = 2.0**-40
+"""Karnik-Mendel switch points whose centroid is within ``KM_TIE·max_j|ω_jυ|`` (≈ 9e-13) of
+the optimum count as ties: the first of them is taken (see :mod:`sot2_drake.core.fuzzy`)."""
 
 IndexFunction = Callable[[np.ndarray, float, np.ndarray], Any]
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING
+from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING, RESIDUAL_REGRESSORS
 from sot2_drake.core.fuzzy_evolving import (
     GROWTH,
     LEAKAGE_MODIFICATIONS,
@@ -52,6 +52,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
         leakage_modification="sigma",
         residual_learning="none", forgetting=0.999, initial_covariance=10.0,
+        residual_regressors="reference", residual_filter=0.0,
     ),
 }
 PRESETS["default"] = dict(
@@ -159,6 +160,13 @@ class FuzzyConfig:
     """λ of the residual fit, per period, applied in proportion to each rule's firing."""
     initial_covariance: float | None = None
     """p0: a new rule's covariance p0·I (regressors normalised by their preset scale)."""
+    residual_regressors: str | None = None
+    """What the residual fit regresses r̂ on: "reference" (the regressors ξ the network saw,
+    q̈_r, q̇_r, …) or "realized" (the same kinds on the measured motion that produced r̂: q̈ = Δq̇/h,
+    q̇; ``sot2_drake.core.fuzzy_composite.ResidualSampler``)."""
+    residual_filter: float | None = None
+    """τ (s) of the second-order low-pass applied to every quantity of the residual fit's
+    samples alike (filtered regression: cuts Δq̇/h's noise); 0 = none."""
     kernel: str | None = None
     """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
     adapt_q: bool | None = None
@@ -188,9 +196,14 @@ class FuzzyConfig:
                               ("pruning", PRUNING), ("structure", STRUCTURES),
                               ("weight_rate", WEIGHT_RATES),
                               ("leakage_modification", LEAKAGE_MODIFICATIONS),
-                              ("residual_learning", RESIDUAL_LEARNING)):
+                              ("residual_learning", RESIDUAL_LEARNING),
+                              ("residual_regressors", RESIDUAL_REGRESSORS)):
             if v[name] not in options:
                 raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
+        tau = v["residual_filter"]
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (
+                math.isfinite(tau) and tau >= 0.0):
+            raise ValueError(f"residual_filter must be a finite number >= 0 (s), got {tau!r}")
 
     def uses_paper_cycle(self) -> bool:
         """Whether the options are the paper's cycle (FuzzyParameters, the compiled kernel)."""
@@ -275,4 +288,6 @@ class FuzzyConfig:
             leakage_modification=v["leakage_modification"],
             residual_learning=v["residual_learning"], forgetting=v["forgetting"],
             initial_covariance=v["initial_covariance"],
+            residual_regressors=v["residual_regressors"],
+            residual_filter=float(v["residual_filter"]),
         ), structure

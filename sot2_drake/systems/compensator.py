@@ -29,7 +29,7 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sot2_drake.core import compensator_inputs, fuzzy_evolving_kernel, fuzzy_kernel
 from sot2_drake.core.checks import per_joint, positive_scalar
-from sot2_drake.core.fuzzy_composite import CompositeSample
+from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_learning import step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
@@ -199,11 +199,12 @@ class FuzzyCompensator(LeafSystem):
         if self.evolving:
             self._activity_index = self.DeclareDiscreteState(batch * base.max_rules)
         if self._residual_model is not None:
-            # the previous period's [valid, q̇, q, antecedent inputs, regressors], and the fit
-            regressors = batch * (params.n_regressors - 1)
-            self._sample_cuts = np.cumsum([1, n, n, batch * width]).tolist()
-            self._sample_index = self.DeclareDiscreteState(
-                np.zeros(self._sample_cuts[-1] + regressors))
+            # the previous period's [valid, q̇, q, antecedent inputs, regressors] (and the
+            # residual filter's stages), the covariances and the fit
+            self._sampler = ResidualSampler(n, batch * width, batch * (params.n_regressors - 1),
+                                            self.period, params.residual_regressors,
+                                            params.residual_filter)
+            self._sample_index = self.DeclareDiscreteState(self._sampler.initial())
             self._covariance_index = self.DeclareDiscreteState(
                 params.new_covariance().reshape(-1))
             self._fit_index = self.DeclareDiscreteState(
@@ -236,23 +237,25 @@ class FuzzyCompensator(LeafSystem):
         features: np.ndarray, xi: np.ndarray,
     ) -> CompositeSample:
         """The residual measured over the last period, r̂ = τ_applied − model(q, q̇, q̈) with
-        q̈ = Δq̇/h (:mod:`~sot2_drake.core.fuzzy_composite`), and what the network saw then;
-        stores this period's state and network inputs for the next one."""
-        n = self._n
+        q̈ = Δq̇/h, and what the network saw then (or the realized motion's regressors, and
+        filtered: :class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`); stores this
+        period's state and network inputs for the next one."""
         covariance = context.get_discrete_state(self._covariance_index).get_value()
         fit = context.get_discrete_state(self._fit_index).get_value()
         memory = context.get_discrete_state(self._sample_index).get_value()
-        discrete_state.set_value(self._sample_index, np.concatenate(
-            ([1.0], x[n:], x[:n], features.reshape(-1), xi.reshape(-1))))
-        if memory[0] != 1.0 or not self._applied.HasValue(context):
+        applied = self._applied.Eval(context) if self._applied.HasValue(context) else None
+        memory, sample = self._sampler.step(memory, x, features, xi, applied,
+                                            self._residual_model.inverse_dynamics,
+                                            self._realized_regressors)
+        discrete_state.set_value(self._sample_index, memory)
+        if sample is None:
             return CompositeSample(covariance, fit)
-        one, velocity, position, inputs = self._sample_cuts
-        v_before, q_before = memory[one:velocity], memory[velocity:position]
-        v = x[n:]
-        residual = self._applied.Eval(context) - self._residual_model.inverse_dynamics(
-            q_before, 0.5 * (v + v_before), (v - v_before) / self.period)
-        return CompositeSample(covariance, fit, memory[position:inputs], memory[inputs:],
-                               residual)
+        return CompositeSample(covariance, fit, *sample)
+
+    def _realized_regressors(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """ξ of the motion (q, q̇, q̈) as if it were the reference (e = ė = s = 0)."""
+        state = np.concatenate((q, v))
+        return self._inputs(state, state, a)[2]
 
     def _kind_matrix(self, kind: str) -> np.ndarray:
         """The (n, 5n) matrix of ``kind`` as a function of z = [q, q̇, q_d, q̇_d, q̈_d]."""

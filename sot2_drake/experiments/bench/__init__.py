@@ -43,7 +43,9 @@ machine hit all cases alike, and ratios are taken between cases of the same run)
    type-reduces with EIASC (an exact Karnik-Mendel algorithm) and outputs (y_l + y_r)/2: our
    ``karnik_mendel`` reducer. Swapping its ``algorithm`` for its own ``NT_algorithm`` gives our
    ``nie_tan``. Our ``q_factor`` (q = 0.5: the mean of the normalised upper and lower outputs)
-   has no pyit2fls counterpart; its distance from KM is shown for information only.
+   has no pyit2fls counterpart; its distance from KM is shown for information only. Ours is
+   ``network_output``, on the compiled kernel for all three reducers (the exact KM through
+   ``core.type_reduction_kernel``; the report says which path each one took).
 4. **Scaling** of the T2 update (core and simulator) with the DOF (3, 7, 12; 10 rules) and the
    number of rules (R = K = 10, 50, 200; 3 DOF), with fitted power-law exponents, as a table
    and a PNG plot.

@@ -19,6 +19,7 @@ from sot2_drake.experiments.bench.common import (
     BenchSettings,
     closed_loop_scenario,
 )
+from sot2_drake.scenario.loggers import SUMMARY_LOGS
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
@@ -138,6 +139,9 @@ def _periods(log: list[tuple]) -> list[tuple]:
 
 REFERENCE_SUFFIX = " (Python SMC)"
 """Closed-loop rows run with :func:`reference_smc`: the SMC before it was compiled."""
+EVERY_LOGGER_SUFFIX = " (every logger)"
+"""Closed-loop rows that log every signal (``sot2-drake run``'s default); the others log what
+the paper's and the suite's runs log (:data:`~sot2_drake.scenario.loggers.SUMMARY_LOGS`)."""
 
 
 def bench_closed_loop(
@@ -146,20 +150,22 @@ def bench_closed_loop(
     """Part 2: real-time factors, t2/idc, and the longest single update of a t2 run."""
     registered = [c for c in CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
     skipped = [c for c in CLOSED_LOOP_CONTROLLERS if c not in CONTROLLERS]
-    runs = registered + [c + REFERENCE_SUFFIX for c in ("smc", "t2") if c in registered]
+    runs = registered + [c + suffix for suffix in (REFERENCE_SUFFIX, EVERY_LOGGER_SUFFIX)
+                         for c in ("smc", "t2") if c in registered]
     walls: dict[str, list[float]] = {c: [] for c in runs}
     rules: dict[str, Any] = {}
     duration = settings.duration
     for round_index in range(settings.rounds):
         shift = round_index % len(runs)
         for controller in runs[shift:] + runs[:shift]:
-            name = controller.removesuffix(REFERENCE_SUFFIX)
+            name = controller.removesuffix(REFERENCE_SUFFIX).removesuffix(EVERY_LOGGER_SUFFIX)
             scenario = closed_loop_scenario(path, name, duration)
+            logs = None if controller.endswith(EVERY_LOGGER_SUFFIX) else SUMMARY_LOGS
             if controller.endswith(REFERENCE_SUFFIX):
                 with reference_smc():
-                    built = build_diagram(scenario)
+                    built = build_diagram(scenario, logs)
             else:
-                built = build_diagram(scenario)
+                built = build_diagram(scenario, logs)
             result = simulate(scenario, built)
             walls[controller].append(result.wall_time_s)
             rules.setdefault(controller, result.rule_counts())
@@ -195,7 +201,7 @@ def bench_closed_loop(
     if "t2" in CONTROLLERS:
         scenario = closed_loop_scenario(path, "t2", duration)
         with timed_updates() as records:
-            built = build_diagram(scenario)
+            built = build_diagram(scenario, SUMMARY_LOGS)
         with gc_pauses() as pauses:
             result = simulate(scenario, built)
         period = scenario.control_period

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from sot2_drake.core.fuzzy import network_output
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank, kernel_unsupported_reason
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
     ARMS,
@@ -139,6 +139,9 @@ def bench_pyit2fls(scenario: Scenario, settings: BenchSettings) -> dict[str, Any
     out["cases"] = rows
     out["agreement_inputs"] = settings.agreement_inputs * len(sizes)
     out["agreement_max_abs_diff"] = agreement
+    # which path network_output took: the compiled kernel (numba) or the NumPy reference
+    out["compiled"] = {r: ours[r].kernel != "numpy" and kernel_unsupported_reason(ours[r]) is None
+                       for r in reducers}
     out["note"] = (
         "pyit2fls IT2TSK: EIASC type reduction, output (y_l + y_r)/2 = our karnik_mendel; "
         "its NT_algorithm (swapped in as IT2TSK.algorithm) = our nie_tan; our q_factor has no "

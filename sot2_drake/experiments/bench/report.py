@@ -216,7 +216,9 @@ def format_table(results: dict[str, Any]) -> str:
                      f"{rules} |")
     lines.append("\nidc: Drake's InverseDynamicsController with the compiled friction, no Python "
                  "system in the diagram (the floor); '(Python SMC)': the same scenario with the "
-                 "SMC before it was compiled; wall / idc: median of per-round ratios.")
+                 "SMC before it was compiled; every row logs what the paper's and the suite's "
+                 "runs log (tracking error, actuation, rule counts) but '(every logger)', "
+                 "`sot2-drake run`'s default; wall / idc: median of per-round ratios.")
     if loop["skipped"]:
         lines.append(f"\nnot registered, skipped: {', '.join(loop['skipped'])}")
     for key, label in (("t2_over_idc", "t2 / idc"), ("t2_over_smc", "t2 / smc")):
@@ -272,6 +274,11 @@ def format_table(results: dict[str, Any]) -> str:
                   f"karnik_mendel vs pyit2fls EIASC {ag['karnik_mendel_vs_eiasc']:.2e}; "
                   f"nie_tan vs pyit2fls NT {ag['nie_tan_vs_nt']:.2e}; (q_factor vs EIASC, not "
                   f"the same type reduction: {ag['q_factor_vs_eiasc_not_same_reduction']:.2e})."]
+        compiled = it2.get("compiled")
+        if compiled:
+            lines += ["", "Our path per reducer: " + "; ".join(
+                f"{r} {'compiled kernel' if on else 'NumPy'}" for r, on in compiled.items())
+                + "."]
 
     sc = results["scaling"]
     lines += ["", "## 4. Scaling of the T2 update (R = K)", "",
