@@ -90,18 +90,31 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
     """
     nb, nr, nd = c.shape
     nm = w.shape[2]
+    # Type-1 (Δσ = 0): the lower branch is the upper one, bit for bit (the same operations on
+    # the same numbers), so it is copied instead of computed a second time.
+    type1 = True
+    for i in range(nd):
+        if dsig[i] != 0.0:
+            type1 = False
     for b in range(nb):
         for j in range(nr):
             if act[b, j]:
                 lu = 0.0
                 ll = 0.0
-                for i in range(nd):
-                    df = x[b, i] - c[b, j, i]
-                    d2 = df * df
-                    su = s[b, j, i] + dsig[i]
-                    sl = s[b, j, i] - dsig[i]
-                    lu = _fma(-0.5 / (su * su), d2, lu)
-                    ll = _fma(-0.5 / (sl * sl), d2, ll)
+                if type1:
+                    for i in range(nd):
+                        df = x[b, i] - c[b, j, i]
+                        su = s[b, j, i] + dsig[i]
+                        lu = _fma(-0.5 / (su * su), df * df, lu)
+                    ll = lu
+                else:
+                    for i in range(nd):
+                        df = x[b, i] - c[b, j, i]
+                        d2 = df * df
+                        su = s[b, j, i] + dsig[i]
+                        sl = s[b, j, i] - dsig[i]
+                        lu = _fma(-0.5 / (su * su), d2, lu)
+                        ll = _fma(-0.5 / (sl * sl), d2, ll)
                 logf[b, 0, j] = lu
                 logf[b, 1, j] = ll
             else:
@@ -112,6 +125,11 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
         # q-factor: each branch normalised (and, if needed, shifted) on its own.
         for b in range(nb):
             for k in range(2):
+                if k == 1 and type1:
+                    for j in range(nr):
+                        f[b, 1, j] = f[b, 0, j]
+                    coef[b, 1] = coef[b, 0]
+                    continue
                 tot = 0.0
                 for j in range(nr):
                     v = math.exp(logf[b, k, j])
@@ -150,7 +168,7 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
             for j in range(nr):
                 v = math.exp(logf[b, 0, j])
                 f[b, 0, j] = v
-                f[b, 1, j] = math.exp(logf[b, 1, j])
+                f[b, 1, j] = v if type1 else math.exp(logf[b, 1, j])
                 tot += v
             if tot < _TINY_SUM:
                 tiny = True
