@@ -122,7 +122,7 @@ def test_quick_bench_scaling_and_targets(quick):
         if target["met"] is None:
             continue
         value, threshold = target["measured"], target["threshold"]
-        assert positive(value)
+        assert math.isfinite(value) and value >= 0.0  # a count (the gen-2 collections) may be 0
         assert target["met"] == (value >= threshold if target["higher_is_better"]
                                  else value <= threshold)
 

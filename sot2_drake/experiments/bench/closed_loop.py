@@ -25,6 +25,9 @@ from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.smc import SlidingModeControllerReference
 
+CPU_STARTS: list[int] = []
+"""The thread CPU clock at the start of each update :func:`timed_updates` recorded."""
+
 
 @contextmanager
 def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int]]]]:
@@ -38,6 +41,7 @@ def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int]]]]:
     original = FuzzyCompensator._update
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
     log = records["compensator"]
+    CPU_STARTS.clear()
 
     def timed(self, context, discrete_state):
         c0 = cpu()
@@ -46,6 +50,7 @@ def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int]]]]:
         elapsed = clock() - t0
         used = cpu() - c0
         log.append((context.get_time(), elapsed, t0, used))
+        CPU_STARTS.append(c0)
 
     FuzzyCompensator._update = timed
     try:
@@ -87,8 +92,12 @@ def gc_pauses() -> Iterator[list[tuple[int, int, int]]]:
         gc.callbacks.remove(callback)
 
 
-def _gc_stats(pauses: list[tuple[int, int, int]]) -> dict[str, Any]:
-    """Collections per generation, their total and their longest pause."""
+def _gc_stats(pauses: list[tuple[int, int, int]], window: tuple[int, int] | None = None
+              ) -> dict[str, Any]:
+    """Collections per generation, their total and their longest pause; with ``window``
+    (start, stop ns), only those that began inside it."""
+    if window is not None:
+        pauses = [p for p in pauses if window[0] <= p[0] <= window[1]]
     us = np.array([(b - a) / 1000.0 for a, b, _ in pauses])
     return {
         "collections": {str(g): sum(1 for *_, gen in pauses if gen == g) for g in (0, 1, 2)},
@@ -129,12 +138,14 @@ def _update_stats(log: list[tuple], period: float) -> dict[str, Any]:
     }
 
 
-def _periods(log: list[tuple]) -> list[tuple]:
-    """Each control period's whole wall time, from one compensator update's start to the next
-    (the plant's integration, the compiled SMC, the loggers and the compensator: everything a
-    period costs), as (time, ns, start, 0) rows for :func:`_update_stats`."""
-    return [(t, later - start, start, 0)
-            for (t, _, start, _), (_, _, later, _) in zip(log, log[1:], strict=False)]
+def _periods(log: list[tuple], cpu_starts: list[int]) -> list[tuple]:
+    """Each control period's whole wall and thread CPU time, from one compensator update's
+    start to the next (the plant's integration, the compiled SMC, the loggers and the
+    compensator: everything a period costs), as (time, ns, start, CPU ns) rows for
+    :func:`_update_stats`."""
+    return [(t, later - start, start, cpu_later - cpu_start)
+            for (t, _, start, _), (_, _, later, _), cpu_start, cpu_later
+            in zip(log, log[1:], cpu_starts, cpu_starts[1:], strict=False)]
 
 
 REFERENCE_SUFFIX = " (Python SMC)"
@@ -206,7 +217,9 @@ def bench_closed_loop(
             result = simulate(scenario, built)
         period = scenario.control_period
         longest = {name: _update_stats(log_, period) for name, log_ in records.items()}
-        longest["whole_period"] = _update_stats(_periods(records["compensator"]), period)
+        updates = records["compensator"]
+        longest["whole_period"] = _update_stats(_periods(updates, CPU_STARTS), period)
+        loop = (updates[0][2], updates[-1][2] + updates[-1][1])  # the first and last update
         for name in records:
             longest[name]["share_of_wall"] = longest[name]["total_s"] / result.wall_time_s
         longest["whole_period"]["share_of_wall"] = (
@@ -216,7 +229,8 @@ def bench_closed_loop(
             "realtime_factor": result.realtime_factor,
             "paper_budget_us": PAPER_UPDATE_BUDGET_US,
             **longest,
-            "gc": _gc_stats(pauses),
+            "gc": _gc_stats(pauses, loop),
+            "gc_whole_simulate": _gc_stats(pauses),
             "longest_updates": {name: _longest(log_, pauses) for name, log_ in records.items()},
         }
         log(f"bench: instrumented t2 run: longest compensator update "

@@ -81,6 +81,9 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
             "bound of the SMC + compensator update")
     targets.append(_target("controller period p99.9 in the t2 run, wall", whole.get("p999_us"),
                            150.0, "µs", False, note))
+    targets.append(_target("controller period max in the t2 run, thread CPU time",
+                           whole.get("max_cpu_us"), 400.0, "µs", False,
+                           "without the time the thread was preempted"))
     targets.append(_target("controller period max in the t2 run, wall", whole.get("max_us"),
                            400.0, "µs", False, note))
     compensator = longest.get("compensator", {})
@@ -241,11 +244,14 @@ def format_table(results: dict[str, Any]) -> str:
                          f"| {_f(s['p999_us'])} | {_f(s['max_us'])} | {s['max_at_s']:.3f} | "
                          f"{_f(s['max_after_first_period_us'])} | {_f(s['cpu_of_longest_us'])} | "
                          f"{_f(s['max_cpu_us'])} | {100 * s['share_of_wall']:.0f}% |")
-        g = lu["gc"]
+        g, w = lu["gc"], lu.get("gc_whole_simulate", lu["gc"])
         lines.append(
-            f"\nGarbage collections during the run (gen 0/1/2): {g['collections']['0']}/"
-            f"{g['collections']['1']}/{g['collections']['2']}, {g['total_ms']:.1f} ms in all, "
-            f"longest {g['longest_pause_us']:.0f} µs. The longest updates (t s: wall/CPU/GC µs):"
+            f"\nGarbage collections during the loop, first to last update (gen 0/1/2): "
+            f"{g['collections']['0']}/{g['collections']['1']}/{g['collections']['2']}, "
+            f"{g['total_ms']:.1f} ms in all, longest {g['longest_pause_us']:.0f} µs (the whole "
+            f"`simulate()`, logs copied out after the loop included: "
+            f"{w['collections']['0']}/{w['collections']['1']}/{w['collections']['2']}, "
+            f"longest {w['longest_pause_us']:.0f} µs). The longest updates (t s: wall/CPU/GC µs):"
         )
         for name, rows in lu["longest_updates"].items():
             items = "; ".join(f"{r['t_s']:.3f}: {r['wall_us']:.0f}/{r['cpu_us']:.0f}/"
