@@ -265,9 +265,9 @@ def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
 
 T2_PARTS: tuple[str, ...] = (
     "input Eval (2 ports)",
-    "finite check of the state",
-    "network_input",
-    "fuzzy_kernel.step_packed (read state, one cycle)",
+    "form_inputs (compiled: the inputs, the finite-state check)",
+    "read state (the bank)",
+    "fuzzy_kernel.step_packed (one cycle)",
     "set_value: rule bank",
     "set_value: y, num_rules, k_d",
 )
@@ -284,27 +284,33 @@ SMC_PARTS: tuple[str, ...] = (
 def _compensator_pass(
     case: CompensatorCase, values: Any, log: list
 ) -> Callable[[], None]:
-    """The statements of ``FuzzyCompensator._update`` (as written), a timestamp after each."""
+    """The statements of ``FuzzyCompensator._update`` on the paper's cycle (as written), a
+    timestamp after each."""
     comp, params = case.compensator, case.params
     context = comp.GetMyContextFromRoot(case.context)
     est, des = comp.GetInputPort("estimated_state"), comp.GetInputPort("desired_state")
+    form, matrix, k_in = comp._form_inputs, comp._input_matrix, comp._k_in
+    zeros, limits, whole = comp._zeros, comp._limits, comp._whole_arm
     clock = time.perf_counter_ns
 
     def run() -> None:
         t0 = clock()
         x, x_d = est.Eval(context), des.Eval(context)
         t1 = clock()
-        if not math.isfinite(x.sum()):
+        features, signal, _, status = form(x, x_d, zeros, matrix, k_in, whole, zeros, limits,
+                                           False)
+        if status < 0:
             raise RuntimeError("non-finite state")
         t2 = clock()
-        features, error = comp.network_input(x, x_d)
+        bank = context.get_discrete_state().get_value(0)
         t3 = clock()
-        result = step_packed(context.get_discrete_state(0).get_value(), features, error, params)
+        result = step_packed(bank, features, signal, params)
         t4 = clock()
         values.set_value(0, result.vector)
         t5 = clock()
         values.set_value(1, result.y.reshape(-1))
-        values.set_value(2, result.num_rules)
+        if result.change[0]:
+            values.set_value(2, result.num_rules)
         values.set_value(3, result.k_d)
         t6 = clock()
         log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5))
