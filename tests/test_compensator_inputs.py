@@ -110,3 +110,23 @@ def test_a_non_finite_state_is_flagged_and_the_update_names_it(bad):
 def test_every_input_kind_is_covered():
     kinds = {k for _, inputs, regressors in CASES for k in inputs + regressors}
     assert kinds == set(INPUT_KINDS)
+
+
+def test_the_tracking_signals_are_their_definitions():
+    """core.tracking_signals (the compiled SMC's rows and the compensator's kinds) against
+    SPEC §2 written out, at random z; the compensator's kinds are exactly these signals."""
+    from sot2_drake.core.tracking_signals import SIGNALS, signal_matrix
+
+    assert set(SIGNALS) == set(INPUT_KINDS)
+    rng = np.random.default_rng(5)
+    q, v, q_d, v_d, a_d = rng.normal(size=(5, 3))
+    z = np.concatenate([q, v, q_d, v_d, a_d])
+    e, e_dot = q_d - q, v_d - v
+    expected = {"e": e, "e_dot": e_dot, "q": q, "q_dot": v, "q_d": q_d, "q_dot_d": v_d,
+                "q_ddot_d": a_d, "q_dot_r": v_d + LAMBDA * e, "q_ddot_r": a_d + LAMBDA * e_dot,
+                "s": LAMBDA * e + e_dot}
+    for kind in SIGNALS:
+        np.testing.assert_allclose(signal_matrix(kind, LAMBDA) @ z, expected[kind], rtol=1e-14,
+                                   atol=1e-14, err_msg=kind)
+    with pytest.raises(ValueError, match="unknown signal 'x'"):
+        signal_matrix("x", LAMBDA)

@@ -33,6 +33,7 @@ from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_learning import step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.tracking_signals import signal_matrix
 from sot2_drake.systems.smc import ArmModel
 
 Structure = Literal["whole_arm", "per_joint"]
@@ -259,17 +260,7 @@ class FuzzyCompensator(LeafSystem):
 
     def _kind_matrix(self, kind: str) -> np.ndarray:
         """The (n, 5n) matrix of ``kind`` as a function of z = [q, q̇, q_d, q̇_d, q̈_d]."""
-        n, lam = self._n, np.diag(self._surface_gain)
-        eye, zero = np.eye(n), np.zeros((n, n))
-        blocks = {  # columns: q, q̇, q_d, q̇_d, q̈_d
-            "e": (-eye, zero, eye, zero, zero), "e_dot": (zero, -eye, zero, eye, zero),
-            "q": (eye, zero, zero, zero, zero), "q_dot": (zero, eye, zero, zero, zero),
-            "q_d": (zero, zero, eye, zero, zero), "q_dot_d": (zero, zero, zero, eye, zero),
-            "q_ddot_d": (zero, zero, zero, zero, eye),
-            "q_dot_r": (-lam, zero, lam, eye, zero), "q_ddot_r": (zero, -lam, zero, lam, eye),
-            "s": (-lam, -eye, lam, eye, zero),
-        }
-        return np.hstack(blocks[kind])
+        return signal_matrix(kind, self._surface_gain)
 
     def _arrange(self, rows: list[np.ndarray], k_in: int) -> dict[str, Any]:
         """Row orders of the one matrix: whole arm kind-major (1, k·n); per joint (n, k)."""

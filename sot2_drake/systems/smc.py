@@ -23,6 +23,7 @@ from pydrake.systems.primitives import (
 )
 
 from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.core.tracking_signals import signal_matrix
 from sot2_drake.systems.friction import CoulombFriction
 
 
@@ -148,7 +149,38 @@ def sliding_mode_law(
     return torque, s
 
 
-class SlidingModeControllerReference(LeafSystem):
+class _SlidingModeLaw:
+    """What both sliding-mode controllers share: the model, the gains (validated, per joint),
+    the period and the law on arrays."""
+
+    def _set_law(self, model: ArmModel, surface_gain: Sequence[float] | float,
+                 feedback_gain: Sequence[float] | float, period: float) -> int:
+        n = model.num_joints
+        self._model = model  # Drake's InverseDynamics keeps a pointer to the model's plant
+        self._n = n
+        self.surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="positive")
+        self.feedback_gain = per_joint("feedback_gain (P)", feedback_gain, n, bound="positive")
+        self.period = positive_scalar("control_period", period)
+        return n
+
+    @property
+    def num_joints(self) -> int:
+        return self._n
+
+    @property
+    def model(self) -> ArmModel:
+        """The controller's model of the arm."""
+        return self._model
+
+    def compute(
+        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """τ and s of SPEC §2 for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d
+        (:func:`sliding_mode_law` with this controller's model and gains): one update."""
+        return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)
+
+
+class SlidingModeControllerReference(_SlidingModeLaw, LeafSystem):
     """The sliding-mode controller of Section 3.1 (SPEC §2) as a Python LeafSystem: the
     reference :class:`SlidingModeController` is tested against (the scenarios wire the
     compiled one). Each period it computes, from the arm's state (q, q̇) and the reference
@@ -184,13 +216,8 @@ class SlidingModeControllerReference(LeafSystem):
         feedback_gain: Sequence[float] | float,
         period: float,
     ) -> None:
-        super().__init__()
-        n = model.num_joints
-        self._model = model
-        self._n = n
-        self.surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="positive")
-        self.feedback_gain = per_joint("feedback_gain (P)", feedback_gain, n, bound="positive")
-        self.period = positive_scalar("control_period", period)
+        LeafSystem.__init__(self)
+        n = self._set_law(model, surface_gain, feedback_gain, period)
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
         self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
@@ -201,16 +228,6 @@ class SlidingModeControllerReference(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclareStateOutputPort("generalized_force", torque_index)
         self.DeclareStateOutputPort("sliding_surface", surface_index)
-
-    @property
-    def num_joints(self) -> int:
-        return self._n
-
-    def compute(
-        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """τ and s of SPEC §2 for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d."""
-        return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
@@ -248,7 +265,7 @@ def _inverse_dynamics_context(model: ArmModel) -> Context:
     return context
 
 
-class SlidingModeController(Diagram):
+class SlidingModeController(_SlidingModeLaw, Diagram):
     """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period, as a
     Diagram of compiled Drake systems: no Python runs in its update.
 
@@ -297,20 +314,14 @@ class SlidingModeController(Diagram):
         feedback_gain: Sequence[float] | float,
         period: float,
     ) -> None:
-        super().__init__()
-        n = model.num_joints
-        self._model = model  # Drake's InverseDynamics keeps a pointer to the model's plant
-        self._n = n
-        self.surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="positive")
-        self.feedback_gain = per_joint("feedback_gain (P)", feedback_gain, n, bound="positive")
-        self.period = positive_scalar("control_period", period)
+        Diagram.__init__(self)
+        n = self._set_law(model, surface_gain, feedback_gain, period)
         context = _inverse_dynamics_context(model)
         smoothed = model.friction_smoothing > 0.0
-        one, Z, L = np.eye(n), np.zeros((n, n)), np.diag(self.surface_gain)
-        # Rows of the stacked input u = [q, q̇, q_d, q̇_d, q̈_d].
-        q, v = np.hstack([one, Z, Z, Z, Z]), np.hstack([Z, one, Z, Z, Z])
-        v_r, a_r = np.hstack([-L, Z, L, one, Z]), np.hstack([Z, -L, Z, L, one])
-        s = np.hstack([-L, -one, L, one, Z])
+        one = np.eye(n)
+        # Rows of the stacked input z = [q, q̇, q_d, q̇_d, q̈_d].
+        q, v, v_r, a_r, s = (signal_matrix(kind, self.surface_gain)
+                             for kind in ("q", "q_dot", "q_dot_r", "q_ddot_r", "s"))
         linear = np.diag(self.feedback_gain) @ s + np.diag(model.viscous_friction) @ v
         blocks = [q, (v + v_r) / (2.0 * math.sqrt(2.0)), a_r, q, 0.5 * (v - v_r), linear, s]
         sizes = [2 * n, n, 2 * n, n, n]
@@ -360,15 +371,6 @@ class SlidingModeController(Diagram):
         builder.ExportOutput(surface_hold.get_output_port(), "sliding_surface")
         builder.BuildInto(self)
 
-    @property
-    def num_joints(self) -> int:
-        return self._n
-
-    @property
-    def model(self) -> ArmModel:
-        """The controller's model of the arm."""
-        return self._model
-
     def latch_initial_sample(self, root_context: Context) -> None:
         """Sets the held τ and s in ``root_context`` (a context of the diagram this controller
         is in) to what a sample of its current inputs gives: call it once the initial state is
@@ -377,12 +379,6 @@ class SlidingModeController(Diagram):
             context = hold.GetMyMutableContextFromRoot(root_context)
             context.SetDiscreteState(0, hold.get_input_port().Eval(context))
 
-    def compute(
-        self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """τ and s of SPEC §2 on arrays (:func:`sliding_mode_law` with this controller's model
-        and gains): what one sample of the diagram computes."""
-        return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)
 
 
 def latch_initial_samples(diagram: Diagram, root_context: Context) -> None:
