@@ -6,6 +6,9 @@ The numbers of docs/fuzzy.md "Where the error floor comes from, and composite le
         'one_rule=t2:fuzzy: {max_rules: 1}' 't2=t2:' \\
         'composite=t2:fuzzy: {residual_learning: local_rls, initial_covariance: 10.0}'
     python examples/learning_windows.py fit diagrams/suite/mass_under_30.yaml
+    python examples/learning_windows.py global diagrams/suite/payload_5kg.yaml \
+        'fuzzy: {residual_learning: global_local_rls, residual_regressors: realized,
+        residual_filter: 0.01, global_forgetting: 0.98}' --at 8.03,8.05 --window 8.2,8.7
 
 ``windows``: each ``LABEL=CONTROLLER:YAML`` (YAML layered on the scenario, as the suite's
 ``--variant``) run for DURATION s; the position RMSE per joint in the windows [transient, 20),
@@ -13,7 +16,11 @@ The numbers of docs/fuzzy.md "Where the error floor comes from, and composite le
 run of 20 s with the scenario's ``model_residual`` logged, and the least-squares fit of that
 residual (after the transient) on the default network's basis — K normalised Gaussians over q
 (width 0.5, centres drawn from the visited states) times the TSK regressors [1, q̈_d, q̇_d] — for
-K = 1, 9, 27, 81: what a bank of K rules could represent at best.
+K = 1, 9, 27, 81: what a bank of K rules could represent at best. ``global``: a t2 run with the
+YAML (``residual_learning: global_local_rls``) recording, each cycle, the sample's r̂ and the
+global part's output F_0 ξ̃ (at the times ``--at``), the in-loop r − u in ``--window``, and the
+same global RLS (λ_0, p0 and regressors [1, q̈/2, q̇] as the network's) replayed offline on the
+logged residual and motion: whether the fit alone could follow where the loop did not.
 """
 
 from __future__ import annotations
@@ -86,6 +93,63 @@ def fit(path: str, rules: tuple[int, ...] = (1, 9, 27, 81), seed: int = 0) -> li
     return lines
 
 
+def global_probe(path: str, text: str, at: list[float], window: list[float]) -> list[str]:
+    """What the global part of ``global_local_rls`` holds in the loop vs offline."""
+    import sot2_drake.systems.compensator as compensator
+
+    record, original, seen = [], compensator.evolving_step_packed, {}
+
+    def recording(vector, activity, x, sigma, xi, params, frozen=False, sample=None):
+        result = original(vector, activity, x, sigma, xi, params, frozen, sample)
+        seen["forgetting"] = params.global_forgetting
+        r, p, m = params.base.max_rules, params.n_regressors, params.base.n_outputs
+        fit = np.asarray(result.fit).reshape(-1, r + params.global_slots, p * m)[0]
+        global_part = fit[r].reshape(p, m).T @ np.concatenate(([1.0], np.reshape(xi, -1)))
+        target = (np.full(m, np.nan) if sample is None or sample.target is None
+                  else np.reshape(sample.target, -1))
+        record.append(np.concatenate((global_part, target)))
+        return result
+
+    compensator.evolving_step_packed = recording
+    try:
+        scenario = with_text(with_overrides(load_scenario(path), controller="t2"), text,
+                             label="global")
+        result = simulate(scenario)
+    finally:
+        compensator.evolving_step_packed = original
+    forgetting = seen["forgetting"]
+    record = np.array(record)
+    t, residual = result.logs["model_residual"]
+    _, u = result.logs["compensation"]
+    _, state = result.logs["state"]
+    n = residual.shape[0]
+    period = scenario.control_period
+    lines = []
+    for when in at:
+        k = int(round(when / period))
+        lines.append(f"t = {when:g}: F_0 ξ̃ " + " / ".join(f"{v:.1f}" for v in record[k, :n])
+                     + "  sample r̂ " + " / ".join(f"{v:.1f}" for v in record[k, n:]))
+    inside = (t >= window[0]) & (t < window[1])
+    lines.append(f"[{window[0]:g}, {window[1]:g}) in-loop r − u " + " / ".join(
+        f"{v:.1f}" for v in np.sqrt(((residual - u)[:, inside] ** 2).mean(axis=1))))
+    v = state[n:]
+    z = np.vstack([np.ones_like(t), np.gradient(v, t, axis=1) / 2.0, v]).T
+    p = z.shape[1]
+    cov, fit, prediction = 10.0 * np.eye(p), np.zeros((p, n)), np.zeros((t.size, n))
+    for k in range(t.size):  # the a-priori prediction of the plain RLS, trace capped
+        prediction[k] = z[k] @ fit
+        pz = cov @ z[k]
+        gain = pz / (forgetting + z[k] @ pz)
+        fit += np.outer(gain, residual[:, k] - prediction[k])
+        cov = cov - np.outer(gain, pz)
+        if np.trace(cov) / forgetting <= 10.0 * p:
+            cov /= forgetting
+    lines.append(f"[{window[0]:g}, {window[1]:g}) offline RLS λ_0 {forgetting:g}: r − F_0 ξ "
+                 + " / ".join(f"{v:.1f}" for v in np.sqrt(
+                     ((residual.T - prediction)[inside] ** 2).mean(axis=0))))
+    return lines
+
+
 def _row(log: tuple[np.ndarray, np.ndarray], j: int) -> tuple[np.ndarray, np.ndarray]:
     return log[0], log[1][j]
 
@@ -101,10 +165,18 @@ def main() -> None:
                    "20, 40, … up to DURATION)")
     f = sub.add_parser("fit")
     f.add_argument("scenario")
+    g = sub.add_parser("global")
+    g.add_argument("scenario")
+    g.add_argument("yaml", help="the fuzzy options, e.g. 'fuzzy: {residual_learning: ...}'")
+    g.add_argument("--at", default="8.03,8.05", help="times (s) to print F_0 ξ̃ and r̂ at")
+    g.add_argument("--window", default="8.2,8.7", help="start,end (s) of the RMS window")
     args = parser.parse_args()
     if args.command == "windows":
         edges = None if not args.edges else [float(v) for v in args.edges.split(",")]
         lines = windows(args.scenario, args.duration, args.variants, edges)
+    elif args.command == "global":
+        lines = global_probe(args.scenario, args.yaml, [float(v) for v in args.at.split(",")],
+                             [float(v) for v in args.window.split(",")])
     else:
         lines = fit(args.scenario)
     print("\n".join(lines))

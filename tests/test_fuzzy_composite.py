@@ -1,8 +1,9 @@
 """Composite learning (sot2_drake.core.fuzzy_composite) and the normalised weight rate of the
 self-evolving cycle: the per-rule fit against closed-form weighted ridge regression, the
 covariances following the structure, the normalised rate against the one-rule step, and the
-closed loop with the residual measured by the compensator, and the residual sampler
-(unfiltered, realized regressors, the filtered regression)."""
+closed loop with the residual measured by the compensator, the residual sampler
+(unfiltered, realized regressors, the filtered regression), the global + local fit and the
+widths of a new rule from its neighbours."""
 
 from __future__ import annotations
 
@@ -10,7 +11,12 @@ import numpy as np
 import pytest
 
 from sot2_drake.core.fuzzy import _forward
-from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler, local_rls_update
+from sot2_drake.core.fuzzy_composite import (
+    CompositeSample,
+    ResidualSampler,
+    composite_update,
+    local_rls_update,
+)
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
 from sot2_drake.core.fuzzy_types import FuzzyParameters
 
@@ -157,8 +163,84 @@ def test_the_normalised_rate_moves_the_output_as_one_rule_would():
             assert np.all(np.abs(change) < 0.9 * np.abs(one_rule))
 
 
+def test_the_global_part_is_plain_rls_and_the_rules_fit_what_it_leaves():
+    """global_local_rls without forgetting: the global slot is the (unweighted) ridge fit of
+    the whole stream, and each rule the weighted ridge fit of what the global left at each
+    sample (target − F_0ᵀz with F_0 after its step), both in natural units."""
+    rng = np.random.default_rng(8)
+    b, r, p, m, k, p0 = 1, 2, 3, 2, 200, 4.0
+    scale = np.array([1.0, 2.0, 0.5])
+    fit = np.zeros((b, r + 1, p * m))
+    covariance = np.broadcast_to(p0 * np.eye(p), (b, r + 1, p, p)).copy()
+    active = np.ones((b, r), dtype=bool)
+    xi = rng.normal(size=(k, b, p)) * scale
+    xi[:, :, 0] = 1.0
+    targets = np.einsum("kbp,pm->kbm", xi, rng.normal(size=(p, m))) + rng.normal(size=(k, b, m))
+    phi = rng.uniform(0.0, 1.0, size=(k, b, r))
+    left = np.empty((k, m))
+    for step in range(k):
+        composite_update(fit, covariance, active, phi[step], xi[step] / scale, targets[step],
+                         scale, forgetting=1.0, trace_cap=p * p0, global_forgetting=1.0)
+        left[step] = targets[step, 0] - xi[step, 0] @ fit[0, r].reshape(p, m)
+    z = xi[:, 0] / scale
+    glob = ridge(z, targets[:, 0], np.ones(k), np.zeros((p, m)), p0) / scale[:, None]
+    np.testing.assert_allclose(fit[0, r].reshape(p, m), glob, rtol=1e-8, atol=1e-10)
+    for j in range(r):
+        expected = ridge(z, left, phi[:, 0, j], np.zeros((p, m)), p0) / scale[:, None]
+        np.testing.assert_allclose(fit[0, j].reshape(p, m), expected, rtol=1e-8, atol=1e-10)
+
+
+def test_the_global_part_follows_a_change_where_the_arm_is_not():
+    """Two far-apart rules, samples only near rule 0: with local_rls the output near rule 1
+    keeps what it had (0), with global_local_rls it follows the residual at once (the global
+    fit is shared by every rule), while the output near rule 0 matches it either way."""
+    outputs = {}
+    for learning in ("local_rls", "global_local_rls"):
+        params = EvolvingParameters(base=base(n_outputs=1, footprint=np.zeros(2)),
+                                    growth="novelty", pruning="none",
+                                    residual_learning=learning, global_forgetting=0.99)
+        bank = params.new_bank()
+        bank.active[0, :2] = True
+        bank.centers[0, :2] = [[-3.0, 0.0], [3.0, 0.0]]
+        activity = np.full((1, 4), 0.5)
+        covariance, fit = params.new_covariance(), params.new_fit()
+        near, far = np.array([[-3.0, 0.0]]), np.array([[3.0, 0.0]])
+        for _ in range(300):
+            sample = CompositeSample(covariance, fit, near, np.zeros((1, 0)),
+                                     np.array([[2.0]]))
+            step = evolving_step(bank, activity, near, np.zeros((1, 1)), np.zeros((1, 0)),
+                                 params, composite=sample)
+            covariance, fit = step.covariance, step.fit
+        assert fit.shape == (1, 4 + params.global_slots, 1)
+        outputs[learning] = [evolving_step(bank, activity, x, np.zeros((1, 1)),
+                                           np.zeros((1, 0)), params,
+                                           composite=CompositeSample(covariance, fit)).y[0, 0]
+                             for x in (near, far)]
+    # local: the ridge prior 1/p0 leaves 2 − 1.9994 after 300 samples; global + local: the
+    # rule still holds some of what the global had not learnt yet (2.0028, 1.9999; observed)
+    np.testing.assert_allclose(outputs["local_rls"], [2.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose(outputs["global_local_rls"], [2.0, 2.0], atol=5e-3)
+
+
+@pytest.mark.parametrize("overlap, ratio", [(0.25, 0.25 * 2 * np.sqrt(2.0)), (1.0, 1.0)])
+def test_a_new_rules_widths_come_from_its_nearest_neighbour(overlap, ratio):
+    """width_overlap κ: θ = θ_M · min(1, κ δ), δ = ‖(x − c_nearest)/θ_M‖ (here 2√2)."""
+    params = EvolvingParameters(base=base(), growth="novelty", pruning="none",
+                                width_overlap=overlap)
+    bank = params.new_bank()
+    bank.active[0, :2] = True
+    bank.centers[0, :2] = [[0.0, 0.0], [-5.0, 5.0]]
+    x = np.array([[1.2, 1.2]])  # 2 θ_M from rule 0 along each input: upper firing 0.05
+    grown = evolving_step(bank, np.full((1, 4), 0.5), x, np.zeros((1, 2)), np.zeros((1, 0)),
+                          params)
+    assert grown.change[0] == 1
+    np.testing.assert_allclose(grown.bank.widths[0, 2], 0.6 * ratio, rtol=1e-12)
+
+
 @pytest.mark.parametrize("option, value, message", [
     ("residual_learning", "rls", "residual_learning must be one of"),
+    ("global_forgetting", 0.0, "global_forgetting must be in"),
+    ("width_overlap", -0.5, "width_overlap must be"),
     ("weight_rate", "fast", "weight_rate must be one of"),
     ("forgetting", 0.0, "forgetting must be in"),
     ("initial_covariance", -1.0, "initial_covariance must be"),
@@ -174,12 +256,22 @@ def test_bad_options_name_themselves(option, value, message):
     ("residual_regressors", "measured", "residual_regressors must be one of"),
     ("residual_filter", -0.01, "residual_filter must be"),
     ("residual_filter", "fast", "residual_filter must be"),
+    ("global_forgetting", "slow", "global_forgetting must be a number"),
+    ("width_overlap", None, None),
 ])
 def test_bad_config_options_name_themselves(option, value, message):
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 
+    if message is None:  # unset: the preset's value
+        FuzzyConfig(residual_learning="local_rls", **{option: value}).check()
+        return
     with pytest.raises(ValueError, match=message):
         FuzzyConfig(residual_learning="local_rls", **{option: value}).check()
+
+
+def test_width_overlap_needs_the_preset_width():
+    with pytest.raises(ValueError, match="width_overlap .* new_rule_width"):
+        EvolvingParameters(base=base(new_rule_width="newest"), width_overlap=0.5)
 
 
 def linear_model(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray):

@@ -366,9 +366,10 @@ def test_everything_works_without_numba():
 
 
 def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does():
-    """residual_learning (the per-rule RLS fit, its covariances and fitted consequents through
-    growth and pruning) and weight_rate="normalized" on the kernel: the same decisions and the
-    same numbers as the NumPy reference to round-off, over random configurations."""
+    """residual_learning (the per-rule RLS fit, alone or after a global fit, its covariances and
+    fitted consequents through growth and pruning), weight_rate="normalized" and the widths of
+    a new rule from its neighbours on the kernel: the same decisions and the same numbers as
+    the NumPy reference to round-off, over random configurations."""
     from sot2_drake.core.fuzzy_composite import CompositeSample
 
     rng = np.random.default_rng(11)
@@ -385,14 +386,18 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
             n_regressors=p, growth="novelty", novelty_threshold=0.4, activity_window=5,
             pruning=str(rng.choice(["activity", "index", "none"])), prune_threshold=0.1,
             new_rule_weight=str(rng.choice(["error", "output", "output_plus_error"])),
-            residual_learning="local_rls", forgetting=float(rng.choice([1.0, 0.99])),
+            residual_learning=str(rng.choice(["local_rls", "global_local_rls"])),
+            forgetting=float(rng.choice([1.0, 0.99])),
+            global_forgetting=float(rng.choice([1.0, 0.98])),
+            width_overlap=float(rng.choice([0.0, 0.5])),
             initial_covariance=float(rng.choice([1.0, 10.0])),
             weight_rate=str(rng.choice(["firing", "normalized"])),
             leakage=float(rng.choice([0.0, 1e-3])))
         reference = EvolvingParameters(base=FuzzyParameters(**base, kernel="numpy"), **options)
         compiled = EvolvingParameters(base=FuzzyParameters(**base, kernel="numba"), **options)
         state = {"numpy": (reference.new_bank().pack(), np.zeros(b * r),
-                           reference.new_covariance().reshape(-1), np.zeros(b * r * p * m))}
+                           reference.new_covariance().reshape(-1),
+                           reference.new_fit().reshape(-1))}
         state["numba"] = state["numpy"]
         before = None
         for _ in range(60):
@@ -416,4 +421,4 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
                 if oracle.size:
                     worst = max(worst, float(np.max(np.abs(mine - oracle))))
             before = (x, xi)
-    assert worst < 1e-12  # observed ≤ 7e-16
+    assert worst < 1e-12  # observed ≤ 3.6e-15 (fits of a few units)

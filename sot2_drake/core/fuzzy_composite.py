@@ -41,6 +41,16 @@ the same second-order low-pass L(z) = [α/(1 − (1 − α) z⁻¹)]², α = h/(
 r̂_f = L[τ_applied] − model(L[q], L[q̇], L[Δq̇/h]): for a locally constant consequent the filter
 commutes with the fit (L[F ξ] = F L[ξ]), while the white noise of Δq̇/h (a velocity noise
 divided by h) is cut by the two poles. τ = 0 is the unfiltered sample, exactly.
+
+**A global part** (``residual_learning: global_local_rls``; hierarchical local model networks,
+Nelles 2001 §14, and the global-plus-local models of the LOLIMOT family): one more consequent
+F_0, shared by every rule, is fitted by plain RLS (forgetting ``global_forgetting`` λ_0, same
+trace cap) to r̂ on every sample, and the rules' F_j to what it leaves, r̂ − F_0ᵀ z (after its
+step): c_j = (W_j + F_0 + F_j) ξ̃. With normalised firing Σ_j φ_j = 1 the span is the same as the
+local rules' alone (F_0 adds nothing a bank cannot represent); what it changes is the learning:
+a change of the arm that is global (a payload, a mass) is followed everywhere at once, at
+the rate of λ_0, instead of only where the arm passes next. F_0 and its P_0 are stored as one
+more slot after the R rules' (``(B, R+1, …)``; no rule ever shifts into or out of it).
 """
 
 from __future__ import annotations
@@ -50,10 +60,11 @@ from typing import Any
 import numpy as np
 
 __all__ = ["RESIDUAL_LEARNING", "RESIDUAL_REGRESSORS", "CompositeSample", "ResidualSampler",
-           "local_rls_update", "new_covariance"]
+           "composite_update", "global_slots", "local_rls_update", "new_covariance"]
 
-RESIDUAL_LEARNING = ("none", "local_rls")
-"""``"none"``: the s- (or e-) driven law alone; ``"local_rls"``: plus the per-rule fit."""
+RESIDUAL_LEARNING = ("none", "local_rls", "global_local_rls")
+"""``"none"``: the s- (or e-) driven law alone; ``"local_rls"``: plus the per-rule fit;
+``"global_local_rls"``: a global fit F_0 plus the per-rule fit of what it leaves."""
 
 RESIDUAL_REGRESSORS = ("reference", "realized")
 """What the fit regresses r̂ on: ``"reference"`` the regressors ξ the network saw at the period's
@@ -68,8 +79,9 @@ class CompositeSample:
     """One measured sample of the residual and what the network saw then.
 
     Attributes:
-        covariance: ``(B, R, P, P)`` each rule's covariance; fit: ``(B, R, P·m)`` each rule's
-            fitted consequent W_fit (the cycle updates copies, never the caller's arrays).
+        covariance: ``(B, R+G, P, P)`` each rule's covariance; fit: ``(B, R+G, P·m)`` each
+            rule's fitted consequent W_fit, then (G = 1, ``global_local_rls``) the global
+            fit's (the cycle updates copies, never the caller's arrays).
         x: ``(B, d)`` antecedent inputs at the sample; xi: ``(B, P-1)`` its regressors.
         target: ``(B, m)`` the measured residual r̂ (N·m), or None for no sample this cycle
             (the covariance still follows the structure).
@@ -89,6 +101,46 @@ class CompositeSample:
 def new_covariance(p: int, initial: float) -> np.ndarray:
     """P of a new rule: ``initial`` × the identity (P × P)."""
     return initial * np.eye(p)
+
+
+def global_slots(residual_learning: str) -> int:
+    """G: the slots after the R rules' in the covariances and fits (1 for the global fit)."""
+    return 1 if residual_learning == "global_local_rls" else 0
+
+
+def composite_update(
+    weights: np.ndarray,
+    covariance: np.ndarray,
+    active: np.ndarray,
+    phi: np.ndarray,
+    z: np.ndarray,
+    target: np.ndarray,
+    scale: np.ndarray,
+    forgetting: float,
+    trace_cap: float,
+    global_forgetting: float | None = None,
+) -> None:
+    """In place: the composite fit's step. ``weights`` ``(B, R+G, P·m)``, ``covariance``
+    ``(B, R+G, P, P)``, ``active``/``phi`` ``(B, R)``, the rest as :func:`local_rls_update`.
+    With ``global_forgetting`` (G = 1) the global slot takes a plain RLS step towards
+    ``target`` first (activation 1, λ_0), and the rules fit ``target − F_0ᵀ z``."""
+    b, r = active.shape
+    if global_forgetting is None:
+        local_rls_update(weights, covariance, active, phi, z, target, scale, forgetting,
+                         trace_cap)
+        return
+    p = z.shape[1]
+    m = weights.shape[2] // p
+    one = np.ones((b, 1))
+    fit0, cov0 = weights[:, r:].copy(), covariance[:, r:].copy()
+    local_rls_update(fit0, cov0, one > 0.0, one, z, target, scale, global_forgetting,
+                     trace_cap)
+    weights[:, r:], covariance[:, r:] = fit0, cov0
+    w0 = fit0.reshape(b, p, m) * scale[None, :, None]
+    left = target - np.einsum("bp,bpm->bm", z, w0)
+    fit, cov = weights[:, :r].copy(), covariance[:, :r].copy()
+    local_rls_update(fit, cov, active, phi, z, left, scale, forgetting, trace_cap)
+    weights[:, :r], covariance[:, :r] = fit, cov
 
 
 def local_rls_update(

@@ -14,7 +14,9 @@ of :class:`EvolvingParameters`:
 * **growth** ``"index"`` (k_d < α1, the paper's (34)) or ``"novelty"``: a rule is added when the
   best upper firing strength max_j f̄_j(x) of the current input is below ``novelty_threshold``
   (SEIT2FNN, Juang & Tsao 2008; SOFNN, Leng et al. 2004); its centre is x, its widths the preset
-  θ_M;
+  θ_M, or with ``width_overlap`` κ > 0 from its neighbours: θ = θ_M · min(1, κ·δ) with δ the
+  distance from x to the nearest rule's centre in units of θ_M, ‖(x − c_j)/θ_M‖ (SEIT2FNN's
+  overlap rule, bounded by the preset; never below the width floor);
 * **pruning** ``"index"`` (k_d > α2, the least active rule now, (36)), ``"activity"`` (a rule
   whose activation averaged over ``activity_window`` cycles, ā_j ← ā_j + (φ_j − ā_j)/W, falls
   below ``prune_threshold``; a new rule starts at ā = 1/K) or ``"none"``; never below one rule;
@@ -48,7 +50,8 @@ from sot2_drake.core.fuzzy_composite import (
     RESIDUAL_LEARNING,
     RESIDUAL_REGRESSORS,
     CompositeSample,
-    local_rls_update,
+    composite_update,
+    global_slots,
     new_covariance,
 )
 from sot2_drake.core.fuzzy_learning import rule_index
@@ -84,7 +87,9 @@ class EvolvingParameters:
         weight_limit: L, per output ``(m,)`` or scalar, > 0 (inf for none).
         dead_zone: no adaptation while max|σ| < dead_zone (same unit as σ).
         residual_learning, forgetting, initial_covariance: the composite fit
-            (:mod:`~sot2_drake.core.fuzzy_composite`), its λ and p0.
+            (:mod:`~sot2_drake.core.fuzzy_composite`), its λ and p0;
+            ``global_forgetting``: λ_0 of its global part (``"global_local_rls"``).
+        width_overlap: κ of a new rule's widths from its nearest neighbour (0: θ_M).
         residual_regressors, residual_filter: how the controller forms the fit's samples
             (:class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`: ``"reference"`` or
             ``"realized"`` regressors, the filter's τ in s); the cycle itself does not read them.
@@ -109,6 +114,8 @@ class EvolvingParameters:
     initial_covariance: float = 10.0
     residual_regressors: str = "reference"
     residual_filter: float = 0.0
+    global_forgetting: float = 0.999
+    width_overlap: float = 0.0
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -141,6 +148,13 @@ class EvolvingParameters:
             raise ValueError(f"dead_zone must be finite and >= 0, got {self.dead_zone}")
         if not (math.isfinite(self.forgetting) and 0.0 < self.forgetting <= 1.0):
             raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
+        if not (math.isfinite(self.global_forgetting) and 0.0 < self.global_forgetting <= 1.0):
+            raise ValueError(f"global_forgetting must be in (0, 1], got {self.global_forgetting}")
+        if not (math.isfinite(self.width_overlap) and self.width_overlap >= 0.0):
+            raise ValueError(f"width_overlap must be finite and >= 0, got {self.width_overlap}")
+        if self.width_overlap > 0.0 and base.new_rule_width != "preset":
+            raise ValueError("width_overlap sets a new rule's widths from its neighbours: it "
+                             "needs new_rule_width 'preset', not 'newest'")
         if not (math.isfinite(self.initial_covariance) and self.initial_covariance > 0.0):
             raise ValueError(f"initial_covariance must be finite and > 0, got "
                              f"{self.initial_covariance}")
@@ -177,12 +191,24 @@ class EvolvingParameters:
         base = self.base
         return RuleBank.state_size(base.batch, base.max_rules, base.n_inputs, self.weight_width)
 
+    @property
+    def global_slots(self) -> int:
+        """G: 1 with ``residual_learning="global_local_rls"`` (the global fit's slot after the
+        R rules' in the covariances and fits), else 0."""
+        return global_slots(self.residual_learning)
+
     def new_covariance(self) -> np.ndarray:
-        """The covariances of an empty bank for ``residual_learning``: ``(B, R, P, P)``, each
-        ``initial_covariance`` × I."""
+        """The covariances of an empty bank for ``residual_learning``: ``(B, R+G, P, P)``,
+        each ``initial_covariance`` × I."""
         base = self.base
         one = new_covariance(self.n_regressors, self.initial_covariance)
-        return np.broadcast_to(one, (base.batch, base.max_rules) + one.shape).copy()
+        slots = base.max_rules + self.global_slots
+        return np.broadcast_to(one, (base.batch, slots) + one.shape).copy()
+
+    def new_fit(self) -> np.ndarray:
+        """The fitted consequents of an empty bank: ``(B, R+G, P·m)`` zeros."""
+        base = self.base
+        return np.zeros((base.batch, base.max_rules + self.global_slots, self.weight_width))
 
 
 class EvolvingResult(NamedTuple):
@@ -194,9 +220,10 @@ class EvolvingResult(NamedTuple):
     k_d: np.ndarray
     change: np.ndarray
     covariance: np.ndarray | None = None
-    """``(B, R, P, P)`` with ``residual_learning`` (the composite sample's, updated)."""
+    """``(B, R+G, P, P)`` with ``residual_learning`` (the composite sample's, updated)."""
     fit: np.ndarray | None = None
-    """``(B, R, P·m)`` the fitted consequents with ``residual_learning`` (updated)."""
+    """``(B, R+G, P·m)`` the fitted consequents with ``residual_learning`` (updated; the
+    global fit in slot R with G = 1)."""
 
 
 def _consequents(w: np.ndarray, xi_full: np.ndarray, p: int, m: int) -> np.ndarray:
@@ -262,12 +289,14 @@ def evolving_step(
     act_avg = np.asarray(activity, dtype=float).copy()
     s[~act] = theta
     k = act.sum(axis=1)
-    cov = fit = None
+    cov = fit = cov_all = fit_all = None
     if params.residual_learning != "none":
         if composite is None:
             raise ValueError("residual_learning needs the composite sample (covariances)")
-        cov = np.array(composite.covariance, dtype=float).reshape(b, r, p, p)
-        fit = np.array(composite.fit, dtype=float).reshape(b, r, p * m)
+        slots = r + params.global_slots
+        cov_all = np.array(composite.covariance, dtype=float).reshape(b, slots, p, p)
+        fit_all = np.array(composite.fit, dtype=float).reshape(b, slots, p * m)
+        cov, fit = cov_all[:, :r], fit_all[:, :r]  # the rules' (views)
         if composite.target is not None and not frozen and k.any():
             xs = np.asarray(composite.x, dtype=float).reshape(b, d)
             zs = np.ones((b, p))
@@ -275,9 +304,10 @@ def evolving_step(
                 zs[:, 1:] = np.asarray(composite.xi, dtype=float).reshape(b, p - 1)
             scale_full = params._cache["scale_full"]
             at_sample = _forward(c, s, _consequents(w, zs, p, m), act, bank.q, xs, base)
-            local_rls_update(fit, cov, act, _activations(at_sample.psi), zs / scale_full,
+            composite_update(fit_all, cov_all, act, _activations(at_sample.psi), zs / scale_full,
                              np.asarray(composite.target, dtype=float).reshape(b, m),
-                             scale_full, params.forgetting, params.initial_covariance * p)
+                             scale_full, params.forgetting, params.initial_covariance * p,
+                             params.global_forgetting if params.global_slots else None)
     tg = float(bank.cycle) if bank.cycle > 2 else 2.0
     ee = np.einsum("bm,bm->b", sigma, sigma) / base.experience_scale ** 2
     with np.errstate(invalid="ignore"):
@@ -321,6 +351,10 @@ def evolving_step(
             width = theta
             if base.new_rule_width == "newest" and kk > 0:
                 width = s[row, kk - 1].copy()
+            elif params.width_overlap > 0.0 and kk > 0:  # from the nearest neighbour
+                near = (((x[row] - c[row, :kk]) / theta) ** 2).sum(axis=1).min()
+                width = np.maximum(theta * min(1.0, params.width_overlap * math.sqrt(near)),
+                                   cache["floor"][row, slot])
             new_weight = np.zeros(params.weight_width)
             local = None
             if kk > 0 and (params.new_rule_weight != "error" or fit is not None):
@@ -340,7 +374,11 @@ def evolving_step(
                 cov[row, slot] = new_covariance(p, params.initial_covariance)
             change[row] = 1
 
-    values = _consequents(w if fit is None else w + fit, xi_full, p, m)
+    if fit is None:
+        values = _consequents(w, xi_full, p, m)
+    else:  # (W_j + F_j [+ F_0]) ξ̃
+        values = _consequents(w + fit + fit_all[:, r:].sum(axis=1, keepdims=True), xi_full, p,
+                              m)
     fw = _forward(c, s, values, act, bank.q, x, base)
     y = fw.y.copy()
     limit = params._cache["limit"]
@@ -385,7 +423,7 @@ def evolving_step(
             bound = params._cache["bound"]
             np.clip(w, -bound, bound, out=w)
     return EvolvingResult(RuleBank(c, s, w, act, bank.q.copy(), bank.cycle + 1), act_avg, y,
-                          kd, change, cov, fit)
+                          kd, change, cov_all, fit_all)
 
 
 def evolving_step_packed(

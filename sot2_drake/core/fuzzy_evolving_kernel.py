@@ -15,7 +15,9 @@ parameters refuse for it), the indices ``"ratio"`` and ``"literal"`` (not a call
 ``growth``, ``pruning``, ``new_rule_weight``, ``at_capacity`` and ``new_rule_width`` option,
 any P (TSK consequents),
 leakage (σ- and e-modification), weight limits, dead zone, frozen cycles, the normalised weight
-rate, the composite fit (``residual_learning``), any batch ``B``, type-1 (``Δσ = 0``) and
+rate, the composite fit (``residual_learning``, local and global + local, in
+:mod:`sot2_drake.core.fuzzy_evolving_fit`), widths from the neighbours (``width_overlap``),
+any batch ``B``, type-1 (``Δσ = 0``) and
 type-2 — i.e. whatever :func:`sot2_drake.core.fuzzy_types.kernel_unsupported_reason` accepts
 for ``params.base``.
 
@@ -30,9 +32,10 @@ TSK rule (``φ @ W``, BLAS in NumPy) is a sequential sum, so it can differ in th
 Compilation: on first use (a few seconds) or from the on-disk cache next to the loops module;
 :func:`warm_up` does it ahead of time (call it in a parent process before starting workers).
 The loops call ``fuzzy_kernel_loops._forward`` (and through it
-``type_reduction_kernel``): numba's cache does not notice edits to those other files, so after
-changing them delete ``sot2_drake/core/__pycache__/fuzzy_evolving_loops.*`` (or touch
-``fuzzy_evolving_loops.py``) to recompile.
+``type_reduction_kernel``) and ``fuzzy_evolving_fit``: numba's cache does not notice edits to
+those other files, so after changing them delete
+``sot2_drake/core/__pycache__/fuzzy_evolving_loops.*`` (or touch ``fuzzy_evolving_loops.py``)
+to recompile.
 
 This module does not import :mod:`sot2_drake.core.fuzzy_evolving` (which imports it): it reads
 the :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters` it is given by attribute.
@@ -61,6 +64,8 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_ETA_S,
     _E_ETA_W,
     _E_FORGET,
+    _E_FORGET0,
+    _E_GLOBAL,
     _E_HEAD,
     _E_LEAK,
     _E_LITERAL,
@@ -70,6 +75,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_NEWEST,
     _E_NORMALIZED,
     _E_NOVELTY,
+    _E_OVERLAP,
     _E_P,
     _E_P0,
     _E_PRUNE,
@@ -167,6 +173,9 @@ def _config(params: Any) -> np.ndarray:
     head[_E_FORGET] = params.forgetting
     head[_E_P0] = params.initial_covariance
     head[_E_NORMALIZED] = params.weight_rate == "normalized"
+    head[_E_GLOBAL] = params.global_slots
+    head[_E_FORGET0] = params.global_forgetting
+    head[_E_OVERLAP] = params.width_overlap
     # ln K with NumPy's log, as `estimation_error` takes it (NaN at K = 0)
     log_k = np.concatenate(([math.nan], np.log(np.arange(1, r + 1, dtype=float))))
     cfg = np.concatenate((head, cache["theta"], cache["footprint"], cache["floor"][0, 0], log_k,
@@ -189,7 +198,8 @@ def _layout(params: Any) -> tuple[Any, ...] | bool:
             m = base.n_outputs
             n = RuleBank.state_size(b, r, d, params.weight_width)
             p = params.n_regressors
-            cuts = np.cumsum([n, b * r, b * m, b, b, b * r * p * p]).tolist()
+            slots = r + params.global_slots
+            cuts = np.cumsum([n, b * r, b * m, b, b, b * slots * p * p]).tolist()
             empty = np.zeros((b, 0))
             empty.flags.writeable = False
             none = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)),

@@ -13,22 +13,24 @@ import math
 
 import numpy as np
 
+from sot2_drake.core.fuzzy_evolving_fit import _composite_fit, _dot2
 from sot2_drake.core.fuzzy_kernel_loops import _KM, _forward, _jit, numba
 from sot2_drake.core.type_reduction_kernel import km_size, km_views
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
 
-# Configuration vector (float64, read-only): 31 scalars (option codes, thresholds, rates,
-# shape, the exponent 2.0, the composite fit's λ and p0), then θ_M (d), Δσ (d), the width floor
+# Configuration vector (float64, read-only): 34 scalars (option codes, thresholds, rates,
+# shape, the exponent 2.0, the composite fit's λ and p0, its global slots G and λ_0, the width
+# overlap κ), then θ_M (d), Δσ (d), the width floor
 # (d), ln K for K = 0..R (R+1, NaN at 0), the output limit L (m), the bound of every stored
 # weight (P·m) and the regressor scales with the constant's 1 (P).
 _E_REDUCER, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
 _E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
 _E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
 _E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO, _E_EMOD = range(20, 27)
-_E_COMPOSITE, _E_FORGET, _E_P0, _E_NORMALIZED = range(27, 31)
-_E_HEAD = 31
+_E_COMPOSITE, _E_FORGET, _E_P0, _E_NORMALIZED, _E_GLOBAL, _E_FORGET0, _E_OVERLAP = range(27, 34)
+_E_HEAD = 34
 
 # Codes of the string options (pruning, new_rule_weight).
 PRUNE_CODES = {"index": 0.0, "activity": 1.0, "none": 2.0}
@@ -36,21 +38,6 @@ NEW_WEIGHT_CODES = {"error": 0.0, "output_plus_error": 1.0, "output": 2.0}
 
 _NAN = math.nan
 _INF = math.inf
-
-
-@_jit
-def _dot2(a, b):
-    """``Σ a_i b_i`` as NumPy's ``einsum`` computes it on a contiguous pair (baseline SSE: two
-    lanes, even and odd terms, each a multiply then an add, then lane 0 + lane 1; exact for
-    fewer than 8 terms, an approximation of its unrolled loop beyond)."""
-    even = 0.0
-    odd = 0.0
-    for i in range(a.shape[0]):
-        if i % 2 == 0:
-            even = even + a[i] * b[i]
-        else:
-            odd = odd + a[i] * b[i]
-    return even + odd
 
 
 @_jit
@@ -71,7 +58,8 @@ def _consequents(w, xi, np_, nm, vals):
 def _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite):
     """In place: drop rule ``victim`` of network ``b``, shifting the later rules down (and
     their covariances and fitted consequents with ``composite``; the freed last slot keeps a
-    stale copy of those, as the NumPy reference does: a new rule overwrites both)."""
+    stale copy of those, as the NumPy reference does: a new rule overwrites both; the global
+    slot after the rules never moves)."""
     nr, nd = c.shape[1], c.shape[2]
     nw = w.shape[2]
     for j in range(victim, nr - 1):
@@ -98,56 +86,15 @@ def _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite):
 
 
 @_jit
-def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap):
-    """In place: one firing-weighted RLS step of every active rule's fitted consequent towards
-    ``target`` (``fuzzy_composite.local_rls_update``, operation for operation)."""
-    nb, nr, nw = fit.shape
-    np_ = scale.shape[0]
-    nm = nw // np_
-    z = np.empty(np_)
-    pz = np.empty(np_)
-    gain = np.empty(np_)
-    wz = np.empty((np_, nm))
-    upd = np.empty((np_, np_))
+def _sum_fits(w, fit, ng, wt):
+    """``wt = W + F`` per rule, ``+ F_0`` (the global slot R) with ``ng`` (as the reference:
+    ``(w + fit) + F_0``)."""
+    nb, nr, nw = w.shape
     for b in range(nb):
-        z[0] = 1.0 / scale[0]
-        for p in range(1, np_):
-            z[p] = xis[b, p - 1] / scale[p]
         for j in range(nr):
-            a = psi[b, j]
-            if not act[b, j] or not a >= 1e-6:
-                continue
-            for p in range(np_):
-                pz[p] = _dot2(cov[b, j, p], z)
-            lam = 1.0 - (1.0 - forgetting) * a
-            denom = lam + a * _dot2(z, pz)
-            ratio = a / denom
-            for p in range(np_):
-                gain[p] = ratio * pz[p]
-                for v in range(nm):
-                    wz[p, v] = fit[b, j, p * nm + v] * scale[p]
-            for v in range(nm):
-                pred = 0.0
-                for p in range(np_):
-                    pred = pred + z[p] * wz[p, v]
-                err = target[b, v] - pred
-                for p in range(np_):
-                    wz[p, v] = wz[p, v] + gain[p] * err
-            for p in range(np_):
-                for v in range(nm):
-                    fit[b, j, p * nm + v] = wz[p, v] / scale[p]
-            trace = 0.0
-            for p in range(np_):
-                for q in range(np_):
-                    upd[p, q] = cov[b, j, p, q] - gain[p] * pz[q]
-                trace = trace + upd[p, p]
-            div = lam if trace / lam <= cap else 1.0
-            for p in range(np_):
-                for q in range(np_):
-                    upd[p, q] = upd[p, q] / div
-            for p in range(np_):
-                for q in range(np_):
-                    cov[b, j, p, q] = 0.5 * (upd[p, q] + upd[q, p])
+            for k in range(nw):
+                v = w[b, j, k] + fit[b, j, k]
+                wt[b, j, k] = v + fit[b, nr, k] if ng > 0 else v + 0.0
 
 
 @_jit
@@ -207,7 +154,9 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         raise ValueError("fuzzy_evolving_kernel: inconsistent configuration vector")
     composite = cfg[_E_COMPOSITE] != 0.0
     npp = np_ * np_
-    if composite and (cov_in.shape[0] != br * npp or fit_in.shape[0] != br * nw):
+    ng = int(cfg[_E_GLOBAL])  # the global fit's slot after the rules' (0 or 1)
+    brg = nb * (nr + ng)
+    if composite and (cov_in.shape[0] != brg * npp or fit_in.shape[0] != brg * nw):
         raise ValueError("fuzzy_evolving_kernel: covariances or fits do not match the bank")
     if composite and has_target and (xs.shape[0] != nb or xs.shape[1] != nd
                                      or target.shape[0] != nb or target.shape[1] != nm
@@ -229,6 +178,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     leak = cfg[_E_LEAK]
     emod = cfg[_E_EMOD] != 0.0
     bounded = cfg[_E_BOUNDED] != 0.0
+    overlap = cfg[_E_OVERLAP]
     o = _E_HEAD
     theta = cfg[o : o + nd]
     dsig = cfg[o + nd : o + 2 * nd]
@@ -239,14 +189,14 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     scale = cfg[o + nm + nw : o + nm + nw + np_]
 
     head = n + br + nb * nm + 2 * nb
-    out = np.empty(head + (br * (npp + nw) if composite else 0))
+    out = np.empty(head + (brg * (npp + nw) if composite else 0))
     if composite:
-        cov = out[head : head + br * npp].reshape((nb, nr, np_, np_))
-        fit = out[head + br * npp :].reshape((nb, nr, nw))
-        for k in range(br * npp):
+        cov = out[head : head + brg * npp].reshape((nb, nr + ng, np_, np_))
+        fit = out[head + brg * npp :].reshape((nb, nr + ng, nw))
+        for k in range(brg * npp):
             out[head + k] = cov_in[k]
-        for k in range(br * nw):
-            out[head + br * npp + k] = fit_in[k]
+        for k in range(brg * nw):
+            out[head + brg * npp + k] = fit_in[k]
     else:
         cov = np.empty((0, 0, 0, 0))
         fit = np.empty((0, 0, 0))
@@ -295,13 +245,10 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         if any_rule:
             _forward(c, s, w if np_ == 1 else vals, act, q, xs, dsig, mode, logf, f, coef,
                      psi, y, kmb)
-            _local_rls(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
-                       cfg[_E_P0] * np_)
+            _composite_fit(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
+                           cfg[_E_P0] * np_, nr, ng > 0, cfg[_E_FORGET0])
     if composite:
-        for b in range(nb):
-            for j in range(nr):
-                for k in range(nw):
-                    wt[b, j, k] = w[b, j, k] + fit[b, j, k]
+        _sum_fits(w, fit, ng, wt)
 
     # The forward pass of the bank as it came (novelty growth reads its upper firing, index
     # pruning its activations; reused as the cycle's output when nothing changes).
@@ -423,8 +370,24 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                 if new_w != 2:
                     for v in range(nm):
                         new_weight[v] = new_weight[v] + sigma[b, v]
+                ratio = 1.0
+                if overlap > 0.0 and kk > 0:  # widths from the nearest neighbour
+                    near = _INF
+                    for j in range(kk):
+                        dist = 0.0
+                        for i in range(nd):
+                            u = (x[b, i] - c[b, j, i]) / theta[i]
+                            dist = dist + u * u
+                        if dist < near:
+                            near = dist
+                    ratio = min(1.0, overlap * math.sqrt(near))
                 for i in range(nd):
-                    s[b, kk, i] = s[b, kk - 1, i] if (newest and kk > 0) else theta[i]
+                    if newest and kk > 0:
+                        s[b, kk, i] = s[b, kk - 1, i]
+                    elif overlap > 0.0 and kk > 0:
+                        s[b, kk, i] = max(theta[i] * ratio, floor[i])
+                    else:
+                        s[b, kk, i] = theta[i]
                     c[b, kk, i] = x[b, i]
                 for k in range(nw):
                     w[b, kk, k] = new_weight[k]
@@ -435,10 +398,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     # (27)-(30) with the post-structure parameters: the output of this cycle.
     if any_change or not have_before:
         if composite:
-            for b in range(nb):
-                for j in range(nr):
-                    for k in range(nw):
-                        wt[b, j, k] = w[b, j, k] + fit[b, j, k]
+            _sum_fits(w, fit, ng, wt)
         if np_ > 1:
             _consequents(wt, xi, np_, nm, vals)
         _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)

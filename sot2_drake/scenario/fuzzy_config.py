@@ -52,7 +52,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
         leakage_modification="sigma",
         residual_learning="none", forgetting=0.999, initial_covariance=10.0,
-        residual_regressors="reference", residual_filter=0.0,
+        residual_regressors="reference", residual_filter=0.0, global_forgetting=0.999,
+        width_overlap=0.0,
     ),
 }
 PRESETS["default"] = dict(
@@ -153,9 +154,11 @@ class FuzzyConfig:
     """"firing": ΔW_j = η φ_j ξ̃ σ; "normalized": η / Σ_k φ_k², so along the current input the
     bank adapts as fast as one rule."""
     residual_learning: str | None = None
-    """"none", or "local_rls": each rule's consequent also fitted, by firing-weighted
+    """"none", "local_rls": each rule's consequent also fitted, by firing-weighted
     recursive least squares, to the residual torque the controller's model misses, measured
-    each period (composite learning, ``sot2_drake.core.fuzzy_composite``)."""
+    each period (composite learning, ``sot2_drake.core.fuzzy_composite``), or
+    "global_local_rls": a global consequent F_0 shared by every rule fitted to that residual
+    by RLS, and the rules' fits to what it leaves (a hierarchical global + local fit)."""
     forgetting: float | None = None
     """λ of the residual fit, per period, applied in proportion to each rule's firing."""
     initial_covariance: float | None = None
@@ -167,6 +170,11 @@ class FuzzyConfig:
     residual_filter: float | None = None
     """τ (s) of the second-order low-pass applied to every quantity of the residual fit's
     samples alike (filtered regression: cuts Δq̇/h's noise); 0 = none."""
+    global_forgetting: float | None = None
+    """λ_0 of the global part of "global_local_rls", per period (1: no forgetting)."""
+    width_overlap: float | None = None
+    """κ: a new rule's widths θ_M · min(1, κ·δ), δ the distance to the nearest rule's centre in
+    units of θ_M (0: the preset θ_M; needs new_rule_width "preset")."""
     kernel: str | None = None
     """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
     adapt_q: bool | None = None
@@ -200,6 +208,10 @@ class FuzzyConfig:
                               ("residual_regressors", RESIDUAL_REGRESSORS)):
             if v[name] not in options:
                 raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
+        for name in ("global_forgetting", "width_overlap"):
+            value = v[name]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{name} must be a number, got {value!r}")
         tau = v["residual_filter"]
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (
                 math.isfinite(tau) and tau >= 0.0):
@@ -290,4 +302,6 @@ class FuzzyConfig:
             initial_covariance=v["initial_covariance"],
             residual_regressors=v["residual_regressors"],
             residual_filter=float(v["residual_filter"]),
+            global_forgetting=float(v["global_forgetting"]),
+            width_overlap=float(v["width_overlap"]),
         ), structure

@@ -208,8 +208,7 @@ class FuzzyCompensator(LeafSystem):
             self._sample_index = self.DeclareDiscreteState(self._sampler.initial())
             self._covariance_index = self.DeclareDiscreteState(
                 params.new_covariance().reshape(-1))
-            self._fit_index = self.DeclareDiscreteState(
-                np.zeros(batch * base.max_rules * params.weight_width))
+            self._fit_index = self.DeclareDiscreteState(params.new_fit().reshape(-1))
         self._whole_arm = structure == "whole_arm"
         self._single = batch == 1
         self._limits = self._effort if self._effort is not None else np.full(n, math.inf)

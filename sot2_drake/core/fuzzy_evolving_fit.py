@@ -1,0 +1,110 @@
+"""The compiled composite fit of the self-evolving cycle (``numba.njit(cache=True)``).
+
+Called by :mod:`sot2_drake.core.fuzzy_evolving_loops` (the cycle's loop nest); the NumPy
+reference is :func:`sot2_drake.core.fuzzy_composite.composite_update` (and
+``local_rls_update``), which these follow operation for operation. Also holds ``_dot2``, the
+two-lane dot product the loops use wherever NumPy's ``einsum`` sums a contiguous pair. Without
+numba the functions are plain Python (never called on the hot path).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sot2_drake.core.fuzzy_kernel_loops import _jit
+
+
+@_jit
+def _dot2(a, b):
+    """``Σ a_i b_i`` as NumPy's ``einsum`` computes it on a contiguous pair (baseline SSE: two
+    lanes, even and odd terms, each a multiply then an add, then lane 0 + lane 1; exact for
+    fewer than 8 terms, an approximation of its unrolled loop beyond)."""
+    even = 0.0
+    odd = 0.0
+    for i in range(a.shape[0]):
+        if i % 2 == 0:
+            even = even + a[i] * b[i]
+        else:
+            odd = odd + a[i] * b[i]
+    return even + odd
+
+
+@_jit
+def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr):
+    """In place: one firing-weighted RLS step of the first ``nr`` rules' fitted consequents
+    towards ``target`` (``fuzzy_composite.local_rls_update``, operation for operation)."""
+    nb = fit.shape[0]
+    nw = fit.shape[2]
+    np_ = scale.shape[0]
+    nm = nw // np_
+    z = np.empty(np_)
+    pz = np.empty(np_)
+    gain = np.empty(np_)
+    wz = np.empty((np_, nm))
+    upd = np.empty((np_, np_))
+    for b in range(nb):
+        z[0] = 1.0 / scale[0]
+        for p in range(1, np_):
+            z[p] = xis[b, p - 1] / scale[p]
+        for j in range(nr):
+            a = psi[b, j]
+            if not act[b, j] or not a >= 1e-6:
+                continue
+            for p in range(np_):
+                pz[p] = _dot2(cov[b, j, p], z)
+            lam = 1.0 - (1.0 - forgetting) * a
+            denom = lam + a * _dot2(z, pz)
+            ratio = a / denom
+            for p in range(np_):
+                gain[p] = ratio * pz[p]
+                for v in range(nm):
+                    wz[p, v] = fit[b, j, p * nm + v] * scale[p]
+            for v in range(nm):
+                pred = 0.0
+                for p in range(np_):
+                    pred = pred + z[p] * wz[p, v]
+                err = target[b, v] - pred
+                for p in range(np_):
+                    wz[p, v] = wz[p, v] + gain[p] * err
+            for p in range(np_):
+                for v in range(nm):
+                    fit[b, j, p * nm + v] = wz[p, v] / scale[p]
+            trace = 0.0
+            for p in range(np_):
+                for q in range(np_):
+                    upd[p, q] = cov[b, j, p, q] - gain[p] * pz[q]
+                trace = trace + upd[p, p]
+            div = lam if trace / lam <= cap else 1.0
+            for p in range(np_):
+                for q in range(np_):
+                    upd[p, q] = upd[p, q] / div
+            for p in range(np_):
+                for q in range(np_):
+                    cov[b, j, p, q] = 0.5 * (upd[p, q] + upd[q, p])
+
+
+@_jit
+def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, glob,
+                   global_forgetting):
+    """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
+    ``(B, R+G, P, P)`` (``fuzzy_composite.composite_update``): with ``glob`` the global slot
+    R first (a plain RLS step, activation 1, λ_0), then the rules towards what it leaves."""
+    if not glob:
+        _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr)
+        return
+    nb = fit.shape[0]
+    nw = fit.shape[2]
+    np_ = scale.shape[0]
+    nm = nw // np_
+    one = np.ones((nb, 1))
+    on = np.ones((nb, 1), dtype=np.bool_)
+    _local_rls(fit[:, nr:], cov[:, nr:], on, one, xis, target, scale, global_forgetting, cap, 1)
+    left = np.empty((nb, nm))
+    for b in range(nb):
+        for v in range(nm):
+            # einsum('bp,bpm->bm', z, F_0·scale): a sequential sum over p, z_0 = 1/scale_0
+            acc = (1.0 / scale[0]) * (fit[b, nr, v] * scale[0])
+            for p in range(1, np_):
+                acc = acc + (xis[b, p - 1] / scale[p]) * (fit[b, nr, p * nm + v] * scale[p])
+            left[b, v] = target[b, v] - acc
+    _local_rls(fit, cov, act, psi, xis, left, scale, forgetting, cap, nr)
