@@ -251,7 +251,7 @@ def command_cosim(args: argparse.Namespace) -> int:
     scenario = _load(args)
     options = CosimOptions(
         lcm_url=check_lcm_url(args.lcm), command_timeout=args.command_timeout,
-        meshcat=args.meshcat,
+        meshcat=args.meshcat, rt_priority=args.rt_priority, pin_cpus=args.pin_cpus,
     )
     result = run_cosim(scenario, options)
     print(format_summary(result.summary))
@@ -353,6 +353,11 @@ def build_parser() -> argparse.ArgumentParser:
     cosim.add_argument("--html", help="write a self-contained 3-D replay (Meshcat) to this file")
     cosim.add_argument("--meshcat", action="store_true",
                        help="show the arm live in Meshcat on localhost (the URL is printed)")
+    cosim.add_argument("--rt-priority", type=_nonnegative_int, default=0, metavar="N",
+                       help="run both processes under SCHED_FIFO at priority N (1-99; needs "
+                            "CAP_SYS_NICE; default 0: normal scheduling)")
+    cosim.add_argument("--pin-cpus", action="store_true",
+                       help="run the arm and the controller each on a CPU of its own")
     cosim.set_defaults(handler=command_cosim)
     return parser
 

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
+import os
 import random
 import re
+import socket
 import subprocess
 import sys
 import threading
 import time
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +34,24 @@ from sot2_drake.deploy.cosim import (
 from sot2_drake.deploy.messages import (
     COMMAND_CHANNEL,
     STATUS_CHANNEL,
-    StatusToState,
-    TorqueCommandSender,
     command_problem,
+    decode_status,
+    encode_status,
+    encode_torque_command,
+    status_size,
+)
+from sot2_drake.deploy.realtime import (
+    IdleCollector,
+    cosim_cpus,
+    realtime_priority,
+    wake_up_lateness,
+)
+from sot2_drake.deploy.transport import (
+    SHORT_MESSAGE_MAX,
+    DrakeLcmLink,
+    UdpmLink,
+    make_link,
+    parse_udpm_url,
 )
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import simulate
@@ -80,9 +99,7 @@ def random_udpm_url() -> str:
 class Listener:
     """A third LCM participant on ``url`` in a thread: records the utime of every command
     and counts the statuses it sees; after every ``garbage_every``-th command it publishes a
-    garbage datagram on the status channel (events, not wall-clock times, drive it: right
-    after a command the controller waits for the next status, so the garbage is not the
-    second message of a burst, which a DrakeLcm subscription — it queues one — would drop)."""
+    garbage datagram on the status channel (events, not wall-clock times, drive it)."""
 
     def __init__(self, url: str, garbage_every: int = 0) -> None:
         self.command_utimes: list[int] = []
@@ -267,27 +284,46 @@ def status_message(utime: int, n: int = 3) -> lcmt_iiwa_status:
 
 def test_the_command_echoes_the_status_utime_exactly():
     # Every utime of 20 s at 1 ms, the µs around them, and random large ones up to 2^62 µs
-    # (a driver stamping Unix time is at ~1.7e15 µs): the command carries the integer.
-    # (Through seconds and back without rounding, 1001000 came back as 1000999.)
-    sender, receiver = TorqueCommandSender(3), StatusToState(3)
-    context, receiver_context = sender.CreateDefaultContext(), receiver.CreateDefaultContext()
-    sender.GetInputPort("torque").FixValue(context, [1.0, -2.0, 3.0])
-    status = sender.GetInputPort("lcmt_iiwa_status").FixValue(context, lcmt_iiwa_status())
-    output = sender.get_output_port()
+    # (a driver stamping Unix time is at ~1.7e15 µs): the command carries the integer, and its
+    # bytes are lcmt_iiwa_command.encode's. (Through seconds and back without rounding,
+    # 1001000 came back as 1000999.)
     rng = np.random.default_rng(14)
     utimes = [*range(0, 20_000_001, 1000), *range(1_000_990, 1_001_011),
-              *(int(u) for u in rng.integers(0, 2**62, 2000)), 2**63 - 1]
+              *(int(u) for u in rng.integers(0, 2**62, 2000)), 2**63 - 1, -1]
+    torque = np.array([1.0, -2.0, 3.0])
+    reference = lcmt_iiwa_command()
+    reference.num_joints, reference.num_torques, reference.joint_torque = 0, 3, torque.tolist()
     echoed = []
     for utime in utimes:
-        status.GetMutableData().set_value(status_message(utime))
-        echoed.append(output.Eval(context).utime)
+        encoded = encode_torque_command(utime, torque)
+        echoed.append(lcmt_iiwa_command.decode(encoded).utime)
+        if utime % 997 == 0:
+            reference.utime = utime
+            assert encoded == reference.encode()
     assert echoed == utimes
-    command = lcmt_iiwa_command.decode(output.Eval(context).encode())
+    command = lcmt_iiwa_command.decode(encode_torque_command(5, torque))
     assert (command.num_joints, command.num_torques, command.joint_torque) == (0, 3, (1, -2, 3))
-    receiver.get_input_port().FixValue(receiver_context, lcmt_iiwa_status.decode(
-        status_message(5, 3).encode()))  # decoded: tuples, as the controller receives it
-    np.testing.assert_array_equal(receiver.get_output_port().Eval(receiver_context),
-                                  [0.0, 0.1, 0.2, 0.0, 0.0, 0.0])
+
+
+def test_decode_status_reads_what_lcm_decodes_and_rejects_the_rest():
+    rng = np.random.default_rng(7)
+    for n in (1, 3, 7):
+        message = status_message(int(rng.integers(0, 2**62)), n)
+        message.joint_position_measured = rng.normal(size=n).tolist()
+        message.joint_velocity_estimated = rng.normal(size=n).tolist()
+        data = message.encode()
+        utime, state = decode_status(data)
+        expected = lcmt_iiwa_status.decode(data)
+        assert utime == expected.utime and state.dtype == np.float64
+        np.testing.assert_array_equal(state, [*expected.joint_position_measured,
+                                              *expected.joint_velocity_estimated])
+        for bad in (data[:-1], data + b"\0", data[:19], b"\0" * len(data),
+                    status_message(5, n).encode()[:8] + data[8:12] + b"\xff" * 4 + data[20:]):
+            with pytest.raises(ValueError):
+                decode_status(bad)
+    assert decode_status(lcmt_iiwa_status().encode()) == (0, None)  # the empty status
+    with pytest.raises(ValueError):
+        decode_status(lcmt_iiwa_command().encode())
 
 
 @pytest.mark.parametrize("origin", [0, 1_700_000_000_123_000])
@@ -316,6 +352,107 @@ def test_the_controller_answers_every_status_of_a_lockstep_driver_with_its_utime
     assert missing == []
     assert len(answers) == 2100 - 99
     assert controller.time_origin == origin * 1e-6
+
+
+def test_a_driver_that_skips_or_repeats_statuses_gets_one_command_per_new_tick(tmp_path):
+    """One step per status: a status after a gap is answered once (with its utime), a repeated
+    one or one on the tick already answered (a jittered clock) not at all."""
+    path = short_5_4(tmp_path, outage=0.001, duration=0.2, transient=0.1)
+    scenario = with_overrides(load_scenario(path), controller="smc")
+    lcm = DrakeLcm("memq://")
+    controller = ControllerSide(scenario, lcm, log=lambda message: None)
+    answers: list[int] = []
+    lcm.Subscribe(COMMAND_CHANNEL, lambda data: answers.append(
+        lcmt_iiwa_command.decode(data).utime))
+    for utime in (0, 1000, 2000, 5000, 5000, 5400, 6000, 4000, 9000):
+        lcm.Publish(STATUS_CHANNEL, status_message(utime).encode())
+        lcm.HandleSubscriptions(0)
+        controller.step()
+        lcm.HandleSubscriptions(0)
+    assert answers == [0, 1000, 2000, 5000, 6000, 9000]
+    assert controller.time == pytest.approx(0.010)  # (9 + 1)·h: the updates at 9 h are done
+    report = controller.report()
+    assert report["commands_sent"] == 6 and report["controller_cycle_cpu_us"]["count"] == 6
+
+
+def test_the_udpm_link_speaks_lcm_and_delivers_every_datagram():
+    url = random_udpm_url()
+    group, port, ttl = parse_udpm_url(url)
+    assert (group, ttl) == ("239.241.129.92", 0)
+    drake, link = DrakeLcm(url), UdpmLink(url, timestamps=True)
+    try:
+        from_drake, from_link, stamps = [], [], []
+        link.subscribe("TO_LINK", from_drake.append)
+        link.subscribe("TO_LINK", lambda data: stamps.append(
+            (link.arrival_time(), time.perf_counter())))
+        published = time.perf_counter()
+        drake.Subscribe("TO_DRAKE", from_link.append)
+        drake.HandleSubscriptions(0)
+        for i in range(5):  # all five wait in the socket: each is handled, in order
+            drake.Publish("TO_LINK", bytes([i]) * 4)
+        handled = 0
+        while handled < 5 and link.handle(1.0):
+            handled = len(from_drake)
+        assert from_drake == [bytes([i]) * 4 for i in range(5)]
+        # the kernel's receive times: after the publication, in order, before the handling
+        arrivals = [arrival for arrival, _ in stamps]
+        assert published - 1e-3 < arrivals[0] and arrivals == sorted(arrivals)
+        assert all(arrival <= handled + 1e-3 for arrival, handled in stamps)
+        link.publish("TO_DRAKE", b"hello")
+        link.publish("OTHER", b"not ours")
+        while not from_link and drake.HandleSubscriptions(1000):
+            pass
+        assert from_link == [b"hello"]  # (a DrakeLcm subscription keeps one message)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+            raw.sendto(b"\x01\x02 not LCM", (group, port))
+        drake.Publish("TO_LINK", b"after")
+        while len(from_drake) < 6 and link.handle(1.0):
+            pass
+        assert from_drake[-1] == b"after" and link.foreign_datagrams == 1
+        assert link.handle(0.0) == 0  # our own "TO_DRAKE", "OTHER" were not for us
+        with pytest.raises(ValueError, match="fragments"):
+            link.publish("TO_DRAKE", bytes(SHORT_MESSAGE_MAX))
+    finally:
+        link.close()
+    assert isinstance(make_link(url, status_size(3) + len(STATUS_CHANNEL)), UdpmLink)
+    assert isinstance(make_link(url, status_size(30)), DrakeLcmLink)  # 1700 bytes: fragmented
+    assert isinstance(make_link("memq://", 10), DrakeLcmLink)
+
+
+class Node:
+    itself: Node | None = None
+
+
+def test_encode_status_is_lcm_encode_and_the_idle_collector_collects_between_cycles():
+    sample = np.array([0.1, 0.2, 0.3, -1.0, 0.0, 1.0, 5.0, 6.0, 7.0])
+    message = status_message(1_234_000)
+    message.joint_position_measured = message.joint_position_commanded = [0.1, 0.2, 0.3]
+    message.joint_position_ipo = [0.1, 0.2, 0.3]
+    message.joint_velocity_estimated = [-1.0, 0.0, 1.0]
+    message.joint_torque_measured = message.joint_torque_commanded = [5.0, 6.0, 7.0]
+    assert encode_status(1_234_000, sample) == message.encode()
+    assert len(message.encode()) == status_size(3)
+    was_enabled = gc.isenabled()
+    collector = IdleCollector()
+    try:
+        assert not gc.isenabled() and not collector.collect_if_due()
+        garbage = []
+        for _ in range(2000):  # reference cycles: only a collection frees them
+            node = Node()
+            node.itself = node
+            garbage.append(weakref.ref(node))
+        del node
+        assert collector.collect_if_due() and all(ref() is None for ref in garbage)
+        assert collector.report()["count"] == 1
+    finally:
+        collector.stop(unfreeze=True)
+    assert gc.isenabled() == was_enabled
+    assert realtime_priority(0) is False
+    late = wake_up_lateness(0.02, period=0.002)  # the machine probe: one value per deadline
+    assert len(late) == 10 and min(late) >= 0.0
+    cpus = cosim_cpus()
+    assert cpus is None or (cpus[0] != cpus[1] and set(cpus) <= os.sched_getaffinity(0))
 
 
 def test_garbage_bytes_on_the_status_channel_are_counted_and_change_nothing(tmp_path):
@@ -412,11 +549,9 @@ def test_garbage_on_the_status_channel_of_a_two_process_run_is_counted(tmp_path)
     summary = collect(scenario, processes, codes, options.lcm_url).summary
     controller, arm = summary["controller_side"], summary["arm"]
     assert listener.garbage_sent >= 10  # ≈ 325 commands / 10
-    # A controller that is busy when the garbage arrives (a loaded machine) drops it with the
-    # other late messages (its subscription queues one): counted ≤ sent. Observed: 32 of
-    # 32 in 3 runs at load 6–9; 23 of 28 and 30 of 31 with two CPU hogs added. (Counted
-    # exactly: the in-process test above.)
-    assert 1 <= controller["statuses_undecodable"] <= listener.garbage_sent
+    # The controller reads every datagram waiting in its socket (a UdpmLink), garbage
+    # included; only one sent after it stopped (its last status) can be missed.
+    assert listener.garbage_sent - 1 <= controller["statuses_undecodable"] <= listener.garbage_sent
     assert arm["command_losses"] == [] and summary["commands_rejected"] == 0
     assert arm["commands_accepted"] > 0 and listener.command_utimes[-1] > 1_000_000
 

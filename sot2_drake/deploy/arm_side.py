@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from drake import lcmt_iiwa_command, lcmt_iiwa_status
+from drake import lcmt_iiwa_command
 from pydrake.common import RandomGenerator
 from pydrake.geometry import Meshcat
 from pydrake.lcm import DrakeLcm
@@ -16,20 +16,21 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import (
     DiagramBuilder,
 )
-from pydrake.systems.lcm import LcmPublisherSystem
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, ZeroOrderHold
 
 from sot2_drake.deploy.messages import (
     COMMAND_CHANNEL,
     DEFAULT_COMMAND_TIMEOUT,
     REJECTION_REASONS,
     STATUS_CHANNEL,
-    ArmStatusSender,
     TorqueCommandReceiver,
+    encode_status,
     log_line,
+    longest,
     summary_stats,
     tracking_summary,
 )
+from sot2_drake.deploy.transport import LcmLink, UdpmLink, as_link
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.scenario.wiring import (
     LoopSide,
@@ -40,29 +41,33 @@ from sot2_drake.scenario.wiring import (
 
 
 class ArmSide:
-    """The arm's diagram (plant, friction, disturbances, driver, LCM) and its simulator.
+    """The arm's diagram (plant, friction, disturbances, driver) and its simulator, on an LCM
+    link (``lcm``: a ``DrakeLcm`` or an :class:`~.transport.LcmLink`).
 
     :meth:`step` advances one control period (latch, sample, integrate, publish the status);
     the caller paces the steps and delivers LCM messages in between (:meth:`poll`). The
-    command channel has one subscriber, this side's own: it decodes each command, records its
-    arrival (wall clock) against the status it echoes, for the round-trip latency, and keeps
-    the newest one that decodes, which :meth:`step` sets on the diagram's
-    ``lcmt_iiwa_command`` input. Bytes that do not decode are counted (``undecodable``) and
-    never replace it. (No ``LcmSubscriberSystem``: for a Python message type it deep-copies
-    the message four times a period, ~75 µs.)
+    status is the diagram's sample (a ``ZeroOrderHold`` of [q, q̇, τ] at t_k), encoded by
+    :func:`~.messages.encode_status` and published after the step. The command channel has
+    one subscriber, this side's own: it decodes each command, records its arrival (wall
+    clock) against the status it echoes, for the round-trip latency, and keeps the newest one
+    that decodes, which :meth:`step` sets on the diagram's ``lcmt_iiwa_command`` input. Bytes
+    that do not decode are counted (``undecodable``) and never replace it. (No LCM systems:
+    for a Python message type ``LcmSubscriberSystem`` deep-copies the message four times a
+    period, ~75 µs, and ``LcmPublisherSystem`` serializes through Python too.)
     """
 
     def __init__(
         self,
         scenario: Scenario,
-        lcm: DrakeLcm,
+        lcm: DrakeLcm | LcmLink,
         command_timeout: float = DEFAULT_COMMAND_TIMEOUT,
         meshcat: Meshcat | None = None,
         log: Callable[[str], None] = lambda message: log_line("arm", message),
         status_channel: str = STATUS_CHANNEL,
         command_channel: str = COMMAND_CHANNEL,
     ) -> None:
-        self.scenario, self._lcm, self.log_line = scenario, lcm, log
+        self.scenario, self.link, self.log_line = scenario, as_link(lcm), log
+        self._status_channel = status_channel
         self.period = h = scenario.control_period
         self.sent: dict[int, float] = {}
         n = arm_joint_count(scenario)
@@ -73,18 +78,14 @@ class ArmSide:
         builder.ExportInput(self.receiver.get_input_port(), "lcmt_iiwa_command")
         torque = self.receiver.GetOutputPort("generalized_force")
         self.side: LoopSide = add_loop_side(builder, scenario, "arm", torque)
-        sender = builder.AddNamedSystem(
-            "status_sender", ArmStatusSender(n, h, on_pack=self._on_status_packed)
-        )
-        builder.Connect(
-            self.side.signals["estimated_state"], sender.GetInputPort("estimated_state")
-        )
-        builder.Connect(torque, sender.GetInputPort("torque"))
-        publisher = builder.AddNamedSystem(
-            "status_publisher",
-            LcmPublisherSystem.Make(status_channel, lcmt_iiwa_status, lcm, publish_period=h),
-        )
-        builder.Connect(sender.get_output_port(), publisher.get_input_port())
+        # The status sample [q, q̇, τ] at t_k (after the receiver's latch at t_k: τ is the
+        # torque applied on [t_k, t_{k+1})), held until the next: compiled, no Python.
+        stack = builder.AddNamedSystem("status_stack", Multiplexer([2 * n, n]))
+        builder.Connect(self.side.signals["estimated_state"], stack.get_input_port(0))
+        builder.Connect(torque, stack.get_input_port(1))
+        sample = builder.AddNamedSystem("status_sample", ZeroOrderHold(h, 3 * n))
+        builder.Connect(stack.get_output_port(), sample.get_input_port())
+        builder.ExportOutput(sample.get_output_port(), "status_sample")
         self.visualizer = None
         if meshcat is not None:
             from sot2_drake.views.replay import add_meshcat_visualizer
@@ -102,6 +103,7 @@ class ArmSide:
         self.simulator = Simulator(self.diagram)
         ApplySimulatorConfig(scenario.simulator, self.simulator)
         self.context = self.simulator.get_mutable_context()
+        self._sample = self.diagram.GetOutputPort("status_sample")
         self._command_input = self.diagram.GetInputPort("lcmt_iiwa_command").FixValue(
             self.context, lcmt_iiwa_command()
         )
@@ -118,9 +120,16 @@ class ArmSide:
         self.commands_received = 0
         self.undecodable = 0
         self.late: list[float] = []
+        self.steps: list[float] = []  # wall time of each step (latch to publish)
+        self.steps_cpu: list[float] = []  # and its thread CPU time
         self.losses: list[dict[str, float]] = []
         self._lost = False
-        self._probe = lcm.Subscribe(command_channel, self._on_command)
+        self.link.subscribe(command_channel, self._on_command)
+        # Room for every sample of the run: a log grows by doubling from 1000, and copying
+        # a dozen 8000-sample logs took 1.5 ms inside one step (at k = 7999).
+        samples = math.ceil(scenario.duration / period) + 2
+        for logger in self._loggers.values():
+            logger.FindMutableLog(self.context).Reserve(samples)
         if self.visualizer is not None:
             self.visualizer.StartRecording(set_transforms_while_recording=True)
         self.simulator.Initialize()
@@ -129,11 +138,8 @@ class ArmSide:
     def time(self) -> float:
         return self.context.get_time()
 
-    def _on_status_packed(self, utime: int) -> None:
-        self.sent.setdefault(round(utime * 1e-6 / self.period), time.perf_counter())
-
     def _on_command(self, data: bytes) -> None:
-        now = time.perf_counter()
+        now = self.link.arrival_time()
         self.commands_received += 1
         try:
             message = lcmt_iiwa_command.decode(data)
@@ -145,23 +151,36 @@ class ArmSide:
         if tick in self.sent and tick not in self.arrived:
             self.arrived[tick] = now
 
-    def poll(self, until: float | None = None) -> None:
-        """Delivers LCM messages: those waiting now, or all that arrive until wall ``until``.
+    def poll(self, until: float | None = None, answered: int | None = None) -> None:
+        """Delivers LCM messages: those waiting now, or all that arrive until wall ``until``
+        (or, with ``answered`` = a tick, until the command answering that status arrived).
 
-        Between polls it sleeps 10 µs (about 15 µs with the fine timer slack that the arm
-        process sets, :func:`fine_timer_slack`; ~65 µs without): the resolution of the
-        measured arrival times.
+        On a :class:`~.transport.UdpmLink` it waits in the socket until a datagram arrives or
+        ``until`` (µs resolution; ~1 µs late with the fine timer slack that the arm process
+        sets, :func:`~.realtime.fine_timer_slack`, plus the wake-up), and a command's arrival
+        time is the kernel's receive time (the link's ``timestamps``) or the wake-up. On a
+        ``DrakeLcm`` (whole-millisecond waits) it sleeps 10 µs between polls instead (about
+        15 µs with the fine timer slack; ~65 µs without), and stamps a command when handled.
         """
-        while self._lcm.HandleSubscriptions(0) > 0:
-            pass
-        while until is not None and (remaining := until - time.perf_counter()) > 0.0:
-            if remaining > 1.2e-3:
-                self._lcm.HandleSubscriptions(1)  # returns as soon as a message arrives
-            elif self._lcm.HandleSubscriptions(0) == 0:
+        link = self.link
+        link.handle(0.0)
+        if until is None:
+            return
+        precise = isinstance(link, UdpmLink)
+        while (remaining := until - time.perf_counter()) > 0.0:
+            if answered is not None and answered in self.arrived:
+                return
+            if precise:
+                link.handle(remaining)
+            elif remaining > 1.2e-3:
+                link.handle(1e-3)  # returns as soon as a message arrives
+            elif link.handle(0.0) == 0:
                 time.sleep(min(remaining, 1e-5))
 
     def step(self) -> None:
-        """One control period: latch the newest command, sample, integrate, publish."""
+        """One control period: latch the newest command, sample x(t_k) and the applied torque,
+        integrate to t_{k+1}, publish the sample (the status of t_k, ``utime`` = t_k in µs)."""
+        began, began_cpu = time.perf_counter(), time.thread_time()
         if self._newest is not None:
             self._command_input.GetMutableData().set_value(self._newest)
             self._newest = None
@@ -177,6 +196,12 @@ class ArmSide:
             raise SimulationError(
                 f"arm: simulation failed at t = {self.time:.4f} s: {str(error).splitlines()[0]}"
             ) from None
+        utime = round(self.k * self.period * 1e6)  # the sample's time t_k, as Drake's event
+        status = encode_status(utime, self._sample.Eval(self.context))
+        self.sent.setdefault(self.k, time.perf_counter())
+        self.link.publish(self._status_channel, status)
+        self.steps.append(time.perf_counter() - began)
+        self.steps_cpu.append(time.thread_time() - began_cpu)
         self.k += 1
         self._watch_link()
 
@@ -220,10 +245,12 @@ class ArmSide:
             )
         answered = sorted(self.arrived)
         round_trips = [self.arrived[k] - self.sent[k] for k in answered]
-        lost = 0
+        unanswered = []
         if answered:
             window = range(answered[0], answered[-1] + 1)
-            lost = sum(1 for k in window if k not in self.arrived)
+            unanswered = [k for k in window if k not in self.arrived]
+        lost = len(unanswered)
+        ticks = [k * self.period for k in range(len(self.steps))]
         times, torque = logs["actuation"]
         after_loss = None  # max |τ| while the link was lost (from detection to recovery)
         if self.losses:
@@ -251,4 +278,11 @@ class ArmSide:
             "statuses_answered": len(answered),
             "messages_lost": lost,
             "step_late_ms": summary_stats(self.late, 1e3),
+            "step_ms": summary_stats(self.steps, 1e3),
+            "step_cpu_ms": summary_stats(self.steps_cpu, 1e3),
+            "longest_late_ms": longest(self.late, ticks[:len(self.late)], scale=1e3),
+            "longest_steps_ms": longest(self.steps, ticks, scale=1e3),
+            "longest_round_trips_ms": longest(round_trips, [k * self.period for k in answered],
+                                              scale=1e3),
+            "unanswered_at": [k * self.period for k in unanswered[:20]],
         }

@@ -1,31 +1,30 @@
-"""The controller side of the co-simulation: the scenario's controller between the arm's
-status (:class:`StatusToState`) and the torque command (:class:`TorqueCommandSender`), driven
-by the arm's status messages."""
+"""The controller side of the co-simulation: the scenario's controller as a Diagram of the
+arm's estimated state, stepped once per status received from the arm, whose torque goes back
+as an ``lcmt_iiwa_command`` echoing the status's utime."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
-from drake import lcmt_iiwa_command, lcmt_iiwa_status
+import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import (
-    DiagramBuilder,
-)
-from pydrake.systems.lcm import LcmPublisherSystem
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, PassThrough
 
 from sot2_drake.deploy.messages import (
     COMMAND_CHANNEL,
-    PUBLISH_PHASE,
     STATUS_CHANNEL,
-    StatusToState,
-    TorqueCommandSender,
+    decode_status,
+    encode_torque_command,
     log_line,
+    longest,
     summary_stats,
 )
+from sot2_drake.deploy.transport import LcmLink, as_link
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.scenario.wiring import (
     SimulationError,
@@ -35,51 +34,47 @@ from sot2_drake.scenario.wiring import (
 
 
 class ControllerSide:
-    """The controller's diagram (status in, controller, command out) and its simulator.
+    """The controller's diagram (``estimated_state`` in, ``torque_command`` out), its simulator
+    and its LCM link (``lcm``: a ``DrakeLcm`` or an :class:`~.transport.LcmLink`).
+
+    The diagram is :func:`~sot2_drake.scenario.wiring.add_loop_side`'s controller side behind
+    a ``PassThrough`` of the exported ``estimated_state`` input: no Python system besides the
+    scenario's own (no LCM system: the Python message types would cost ~30 µs a cycle there).
+    Its own subscription decodes each status (:func:`decode_status`: the integer utime and
+    [q, q̇]); bytes that do not decode as an ``lcmt_iiwa_status`` (a foreign publisher, a
+    corrupted datagram) are counted (``statuses_undecodable``) and ignored, never replacing the
+    newest valid status.
 
     Driven by the status, like Drake's ``LcmDrivenLoop``: :meth:`step` takes the newest status
-    (after the caller delivered LCM messages), sets the controller's clock to its time
-    (``(utime − origin)·1e-6``, origin = ``time_origin`` in µs; ``time_origin=None`` takes the
-    first status's utime, for a real driver whose clock does not start at 0), sets it on the
-    diagram's ``lcmt_iiwa_status`` input and advances to t + h/2, which runs the controller's
-    update at t and publishes the command at t + h/4; the command's utime is the status's,
-    the integer (:class:`TorqueCommandSender`). Nothing is published before
-    ``outage_until − h`` (scenario 5.3/5.4).
-
-    The status channel has one subscriber, this side's own: bytes that do not decode as an
-    ``lcmt_iiwa_status`` (a foreign publisher, a corrupted datagram) are counted
-    (``statuses_undecodable``) and ignored, as the arm does on the command channel; they
-    never replace the newest valid status.
+    (after the caller delivered LCM messages) of tick k, k = round(t/h) with t = (utime −
+    origin)·1e-6 (origin = ``time_origin`` in µs; ``time_origin=None`` takes the first
+    status's utime, for a real driver whose clock does not start at 0), sets its state on the
+    input and advances the simulator to t_{k+1} = (k+1)·h: one step, in which the periodic
+    updates at t_k compute τ_k from x(t_k) (the events at t_{k+1} stay pending for the next
+    status). It then publishes τ_k, read from ``torque_command``, with the status's integer
+    utime (:func:`encode_torque_command`). Nothing is published for the statuses before
+    ``outage_until − h`` (scenario 5.3/5.4): the first command answers tick
+    ``first_tick`` = ⌈outage_until/h⌉ − 1, so the arm applies it from ``outage_until`` on.
     """
 
     def __init__(
         self,
         scenario: Scenario,
-        lcm: DrakeLcm,
+        lcm: DrakeLcm | LcmLink,
         time_origin: float | None = 0.0,
         log: Callable[[str], None] = lambda message: log_line("controller", message),
         status_channel: str = STATUS_CHANNEL,
         command_channel: str = COMMAND_CHANNEL,
     ) -> None:
-        self.scenario, self._lcm, self.log_line = scenario, lcm, log
+        self.scenario, self.link, self.log_line = scenario, as_link(lcm), log
+        self._command_channel = command_channel
         self.period = h = scenario.control_period
         self.num_joints = n = arm_joint_count(scenario)
         builder = DiagramBuilder()
-        receiver = builder.AddNamedSystem("status_receiver", StatusToState(n))
-        sender = builder.AddNamedSystem("command_sender", TorqueCommandSender(n))
-        status = builder.ExportInput(receiver.get_input_port(), "lcmt_iiwa_status")
-        builder.ConnectInput(status, sender.GetInputPort("lcmt_iiwa_status"))
-        self.side = add_loop_side(builder, scenario, "controller", receiver.get_output_port())
-        builder.Connect(self.side.signals["command"], sender.GetInputPort("torque"))
-        self.first_publish = max(scenario.disturbances.outage_until - h, 0.0) + PUBLISH_PHASE * h
-        publisher = builder.AddNamedSystem(
-            "command_publisher",
-            LcmPublisherSystem.Make(
-                command_channel, lcmt_iiwa_command, lcm, publish_period=h,
-                publish_offset=self.first_publish,
-            ),
-        )
-        builder.Connect(sender.get_output_port(), publisher.get_input_port())
+        state = builder.AddNamedSystem("status_state", PassThrough(2 * n))
+        builder.ExportInput(state.get_input_port(), "estimated_state")
+        self.side = add_loop_side(builder, scenario, "controller", state.get_output_port())
+        builder.ExportOutput(self.side.signals["command"], "torque_command")
         period = scenario.logging.period or h
         self._loggers = {}
         for name in ("num_rules", "index"):
@@ -91,76 +86,101 @@ class ControllerSide:
         self.diagram.set_name(f"{scenario.name or 'sot2_drake'}_controller")
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
-        self._status_input = self.diagram.get_input_port().FixValue(
-            self.context, lcmt_iiwa_status()
-        )
+        self._state_input = self.diagram.get_input_port().FixValue(self.context, np.zeros(2 * n))
+        self._state_vector = self._state_input.GetMutableData().get_mutable_value()
+        self._command = self.diagram.get_output_port()
         # A seed of its own: the signal interference must not replay the arm's base jitter.
         self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed + 1_000_003))
+        # Room for every sample of the run: a log grows by doubling from 1000 (as the arm's).
+        samples = math.ceil(scenario.duration / period) + 2
+        for logger in self._loggers.values():
+            logger.FindMutableLog(self.context).Reserve(samples)
         self.simulator.Initialize()
-        # One update on a copy: lazy imports and compiled kernels load now, not in cycle 1.
-        self.diagram.EvalUniquePeriodicDiscreteUpdate(self.context.Clone())
+        # One update and one command on a copy: lazy imports and compiled kernels load now.
+        warm = self.context.Clone()
+        self.diagram.EvalUniquePeriodicDiscreteUpdate(warm)
+        encode_torque_command(0, self._command.Eval(warm))
+        self.first_tick = max(math.ceil(scenario.disturbances.outage_until / h - 1e-9) - 1, 0)
         self.time_origin = time_origin
         self._origin_utime = None if time_origin is None else round(time_origin * 1e6)
-        self._latest: lcmt_iiwa_status | None = None  # the newest valid status
+        self._latest: tuple[int, np.ndarray] | None = None  # the newest valid status
         self._answered_utime: int | None = None
         self.statuses_received = 0
         self.statuses_undecodable = 0
+        self.commands_sent = 0
         self.cycles: list[float] = []
+        self.cycles_cpu: list[float] = []
+        self.cycle_ticks: list[int] = []  # the status tick each cycle answered
         self.last_status_wall: float | None = None
-        self._probe = lcm.Subscribe(status_channel, self._on_status)
+        self.link.subscribe(status_channel, self.on_status)
 
     @property
     def time(self) -> float:
         return self.context.get_time()
 
-    def _on_status(self, data: bytes) -> None:
+    def on_status(self, data: bytes) -> None:
+        """Takes one datagram of the status channel (the link's handler)."""
         try:
-            message = lcmt_iiwa_status.decode(data)
-        except Exception:  # garbage bytes: counted, and the newest valid status is kept
+            utime, state = decode_status(data)
+        except ValueError:  # garbage bytes: counted, and the newest valid status is kept
             self.statuses_undecodable += 1
             return
-        if message.num_joints == 0:
+        if state is None:
             return  # the arm has not sampled yet
         self.statuses_received += 1
         self.last_status_wall = time.perf_counter()
-        self._latest = message
+        self._latest = (utime, state)
 
     @property
     def status_time(self) -> float | None:
         """The controller-clock time of the newest status received, or None."""
         if self._latest is None or self._origin_utime is None:
             return None
-        return (self._latest.utime - self._origin_utime) * 1e-6
+        return (self._latest[0] - self._origin_utime) * 1e-6
 
     def step(self) -> bool:
         """Answers the newest status if it is new; returns whether it did."""
-        message = self._latest
-        if message is None or message.utime == self._answered_utime:
+        latest = self._latest
+        if latest is None or latest[0] == self._answered_utime:
             return False
-        if message.num_joints != self.num_joints:
+        utime, state = latest
+        if state.size != 2 * self.num_joints:
             raise ValueError(
-                f"the arm's status has {message.num_joints} joints; the scenario's arm has "
+                f"the arm's status has {state.size // 2} joints; the scenario's arm has "
                 f"{self.num_joints}"
             )
         if self._origin_utime is None:
-            self._origin_utime = message.utime
-            self.time_origin = message.utime * 1e-6
-        t = (message.utime - self._origin_utime) * 1e-6
-        self._answered_utime = message.utime
-        if t + 0.5 * self.period <= self.time:
-            return False  # older than the controller's clock: a stale or repeated status
-        start = time.perf_counter()
-        self._status_input.GetMutableData().set_value(message)
+            self._origin_utime = utime
+            self.time_origin = utime * 1e-6
+        self._answered_utime = utime
+        tick = round((utime - self._origin_utime) * 1e-6 / self.period)
+        end = (tick + 1) * self.period  # bit for bit the periodic events' time (k+1)·h
+        if end <= self.time:
+            return False  # not after the last status answered: stale, repeated or same tick
+        start, start_cpu = time.perf_counter(), time.thread_time()
+        self._state_input.GetMutableData()  # marks the input changed (its dependents stale)
+        self._state_vector.SetFromVector(state)
         try:
-            self.simulator.AdvanceTo(t + 0.5 * self.period)
+            self.simulator.AdvanceTo(end)
         except RuntimeError as error:
             raise SimulationError(
                 f"controller: failed at t = {self.time:.4f} s: {str(error).splitlines()[0]}"
             ) from None
+        if tick >= self.first_tick:
+            command = encode_torque_command(utime, self._command.Eval(self.context))
+            self.link.publish(self._command_channel, command)
+            self.commands_sent += 1
+        self.cycles_cpu.append(time.thread_time() - start_cpu)
         self.cycles.append(time.perf_counter() - start)
+        self.cycle_ticks.append(tick)
         return True
 
+    def _cycle_times(self) -> list[float]:
+        return [tick * self.period for tick in self.cycle_ticks]
+
     def report(self) -> dict[str, object]:
+        """Cycle times (wall, CPU; the five longest with the status time they answered),
+        status and command counts, rule counts."""
         rules: dict[str, int] = {}
         if "num_rules" in self._loggers:
             data = self._loggers["num_rules"].FindLog(self.context).data().sum(axis=0)
@@ -168,8 +188,12 @@ class ControllerSide:
                 rules = {"final_rules": int(data[-1]), "max_rules_seen": int(data.max())}
         return {
             "controller_cycle_us": summary_stats(self.cycles, 1e6),
+            "controller_cycle_cpu_us": summary_stats(self.cycles_cpu, 1e6),
+            "longest_cycles_us": longest(self.cycles, self._cycle_times(), scale=1e6),
+            "longest_cycles_cpu_us": longest(self.cycles_cpu, self._cycle_times(), scale=1e6),
             "statuses_received": self.statuses_received,
             "statuses_undecodable": self.statuses_undecodable,
-            "first_publish_at": self.first_publish,
+            "commands_sent": self.commands_sent,
+            "first_answered_status_at": self.first_tick * self.period,
             **rules,
         }

@@ -13,18 +13,20 @@ side is its own Diagram (:mod:`.arm_side`, :mod:`.controller_side`, messages in
   commands and applies zero torque until the first command and after a command timeout.
 - **controller**: the scenario's controller (SMC + fuzzy compensator, or any in
   :data:`~sot2_drake.systems.controllers.CONTROLLERS`), the reference and the signal
-  interference and command delay, between :class:`StatusToState` (the status's positions and
-  velocities, like Drake's ``IiwaStatusReceiver``) and :class:`TorqueCommandSender` (whose
-  command carries the answered status's ``utime``, the integer: Drake's ``IiwaCommandSender``
-  goes through seconds and truncates, echoing 1000999 for 1001000). Bytes on the status
-  channel that do not decode are counted (``statuses_undecodable``) and ignored. It runs
-  *driven by the status*, like Drake's C++ ``LcmDrivenLoop``: its clock is the status time,
-  and each status advances it by one period.
+  interference and command delay, as a Diagram from the status's positions and velocities
+  (:func:`~.messages.decode_status`, what Drake's ``IiwaStatusReceiver`` outputs) to the torque
+  command (:func:`~.messages.encode_torque_command`, which carries the answered status's
+  ``utime``, the integer: Drake's ``IiwaCommandSender`` goes through seconds and truncates,
+  echoing 1000999 for 1001000). Bytes on the status channel that do not decode are counted
+  (``statuses_undecodable``) and ignored. It runs *driven by the status*, like Drake's C++
+  ``LcmDrivenLoop``: its clock is the status time, and each status advances it by one step
+  of one period.
 
 Timing (the contract both runners keep; h = ``control_period``): at t_k = k·h the arm latches
 the newest valid command it has received, samples x(t_k), integrates to t_{k+1} and publishes
 the sample; the controller computes τ_k from x(t_k) and the reference at t_k at its periodic
-update t_k and publishes it at t_k + h/4; the arm applies it on [t_{k+1}, t_{k+2}). That is
+update t_k and publishes it right after (its simulator then stands at t_{k+1}, the events
+there pending until the next status); the arm applies it on [t_{k+1}, t_{k+2}). That is
 the single diagram with exactly **one period of transport delay** (``command_delay_periods``
 one higher): with the disturbances off the two trajectories agree to rounding
 (``tests/test_cosim.py``). The outage of 5.3/5.4 is realized by the controller not
@@ -38,8 +40,14 @@ Two runners keep that contract:
   as the CPU allows; used by the tests.
 - :func:`run_two_processes` (UDP multicast, e.g. :data:`DEFAULT_LCM_URL`): ``python -m
   sot2_drake.deploy.cosim arm|controller``, the arm paced by the wall clock, the controller
-  waking on each status. The command must arrive within the period (the measured ``round_trip_ms``
-  says whether it did); a late one is applied one period later.
+  waking on each status, each on a :class:`~.transport.UdpmLink` (LCM's wire format on a
+  plain socket: every datagram is read, a wait has µs resolution) and with the garbage
+  collector run between cycles (:class:`~.realtime.IdleCollector`); ``rt_priority`` puts
+  both under ``SCHED_FIFO``, ``pin_cpus`` each on a CPU of its own. The command must arrive
+  within the period (the measured ``round_trip_ms`` says whether it did); a late one is
+  applied one period later. An arm that fell behind the wall clock (a stall) catches up, but
+  never publishes a status less than h/2 after an unanswered one
+  (:data:`~.processes.CATCH_UP_SPACING`): a burst of statuses would only be skipped.
 
 Why not one Diagram holding both halves under one Simulator: Drake's Simulator handles the
 update events at t_k before it polls LCM, so a controller updating at t_k would read the
@@ -53,14 +61,15 @@ pushing as the state moves away), and holding a position needs a model-based con
 arm side, i.e. a second controller.
 
 Measured (the ``--json`` keys): ``controller_cycle_us``, the wall time of one controller step
-(take the status, run the update, pack and publish the command); ``round_trip_ms``, on the
-arm, from publishing the status of t_k to receiving the command that echoes it (the arm polls
-LCM every ~15 µs); ``messages_lost``, the statuses sent between the first and the last
-answered one that got no answer (lost in transport, or skipped by a controller that fell
-behind: a ``DrakeLcm`` subscription queues one message — the first that arrived while it was
-not handled — and drops the later ones, so a controller busy for more than a period answers
-that older status next and never sees the ones in between); ``commands_rejected``, the
-commands :class:`TorqueCommandReceiver` refused.
+(set the status's state, run the update, pack and publish the command), and
+``controller_side.controller_cycle_cpu_us``, its thread CPU time (what the cycle costs, not
+what the scheduler added); ``round_trip_ms``, on the arm, from publishing the status of t_k
+to receiving the command that echoes it (the kernel's receive time of the datagram: an arm
+process stalled meanwhile does not lengthen it);
+``messages_lost``, the statuses sent between the first and the last answered one that got no
+answer (lost in transport, or skipped by a controller that fell behind: it answers the newest
+status waiting, and the older ones stay unanswered); ``commands_rejected``, the commands
+:class:`TorqueCommandReceiver` refused.
 
 A real arm driver instead of the simulated arm: run only ``python -m sot2_drake.deploy.cosim
 controller SCENARIO --lcm URL --status-channel IIWA_STATUS --command-channel IIWA_COMMAND
@@ -68,7 +77,7 @@ controller SCENARIO --lcm URL --status-channel IIWA_STATUS --command-channel IIW
 n, measured positions and velocities) every control period and apply torque-only
 ``lcmt_iiwa_command`` s (num_joints = 0, num_torques = n, utime = the utime of the status
 it answers, exactly; a KUKA iiwa's FRI torque mode also wants the positions, which
-:class:`TorqueCommandSender` does not send); the scenario's arm must model the real one
+:func:`~.messages.encode_torque_command` does not send); the scenario's arm must model the real one
 (e.g. ``!ArmFileConfig`` with its URDF), with its reference starting where the arm is, and its
 disturbances off.
 """
@@ -99,9 +108,12 @@ from sot2_drake.deploy.messages import (
     DEFAULT_LCM_URL,
     STATUS_CHANNEL,
     check_lcm_url,
+    format_stats,
     log_line,
     summary_stats,
 )
+from sot2_drake.deploy.processes import run_arm, run_controller
+from sot2_drake.deploy.realtime import IdleCollector, cosim_cpus
 from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 from sot2_drake.scenario.wiring import (
     SimulationError,
@@ -114,13 +126,19 @@ from sot2_drake.scenario.wiring import (
 
 @dataclass
 class CosimOptions:
-    """How to co-simulate: the LCM URL, the arm's command timeout, the 3-D view."""
+    """How to co-simulate: the LCM URL, the arm's command timeout, the 3-D view, the
+    processes' scheduling."""
 
     lcm_url: str = DEFAULT_LCM_URL
     command_timeout: float = DEFAULT_COMMAND_TIMEOUT
     meshcat: bool = False
     startup_timeout: float = 60.0
     """Seconds to wait for the controller process to be ready."""
+    rt_priority: int = 0
+    """SCHED_FIFO priority of both processes (1–99; 0: normal scheduling), see
+    :func:`~.realtime.realtime_priority`."""
+    pin_cpus: bool = False
+    """The arm and the controller each on a CPU of its own (:func:`~.realtime.cosim_cpus`)."""
 
 
 @dataclass
@@ -192,17 +210,22 @@ def run_in_process(
     controller = ControllerSide(scenario, lcm, log=controller_log.append)
     arm = ArmSide(scenario, lcm, options.command_timeout, meshcat, log=log_arm)
     steps = round(scenario.duration / scenario.control_period)
+    collector = IdleCollector()
     start = time.perf_counter()
-    for _ in range(steps):
-        if before_arm_step is not None:
-            before_arm_step(arm, controller)
-        arm.step()
-        arm.poll()
-        if before_controller_step is not None:
-            before_controller_step(arm, controller)
-        if stop_controller_at is None or arm.time <= stop_controller_at + 1e-9:
-            controller.step()
-        arm.poll()
+    try:
+        for _ in range(steps):
+            if before_arm_step is not None:
+                before_arm_step(arm, controller)
+            arm.step()
+            arm.poll()
+            if before_controller_step is not None:
+                before_controller_step(arm, controller)
+            if stop_controller_at is None or arm.time <= stop_controller_at + 1e-9:
+                controller.step()
+            arm.poll()
+            collector.collect_if_due()
+    finally:
+        collector.stop(unfreeze=True)
     wall = time.perf_counter() - start
     arm.finish()
     logs = arm.logs()
@@ -223,6 +246,11 @@ def _child_command(role: str, scenario: Scenario, options: CosimOptions, report:
         "--duration", repr(scenario.duration), "--lcm", options.lcm_url,
         "--report", str(report),
     ]
+    if options.rt_priority:
+        command += ["--rt-priority", str(options.rt_priority)]
+    cpus = cosim_cpus() if options.pin_cpus else None
+    if cpus is not None:
+        command += ["--cpu", str(cpus[0] if role == "arm" else cpus[1])]
     if role == "arm":
         command += ["--command-timeout", repr(options.command_timeout)]
         if logs is not None:
@@ -360,12 +388,6 @@ def run_cosim(scenario: Scenario, options: CosimOptions) -> CosimResult:
     return run_two_processes(scenario, options)
 
 
-def _triple(stats: dict[str, float | int | None], spec: str, unit: str) -> str:
-    if not stats["count"]:
-        return "none measured"
-    return ", ".join(f"{key} {stats[key]:{spec}} {unit}" for key in ("median", "p99", "max"))
-
-
 def format_summary(summary: dict[str, object]) -> str:
     """The printed summary: per-joint RMSE, controller cycle and round trip vs the paper."""
     rmse_all, after = summary["rmse"], summary["rmse_after_outage"]
@@ -382,11 +404,11 @@ def format_summary(summary: dict[str, object]) -> str:
         lines.append(f"{j + 1:>5}  {a:>12.6f}  {b:>14.6f}  {c:>14.6f}")
     cycle, trip = summary["controller_cycle_us"], summary["round_trip_ms"]
     lines.append(
-        f"controller cycle: {_triple(cycle, '.0f', 'µs')} ({cycle['count']} cycles; the "
+        f"controller cycle: {format_stats(cycle, '.0f', 'µs')} ({cycle['count']} cycles; the "
         "paper's longest response time: 2 ms)"
     )
     lines.append(
-        f"round trip status→command: {_triple(trip, '.3f', 'ms')} ({trip['count']} answered)"
+        f"round trip status→command: {format_stats(trip, '.3f', 'ms')} ({trip['count']} answered)"
     )
     arm = summary["arm"]
     lines.append(
@@ -404,96 +426,6 @@ def format_summary(summary: dict[str, object]) -> str:
 
 # --------------------------------------------------------------------------------------------
 # The child processes: python -m sot2_drake.deploy.cosim arm|controller SCENARIO ...
-
-
-def fine_timer_slack() -> bool:
-    """Sets this process's timer slack to 1 µs (Linux), so short sleeps last ~15 µs, not ~65."""
-    try:
-        import ctypes
-
-        return ctypes.CDLL(None).prctl(29, 1000, 0, 0, 0) == 0  # PR_SET_TIMERSLACK
-    except (OSError, AttributeError):
-        return False
-
-
-def _run_arm(scenario: Scenario, args: argparse.Namespace) -> int:
-    fine_timer_slack()
-    lcm = DrakeLcm(args.lcm)
-    meshcat = None
-    if args.meshcat:
-        from sot2_drake.views.replay import start_meshcat
-
-        meshcat = start_meshcat()
-        log_line("arm", f"meshcat: {meshcat.web_url()}")
-    arm = ArmSide(scenario, lcm, args.command_timeout, meshcat,
-                  status_channel=args.status_channel, command_channel=args.command_channel)
-    steps = round(scenario.duration / scenario.control_period)
-    log_line("arm", f"running {scenario.duration:g} s in real time, status on "
-                f"{args.status_channel}, commands on {args.command_channel}, {args.lcm}")
-    start = time.perf_counter()
-    for k in range(steps):
-        target = start + k * scenario.control_period
-        arm.poll(until=target)
-        arm.late.append(max(time.perf_counter() - target, 0.0))
-        arm.step()
-    arm.poll(until=time.perf_counter() + 0.02)  # the answer to the last status
-    wall = time.perf_counter() - start
-    arm.finish()
-    report = {**arm.report(), "wall_time_s": wall,
-              "realtime_factor": scenario.duration / wall if wall > 0 else math.inf}
-    if args.logs:
-        arrays = {}
-        for name, (times, data) in arm.logs().items():
-            arrays[f"{name}/times"], arrays[f"{name}/data"] = times, data
-        np.savez_compressed(args.logs, **arrays)
-    Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
-    log_line("arm", f"done: {len(arm.sent)} statuses sent, {report['commands_accepted']} commands "
-                f"applied, {report['commands_rejected']} rejected")
-    return 0
-
-
-def _run_controller(scenario: Scenario, args: argparse.Namespace) -> int:
-    lcm = DrakeLcm(args.lcm)
-    origin = None if args.time_origin == "first" else 0.0
-    controller = ControllerSide(scenario, lcm, time_origin=origin,
-                                status_channel=args.status_channel,
-                                command_channel=args.command_channel)
-    lcm.HandleSubscriptions(0)  # joins the multicast group before the arm starts
-    print("ready", flush=True)
-    started = time.perf_counter()
-    end = scenario.duration - 1.5 * scenario.control_period
-    code = 0
-    # When the last wait delivered a valid status (not when a slow step ended: statuses that
-    # queued meanwhile are delivered by the next wait).
-    heard, received = started, 0
-    while True:
-        lcm.HandleSubscriptions(10)
-        while lcm.HandleSubscriptions(0) > 0:
-            pass
-        now = time.perf_counter()
-        if controller.statuses_received != received:
-            heard, received = now, controller.statuses_received
-        controller.step()
-        status_time = controller.status_time
-        if status_time is not None and status_time >= end:
-            break
-        idle = now - heard
-        started_talking = controller.last_status_wall is not None
-        if idle > (args.idle_timeout if started_talking else args.startup_timeout):
-            # Silent within idle_timeout of the arm's end: the arm is done (real time) and
-            # its last statuses did not arrive (dropped datagrams): not a failure.
-            near_end = status_time is not None and (
-                status_time >= scenario.duration - args.idle_timeout
-            )
-            log_line("controller", f"no status for {idle:.1f} s after t = "
-                     f"{status_time if status_time is not None else math.nan:.4f} s: stopping")
-            code = 0 if near_end else 1
-            break
-    report = controller.report()
-    Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
-    log_line("controller", f"done: {controller.statuses_received} statuses, cycle "
-                       f"{_triple(report['controller_cycle_us'], '.0f', 'µs')}")
-    return code
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -518,12 +450,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--command-channel", default=COMMAND_CHANNEL)
     parser.add_argument("--startup-timeout", type=float, default=60.0)
     parser.add_argument("--idle-timeout", type=float, default=1.0)
+    parser.add_argument("--cpu", type=int, help="run on this CPU only")
+    parser.add_argument("--rt-priority", type=int, default=0,
+                        help="run under SCHED_FIFO at this priority (1-99; 0: normal)")
     args = parser.parse_args(argv)
     try:
         check_lcm_url(args.lcm)
         scenario = with_overrides(load_scenario(args.scenario), controller=args.controller,
                                   seed=args.seed, duration=args.duration)
-        run = _run_arm if args.role == "arm" else _run_controller
+        run = run_arm if args.role == "arm" else run_controller
         return run(scenario, args)
     except (ValueError, SimulationError) as error:
         log_line(args.role, f"error: {error}")

@@ -1,17 +1,19 @@
 """The LCM side of the co-simulation: channels and URL, Drake's iiwa messages adapted to an
 n-joint arm (the arm's torque-command receiver that rejects and counts bad commands and its
-status sender; the controller's status-to-state and command sender, which echoes the status
-utime exactly), and the helpers both sides share. Each side decodes the messages it receives
-in its own LCM subscription, which counts and drops garbage bytes, and sets the newest valid
-message on its diagram's input port."""
+status sender; the controller's wire format: :func:`decode_status` to the estimated state and
+:func:`encode_torque_command`, which echoes the status utime exactly), and the helpers both
+sides share. Each side decodes the messages it receives in its own LCM subscription, which
+counts and drops garbage bytes: the arm sets the newest valid command on its diagram's input
+port, the controller the newest status's state."""
 
 from __future__ import annotations
 
 import math
 import re
+import struct
 import sys
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from drake import lcmt_iiwa_command, lcmt_iiwa_status
@@ -19,7 +21,6 @@ from pydrake.common.containers import namedview
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import (
     Context,
-    DiscreteValues,
     LeafSystem,
     State,
 )
@@ -34,8 +35,11 @@ STATUS_CHANNEL = "SOT2_ARM_STATUS"
 COMMAND_CHANNEL = "SOT2_ARM_COMMAND"
 DEFAULT_COMMAND_TIMEOUT = 0.05
 """Seconds without a valid command after which the arm applies zero torque (50 periods)."""
-PUBLISH_PHASE = 0.25
-"""The controller publishes at t_k + PUBLISH_PHASE·h, after its update at t_k."""
+_STATUS_FINGERPRINT = lcmt_iiwa_status._get_packed_fingerprint()
+_COMMAND_FINGERPRINT = lcmt_iiwa_command._get_packed_fingerprint()
+_STATUS_HEADER = struct.Struct(">qi")  # utime, num_joints (after the 8-byte fingerprint)
+_STATUS_PREFIX = struct.Struct(">8sqi")  # fingerprint, utime, num_joints
+_STATUS_ARRAYS = 7  # measured q, estimated q̇, commanded q, ipo q, measured/commanded/ext. τ
 _LCM_URL = re.compile(r"^(memq://|udpm://(\d{1,3}\.){3}\d{1,3}:\d{1,5}(\?ttl=\d+)?)$")
 
 
@@ -111,7 +115,7 @@ class TorqueCommandReceiver(LeafSystem):
     """The arm driver's command input: the newest valid torque command, or zero torque.
 
     Every ``period`` (an unrestricted update at t_k = k·period, so the discrete updates at t_k,
-    e.g. :class:`ArmStatusSender`'s sample, see its result) it looks at the newest
+    e.g. the arm's status sample, see its result) it looks at the newest
     ``lcmt_iiwa_command`` on its input (the arm side sets the newest it received). A command
     it has not seen before is
     checked by :func:`command_problem`; a valid one is latched into ``generalized_force`` (joint
@@ -190,160 +194,67 @@ class TorqueCommandReceiver(LeafSystem):
         state.get_mutable_discrete_state(self._link_index).SetFromVector(link[:])
 
 
-class ArmStatusSender(LeafSystem):
-    """The arm driver's status output: samples the arm every ``period`` and packs the sample.
-
-    At t_k = k·period (a discrete update, after :class:`TorqueCommandReceiver`'s latch) it
-    samples ``estimated_state`` [q, q̇] and ``torque`` (the torque applied on [t_k, t_{k+1}));
-    ``lcmt_iiwa_status`` is the sample: utime = round(t_k·1e6), num_joints = n, measured
-    position and velocity, commanded and measured torque (both the applied torque), commanded
-    position = measured, zero external torque. Before the first sample it is an empty status
-    (num_joints = 0, Drake's "no status yet"). A publisher at the same period (offset 0)
-    publishing at t_{k+1}, before that instant's sample, sends each sample right after the
-    step that took it, never a future state. ``on_pack(utime)``, if given, is called each time
-    a sample is packed, i.e. when its publisher is about to send it (for latencies).
-
-    .. pydrake_system::
-
-        name: ArmStatusSender
-        input_ports:
-        - estimated_state
-        - torque
-        output_ports:
-        - lcmt_iiwa_status
-    """
-
-    def __init__(
-        self, num_joints: int, period: float, on_pack: Callable[[int], None] | None = None
-    ) -> None:
-        super().__init__()
-        n = self._n = int(num_joints)
-        self._on_pack = on_pack
-        self._state = self.DeclareVectorInputPort("estimated_state", 2 * n)
-        self._torque = self.DeclareVectorInputPort("torque", n)
-        initial = np.zeros(1 + 3 * n)
-        initial[0] = -1.0  # no sample yet: the output is an empty status (num_joints = 0)
-        self._sample_index = self.DeclareDiscreteState(initial)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
-        self.DeclareAbstractOutputPort(
-            "lcmt_iiwa_status",
-            lambda: AbstractValue.Make(lcmt_iiwa_status()),
-            self._pack,
-            prerequisites_of_calc={self.discrete_state_ticket(self._sample_index)},
-        )
-
-    def _sample(self, context: Context, discrete_state: DiscreteValues) -> None:
-        sample = np.concatenate(
-            [[context.get_time()], self._state.Eval(context), self._torque.Eval(context)]
-        )
-        discrete_state.set_value(self._sample_index, sample)
-
-    def _pack(self, context: Context, output: AbstractValue) -> None:
-        n = self._n
-        sample = context.get_discrete_state(self._sample_index).get_value()
-        if sample[0] < 0.0:
-            output.set_value(lcmt_iiwa_status())
-            return
-        q, v, tau = (sample[1 + i * n : 1 + (i + 1) * n].tolist() for i in range(3))
-        message = lcmt_iiwa_status()
-        message.utime = round(sample[0] * 1e6)
-        message.num_joints = n
-        message.joint_position_measured = q
-        message.joint_velocity_estimated = v
-        message.joint_position_commanded = q
-        message.joint_position_ipo = q
-        message.joint_torque_measured = tau
-        message.joint_torque_commanded = tau
-        message.joint_torque_external = [0.0] * n
-        output.set_value(message)
-        if self._on_pack is not None:
-            self._on_pack(message.utime)
+def encode_status(utime: int, sample: np.ndarray) -> bytes:
+    """The encoded ``lcmt_iiwa_status`` of the arm driver's sample ``sample`` = [q, q̇, τ] (n
+    joints each) taken at ``utime`` (µs): num_joints = n, measured position q, estimated
+    velocity q̇, commanded position = ipo position = q, measured and commanded torque = τ (the
+    torque applied from the sample on), zero external torque; byte for byte what
+    ``lcmt_iiwa_status.encode`` gives for that message."""
+    sample = np.asarray(sample, dtype=float)
+    n = sample.size // 3
+    q, v, tau = sample[:n], sample[n:2 * n], sample[2 * n:]
+    arrays = np.concatenate((q, v, q, q, tau, tau, np.zeros(n))).astype(">f8")
+    return _STATUS_PREFIX.pack(_STATUS_FINGERPRINT, utime, n) + arrays.tobytes()
 
 
 # --------------------------------------------------------------------------------------------
-# The controller's adapters: status in, command out
+# The controller's wire format: status in, command out
 
 
-class StatusToState(LeafSystem):
-    """The controller's status input: ``estimated_state`` [q, q̇] of an ``lcmt_iiwa_status``.
+def status_size(num_joints: int) -> int:
+    """Bytes of an encoded ``lcmt_iiwa_status`` of ``num_joints`` joints."""
+    return 20 + _STATUS_ARRAYS * 8 * num_joints
 
-    The measured positions and the estimated velocities of the newest status the controller
-    took (the controller side sets its ``lcmt_iiwa_status`` input, a Python LCM message, each
-    cycle); zeros for the empty status (num_joints = 0) the port holds before the first one.
-    Drake's ``IiwaStatusReceiver`` does the same on the C++ message type; this one reads the
-    message the controller's own subscription already decoded (and screened: garbage bytes
-    never reach it), so no second decode and no C++ deserializer that throws on garbage.
 
-    .. pydrake_system::
+def command_size(num_torques: int, num_positions: int = 0) -> int:
+    """Bytes of an encoded ``lcmt_iiwa_command`` with these many torques and positions."""
+    return 24 + 8 * (num_torques + num_positions)
 
-        name: StatusToState
-        input_ports:
-        - lcmt_iiwa_status
-        output_ports:
-        - estimated_state
+
+def decode_status(data: bytes) -> tuple[int, np.ndarray | None]:
+    """(utime, [q, q̇]) of an encoded ``lcmt_iiwa_status``: the integer ``utime``, and its
+    measured positions and estimated velocities as one float64 array (the ``estimated_state``
+    that Drake's ``IiwaStatusReceiver`` outputs), or None for an empty status (num_joints = 0,
+    Drake's "no status yet").
+
+    The same bytes ``lcmt_iiwa_status.decode`` reads (fingerprint, utime, num_joints, seven
+    arrays of num_joints big-endian doubles), read in place: no message object, no tuples. Bytes
+    that are not exactly one such message (another type's fingerprint, truncated, trailing
+    bytes, a negative count) raise ``ValueError``.
     """
-
-    def __init__(self, num_joints: int) -> None:
-        super().__init__()
-        self._n = int(num_joints)
-        self._status = self.DeclareAbstractInputPort(
-            "lcmt_iiwa_status", AbstractValue.Make(lcmt_iiwa_status())
-        )
-        self.DeclareVectorOutputPort(
-            "estimated_state", 2 * self._n, self._calc,
-            prerequisites_of_calc={self._status.ticket()},
-        )
-
-    def _calc(self, context: Context, output) -> None:
-        message = self._status.Eval(context)
-        if message.num_joints == 0:
-            output.SetZero()
-            return
-        output.SetFromVector([*message.joint_position_measured, *message.joint_velocity_estimated])
+    if len(data) < 20 or data[:8] != _STATUS_FINGERPRINT:
+        raise ValueError("not an lcmt_iiwa_status (fingerprint or size)")
+    utime, n = _STATUS_HEADER.unpack_from(data, 8)
+    if n < 0 or len(data) != status_size(n):
+        raise ValueError(f"not an lcmt_iiwa_status ({len(data)} bytes for {n} joints)")
+    if n == 0:
+        return utime, None
+    return utime, np.frombuffer(data, dtype=">f8", count=2 * n, offset=20).astype(np.float64)
 
 
-class TorqueCommandSender(LeafSystem):
-    """The controller's command output: a torque-only ``lcmt_iiwa_command`` that echoes the
-    ``utime`` of the status it answers, exactly.
-
-    ``lcmt_iiwa_command`` is utime = the ``lcmt_iiwa_status`` input's utime (the integer,
-    carried through: Drake's ``IiwaCommandSender`` takes the time in seconds and truncates
-    t·1e6, which turns the status 1001000 into 1000999), num_joints = 0 (no positions),
-    num_torques = n, joint_torque = ``torque``.
-
-    .. pydrake_system::
-
-        name: TorqueCommandSender
-        input_ports:
-        - lcmt_iiwa_status
-        - torque
-        output_ports:
-        - lcmt_iiwa_command
-    """
-
-    def __init__(self, num_joints: int) -> None:
-        super().__init__()
-        self._n = int(num_joints)
-        self._status = self.DeclareAbstractInputPort(
-            "lcmt_iiwa_status", AbstractValue.Make(lcmt_iiwa_status())
-        )
-        self._torque = self.DeclareVectorInputPort("torque", self._n)
-        self.DeclareAbstractOutputPort(
-            "lcmt_iiwa_command", lambda: AbstractValue.Make(lcmt_iiwa_command()), self._calc,
-            prerequisites_of_calc={self._status.ticket(), self._torque.ticket()},
-        )
-
-    def _calc(self, context: Context, output: AbstractValue) -> None:
-        message = lcmt_iiwa_command()
-        message.utime = self._status.Eval(context).utime
-        message.num_joints = 0
-        message.num_torques = self._n
-        message.joint_torque = self._torque.Eval(context).tolist()
-        output.set_value(message)
+def encode_torque_command(utime: int, torque: np.ndarray) -> bytes:
+    """The encoded torque-only ``lcmt_iiwa_command`` answering the status of ``utime``: utime
+    = that integer, exactly (Drake's ``IiwaCommandSender`` takes the time in seconds and
+    truncates t·1e6, which turns the status 1001000 into 1000999), num_joints = 0 (no
+    positions), num_torques = n, joint_torque = ``torque``; byte for byte what
+    ``lcmt_iiwa_command.encode`` gives for that message."""
+    torque = np.asarray(torque, dtype=">f8")
+    header = struct.pack(">8sqii", _COMMAND_FINGERPRINT, utime, 0, torque.size)
+    return header + torque.tobytes()
 
 
 # --------------------------------------------------------------------------------------------
-# The two sides as diagrams with their simulators
+# What both sides share
 
 
 def summary_stats(values: Sequence[float], scale: float = 1.0) -> dict[str, float | int | None]:
@@ -357,6 +268,22 @@ def summary_stats(values: Sequence[float], scale: float = 1.0) -> dict[str, floa
         "max": float(np.max(data)),
         "count": int(data.size),
     }
+
+
+def longest(values: Sequence[float], times: Sequence[float], count: int = 5,
+            scale: float = 1.0) -> list[list[float]]:
+    """The ``count`` largest ``values`` (times ``scale``) with their ``times``, largest first:
+    where the worst cycles of a run fell."""
+    data = np.asarray(values, dtype=float)
+    order = np.argsort(data)[::-1][:count]
+    return [[float(times[i]), float(data[i] * scale)] for i in order]
+
+
+def format_stats(stats: dict[str, float | int | None], spec: str, unit: str) -> str:
+    """"median …, p99 …, max … unit" of a :func:`summary_stats` result."""
+    if not stats["count"]:
+        return "none measured"
+    return ", ".join(f"{key} {stats[key]:{spec}} {unit}" for key in ("median", "p99", "max"))
 
 
 def log_line(role: str, message: str) -> None:
