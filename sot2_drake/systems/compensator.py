@@ -180,6 +180,7 @@ class FuzzyCompensator(LeafSystem):
         if kinds & set(NEEDS_ACCELERATION):
             self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
         self._effort = None
+        self._applied = None
         self._zeros = np.zeros(n)
         self._residual_model = None
         if self.evolving and params.residual_learning != "none":
@@ -233,17 +234,17 @@ class FuzzyCompensator(LeafSystem):
         return self._n
 
     def _composite_sample(
-        self, context: Context, discrete_state: DiscreteValues, x: np.ndarray,
-        features: np.ndarray, xi: np.ndarray,
+        self, state: DiscreteValues, discrete_state: DiscreteValues, x: np.ndarray,
+        features: np.ndarray, xi: np.ndarray, applied: np.ndarray | None,
     ) -> CompositeSample:
         """The residual measured over the last period, r̂ = τ_applied − model(q, q̇, q̈) with
         q̈ = Δq̇/h, and what the network saw then (or the realized motion's regressors, and
         filtered: :class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`); stores this
-        period's state and network inputs for the next one."""
-        covariance = context.get_discrete_state(self._covariance_index).get_value()
-        fit = context.get_discrete_state(self._fit_index).get_value()
-        memory = context.get_discrete_state(self._sample_index).get_value()
-        applied = self._applied.Eval(context) if self._applied.HasValue(context) else None
+        period's state and network inputs for the next one. ``state``: the context's discrete
+        state; ``applied``: the applied torque this period (None when not connected)."""
+        covariance = state.get_value(self._covariance_index)
+        fit = state.get_value(self._fit_index)
+        memory = state.get_value(self._sample_index)
         memory, sample = self._sampler.step(memory, x, features, xi, applied,
                                             self._residual_model.inverse_dynamics,
                                             self._realized_regressors)
@@ -329,13 +330,14 @@ class FuzzyCompensator(LeafSystem):
         x_d = self._desired_state.Eval(context)
         a_d = (self._zeros if self._desired_acceleration is None
                else self._desired_acceleration.Eval(context))
-        check_applied = self._effort is not None and self._applied.HasValue(context)
-        applied = self._applied.Eval(context) if check_applied else self._zeros
+        applied = (self._applied.Eval(context)
+                   if self._applied is not None and self._applied.HasValue(context) else None)
+        check_applied = self._effort is not None and applied is not None
         state = context.get_discrete_state()
         if self._compiled_inputs:
             features, signal, xi, status = self._form_inputs(
-                x, x_d, a_d, self._input_matrix, self._k_in, self._whole_arm, applied,
-                self._limits, check_applied)
+                x, x_d, a_d, self._input_matrix, self._k_in, self._whole_arm,
+                applied if check_applied else self._zeros, self._limits, check_applied)
         else:
             status = compensator_inputs.NON_FINITE if not math.isfinite(x.sum()) else (
                 compensator_inputs.RUNNING)
@@ -354,8 +356,8 @@ class FuzzyCompensator(LeafSystem):
             frozen = status == compensator_inputs.SATURATED or (
                 status == compensator_inputs.CUT_OFF
                 and bool(state.get_value(self._compensation_index).any()))
-            sample = (None if self._residual_model is None
-                      else self._composite_sample(context, discrete_state, x, features, xi))
+            sample = (None if self._residual_model is None else self._composite_sample(
+                state, discrete_state, x, features, xi, applied))
             result = evolving_step_packed(
                 bank, state.get_value(self._activity_index), features, signal, xi,
                 self.params, frozen, sample,

@@ -25,23 +25,19 @@ from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.smc import SlidingModeControllerReference
 
-CPU_STARTS: list[int] = []
-"""The thread CPU clock at the start of each update :func:`timed_updates` recorded."""
-
 
 @contextmanager
-def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int]]]]:
+def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int, int]]]]:
     """Patches the compensator's update callback (for systems built inside the ``with``: a
     LeafSystem binds its callback when constructed) to record (simulated time, duration ns,
-    start ns, thread CPU ns) of every call; restores the class after. A wall time well above
-    the CPU time is time the thread was not running (preempted). The SMC is compiled (no
-    Python callback to wrap): its cost is inside the whole period, from one compensator
-    update's start to the next (:func:`_periods`)."""
-    records: dict[str, list[tuple[float, int, int, int]]] = {"compensator": []}
+    start ns, thread CPU ns, thread CPU clock at the start) of every call; restores the class
+    after. A wall time well above the CPU time is time the thread was not running
+    (preempted). The SMC is compiled (no Python callback to wrap): its cost is inside the
+    whole period, from one compensator update's start to the next (:func:`_periods`)."""
+    records: dict[str, list[tuple[float, int, int, int, int]]] = {"compensator": []}
     original = FuzzyCompensator._update
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
     log = records["compensator"]
-    CPU_STARTS.clear()
 
     def timed(self, context, discrete_state):
         c0 = cpu()
@@ -49,8 +45,7 @@ def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int]]]]:
         original(self, context, discrete_state)
         elapsed = clock() - t0
         used = cpu() - c0
-        log.append((context.get_time(), elapsed, t0, used))
-        CPU_STARTS.append(c0)
+        log.append((context.get_time(), elapsed, t0, used, c0))
 
     FuzzyCompensator._update = timed
     try:
@@ -110,7 +105,7 @@ def _longest(log: list[tuple], pauses: list[tuple[int, int, int]], count: int = 
     """The ``count`` longest updates: simulated time, wall and thread-CPU µs, and how much of
     that wall time a garbage collection took."""
     rows = []
-    for t, elapsed, start, used in sorted(log, key=lambda r: r[1], reverse=True)[:count]:
+    for t, elapsed, start, used, *_ in sorted(log, key=lambda r: r[1], reverse=True)[:count]:
         stop = start + elapsed
         gc_ns = sum(min(b, stop) - max(a, start) for a, b, _ in pauses if a < stop and b > start)
         rows.append({"t_s": float(t), "wall_us": elapsed / 1000.0, "cpu_us": used / 1000.0,
@@ -138,14 +133,14 @@ def _update_stats(log: list[tuple], period: float) -> dict[str, Any]:
     }
 
 
-def _periods(log: list[tuple], cpu_starts: list[int]) -> list[tuple]:
+def _periods(log: list[tuple]) -> list[tuple]:
     """Each control period's whole wall and thread CPU time, from one compensator update's
     start to the next (the plant's integration, the compiled SMC, the loggers and the
     compensator: everything a period costs), as (time, ns, start, CPU ns) rows for
     :func:`_update_stats`."""
     return [(t, later - start, start, cpu_later - cpu_start)
-            for (t, _, start, _), (_, _, later, _), cpu_start, cpu_later
-            in zip(log, log[1:], cpu_starts, cpu_starts[1:], strict=False)]
+            for (t, _, start, _, cpu_start), (_, _, later, _, cpu_later)
+            in zip(log, log[1:], strict=False)]
 
 
 REFERENCE_SUFFIX = " (Python SMC)"
@@ -218,7 +213,7 @@ def bench_closed_loop(
         period = scenario.control_period
         longest = {name: _update_stats(log_, period) for name, log_ in records.items()}
         updates = records["compensator"]
-        longest["whole_period"] = _update_stats(_periods(updates, CPU_STARTS), period)
+        longest["whole_period"] = _update_stats(_periods(updates), period)
         loop = (updates[0][2], updates[-1][2] + updates[-1][1])  # the first and last update
         for name in records:
             longest[name]["share_of_wall"] = longest[name]["total_s"] / result.wall_time_s
