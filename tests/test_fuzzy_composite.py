@@ -3,15 +3,18 @@ self-evolving cycle: the per-rule fit against closed-form weighted ridge regress
 covariances following the structure, the normalised rate against the one-rule step, and the
 closed loop with the residual measured by the compensator, the residual sampler
 (unfiltered, realized regressors, the filtered regression), the global + local fit and the
-widths of a new rule from its neighbours."""
+widths of a new rule from its neighbours, the local-first cascade and the shared rate."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 from sot2_drake.core.fuzzy import _forward
 from sot2_drake.core.fuzzy_composite import (
+    LOCAL_FIRST,
     CompositeSample,
     ResidualSampler,
     composite_update,
@@ -188,6 +191,63 @@ def test_the_global_part_is_plain_rls_and_the_rules_fit_what_it_leaves():
     for j in range(r):
         expected = ridge(z, left, phi[:, 0, j], np.zeros((p, m)), p0) / scale[:, None]
         np.testing.assert_allclose(fit[0, j].reshape(p, m), expected, rtol=1e-8, atol=1e-10)
+
+
+def test_local_first_the_rules_fit_the_residual_and_the_global_part_what_they_leave():
+    """local_global_rls without forgetting: each rule is the weighted ridge fit of the stream
+    itself (as with local_rls, whatever the global part does), and the global slot the plain
+    ridge fit of what the rules' firing-weighted prediction left at each sample (after their
+    step)."""
+    rng = np.random.default_rng(9)
+    b, r, p, m, k, p0 = 1, 3, 3, 2, 200, 4.0
+    scale = np.array([1.0, 2.0, 0.5])
+    fit = np.zeros((b, r + 1, p * m))
+    covariance = np.broadcast_to(p0 * np.eye(p), (b, r + 1, p, p)).copy()
+    active = np.array([[True, True, False]])
+    xi = rng.normal(size=(k, b, p)) * scale
+    xi[:, :, 0] = 1.0
+    targets = np.einsum("kbp,pm->kbm", xi, rng.normal(size=(p, m))) + rng.normal(size=(k, b, m))
+    phi = rng.uniform(0.0, 1.0, size=(k, b, r))
+    left = np.empty((k, m))
+    for step in range(k):
+        composite_update(fit, covariance, active, phi[step], xi[step] / scale, targets[step],
+                         scale, forgetting=1.0, trace_cap=p * p0, global_forgetting=1.0,
+                         order=LOCAL_FIRST)
+        rules = np.einsum("p,rpm->rm", xi[step, 0], fit[0, :r].reshape(r, p, m))
+        left[step] = targets[step, 0] - (phi[step, 0] * active[0]) @ rules
+    z = xi[:, 0] / scale
+    for j in range(2):
+        expected = ridge(z, targets[:, 0], phi[:, 0, j], np.zeros((p, m)), p0) / scale[:, None]
+        np.testing.assert_allclose(fit[0, j].reshape(p, m), expected, rtol=1e-8, atol=1e-10)
+    np.testing.assert_array_equal(fit[0, 2], 0.0)  # an inactive rule is left alone
+    glob = ridge(z, left, np.ones(k), np.zeros((p, m)), p0) / scale[:, None]
+    np.testing.assert_allclose(fit[0, r].reshape(p, m), glob, rtol=1e-8, atol=1e-10)
+
+
+def test_the_shared_rate_keeps_one_w_through_growth_and_moves_it_as_one_rule():
+    """weight_rate="shared": every active rule takes the one-rule step η ξ̃ σ, and a new rule
+    starts from the local consequent (new_rule_weight="output"), so the W_j stay equal to the
+    W of the same network held at one rule, step for step, while the bank grows."""
+    rng = np.random.default_rng(12)
+    fb = base(footprint=np.zeros(2), max_rules=6)
+    params = {rules: EvolvingParameters(base=dataclasses.replace(fb, max_rules=rules),
+                                        n_regressors=3, growth="novelty", pruning="none",
+                                        novelty_threshold=0.5, weight_rate="shared",
+                                        new_rule_weight="output", leakage=1e-3)
+              for rules in (6, 1)}
+    banks = {rules: (pr.new_bank(), np.zeros((1, pr.base.max_rules)))
+             for rules, pr in params.items()}
+    for _ in range(80):
+        x = rng.uniform(-2.0, 2.0, size=(1, 2))
+        sigma, xi = rng.normal(size=(1, 2)), rng.normal(size=(1, 2))
+        for rules, pr in params.items():
+            step = evolving_step(*banks[rules], x, sigma, xi, pr)
+            banks[rules] = (step.bank, step.activity)
+    many, one = banks[6][0], banks[1][0]
+    assert many.active[0].sum() >= 4
+    for j in np.flatnonzero(many.active[0]):
+        np.testing.assert_allclose(many.weights[0, j], one.weights[0, 0], rtol=1e-12,
+                                   atol=1e-14)
 
 
 def test_the_global_part_follows_a_change_where_the_arm_is_not():

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from sot2_drake.core import fuzzy_evolving_kernel
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
+from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING
+from sot2_drake.core.fuzzy_evolving import WEIGHT_RATES, EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, PackedEvolvingResult, RuleBank
 
 TOL = 1e-12
@@ -386,12 +387,12 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
             n_regressors=p, growth="novelty", novelty_threshold=0.4, activity_window=5,
             pruning=str(rng.choice(["activity", "index", "none"])), prune_threshold=0.1,
             new_rule_weight=str(rng.choice(["error", "output", "output_plus_error"])),
-            residual_learning=str(rng.choice(["local_rls", "global_local_rls"])),
+            residual_learning=str(rng.choice(RESIDUAL_LEARNING[1:])),
             forgetting=float(rng.choice([1.0, 0.99])),
             global_forgetting=float(rng.choice([1.0, 0.98])),
             width_overlap=float(rng.choice([0.0, 0.5])),
             initial_covariance=float(rng.choice([1.0, 10.0])),
-            weight_rate=str(rng.choice(["firing", "normalized"])),
+            weight_rate=str(rng.choice(WEIGHT_RATES)),
             leakage=float(rng.choice([0.0, 1e-3])))
         reference = EvolvingParameters(base=FuzzyParameters(**base, kernel="numpy"), **options)
         compiled = EvolvingParameters(base=FuzzyParameters(**base, kernel="numba"), **options)

@@ -51,6 +51,10 @@ local rules' alone (F_0 adds nothing a bank cannot represent); what it changes i
 a change of the arm that is global (a payload, a mass) is followed everywhere at once, at
 the rate of λ_0, instead of only where the arm passes next. F_0 and its P_0 are stored as one
 more slot after the R rules' (``(B, R+1, …)``; no rule ever shifts into or out of it).
+``local_global_rls`` reverses the cascade: the rules' F_j fit r̂ itself (each converges to its
+region's fit, as with ``local_rls``, whatever F_0 does) and F_0 fits what the bank's prediction
+leaves, r̂ − Σ_j a_j F_jᵀ z: the fast global fit tracks the rules' fitting error instead of the
+whole residual, so the better the bank has learnt a region, the less F_0 must follow there.
 """
 
 from __future__ import annotations
@@ -59,12 +63,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RESIDUAL_LEARNING", "RESIDUAL_REGRESSORS", "CompositeSample", "ResidualSampler",
-           "composite_update", "global_slots", "local_rls_update", "new_covariance"]
+__all__ = ["GLOBAL_FIRST", "LOCAL_FIRST", "RESIDUAL_LEARNING", "RESIDUAL_REGRESSORS",
+           "CompositeSample", "ResidualSampler", "composite_update", "fit_order", "global_slots",
+           "local_rls_update", "new_covariance"]
 
-RESIDUAL_LEARNING = ("none", "local_rls", "global_local_rls")
+RESIDUAL_LEARNING = ("none", "local_rls", "global_local_rls", "local_global_rls")
 """``"none"``: the s- (or e-) driven law alone; ``"local_rls"``: plus the per-rule fit;
-``"global_local_rls"``: a global fit F_0 plus the per-rule fit of what it leaves."""
+``"global_local_rls"``: a global fit F_0 plus the per-rule fit of what it leaves;
+``"local_global_rls"``: the per-rule fit plus a global fit F_0 of what the rules leave."""
+
+GLOBAL_FIRST, LOCAL_FIRST = 1, 2
+"""The order of the two fits (:func:`fit_order`): which one fits r̂ and which the remainder."""
 
 RESIDUAL_REGRESSORS = ("reference", "realized")
 """What the fit regresses r̂ on: ``"reference"`` the regressors ξ the network saw at the period's
@@ -105,7 +114,13 @@ def new_covariance(p: int, initial: float) -> np.ndarray:
 
 def global_slots(residual_learning: str) -> int:
     """G: the slots after the R rules' in the covariances and fits (1 for the global fit)."""
-    return 1 if residual_learning == "global_local_rls" else 0
+    return 1 if fit_order(residual_learning) else 0
+
+
+def fit_order(residual_learning: str) -> int:
+    """0 without a global fit, else :data:`GLOBAL_FIRST` or :data:`LOCAL_FIRST`."""
+    return {"global_local_rls": GLOBAL_FIRST, "local_global_rls": LOCAL_FIRST}.get(
+        residual_learning, 0)
 
 
 def composite_update(
@@ -119,11 +134,15 @@ def composite_update(
     forgetting: float,
     trace_cap: float,
     global_forgetting: float | None = None,
+    order: int = GLOBAL_FIRST,
 ) -> None:
     """In place: the composite fit's step. ``weights`` ``(B, R+G, P·m)``, ``covariance``
     ``(B, R+G, P, P)``, ``active``/``phi`` ``(B, R)``, the rest as :func:`local_rls_update`.
-    With ``global_forgetting`` (G = 1) the global slot takes a plain RLS step towards
-    ``target`` first (activation 1, λ_0), and the rules fit ``target − F_0ᵀ z``."""
+    With ``global_forgetting`` (G = 1) and ``order`` :data:`GLOBAL_FIRST` the global slot
+    takes a plain RLS step towards ``target`` first (activation 1, λ_0), and the rules fit
+    ``target − F_0ᵀ z``; with :data:`LOCAL_FIRST` the rules fit ``target`` first and the
+    global slot ``target − Σ_j a_j F_jᵀ z`` (a_j = ``phi`` of the active rules, the rules'
+    prediction after their step)."""
     b, r = active.shape
     if global_forgetting is None:
         local_rls_update(weights, covariance, active, phi, z, target, scale, forgetting,
@@ -133,13 +152,21 @@ def composite_update(
     m = weights.shape[2] // p
     one = np.ones((b, 1))
     fit0, cov0 = weights[:, r:].copy(), covariance[:, r:].copy()
-    local_rls_update(fit0, cov0, one > 0.0, one, z, target, scale, global_forgetting,
-                     trace_cap)
-    weights[:, r:], covariance[:, r:] = fit0, cov0
-    w0 = fit0.reshape(b, p, m) * scale[None, :, None]
-    left = target - np.einsum("bp,bpm->bm", z, w0)
     fit, cov = weights[:, :r].copy(), covariance[:, :r].copy()
-    local_rls_update(fit, cov, active, phi, z, left, scale, forgetting, trace_cap)
+    if order == LOCAL_FIRST:
+        local_rls_update(fit, cov, active, phi, z, target, scale, forgetting, trace_cap)
+        wj = fit.reshape(b, r, p, m) * scale[None, None, :, None]
+        a = np.where(active, phi, 0.0)
+        left = target - np.einsum("br,brm->bm", a, np.einsum("bp,brpm->brm", z, wj))
+        local_rls_update(fit0, cov0, one > 0.0, one, z, left, scale, global_forgetting,
+                         trace_cap)
+    else:
+        local_rls_update(fit0, cov0, one > 0.0, one, z, target, scale, global_forgetting,
+                         trace_cap)
+        w0 = fit0.reshape(b, p, m) * scale[None, :, None]
+        left = target - np.einsum("bp,bpm->bm", z, w0)
+        local_rls_update(fit, cov, active, phi, z, left, scale, forgetting, trace_cap)
+    weights[:, r:], covariance[:, r:] = fit0, cov0
     weights[:, :r], covariance[:, :r] = fit, cov
 
 

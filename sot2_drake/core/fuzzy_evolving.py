@@ -51,6 +51,7 @@ from sot2_drake.core.fuzzy_composite import (
     RESIDUAL_REGRESSORS,
     CompositeSample,
     composite_update,
+    fit_order,
     global_slots,
     new_covariance,
 )
@@ -61,7 +62,7 @@ __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters
            "EvolvingResult", "PackedEvolvingResult", "evolving_step", "evolving_step_packed"]
 
 GROWTH = ("index", "novelty")
-WEIGHT_RATES = ("firing", "normalized")
+WEIGHT_RATES = ("firing", "normalized", "shared")
 LEAKAGE_MODIFICATIONS = ("sigma", "e")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
@@ -307,7 +308,8 @@ def evolving_step(
             composite_update(fit_all, cov_all, act, _activations(at_sample.psi), zs / scale_full,
                              np.asarray(composite.target, dtype=float).reshape(b, m),
                              scale_full, params.forgetting, params.initial_covariance * p,
-                             params.global_forgetting if params.global_slots else None)
+                             params.global_forgetting if params.global_slots else None,
+                             fit_order(params.residual_learning))
     tg = float(bank.cycle) if bank.cycle > 2 else 2.0
     ee = np.einsum("bm,bm->b", sigma, sigma) / base.experience_scale ** 2
     with np.errstate(invalid="ignore"):
@@ -402,11 +404,15 @@ def evolving_step(
         c = c + base.eta_center * gu
         s = s + (base.eta_width * gu) * r_
         np.maximum(s, cache["floor"], out=s)
-        # ΔW_{j,p,υ} = η φ_j ξ̃_p σ_υ (KM: φ_{jυ})
+        # ΔW_{j,p,υ} = η φ_j ξ̃_p σ_υ (KM: φ_{jυ}); "shared": η ξ̃_p σ_υ on every active rule
+        share = psi
+        if params.weight_rate == "shared":
+            share = np.broadcast_to(act.reshape(act.shape + (1,) * (psi.ndim - 2)),
+                                    psi.shape).astype(float)
         if psi.ndim == 2:
-            delta = np.einsum("br,bp,bm->brpm", psi, xi_full, sigma)
+            delta = np.einsum("br,bp,bm->brpm", share, xi_full, sigma)
         else:
-            delta = np.einsum("brm,bp,bm->brpm", psi, xi_full, sigma)
+            delta = np.einsum("brm,bp,bm->brpm", share, xi_full, sigma)
         rate = base.eta_weight
         if params.weight_rate == "normalized":
             # η / Σ_j φ_j²: along the current regressor the bank adapts as fast as one rule

@@ -84,12 +84,14 @@ def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr):
 
 
 @_jit
-def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, glob,
+def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
                    global_forgetting):
     """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
-    ``(B, R+G, P, P)`` (``fuzzy_composite.composite_update``): with ``glob`` the global slot
-    R first (a plain RLS step, activation 1, λ_0), then the rules towards what it leaves."""
-    if not glob:
+    ``(B, R+G, P, P)`` (``fuzzy_composite.composite_update``): ``order`` 0 the rules alone;
+    1 (global first) the global slot R a plain RLS step (activation 1, λ_0), then the rules
+    towards what it leaves; 2 (local first) the rules towards ``target``, then the global slot
+    towards what their firing-weighted prediction leaves."""
+    if order == 0:
         _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr)
         return
     nb = fit.shape[0]
@@ -98,8 +100,25 @@ def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, 
     nm = nw // np_
     one = np.ones((nb, 1))
     on = np.ones((nb, 1), dtype=np.bool_)
-    _local_rls(fit[:, nr:], cov[:, nr:], on, one, xis, target, scale, global_forgetting, cap, 1)
     left = np.empty((nb, nm))
+    if order == 2:
+        _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr)
+        for b in range(nb):
+            for v in range(nm):
+                # einsum('br,brm->bm', a, einsum('bp,brpm->brm', z, F_j·scale))
+                total = 0.0
+                for j in range(nr):
+                    acc = (1.0 / scale[0]) * (fit[b, j, v] * scale[0])
+                    for p in range(1, np_):
+                        acc = acc + (xis[b, p - 1] / scale[p]) * (fit[b, j, p * nm + v]
+                                                                  * scale[p])
+                    a = psi[b, j] if act[b, j] else 0.0
+                    total = total + a * acc
+                left[b, v] = target[b, v] - total
+        _local_rls(fit[:, nr:], cov[:, nr:], on, one, xis, left, scale, global_forgetting,
+                   cap, 1)
+        return
+    _local_rls(fit[:, nr:], cov[:, nr:], on, one, xis, target, scale, global_forgetting, cap, 1)
     for b in range(nb):
         for v in range(nm):
             # einsum('bp,bpm->bm', z, F_0·scale): a sequential sum over p, z_0 = 1/scale_0

@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from sot2_drake.core.fuzzy_composite import fit_order
 from sot2_drake.core.fuzzy_evolving_loops import (
     _E_A1,
     _E_A2,
@@ -172,8 +173,8 @@ def _config(params: Any) -> np.ndarray:
     head[_E_COMPOSITE] = params.residual_learning != "none"
     head[_E_FORGET] = params.forgetting
     head[_E_P0] = params.initial_covariance
-    head[_E_NORMALIZED] = params.weight_rate == "normalized"
-    head[_E_GLOBAL] = params.global_slots
+    head[_E_NORMALIZED] = {"firing": 0.0, "normalized": 1.0, "shared": 2.0}[params.weight_rate]
+    head[_E_GLOBAL] = fit_order(params.residual_learning)
     head[_E_FORGET0] = params.global_forgetting
     head[_E_OVERLAP] = params.width_overlap
     # ln K with NumPy's log, as `estimation_error` takes it (NaN at K = 0)

@@ -154,7 +154,9 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         raise ValueError("fuzzy_evolving_kernel: inconsistent configuration vector")
     composite = cfg[_E_COMPOSITE] != 0.0
     npp = np_ * np_
-    ng = int(cfg[_E_GLOBAL])  # the global fit's slot after the rules' (0 or 1)
+    order = int(cfg[_E_GLOBAL])  # fuzzy_composite.fit_order: 0, global or local first
+    ng = 1 if order > 0 else 0  # the global fit's slot after the rules'
+
     brg = nb * (nr + ng)
     if composite and (cov_in.shape[0] != brg * npp or fit_in.shape[0] != brg * nw):
         raise ValueError("fuzzy_evolving_kernel: covariances or fits do not match the bank")
@@ -246,7 +248,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
             _forward(c, s, w if np_ == 1 else vals, act, q, xs, dsig, mode, logf, f, coef,
                      psi, y, kmb)
             _composite_fit(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
-                           cfg[_E_P0] * np_, nr, ng > 0, cfg[_E_FORGET0])
+                           cfg[_E_P0] * np_, nr, order, cfg[_E_FORGET0])
     if composite:
         _sum_fits(w, fit, ng, wt)
 
@@ -433,7 +435,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         eta_c = cfg[_E_ETA_C]
         eta_s = cfg[_E_ETA_S]
         eta_w0 = cfg[_E_ETA_W]
-        normalized = cfg[_E_NORMALIZED] != 0.0
+        normalized = cfg[_E_NORMALIZED] == 1.0
+        shared = cfg[_E_NORMALIZED] == 2.0  # every active rule takes the one-rule step
         rate = np.empty(nm if km else 0)
         for b in range(nb):
             eta_w = eta_w0
@@ -467,11 +470,12 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                         c[b, j, i] = c[b, j, i] + eta_c * gu
                         sn = sv + (eta_s * gu) * r_
                         s[b, j, i] = floor[i] if sn < floor[i] else sn
+                    pw = 1.0 if shared else ph
                     for p in range(np_):
-                        t = ph if p == 0 else ph * xi[b, p - 1]
+                        t = pw if p == 0 else pw * xi[b, p - 1]
                         for v in range(nm):
                             if km:  # ψ_jυ ξ̃_p σ_υ at the rate of output υ
-                                pk = psik[b, j, v]
+                                pk = 1.0 if shared else psik[b, j, v]
                                 t = pk if p == 0 else pk * xi[b, p - 1]
                                 if normalized:
                                     eta_w = rate[v]

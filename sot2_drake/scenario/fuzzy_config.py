@@ -152,13 +152,16 @@ class FuzzyConfig:
     """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
     weight_rate: str | None = None
     """"firing": ΔW_j = η φ_j ξ̃ σ; "normalized": η / Σ_k φ_k², so along the current input the
-    bank adapts as fast as one rule."""
+    bank adapts as fast as one rule; "shared": ΔW_j = η ξ̃ σ on every active rule, so the W_j
+    stay one shared W, the one-rule net's (the structure then lives in the residual fits)."""
     residual_learning: str | None = None
     """"none", "local_rls": each rule's consequent also fitted, by firing-weighted
     recursive least squares, to the residual torque the controller's model misses, measured
     each period (composite learning, ``sot2_drake.core.fuzzy_composite``), or
     "global_local_rls": a global consequent F_0 shared by every rule fitted to that residual
-    by RLS, and the rules' fits to what it leaves (a hierarchical global + local fit)."""
+    by RLS, and the rules' fits to what it leaves (a hierarchical global + local fit), or
+    "local_global_rls": the rules fitted to the residual and the global F_0 to what they
+    leave."""
     forgetting: float | None = None
     """λ of the residual fit, per period, applied in proportion to each rule's firing."""
     initial_covariance: float | None = None
@@ -171,7 +174,8 @@ class FuzzyConfig:
     """τ (s) of the second-order low-pass applied to every quantity of the residual fit's
     samples alike (filtered regression: cuts Δq̇/h's noise); 0 = none."""
     global_forgetting: float | None = None
-    """λ_0 of the global part of "global_local_rls", per period (1: no forgetting)."""
+    """λ_0 of the global part of "global_local_rls" / "local_global_rls", per period (1: no
+    forgetting)."""
     width_overlap: float | None = None
     """κ: a new rule's widths θ_M · min(1, κ·δ), δ the distance to the nearest rule's centre in
     units of θ_M (0: the preset θ_M; needs new_rule_width "preset")."""
