@@ -224,15 +224,15 @@ def test_local_first_the_rules_fit_the_residual_and_the_global_part_what_they_le
     np.testing.assert_allclose(fit[0, r].reshape(p, m), glob, rtol=1e-8, atol=1e-10)
 
 
-def test_the_shared_rate_keeps_one_w_through_growth_and_moves_it_as_one_rule():
-    """weight_rate="shared": every active rule takes the one-rule step η ξ̃ σ, and a new rule
+def test_fully_shared_weights_stay_one_w_through_growth_as_one_rule_moves_it():
+    """weight_sharing 1: every active rule takes the one-rule step η ξ̃ σ, and a new rule
     starts from the local consequent (new_rule_weight="output"), so the W_j stay equal to the
     W of the same network held at one rule, step for step, while the bank grows."""
     rng = np.random.default_rng(12)
     fb = base(footprint=np.zeros(2), max_rules=6)
     params = {rules: EvolvingParameters(base=dataclasses.replace(fb, max_rules=rules),
                                         n_regressors=3, growth="novelty", pruning="none",
-                                        novelty_threshold=0.5, weight_rate="shared",
+                                        novelty_threshold=0.5, weight_sharing=1.0,
                                         new_rule_weight="output", leakage=1e-3)
               for rules in (6, 1)}
     banks = {rules: (pr.new_bank(), np.zeros((1, pr.base.max_rules)))

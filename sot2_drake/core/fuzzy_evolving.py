@@ -62,7 +62,7 @@ __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters
            "EvolvingResult", "PackedEvolvingResult", "evolving_step", "evolving_step_packed"]
 
 GROWTH = ("index", "novelty")
-WEIGHT_RATES = ("firing", "normalized", "shared")
+WEIGHT_RATES = ("firing", "normalized")
 LEAKAGE_MODIFICATIONS = ("sigma", "e")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
@@ -91,6 +91,10 @@ class EvolvingParameters:
             (:mod:`~sot2_drake.core.fuzzy_composite`), its λ and p0;
             ``global_forgetting``: λ_0 of its global part (``"global_local_rls"``).
         width_overlap: κ of a new rule's widths from its nearest neighbour (0: θ_M).
+        weight_sharing: β in [0, 1]: every active rule's W takes η (β + (1 − β) φ_j) ξ̃ σ, i.e.
+            a W shared by all rules learning at β η (the one-rule net's W at β = 1) plus the
+            rules' own at (1 − β) η (new rules start from the local consequent, so the shared
+            part stays shared with new_rule_weight "output").
         residual_regressors, residual_filter: how the controller forms the fit's samples
             (:class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`: ``"reference"`` or
             ``"realized"`` regressors, the filter's τ in s); the cycle itself does not read them.
@@ -109,6 +113,7 @@ class EvolvingParameters:
     weight_limit: Any = math.inf
     dead_zone: float = 0.0
     weight_rate: str = "firing"
+    weight_sharing: float = 0.0
     leakage_modification: str = "sigma"
     residual_learning: str = "none"
     forgetting: float = 0.999
@@ -151,6 +156,8 @@ class EvolvingParameters:
             raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
         if not (math.isfinite(self.global_forgetting) and 0.0 < self.global_forgetting <= 1.0):
             raise ValueError(f"global_forgetting must be in (0, 1], got {self.global_forgetting}")
+        if not (math.isfinite(self.weight_sharing) and 0.0 <= self.weight_sharing <= 1.0):
+            raise ValueError(f"weight_sharing must be in [0, 1], got {self.weight_sharing}")
         if not (math.isfinite(self.width_overlap) and self.width_overlap >= 0.0):
             raise ValueError(f"width_overlap must be finite and >= 0, got {self.width_overlap}")
         if self.width_overlap > 0.0 and base.new_rule_width != "preset":
@@ -404,11 +411,13 @@ def evolving_step(
         c = c + base.eta_center * gu
         s = s + (base.eta_width * gu) * r_
         np.maximum(s, cache["floor"], out=s)
-        # ΔW_{j,p,υ} = η φ_j ξ̃_p σ_υ (KM: φ_{jυ}); "shared": η ξ̃_p σ_υ on every active rule
+        # ΔW_{j,p,υ} = η φ_j ξ̃_p σ_υ (KM: φ_{jυ}); with weight_sharing β on every active
+        # rule η (β + (1 − β) φ_j) ξ̃_p σ_υ
         share = psi
-        if params.weight_rate == "shared":
-            share = np.broadcast_to(act.reshape(act.shape + (1,) * (psi.ndim - 2)),
-                                    psi.shape).astype(float)
+        if params.weight_sharing:
+            beta = params.weight_sharing
+            on = act.reshape(act.shape + (1,) * (psi.ndim - 2))
+            share = np.where(on, beta + (1.0 - beta) * psi, 0.0)
         if psi.ndim == 2:
             delta = np.einsum("br,bp,bm->brpm", share, xi_full, sigma)
         else:

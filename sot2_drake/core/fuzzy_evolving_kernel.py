@@ -84,6 +84,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _E_R,
     _E_REDUCER,
     _E_REPLACE,
+    _E_SHARE,
     _E_TWO,
     _E_WINDOW,
     NEW_WEIGHT_CODES,
@@ -173,7 +174,8 @@ def _config(params: Any) -> np.ndarray:
     head[_E_COMPOSITE] = params.residual_learning != "none"
     head[_E_FORGET] = params.forgetting
     head[_E_P0] = params.initial_covariance
-    head[_E_NORMALIZED] = {"firing": 0.0, "normalized": 1.0, "shared": 2.0}[params.weight_rate]
+    head[_E_NORMALIZED] = params.weight_rate == "normalized"
+    head[_E_SHARE] = params.weight_sharing
     head[_E_GLOBAL] = fit_order(params.residual_learning)
     head[_E_FORGET0] = params.global_forgetting
     head[_E_OVERLAP] = params.width_overlap

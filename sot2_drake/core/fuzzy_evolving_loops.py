@@ -20,9 +20,9 @@ from sot2_drake.core.type_reduction_kernel import km_size, km_views
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
 
-# Configuration vector (float64, read-only): 34 scalars (option codes, thresholds, rates,
-# shape, the exponent 2.0, the composite fit's λ and p0, its global slots G and λ_0, the width
-# overlap κ), then θ_M (d), Δσ (d), the width floor
+# Configuration vector (float64, read-only): 35 scalars (option codes, thresholds, rates,
+# shape, the exponent 2.0, the composite fit's λ and p0, its fit order and λ_0, the width
+# overlap κ, the weight sharing β), then θ_M (d), Δσ (d), the width floor
 # (d), ln K for K = 0..R (R+1, NaN at 0), the output limit L (m), the bound of every stored
 # weight (P·m) and the regressor scales with the constant's 1 (P).
 _E_REDUCER, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
@@ -30,7 +30,8 @@ _E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
 _E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
 _E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO, _E_EMOD = range(20, 27)
 _E_COMPOSITE, _E_FORGET, _E_P0, _E_NORMALIZED, _E_GLOBAL, _E_FORGET0, _E_OVERLAP = range(27, 34)
-_E_HEAD = 34
+_E_SHARE = 34
+_E_HEAD = 35
 
 # Codes of the string options (pruning, new_rule_weight).
 PRUNE_CODES = {"index": 0.0, "activity": 1.0, "none": 2.0}
@@ -435,8 +436,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         eta_c = cfg[_E_ETA_C]
         eta_s = cfg[_E_ETA_S]
         eta_w0 = cfg[_E_ETA_W]
-        normalized = cfg[_E_NORMALIZED] == 1.0
-        shared = cfg[_E_NORMALIZED] == 2.0  # every active rule takes the one-rule step
+        normalized = cfg[_E_NORMALIZED] != 0.0
+        beta = cfg[_E_SHARE]  # ΔW_j ∝ β + (1 − β) φ_j on every active rule
         rate = np.empty(nm if km else 0)
         for b in range(nb):
             eta_w = eta_w0
@@ -470,12 +471,14 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                         c[b, j, i] = c[b, j, i] + eta_c * gu
                         sn = sv + (eta_s * gu) * r_
                         s[b, j, i] = floor[i] if sn < floor[i] else sn
-                    pw = 1.0 if shared else ph
+                    pw = beta + (1.0 - beta) * ph if beta != 0.0 else ph
                     for p in range(np_):
                         t = pw if p == 0 else pw * xi[b, p - 1]
                         for v in range(nm):
                             if km:  # ψ_jυ ξ̃_p σ_υ at the rate of output υ
-                                pk = 1.0 if shared else psik[b, j, v]
+                                pk = psik[b, j, v]
+                                if beta != 0.0:
+                                    pk = beta + (1.0 - beta) * pk
                                 t = pk if p == 0 else pk * xi[b, p - 1]
                                 if normalized:
                                     eta_w = rate[v]

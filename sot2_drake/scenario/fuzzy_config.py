@@ -53,7 +53,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         leakage_modification="sigma",
         residual_learning="none", forgetting=0.999, initial_covariance=10.0,
         residual_regressors="reference", residual_filter=0.0, global_forgetting=0.999,
-        width_overlap=0.0,
+        width_overlap=0.0, weight_sharing=0.0,
     ),
 }
 PRESETS["default"] = dict(
@@ -152,8 +152,10 @@ class FuzzyConfig:
     """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
     weight_rate: str | None = None
     """"firing": ΔW_j = η φ_j ξ̃ σ; "normalized": η / Σ_k φ_k², so along the current input the
-    bank adapts as fast as one rule; "shared": ΔW_j = η ξ̃ σ on every active rule, so the W_j
-    stay one shared W, the one-rule net's (the structure then lives in the residual fits)."""
+    bank adapts as fast as one rule."""
+    weight_sharing: float | None = None
+    """β in [0, 1]: ΔW_j = η (β + (1 − β) φ_j) ξ̃ σ on every active rule, a W shared by all
+    rules (the one-rule net's at β = 1) plus the rules' own; 0: the rules' own alone."""
     residual_learning: str | None = None
     """"none", "local_rls": each rule's consequent also fitted, by firing-weighted
     recursive least squares, to the residual torque the controller's model misses, measured
@@ -212,7 +214,7 @@ class FuzzyConfig:
                               ("residual_regressors", RESIDUAL_REGRESSORS)):
             if v[name] not in options:
                 raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
-        for name in ("global_forgetting", "width_overlap"):
+        for name in ("global_forgetting", "width_overlap", "weight_sharing"):
             value = v[name]
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"{name} must be a number, got {value!r}")
@@ -228,7 +230,8 @@ class FuzzyConfig:
                 and v["learning_signal"] == "error" and v["growth"] == "index"
                 and v["pruning"] == "index" and v["new_rule_weight"] != "output"
                 and not v["leakage"] and not v["dead_zone"] and not v["freeze_when_saturated"]
-                and v["weight_rate"] == "firing" and v["residual_learning"] == "none"
+                and v["weight_rate"] == "firing" and not v["weight_sharing"]
+                and v["residual_learning"] == "none"
                 and v["weight_limit"] is not None)
 
     def weight_limits(self, effort_limits: np.ndarray | None = None) -> float | np.ndarray:
@@ -308,4 +311,5 @@ class FuzzyConfig:
             residual_filter=float(v["residual_filter"]),
             global_forgetting=float(v["global_forgetting"]),
             width_overlap=float(v["width_overlap"]),
+            weight_sharing=float(v["weight_sharing"]),
         ), structure
