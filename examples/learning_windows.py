@@ -21,11 +21,19 @@ YAML (``residual_learning: global_local_rls``) recording, each cycle, the sample
 global part's output F_0 ξ̃ (at the times ``--at``), the in-loop r − u in ``--window``, and the
 same global RLS (λ_0, p0 and regressors [1, q̈/2, q̇] as the network's) replayed offline on the
 logged residual and motion: whether the fit alone could follow where the loop did not.
+``long``: one long run of a variant (``long SCENARIO DURATION LABEL=CONTROLLER:YAML``, logging
+every 10 ms, only the error and the rule count), the process's resident memory sampled every
+0.5 s of wall time while it runs; per minute of simulated time the RMSE per joint, the largest
+rule count and the memory at the end of that minute: whether the bank stays bounded and the
+memory flat.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import threading
+import time
 
 import numpy as np
 
@@ -150,6 +158,56 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
     return lines
 
 
+def _resident_mib() -> float:
+    """The process's resident set size (MiB), from /proc/self/statm."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * 4096 / 2**20
+
+
+def long_run(path: str, duration: float, variant: str, minute: float = 60.0) -> list[str]:
+    """``long``: see the module docstring."""
+    label, _, rest = variant.partition("=")
+    controller, _, text = rest.partition(":")
+    scenario = with_overrides(load_scenario(path), controller=controller, duration=duration)
+    scenario = with_text(scenario, "logging: {period: 0.01}", label="logging")
+    if text.strip():
+        scenario = with_text(scenario, text, label=label)
+    samples: list[tuple[float, float]] = []
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.5):
+            samples.append((time.perf_counter(), _resident_mib()))
+
+    watcher = threading.Thread(target=sample, daemon=True)
+    start = time.perf_counter()
+    watcher.start()
+    try:
+        result = simulate(scenario, logs=("tracking_error", "num_rules"))
+    finally:
+        done.set()
+        watcher.join()
+    wall = time.perf_counter() - start
+    t, error = result.logs["tracking_error"]
+    tr, rules = result.logs["num_rules"]
+    n = error.shape[0] // 2
+    lines = [f"{label}: {duration:g} s in {wall:.0f} s wall, status {result.status}; "
+             f"memory sampled {len(samples)}×, first {samples[0][1]:.1f} MiB, "
+             f"max {max(m for _, m in samples):.1f} MiB" if samples else f"{label}: no samples"]
+    for k in range(int(math.ceil(duration / minute))):
+        a, b = k * minute, min(duration, (k + 1) * minute)
+        inside = (t >= max(a, scenario.metrics.transient)) & (t < b)
+        rmse = np.sqrt((error[:n, inside] ** 2).mean(axis=1))
+        top = int(rules[:, (tr >= a) & (tr < b)].sum(axis=0).max())
+        # the memory when the simulation passed b, on the wall-time axis by proportion
+        when = start + wall * b / duration
+        mem = [m for w, m in samples if w <= when]
+        lines.append(f"  [{a:g}, {b:g}) s: RMSE " + " / ".join(f"{v:.2g}" for v in rmse)
+                     + f"  rules ≤ {top}" + (f"  memory {mem[-1]:.1f} MiB" if mem else ""))
+    return lines
+
+
 def _row(log: tuple[np.ndarray, np.ndarray], j: int) -> tuple[np.ndarray, np.ndarray]:
     return log[0], log[1][j]
 
@@ -170,6 +228,10 @@ def main() -> None:
     g.add_argument("yaml", help="the fuzzy options, e.g. 'fuzzy: {residual_learning: ...}'")
     g.add_argument("--at", default="8.03,8.05", help="times (s) to print F_0 ξ̃ and r̂ at")
     g.add_argument("--window", default="8.2,8.7", help="start,end (s) of the RMS window")
+    lr = sub.add_parser("long")
+    lr.add_argument("scenario")
+    lr.add_argument("duration", type=float)
+    lr.add_argument("variant", help="LABEL=CONTROLLER:YAML")
     args = parser.parse_args()
     if args.command == "windows":
         edges = None if not args.edges else [float(v) for v in args.edges.split(",")]
@@ -177,6 +239,8 @@ def main() -> None:
     elif args.command == "global":
         lines = global_probe(args.scenario, args.yaml, [float(v) for v in args.at.split(",")],
                              [float(v) for v in args.window.split(",")])
+    elif args.command == "long":
+        lines = long_run(args.scenario, args.duration, args.variant)
     else:
         lines = fit(args.scenario)
     print("\n".join(lines))

@@ -303,8 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grid_arguments(suite, "out/suite", "one seed, 3 s runs: a smoke test of the pipeline")
     suite.add_argument("--controllers", default=None,
                        help="comma-separated controllers or variants (default: smc,smc_i,t1,"
-                            "t2,t2_one_rule,t2_paper,idc,pid,adaptive); the first is the "
-                            "reference of the ratios")
+                            "t2,t2_one_rule,t2_integral,t2_paper,idc,pid,adaptive); the first "
+                            "is the reference of the ratios")
     suite.add_argument("--variant", action="append", default=[], metavar="LABEL=CTRL:YAML",
                        help="an extra column: CTRL with YAML layered on every scenario, e.g. "
                             "'fast=t2:{fuzzy: {eta_weight: 10.0}}' (repeatable)")

@@ -36,13 +36,16 @@ sparser (``logging.period``): enough for the curves, small to pickle."""
 VARIANTS: dict[str, tuple[str, str]] = {
     "t1_one_rule": ("t1", "fuzzy: {max_rules: 1}"),
     "t2_one_rule": ("t2", "fuzzy: {max_rules: 1}"),
+    "t2_integral": ("t2", "fuzzy: {max_rules: 1, residual_learning: none, leakage: 0.0001}"),
     "t1_paper": ("t1", "fuzzy: {preset: paper}"),
     "t2_paper": ("t2", "fuzzy: {preset: paper}"),
     "t1_default": ("t1", "fuzzy: {preset: default}"),
     "t2_default": ("t2", "fuzzy: {preset: default}"),
 }
 """Named variants of a registered controller: (controller, YAML layered on the scenario).
-``*_one_rule``: the same network held at one rule (everything else equal); ``*_paper`` /
+``*_one_rule``: the same network held at one rule (everything else equal); ``t2_integral``:
+the plain integral the structure must beat, t2 at one rule without the residual fit (a single
+TSK consequent adapted from s, the σ-modification 1e-4 of the earlier defaults); ``*_paper`` /
 ``*_default``: the network with the paper's pipeline / the general defaults."""
 
 

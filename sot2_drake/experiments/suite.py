@@ -45,16 +45,18 @@ from sot2_drake.scenario.schema import load_scenario, with_text
 from sot2_drake.systems.controllers import CONTROLLERS
 
 SUITE_CONTROLLERS: tuple[str, ...] = (
-    "smc", "smc_i", "t1", "t2", "t2_one_rule", "t2_paper", "idc", "pid", "adaptive",
+    "smc", "smc_i", "t1", "t2", "t2_one_rule", "t2_integral", "t2_paper", "idc", "pid",
+    "adaptive",
 )
 """The comparison, in table order; the first is the reference of every ratio. ``t2_one_rule``
-is t2 held at one rule, ``t2_paper`` t2 with the paper's pipeline (runner.VARIANTS)."""
+is t2 held at one rule, ``t2_integral`` the one-rule net without the residual fit (a plain
+s-driven integral), ``t2_paper`` t2 with the paper's pipeline (runner.VARIANTS)."""
 DEFAULT_GLOB = "diagrams/suite/*.yaml"
 SUITE_LOGS: tuple[str, ...] = ("tracking_error", "compensation", "model_residual", "num_rules")
 QUICK_DURATION = 3.0
 """``--quick``: one seed, runs this long, the RMSE window from half of it (or the scenario's
 own transient, if shorter): a smoke test of the whole pipeline, not a result."""
-COMPENSATED = ("smc_i", "t1", "t2", "t2_one_rule", "t2_paper")
+COMPENSATED = ("smc_i", "t1", "t2", "t2_one_rule", "t2_integral", "t2_paper")
 """Controllers whose ``compensation`` is drawn over the model residual."""
 
 

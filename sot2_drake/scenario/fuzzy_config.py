@@ -59,10 +59,12 @@ PRESETS: dict[str, dict[str, Any]] = {
 PRESETS["default"] = dict(
     PRESETS["paper"],
     max_rules=40, inputs=["q"], initial_width=[0.5], eta_center=0.0, eta_width=0.0,
-    eta_weight=10.0, leakage=1e-4, new_rule_weight="output", weight_limit=None,
+    eta_weight=10.0, leakage=3e-3, new_rule_weight="output", weight_limit=None,
     weight_limit_of_effort=0.5,
     learning_signal="sliding_surface", consequent_inputs=["q_ddot_r", "q_dot_r"],
     growth="novelty", pruning="activity", freeze_when_saturated=True,
+    residual_learning="local_global_rls", residual_regressors="realized", residual_filter=0.01,
+    global_forgetting=0.995, weight_sharing=0.4,
 )
 """The general defaults (see README for the sweep they come from)."""
 
