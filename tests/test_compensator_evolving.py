@@ -21,6 +21,9 @@ LAMBDA = np.array([5.0, 4.0, 3.0])
 
 
 def default_compensator(structure: str = "whole_arm", **config) -> FuzzyCompensator:
+    """The default preset's compensator without the residual fit (its s-driven adapter; the
+    residual fit's adapter is tested in test_fuzzy_composite.py)."""
+    config.setdefault("residual_learning", "none")
     fuzzy = FuzzyConfig(structure=structure, **config)
     params, _ = fuzzy.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
     v = fuzzy.resolved()
@@ -33,6 +36,7 @@ def test_the_default_preset_is_the_self_evolving_cycle_and_paper_is_the_paper_cy
     params, _ = FuzzyConfig().parameters(3, True, np.full(3, 2000.0))
     assert isinstance(params, EvolvingParameters)
     assert params.growth == "novelty" and params.n_regressors == 1 + 2 * 3
+    assert params.residual_learning == "local_global_rls" and params.weight_sharing == 0.4
     np.testing.assert_allclose(params._cache["limit"], 1000.0)  # 0.5 × the effort limits
     paper, _ = FuzzyConfig(preset="paper").parameters(3, True)
     assert isinstance(paper, FuzzyParameters) and paper.weight_limit == 30.0

@@ -22,7 +22,8 @@ def compensator(structure: str, inputs: list[str], regressors: list[str],
                 learning_signal: str = "sliding_surface") -> FuzzyCompensator:
     widths = [0.5] * len(inputs)
     fuzzy = FuzzyConfig(structure=structure, inputs=inputs, consequent_inputs=regressors,
-                        initial_width=widths, learning_signal=learning_signal)
+                        initial_width=widths, learning_signal=learning_signal,
+                        residual_learning="none")
     params, _ = fuzzy.parameters(3, type2=True, effort_limits=EFFORT)
     v = fuzzy.resolved()
     return FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],

@@ -455,7 +455,8 @@ def test_the_compensator_fits_the_residual_it_measures():
     scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
     model = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory))
     arm = model.arm_model()
-    config = FuzzyConfig(residual_learning="local_rls", max_rules=5)
+    config = FuzzyConfig(residual_learning="local_rls", residual_regressors="reference",
+                         residual_filter=0.0, max_rules=5)
     params, structure = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
     v = config.resolved()
     h = 0.001

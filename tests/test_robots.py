@@ -175,11 +175,11 @@ def test_a_run_reports_the_time_at_the_effort_limit():
 
 # RMSE after a 0.5 s transient of a 1.5 s run, seed 0: each bound ~1.5x the observed mean.
 BOUNDS = {  # name: (smc, t2) bounds on the mean over joints, rad
-    "ur5": (6.5e-3, 2.2e-5),  # observed smc 4.2e-3, t2 1.47e-5
-    "panda": (4.6e-3, 2.1e-5),  # observed 3.07e-3, 1.40e-5 (Franka's rotor inertias)
-    "xarm7": (1e-2, 2.6e-5),  # observed 6.7e-3, 1.73e-5
-    "kinova": (7e-4, 6e-6),  # observed 4.6e-4, 3.9e-6 (rotor inertias 4 and 2 kg·m²)
-    "z1": (1.25e-2, 2e-5),  # observed 8.2e-3, 1.35e-5
+    "ur5": (6.5e-3, 3.6e-5),  # observed smc 4.2e-3, t2 2.38e-5
+    "panda": (4.6e-3, 3.4e-5),  # observed 3.07e-3, 2.23e-5 (Franka's rotor inertias)
+    "xarm7": (1e-2, 4.3e-5),  # observed 6.7e-3, 2.85e-5
+    "kinova": (7e-4, 9e-6),  # observed 4.6e-4, 5.97e-6 (rotor inertias 4 and 2 kg·m²)
+    "z1": (1.25e-2, 4.2e-5),  # observed 8.2e-3, 2.79e-5
 }
 
 

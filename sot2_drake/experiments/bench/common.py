@@ -15,8 +15,11 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.scenario.plant_config import MetricsConfig
+from sot2_drake.core.paper_model import PaperArmParameters
+from sot2_drake.scenario.plant_config import MetricsConfig, PaperArmConfig, SerialChainConfig
 from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
+from sot2_drake.systems.arm import PaperArm, SerialChain, serial_chain_links
+from sot2_drake.systems.controller_model import ControllerModel
 
 SCENARIO_FILE = "paper_5_2_jitter_interference.yaml"
 CLOSED_LOOP_CONTROLLERS: tuple[str, ...] = ("smc", "t2", "idc")
@@ -149,6 +152,17 @@ def fill_bank(
     bank.active[:, :k] = True
     bank.cycle = BANK_CYCLE
     return bank
+
+
+def bench_model(arm: str) -> ControllerModel:
+    """The controllers' model of a bench arm (:data:`ARMS`): the paper arm or the chain, with
+    their scenarios' Coulomb friction."""
+    if arm == "paper_3dof":
+        recipe, friction = PaperArm(PaperArmParameters()), PaperArmConfig().coulomb_friction
+    else:
+        recipe = SerialChain(tuple(serial_chain_links(ARMS[arm])))
+        friction = SerialChainConfig().coulomb_friction
+    return ControllerModel(recipe, coulomb_friction=tuple(friction))
 
 
 def steady_parameters(

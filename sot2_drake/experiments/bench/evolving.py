@@ -15,11 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from sot2_drake.core.fuzzy_composite import CompositeSample
 from sot2_drake.core.fuzzy_evolving import evolving_step_packed
 from sot2_drake.experiments.bench.common import (
     ARMS,
     BANK_CYCLE,
     BenchSettings,
+    bench_model,
     in_diagram,
     interleaved,
     periodic_update,
@@ -29,14 +31,19 @@ from sot2_drake.experiments.bench.common import (
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.compensator import FuzzyCompensator
+from sot2_drake.systems.smc import ArmModel
 
 EVOLVING_RULES: dict[str, tuple[int, ...]] = {"paper_3dof": (1, 10, 40), "chain_7dof": (10, 50)}
 """Active rules K per arm (the capacity is max(K, the preset's 40))."""
 EFFORT = 2000.0
 
 
-def evolving_case(scenario: Scenario, n: int, active: int, seed: int) -> dict[str, Any]:
-    """A default-preset T2 compensator in a small diagram holding ``active`` rules."""
+def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
+                  ) -> dict[str, Any]:
+    """A default-preset T2 compensator of the arm of ``model`` in a small diagram holding
+    ``active`` rules; with the preset's residual fit, ``model`` measures the residual (the
+    simulator path) and the core step gets a composite sample (the core path)."""
+    n = model.num_joints
     rng = np.random.default_rng(seed)
     x, x_d, a_d = reference_state(n, rng)
     fuzzy = dataclasses.replace(FuzzyConfig(preset="default"), kernel=scenario.fuzzy.kernel,
@@ -48,6 +55,7 @@ def evolving_case(scenario: Scenario, n: int, active: int, seed: int) -> dict[st
         n, params, scenario.control_period, structure, inputs=v["inputs"],
         regressors=v["consequent_inputs"], learning_signal=v["learning_signal"],
         surface_gain=lam, effort_limits=np.full(n, EFFORT),
+        residual_model=model if params.residual_learning != "none" else None,
     )
     features, signal = compensator.network_input(x, x_d, a_d)
     xi = compensator.regressor_input(x, x_d, a_d)
@@ -68,8 +76,14 @@ def evolving_case(scenario: Scenario, n: int, active: int, seed: int) -> dict[st
     local.SetDiscreteState(4, activity)
     vector = bank.pack()
 
+    sample = None
+    if params.residual_learning != "none":
+        sample = CompositeSample(params.new_covariance(), params.new_fit(), features, xi,
+                                 rng.normal(0.0, 10.0, (params.base.batch, n)))
+
     def core() -> object:
-        return evolving_step_packed(vector, activity, features, signal, xi, params)
+        return evolving_step_packed(vector, activity, features, signal, xi, params,
+                                    composite=sample)
 
     return {"n": n, "active": active, "capacity": params.base.max_rules,
             "simulator": periodic_update(diagram, context), "core": core}
@@ -83,8 +97,9 @@ def bench_evolving(
     labels: dict[str, tuple] = {}
     built = []
     for arm_index, (arm, n) in enumerate(ARMS.items()):
+        model = bench_model(arm).arm_model()
         for k in EVOLVING_RULES[arm]:
-            case = evolving_case(scenario, n, k, seed=200 + k + arm_index)
+            case = evolving_case(scenario, model, k, seed=200 + k + arm_index)
             built.append(case)
             for path in ("simulator", "core"):
                 key = f"t2_default/{arm}/{k}/{path}"

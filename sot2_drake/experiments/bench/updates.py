@@ -16,12 +16,12 @@ from pydrake.systems.framework import Context, Diagram
 from sot2_drake.core.fuzzy import network_output
 from sot2_drake.core.fuzzy_learning import step, step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.core.paper_model import PaperArmParameters
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
     ARMS,
     ROBOT_ARMS,
     BenchSettings,
+    bench_model,
     fill_bank,
     in_diagram,
     interleaved,
@@ -32,9 +32,8 @@ from sot2_drake.experiments.bench.common import (
 )
 from sot2_drake.experiments.bench.evolving import EVOLVING_RULES, evolving_case
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
-from sot2_drake.scenario.plant_config import PaperArmConfig, SerialChainConfig
 from sot2_drake.scenario.schema import Scenario, load_scenario
-from sot2_drake.systems.arm import ArmError, PaperArm, SerialChain, serial_chain_links
+from sot2_drake.systems.arm import ArmError
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controller_model import ControllerModel
 from sot2_drake.systems.smc import (
@@ -135,12 +134,7 @@ def smc_case(scenario: Scenario, arm: str, seed: int, model: ControllerModel | N
     arm's model, as a run resolves it); ``model``: the arm's, else the paper arm's or the
     chain's by the name."""
     if model is None:
-        if arm == "paper_3dof":
-            recipe, friction = PaperArm(PaperArmParameters()), PaperArmConfig().coulomb_friction
-        else:
-            recipe = SerialChain(tuple(serial_chain_links(ARMS[arm])))
-            friction = SerialChainConfig().coulomb_friction
-        model = ControllerModel(recipe, coulomb_friction=tuple(friction))
+        model = bench_model(arm)
     config = resolve_feedback_gain(scenario.smc, model)
     arm_model = model.arm_model()
     n = arm_model.plant.num_velocities()
@@ -215,7 +209,7 @@ def bench_updates(
             cases[f"{key[0]}/{arm}/{key[1]}"] = fn
             labels[f"{key[0]}/{arm}/{key[1]}"] = (key[0], arm, n, None, None, key[1])
         for k in EVOLVING_RULES["chain_7dof"]:  # its scenario's T2: the general defaults
-            case = evolving_case(robot, n, k, seed=300 + k + arm_index)
+            case = evolving_case(robot, smc.model, k, seed=300 + k + arm_index)
             robot_t2.append(case)
             for path in ("simulator", "core"):
                 cases[f"t2_default/{arm}/{k}/{path}"] = case[path]
