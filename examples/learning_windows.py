@@ -24,8 +24,8 @@ logged residual and motion: whether the fit alone could follow where the loop di
 ``long``: one long run of a variant (``long SCENARIO DURATION LABEL=CONTROLLER:YAML``, logging
 every 10 ms, only the error and the rule count), the process's resident memory sampled every
 0.5 s of wall time while it runs; per minute of simulated time the RMSE per joint, the largest
-rule count and the memory at the end of that minute: whether the bank stays bounded and the
-memory flat.
+rule count and the memory at the end of that minute, and the size of the logs themselves (they
+grow with the run): whether the bank stays bounded and the memory flat.
 """
 
 from __future__ import annotations
@@ -194,7 +194,9 @@ def long_run(path: str, duration: float, variant: str, minute: float = 60.0) -> 
     n = error.shape[0] // 2
     lines = [f"{label}: {duration:g} s in {wall:.0f} s wall, status {result.status}; "
              f"memory sampled {len(samples)}×, first {samples[0][1]:.1f} MiB, "
-             f"max {max(m for _, m in samples):.1f} MiB" if samples else f"{label}: no samples"]
+             f"max {max(m for _, m in samples):.1f} MiB; the logs hold "
+             f"{sum(a.nbytes for a in (t, error, tr, rules)) / 2**20:.1f} MiB"
+             if samples else f"{label}: no samples"]
     for k in range(int(math.ceil(duration / minute))):
         a, b = k * minute, min(duration, (k + 1) * minute)
         inside = (t >= max(a, scenario.metrics.transient)) & (t < b)

@@ -11,6 +11,10 @@ of :class:`EvolvingParameters`:
 * **consequents**: constant (the paper's ω_j) or linear in regressors ξ (TSK, Takagi–Sugeno):
   rule j's consequent is c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}; the bank stores W as
   ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy_types.RuleBank` is unchanged;
+* **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), or η/Σ_k φ_k² times it
+  (``"normalized"``: the bank adapts along the current input as fast as one rule); with
+  ``weight_sharing`` β every active rule takes η (β + (1 − β) φ_j) ξ̃ σᵀ instead: a W shared
+  by all rules at βη (the one-rule net's W at β = 1) plus each rule's own at (1 − β)η;
 * **growth** ``"index"`` (k_d < α1, the paper's (34)) or ``"novelty"``: a rule is added when the
   best upper firing strength max_j f̄_j(x) of the current input is below ``novelty_threshold``
   (SEIT2FNN, Juang & Tsao 2008; SOFNN, Leng et al. 2004); its centre is x, its widths the preset
