@@ -510,3 +510,54 @@ def test_residual_learning_needs_the_model():
         FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
                          regressors=v["consequent_inputs"], learning_signal=v["learning_signal"],
                          surface_gain=np.ones(3))
+
+
+@pytest.mark.parametrize("structure", ["whole_arm", "per_joint"])
+@pytest.mark.parametrize("mode, tau", [("reference", 0.0), ("realized", 0.0),
+                                       ("reference", 0.01), ("realized", 0.01)])
+def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
+    """The sampler's compiled period (residual_sample_kernel) against its NumPy reference,
+    period for period from an empty memory, with periods without an applied torque: the same
+    memory and the same samples (the realized regressors a sequential sum: to round-off)."""
+    from sot2_drake.core import residual_sample_kernel
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+    from sot2_drake.scenario.schema import scenario_from_text
+    from sot2_drake.systems.compensator import FuzzyCompensator
+
+    if not residual_sample_kernel.AVAILABLE:
+        pytest.skip("numba is not installed")
+    scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
+    arm = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory)).arm_model()
+    config = FuzzyConfig(structure=structure, inputs=["q", "q_dot"], initial_width=[0.5, 1.0],
+                         consequent_inputs=["q_ddot_r", "q_dot_r", "q"],
+                         residual_regressors=mode, residual_filter=tau)
+    params, _ = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = config.resolved()
+    system = FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                              regressors=v["consequent_inputs"],
+                              learning_signal=v["learning_signal"],
+                              surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+    compiled = system._sampler
+    assert compiled.compiled
+    reference = ResidualSampler(3, compiled.width, compiled.regressors, 0.001, mode, tau)
+    rng = np.random.default_rng(21)
+    memory = {"compiled": compiled.initial(), "numpy": reference.initial()}
+    samples = 0
+    for k in range(40):
+        x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+        features, _ = system.network_input(x, x_d, a_d)
+        xi = system.regressor_input(x, x_d, a_d)
+        applied = None if k in (3, 17) else rng.normal(scale=20.0, size=3)
+        out = {}
+        for name, sampler in (("compiled", compiled), ("numpy", reference)):
+            memory[name], out[name] = sampler.step(memory[name], x, features, xi, applied,
+                                                   arm.inverse_dynamics,
+                                                   system._realized_regressors)
+        np.testing.assert_allclose(memory["compiled"], memory["numpy"], rtol=1e-15, atol=0.0)
+        assert (out["compiled"] is None) == (out["numpy"] is None)
+        if out["numpy"] is not None:
+            samples += 1
+            for mine, oracle in zip(out["compiled"], out["numpy"], strict=True):
+                np.testing.assert_allclose(np.reshape(mine, -1), np.reshape(oracle, -1),
+                                           rtol=1e-13, atol=1e-12)
+    assert samples >= 35

@@ -63,6 +63,8 @@ from typing import Any
 
 import numpy as np
 
+from sot2_drake.core import residual_sample_kernel
+
 __all__ = ["GLOBAL_FIRST", "LOCAL_FIRST", "RESIDUAL_LEARNING", "RESIDUAL_REGRESSORS",
            "CompositeSample", "ResidualSampler", "composite_update", "fit_order", "global_slots",
            "local_rls_update", "new_covariance"]
@@ -236,10 +238,14 @@ class ResidualSampler:
         num_joints: n; width: the antecedent inputs' size (B·d); regressors: ξ's size (B·(P−1)).
         period: h (s). regressors_mode: one of :data:`RESIDUAL_REGRESSORS`; ``realized`` needs
             ``realized`` below. filter_time: τ (s, >= 0; 0 = no filter).
+        realized_rows: the compiled path (numba installed): ξ as rows over
+            z = [q, q̇, q_d, q̇_d, q̈_d], in ξ's flat order (the compensator's input matrix), from
+            which the kernel forms the realized regressors itself; None: the NumPy path.
     """
 
     def __init__(self, num_joints: int, width: int, regressors: int, period: float,
-                 regressors_mode: str = "reference", filter_time: float = 0.0) -> None:
+                 regressors_mode: str = "reference", filter_time: float = 0.0,
+                 realized_rows: np.ndarray | None = None) -> None:
         if regressors_mode not in RESIDUAL_REGRESSORS:
             raise ValueError(f"residual_regressors must be one of {RESIDUAL_REGRESSORS}, got "
                              f"{regressors_mode!r}")
@@ -253,6 +259,16 @@ class ResidualSampler:
         # filtered vector u = [q, q̇_mid, q̈, τ, inputs, ξ]
         self._u = 4 * n + self.width + self.regressors
         self.size = self._cuts[-1] + (2 * self._u if self.filter_time > 0.0 else 0)
+        self.compiled = realized_rows is not None and residual_sample_kernel.AVAILABLE
+        if self.compiled:
+            residual_sample_kernel.warm_up()
+            rows = np.ascontiguousarray(realized_rows, dtype=float).reshape(-1, 5 * n)
+            if self.mode == "realized" and rows.shape[0] != self.regressors:
+                raise ValueError(f"realized_rows has {rows.shape[0]} rows; ξ has "
+                                 f"{self.regressors}")
+            self._rows = rows if self.mode == "realized" else np.zeros((0, 5 * n))
+            self._stack = np.empty(self._u)
+            self._no_torque = np.zeros(n)
 
     def initial(self) -> np.ndarray:
         """The empty memory."""
@@ -265,6 +281,8 @@ class ResidualSampler:
         or None (no previous period, or no applied torque). ``inverse_dynamics(q, q̇, q̈)`` is
         the controller's model; ``realized(q, q̇, q̈)`` the regressors of that motion (for
         ``realized``). ``memory`` is not modified."""
+        if self.compiled:
+            return self._compiled_step(memory, x, inputs, xi, applied, inverse_dynamics)
         n, (one, velocity, position, antecedents, end) = self.n, self._cuts
         x = np.asarray(x, dtype=float)
         new = np.empty(self.size)
@@ -300,3 +318,19 @@ class ResidualSampler:
         xi_f = (np.reshape(realized(q_f, v_f, a_f), -1) if self.mode == "realized"
                 else second[4 * n + self.width:])
         return new, (inputs_f, xi_f, target)
+
+    def _compiled_step(self, memory: np.ndarray, x: np.ndarray, inputs: np.ndarray,
+                       xi: np.ndarray, applied: np.ndarray | None, inverse_dynamics: Any
+                       ) -> tuple[np.ndarray, tuple | None]:
+        """:meth:`step` with the motion, the filter and the realized regressors in one compiled
+        call (:func:`~sot2_drake.core.residual_sample_kernel.sample_step`)."""
+        n, width, stack = self.n, self.width, self._stack
+        new = np.empty(self.size)
+        if not residual_sample_kernel.sample_step(
+                memory, x, inputs, xi, self._no_torque if applied is None else applied,
+                applied is not None, n, self.period, self.alpha, self.filter_time > 0.0,
+                self._rows, new, stack):
+            return new, None
+        target = stack[3 * n:4 * n] - inverse_dynamics(stack[:n], stack[n:2 * n],
+                                                       stack[2 * n:3 * n])
+        return new, (stack[4 * n:4 * n + width].copy(), stack[4 * n + width:].copy(), target)

@@ -205,7 +205,8 @@ class FuzzyCompensator(LeafSystem):
             # residual filter's stages), the covariances and the fit
             self._sampler = ResidualSampler(n, batch * width, batch * (params.n_regressors - 1),
                                             self.period, params.residual_regressors,
-                                            params.residual_filter)
+                                            params.residual_filter,
+                                            realized_rows=self._regressor_rows(base))
             self._sample_index = self.DeclareDiscreteState(self._sampler.initial())
             self._covariance_index = self.DeclareDiscreteState(
                 params.new_covariance().reshape(-1))
@@ -233,6 +234,12 @@ class FuzzyCompensator(LeafSystem):
     def num_joints(self) -> int:
         return self._n
 
+    @property
+    def residual_sample_index(self) -> int | None:
+        """The discrete-state group holding the residual sampler's memory (None without the
+        residual fit)."""
+        return self._sample_index if self._residual_model is not None else None
+
     def _composite_sample(
         self, state: DiscreteValues, discrete_state: DiscreteValues, x: np.ndarray,
         features: np.ndarray, xi: np.ndarray, applied: np.ndarray | None,
@@ -253,9 +260,23 @@ class FuzzyCompensator(LeafSystem):
             return CompositeSample(covariance, fit)
         return CompositeSample(covariance, fit, *sample)
 
+    def _regressor_rows(self, base: Any) -> np.ndarray | None:
+        """ξ's rows of the input matrix in ξ's flat order (the sampler's compiled path), or
+        None with ``kernel: numpy`` (its NumPy path)."""
+        if base.kernel == "numpy":
+            return None
+        matrix, k_in, n = self._map["matrix"], self._map["k_in"], self._n
+        if self.structure == "whole_arm":
+            return matrix[(k_in + 1) * n:]
+        block = matrix.shape[0] // n
+        return matrix[[j * block + t for j in range(n) for t in range(k_in + 1, block)]]
+
     def _realized_regressors(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """ξ of the motion (q, q̇, q̈) as if it were the reference (e = ė = s = 0)."""
         state = np.concatenate((q, v))
+        if self._compiled_inputs:
+            return self._form_inputs(state, state, a, self._input_matrix, self._k_in,
+                                     self._whole_arm, self._zeros, self._limits, False)[2]
         return self._inputs(state, state, a)[2]
 
     def _kind_matrix(self, kind: str) -> np.ndarray:

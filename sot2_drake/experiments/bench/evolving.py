@@ -74,6 +74,12 @@ def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
     local = compensator.GetMyMutableContextFromRoot(context)
     compensator.set_rule_bank(local, bank)
     local.SetDiscreteState(4, activity)
+    sampler = compensator.residual_sample_index
+    for _ in range(2 if sampler is not None else 0):
+        # the sampler's memory as in a running loop: a period seen, then the filter started
+        # (else every update would find no sample, and time no fit)
+        memory = compensator.EvalUniquePeriodicDiscreteUpdate(local).get_vector(sampler)
+        local.SetDiscreteState(sampler, memory.value())
     vector = bank.pack()
 
     sample = None
