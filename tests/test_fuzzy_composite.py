@@ -166,20 +166,27 @@ def test_the_normalised_rate_moves_the_output_as_one_rule_would():
             assert np.all(np.abs(change) < 0.9 * np.abs(one_rule))
 
 
+def global_stream(seed: int, r: int, p: int, m: int, k: int, p0: float) -> tuple:
+    """One network (B = 1) with R rules and the global slot at their start (F = 0, P = p0 I),
+    and a stream of k samples: scale, fit, covariance, ξ̃ (k, 1, P), targets (k, 1, m) linear in
+    ξ̃ plus noise, firings (k, 1, R)."""
+    rng = np.random.default_rng(seed)
+    scale = np.array([1.0, 2.0, 0.5])
+    fit = np.zeros((1, r + 1, p * m))
+    covariance = np.broadcast_to(p0 * np.eye(p), (1, r + 1, p, p)).copy()
+    xi = rng.normal(size=(k, 1, p)) * scale
+    xi[:, :, 0] = 1.0
+    targets = np.einsum("kbp,pm->kbm", xi, rng.normal(size=(p, m))) + rng.normal(size=(k, 1, m))
+    return scale, fit, covariance, xi, targets, rng.uniform(0.0, 1.0, size=(k, 1, r))
+
+
 def test_the_global_part_is_plain_rls_and_the_rules_fit_what_it_leaves():
     """global_local_rls without forgetting: the global slot is the (unweighted) ridge fit of
     the whole stream, and each rule the weighted ridge fit of what the global left at each
     sample (target − F_0ᵀz with F_0 after its step), both in natural units."""
-    rng = np.random.default_rng(8)
-    b, r, p, m, k, p0 = 1, 2, 3, 2, 200, 4.0
-    scale = np.array([1.0, 2.0, 0.5])
-    fit = np.zeros((b, r + 1, p * m))
-    covariance = np.broadcast_to(p0 * np.eye(p), (b, r + 1, p, p)).copy()
-    active = np.ones((b, r), dtype=bool)
-    xi = rng.normal(size=(k, b, p)) * scale
-    xi[:, :, 0] = 1.0
-    targets = np.einsum("kbp,pm->kbm", xi, rng.normal(size=(p, m))) + rng.normal(size=(k, b, m))
-    phi = rng.uniform(0.0, 1.0, size=(k, b, r))
+    r, p, m, k, p0 = 2, 3, 2, 200, 4.0
+    scale, fit, covariance, xi, targets, phi = global_stream(8, r, p, m, k, p0)
+    active = np.ones((1, r), dtype=bool)
     left = np.empty((k, m))
     for step in range(k):
         composite_update(fit, covariance, active, phi[step], xi[step] / scale, targets[step],
@@ -198,16 +205,9 @@ def test_local_first_the_rules_fit_the_residual_and_the_global_part_what_they_le
     itself (as with local_rls, whatever the global part does), and the global slot the plain
     ridge fit of what the rules' firing-weighted prediction left at each sample (after their
     step)."""
-    rng = np.random.default_rng(9)
-    b, r, p, m, k, p0 = 1, 3, 3, 2, 200, 4.0
-    scale = np.array([1.0, 2.0, 0.5])
-    fit = np.zeros((b, r + 1, p * m))
-    covariance = np.broadcast_to(p0 * np.eye(p), (b, r + 1, p, p)).copy()
+    r, p, m, k, p0 = 3, 3, 2, 200, 4.0
+    scale, fit, covariance, xi, targets, phi = global_stream(9, r, p, m, k, p0)
     active = np.array([[True, True, False]])
-    xi = rng.normal(size=(k, b, p)) * scale
-    xi[:, :, 0] = 1.0
-    targets = np.einsum("kbp,pm->kbm", xi, rng.normal(size=(p, m))) + rng.normal(size=(k, b, m))
-    phi = rng.uniform(0.0, 1.0, size=(k, b, r))
     left = np.empty((k, m))
     for step in range(k):
         composite_update(fit, covariance, active, phi[step], xi[step] / scale, targets[step],
@@ -422,19 +422,9 @@ def test_the_compensator_regresses_on_the_realized_motion():
     """With ``residual_regressors: realized`` the compensator's sample holds ξ of the motion
     as if it were the reference: for the default regressors [q̈_r, q̇_r] that is [Δq̇/h, q̇_mid]."""
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
-    from sot2_drake.scenario.schema import scenario_from_text
-    from sot2_drake.systems.compensator import FuzzyCompensator
 
-    scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
-    arm = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory)).arm_model()
-    config = FuzzyConfig(residual_learning="local_rls", residual_regressors="realized",
-                         residual_filter=0.005)
-    params, structure = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
-    v = config.resolved()
-    system = FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
-                              regressors=v["consequent_inputs"],
-                              learning_signal=v["learning_signal"],
-                              surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+    system, _ = light_model_compensator(FuzzyConfig(
+        residual_learning="local_rls", residual_regressors="realized", residual_filter=0.005))
     rng = np.random.default_rng(5)
     q, qd, a = rng.normal(size=(3, 3))
     np.testing.assert_allclose(system._realized_regressors(q, qd, a)[0], np.concatenate((a, qd)),
@@ -521,22 +511,13 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
     memory and the same samples (the realized regressors a sequential sum: to round-off)."""
     from sot2_drake.core import residual_sample_kernel
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
-    from sot2_drake.scenario.schema import scenario_from_text
-    from sot2_drake.systems.compensator import FuzzyCompensator
 
     if not residual_sample_kernel.AVAILABLE:
         pytest.skip("numba is not installed")
-    scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
-    arm = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory)).arm_model()
-    config = FuzzyConfig(structure=structure, inputs=["q", "q_dot"], initial_width=[0.5, 1.0],
-                         consequent_inputs=["q_ddot_r", "q_dot_r", "q"],
-                         residual_regressors=mode, residual_filter=tau)
-    params, _ = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
-    v = config.resolved()
-    system = FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
-                              regressors=v["consequent_inputs"],
-                              learning_signal=v["learning_signal"],
-                              surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+    system, arm = light_model_compensator(FuzzyConfig(
+        structure=structure, inputs=["q", "q_dot"], initial_width=[0.5, 1.0],
+        consequent_inputs=["q_ddot_r", "q_dot_r", "q"], residual_regressors=mode,
+        residual_filter=tau))
     compiled = system._sampler
     assert compiled.compiled
     reference = ResidualSampler(3, compiled.width, compiled.regressors, 0.001, mode, tau)
@@ -561,3 +542,20 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
                 np.testing.assert_allclose(np.reshape(mine, -1), np.reshape(oracle, -1),
                                            rtol=1e-13, atol=1e-12)
     assert samples >= 35
+
+
+def light_model_compensator(config):
+    """The paper arm's compensator of ``config`` (3 joints, Λ = [5, 4, 3], h = 1 ms) whose
+    residual model believes every link 30 % lighter, and that model."""
+    from sot2_drake.scenario.schema import scenario_from_text
+    from sot2_drake.systems.compensator import FuzzyCompensator
+
+    scenario = scenario_from_text("controller_model: {mass_scale: 0.7}\n")
+    arm = scenario.controller_model.model(scenario.arm.recipe(scenario.base_directory)).arm_model()
+    params, structure = config.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = config.resolved()
+    system = FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                              regressors=v["consequent_inputs"],
+                              learning_signal=v["learning_signal"],
+                              surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+    return system, arm
