@@ -62,7 +62,7 @@ def random_config(rng: np.random.Generator, batch: int, options, p: int):
         novelty_threshold=float(rng.uniform(0.1, 0.6)),
         activity_window=int(rng.integers(1, 30)), prune_threshold=float(rng.uniform(0.01, 0.3)),
         leakage=float(rng.choice([0.0, 10 ** rng.uniform(-4, -1)])),
-        leakage_modification=str(rng.choice(["sigma", "e"])),
+        leakage_modification=str(rng.choice(["sigma", "e", "e_per_output"])),
         weight_limit=limit if rng.random() < 0.6 else np.inf,
         dead_zone=float(rng.choice([0.0, 0.0, 0.05])),
     )

@@ -67,7 +67,7 @@ __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters
 
 GROWTH = ("index", "novelty")
 WEIGHT_RATES = ("firing", "normalized")
-LEAKAGE_MODIFICATIONS = ("sigma", "e")
+LEAKAGE_MODIFICATIONS = ("sigma", "e", "e_per_output")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
 
@@ -437,6 +437,8 @@ def evolving_step(
             leak = params.leakage
             if params.leakage_modification == "e":  # ∝ |σ| per network (Narendra 1987)
                 leak = leak * np.sqrt(np.einsum("bm,bm->b", sigma, sigma))[:, None, None]
+            elif params.leakage_modification == "e_per_output":  # ∝ |σ_υ| on output υ's W
+                leak = leak * np.tile(np.abs(sigma), (1, p))[:, None, :]
             w = w - leak * np.where(act[:, :, None], w, 0.0)
         if params._cache["bounded"]:
             bound = params._cache["bound"]

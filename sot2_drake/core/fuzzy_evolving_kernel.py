@@ -170,7 +170,7 @@ def _config(params: Any) -> np.ndarray:
     head[_E_BOUNDED] = bool(params._cache["bounded"])
     head[_E_B], head[_E_R], head[_E_D], head[_E_M], head[_E_P] = b, r, d, m, p
     head[_E_TWO] = 2.0
-    head[_E_EMOD] = params.leakage_modification == "e"
+    head[_E_EMOD] = {"sigma": 0.0, "e": 1.0, "e_per_output": 2.0}[params.leakage_modification]
     head[_E_COMPOSITE] = params.residual_learning != "none"
     head[_E_FORGET] = params.forgetting
     head[_E_P0] = params.initial_covariance

@@ -179,7 +179,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     window = cfg[_E_WINDOW]
     prune_t = cfg[_E_PRUNE_T]
     leak = cfg[_E_LEAK]
-    emod = cfg[_E_EMOD] != 0.0
+    emod = cfg[_E_EMOD] == 1.0
+    emod_output = cfg[_E_EMOD] == 2.0  # e-modification per output: leak |σ_υ|
     bounded = cfg[_E_BOUNDED] != 0.0
     overlap = cfg[_E_OVERLAP]
     o = _E_HEAD
@@ -483,7 +484,10 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                                 if normalized:
                                     eta_w = rate[v]
                             w[b, j, p * nm + v] = w[b, j, p * nm + v] + eta_w * (t * sigma[b, v])
-                    if leak != 0.0:
+                    if leak != 0.0 and emod_output:
+                        for k in range(nw):
+                            w[b, j, k] = w[b, j, k] - (leak * abs(sigma[b, k % nm])) * w[b, j, k]
+                    elif leak != 0.0:
                         for k in range(nw):
                             w[b, j, k] = w[b, j, k] - lk * w[b, j, k]
                 if bounded:
