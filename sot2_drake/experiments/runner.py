@@ -36,7 +36,8 @@ sparser (``logging.period``): enough for the curves, small to pickle."""
 VARIANTS: dict[str, tuple[str, str]] = {
     "t1_one_rule": ("t1", "fuzzy: {max_rules: 1}"),
     "t2_one_rule": ("t2", "fuzzy: {max_rules: 1}"),
-    "t2_integral": ("t2", "fuzzy: {max_rules: 1, residual_learning: none, leakage: 0.0001}"),
+    "t2_integral": ("t2", "fuzzy: {max_rules: 1, residual_learning: none, leakage: 0.0001, "
+                          "leakage_modification: sigma}"),
     "t1_paper": ("t1", "fuzzy: {preset: paper}"),
     "t2_paper": ("t2", "fuzzy: {preset: paper}"),
     "t1_default": ("t1", "fuzzy: {preset: default}"),
