@@ -191,6 +191,22 @@ def test_e_modification_leaks_in_proportion_to_the_signal():
     assert np.all(np.abs(decayed[-1].bank.weights[0, 0]) < 0.01 * np.abs(held.weights[0, 0]))
 
 
+def test_e_modification_per_output_leaks_each_output_with_its_own_signal():
+    """e_per_output: output υ's weights leak with leakage·|σ_υ|, so each reaches the fixed point
+    w_υ = η σ_υ (1 − a_υ)/a_υ with a_υ = leakage |σ_υ| — different per output, where the
+    per-network e-modification uses one ‖σ‖ for both; an output with σ_υ = 0 keeps its weight."""
+    per_output = evolving(leakage=0.1, leakage_modification="e_per_output",
+                          base=dict(max_rules=1), growth="index", pruning="none")
+    sigma = np.array([[0.6, 0.2]])
+    held = run(per_output, [np.zeros((1, 2))] * 3000, [sigma] * 3000)[-1].bank
+    a = 0.1 * np.abs(sigma[0])
+    np.testing.assert_allclose(held.weights[0, 0], 0.5 * sigma[0] * (1 - a) / a, rtol=1e-3)
+    one_quiet = run(per_output, [np.zeros((1, 2))] * 50, [np.array([[0.5, 0.0]])] * 50,
+                    bank=held)[-1].bank
+    assert one_quiet.weights[0, 0, 1] == held.weights[0, 0, 1] > 1.0  # kept, not decayed
+    assert one_quiet.weights[0, 0, 0] != held.weights[0, 0, 0]
+
+
 def test_frozen_cycles_change_nothing_but_the_clock():
     params = evolving()
     first = run(params, [np.zeros((1, 2))], [np.ones((1, 2))])[-1]
