@@ -205,6 +205,10 @@ def test_e_modification_per_output_leaks_each_output_with_its_own_signal():
                     bank=held)[-1].bank
     assert one_quiet.weights[0, 0, 1] == held.weights[0, 0, 1] > 1.0  # kept, not decayed
     assert one_quiet.weights[0, 0, 0] != held.weights[0, 0, 0]
+    # a signal so large that leakage·|σ_υ| > 1: the factor is capped, W leaks to 0, not past it
+    capped = run(per_output, [np.zeros((1, 2))], [np.array([[50.0, 0.0]])],
+                 bank=held)[-1].bank
+    assert capped.weights[0, 0, 0] == 0.0 and capped.weights[0, 0, 1] == held.weights[0, 0, 1]
 
 
 def test_frozen_cycles_change_nothing_but_the_clock():

@@ -394,7 +394,8 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
             initial_covariance=float(rng.choice([1.0, 10.0])),
             weight_rate=str(rng.choice(WEIGHT_RATES)),
             weight_sharing=float(rng.choice([0.0, 0.4, 1.0])),
-            leakage=float(rng.choice([0.0, 1e-3])))
+            leakage=float(rng.choice([0.0, 1e-3, 0.9])),
+            leakage_modification=str(rng.choice(["sigma", "e", "e_per_output"])))
         reference = EvolvingParameters(base=FuzzyParameters(**base, kernel="numpy"), **options)
         compiled = EvolvingParameters(base=FuzzyParameters(**base, kernel="numba"), **options)
         state = {"numpy": (reference.new_bank().pack(), np.zeros(b * r),

@@ -435,10 +435,12 @@ def evolving_step(
         w = w + rate * delta.reshape(b, r, p * m)
         if params.leakage:
             leak = params.leakage
+            # the e-modifications' factor is at most 1: W never changes sign by leaking
             if params.leakage_modification == "e":  # ∝ |σ| per network (Narendra 1987)
-                leak = leak * np.sqrt(np.einsum("bm,bm->b", sigma, sigma))[:, None, None]
+                leak = np.minimum(
+                    leak * np.sqrt(np.einsum("bm,bm->b", sigma, sigma)), 1.0)[:, None, None]
             elif params.leakage_modification == "e_per_output":  # ∝ |σ_υ| on output υ's W
-                leak = leak * np.tile(np.abs(sigma), (1, p))[:, None, :]
+                leak = np.minimum(leak * np.tile(np.abs(sigma), (1, p)), 1.0)[:, None, :]
             w = w - leak * np.where(act[:, :, None], w, 0.0)
         if params._cache["bounded"]:
             bound = params._cache["bound"]

@@ -454,7 +454,7 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                         sq = sq + psik[b, j, v] * psik[b, j, v]
                     rate[v] = eta_w0 / sq
             # σ-modification: W ← W − leak W; e-modification: W ← W − leak |σ| W
-            lk = leak * math.sqrt(_dot2(sigma[b], sigma[b])) if emod else leak
+            lk = min(leak * math.sqrt(_dot2(sigma[b], sigma[b])), 1.0) if emod else leak
             for j in range(nr):
                 if act[b, j]:
                     ph = psi[b, j]
@@ -486,7 +486,8 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                             w[b, j, p * nm + v] = w[b, j, p * nm + v] + eta_w * (t * sigma[b, v])
                     if leak != 0.0 and emod_output:
                         for k in range(nw):
-                            w[b, j, k] = w[b, j, k] - (leak * abs(sigma[b, k % nm])) * w[b, j, k]
+                            w[b, j, k] = w[b, j, k] - min(leak * abs(sigma[b, k % nm]),
+                                                          1.0) * w[b, j, k]
                     elif leak != 0.0:
                         for k in range(nw):
                             w[b, j, k] = w[b, j, k] - lk * w[b, j, k]

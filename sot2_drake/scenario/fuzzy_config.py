@@ -59,8 +59,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 PRESETS["default"] = dict(
     PRESETS["paper"],
     max_rules=40, inputs=["q"], initial_width=[0.5], eta_center=0.0, eta_width=0.0,
-    eta_weight=10.0, leakage=0.3, leakage_modification="e_per_output",
-    new_rule_weight="output", weight_limit=None,
+    eta_weight=10.0, leakage=3e-3, new_rule_weight="output", weight_limit=None,
     weight_limit_of_effort=0.5,
     learning_signal="sliding_surface", consequent_inputs=["q_ddot_r", "q_dot_r"],
     growth="novelty", pruning="activity", freeze_when_saturated=True,
@@ -149,7 +148,8 @@ class FuzzyConfig:
     leakage_modification: str | None = None
     """"sigma" (a constant leakage, Ioannou & Kokotović 1983), "e" (leakage in proportion to
     the teaching signal's norm ‖σ‖, Narendra & Annaswamy 1987: no decay once σ → 0) or
-    "e_per_output" (each output's weights leak in proportion to its own |σ_υ|)."""
+    "e_per_output" (each output's weights leak in proportion to its own |σ_υ|); either
+    e-modification's factor is capped at 1 (W never changes sign by leaking)."""
     dead_zone: float | None = None
     """No adaptation while max|σ| < dead_zone (unit of the learning signal)."""
     freeze_when_saturated: bool | None = None
