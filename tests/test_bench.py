@@ -143,7 +143,8 @@ def test_quick_bench_writes_the_table_and_the_plot(quick):
         if target["measured"] is None:
             assert measured == "–"
         elif math.isfinite(target["measured"]):
-            assert float(measured) == pytest.approx(target["measured"], abs=0.05)
+            # one decimal: within half a unit of it (plus round-off: 25.25 prints 25.2)
+            assert float(measured) == pytest.approx(target["measured"], abs=0.05 + 1e-9)
         assert float(row[2].split()[1]) == pytest.approx(target["threshold"], rel=1e-5)
         assert row[3].rstrip(" |") == {True: "met", False: "**missed**", None: "n/a"}[
             target["met"]]
