@@ -91,7 +91,7 @@ class CompositeSample:
 
     Attributes:
         covariance: ``(B, R+G, P, P)`` each rule's covariance; fit: ``(B, R+G, P·m)`` each
-            rule's fitted consequent W_fit, then (G = 1, ``global_local_rls``) the global
+            rule's fitted consequent W_fit, then (G = 1, a global fit) the global
             fit's (the cycle updates copies, never the caller's arrays).
         x: ``(B, d)`` antecedent inputs at the sample; xi: ``(B, P-1)`` its regressors.
         target: ``(B, m)`` the measured residual r̂ (N·m), or None for no sample this cycle

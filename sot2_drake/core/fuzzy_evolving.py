@@ -93,7 +93,8 @@ class EvolvingParameters:
         dead_zone: no adaptation while max|σ| < dead_zone (same unit as σ).
         residual_learning, forgetting, initial_covariance: the composite fit
             (:mod:`~sot2_drake.core.fuzzy_composite`), its λ and p0;
-            ``global_forgetting``: λ_0 of its global part (``"global_local_rls"``).
+            ``global_forgetting``: λ_0 of its global part (``"global_local_rls"``,
+            ``"local_global_rls"``).
         width_overlap: κ of a new rule's widths from its nearest neighbour (0: θ_M).
         weight_sharing: β in [0, 1]: every active rule's W takes η (β + (1 − β) φ_j) ξ̃ σ, i.e.
             a W shared by all rules learning at β η (the one-rule net's W at β = 1) plus the
@@ -205,8 +206,8 @@ class EvolvingParameters:
 
     @property
     def global_slots(self) -> int:
-        """G: 1 with ``residual_learning="global_local_rls"`` (the global fit's slot after the
-        R rules' in the covariances and fits), else 0."""
+        """G: 1 with a global fit (``global_local_rls``, ``local_global_rls``: its slot after
+        the R rules' in the covariances and fits), else 0."""
         return global_slots(self.residual_learning)
 
     def new_covariance(self) -> np.ndarray:

@@ -84,6 +84,16 @@ def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr):
 
 
 @_jit
+def _slot_prediction(fit, b, j, v, xis, scale, nm):
+    """Slot j's fitted output υ at ξ̃: ``einsum('bp,bpm->bm', z, F_j·scale)``, a sequential sum
+    over p with z_0 = 1/scale_0, as the reference computes it."""
+    acc = (1.0 / scale[0]) * (fit[b, j, v] * scale[0])
+    for p in range(1, scale.shape[0]):
+        acc = acc + (xis[b, p - 1] / scale[p]) * (fit[b, j, p * nm + v] * scale[p])
+    return acc
+
+
+@_jit
 def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
                    global_forgetting):
     """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
@@ -105,15 +115,11 @@ def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, 
         _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr)
         for b in range(nb):
             for v in range(nm):
-                # einsum('br,brm->bm', a, einsum('bp,brpm->brm', z, F_j·scale))
+                # einsum('br,brm->bm', a, the rules' predictions)
                 total = 0.0
                 for j in range(nr):
-                    acc = (1.0 / scale[0]) * (fit[b, j, v] * scale[0])
-                    for p in range(1, np_):
-                        acc = acc + (xis[b, p - 1] / scale[p]) * (fit[b, j, p * nm + v]
-                                                                  * scale[p])
                     a = psi[b, j] if act[b, j] else 0.0
-                    total = total + a * acc
+                    total = total + a * _slot_prediction(fit, b, j, v, xis, scale, nm)
                 left[b, v] = target[b, v] - total
         _local_rls(fit[:, nr:], cov[:, nr:], on, one, xis, left, scale, global_forgetting,
                    cap, 1)
@@ -121,9 +127,5 @@ def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, 
     _local_rls(fit[:, nr:], cov[:, nr:], on, one, xis, target, scale, global_forgetting, cap, 1)
     for b in range(nb):
         for v in range(nm):
-            # einsum('bp,bpm->bm', z, F_0·scale): a sequential sum over p, z_0 = 1/scale_0
-            acc = (1.0 / scale[0]) * (fit[b, nr, v] * scale[0])
-            for p in range(1, np_):
-                acc = acc + (xis[b, p - 1] / scale[p]) * (fit[b, nr, p * nm + v] * scale[p])
-            left[b, v] = target[b, v] - acc
+            left[b, v] = target[b, v] - _slot_prediction(fit, b, nr, v, xis, scale, nm)
     _local_rls(fit, cov, act, psi, xis, left, scale, forgetting, cap, nr)

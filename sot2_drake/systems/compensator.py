@@ -265,18 +265,13 @@ class FuzzyCompensator(LeafSystem):
         None with ``kernel: numpy`` (its NumPy path)."""
         if base.kernel == "numpy":
             return None
-        matrix, k_in, n = self._map["matrix"], self._map["k_in"], self._n
-        if self.structure == "whole_arm":
-            return matrix[(k_in + 1) * n:]
-        block = matrix.shape[0] // n
-        return matrix[[j * block + t for j in range(n) for t in range(k_in + 1, block)]]
+        if not self.regressors:
+            return np.zeros((0, 5 * self._n))
+        return self._arrange([self._kind_matrix(k) for k in self.regressors], 0)["matrix"]
 
     def _realized_regressors(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """ξ of the motion (q, q̇, q̈) as if it were the reference (e = ė = s = 0)."""
         state = np.concatenate((q, v))
-        if self._compiled_inputs:
-            return self._form_inputs(state, state, a, self._input_matrix, self._k_in,
-                                     self._whole_arm, self._zeros, self._limits, False)[2]
         return self._inputs(state, state, a)[2]
 
     def _kind_matrix(self, kind: str) -> np.ndarray:
