@@ -431,7 +431,7 @@ def test_the_compensator_regresses_on_the_realized_motion():
                                rtol=1e-15, atol=1e-15)
     context = system.CreateDefaultContext()
     assert system._sampler.filter_time == 0.005
-    assert context.get_discrete_state(system._sample_index).size() == system._sampler.size
+    assert system.learning_part(context, "sample").size == system._sampler.size
 
 
 def test_the_compensator_fits_the_residual_it_measures():
@@ -559,3 +559,62 @@ def light_model_compensator(config):
                               learning_signal=v["learning_signal"],
                               surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
     return system, arm
+
+
+@pytest.mark.parametrize("config", [
+    {},  # the defaults: local_global_rls, realized regressors, filtered
+    {"residual_learning": "global_local_rls", "residual_regressors": "reference",
+     "residual_filter": 0.0},
+    {"residual_learning": "local_rls", "structure": "per_joint"},
+    {"residual_learning": "none", "max_rules": 4},
+    {"residual_learning": "none", "structure": "per_joint", "consequent_inputs": []},
+])
+def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
+    """The fused period (core/compensator_period.py) against the adapter calling each step
+    itself: the same learning memory, output, rule counts and k_d, bit for bit, through growth,
+    a saturated torque and a cut-off one (frozen adaptation)."""
+    from sot2_drake.core import compensator_period
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+    from sot2_drake.systems.compensator import FuzzyCompensator
+
+    if not compensator_period.AVAILABLE:
+        pytest.skip("numba is not installed")
+    fuzzy = FuzzyConfig(max_rules=config.pop("max_rules", 8), **config)
+    arm = light_model_compensator(FuzzyConfig())[1]
+    params, structure = fuzzy.parameters(3, type2=True, effort_limits=np.full(3, 2000.0))
+    v = fuzzy.resolved()
+
+    def compensator() -> FuzzyCompensator:
+        return FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                                regressors=v["consequent_inputs"],
+                                learning_signal=v["learning_signal"],
+                                surface_gain=np.array([5.0, 4.0, 3.0]),
+                                effort_limits=np.full(3, 2000.0),
+                                residual_model=arm if params.residual_learning != "none"
+                                else None)
+
+    fused, stepwise = compensator(), compensator()
+    assert fused._period_arguments is not None
+    stepwise._period_arguments = None  # each step called by the adapter itself
+    contexts = [system.CreateDefaultContext() for system in (fused, stepwise)]
+    rng = np.random.default_rng(11)
+    for period in range(60):
+        x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+        tau = rng.normal(scale=20.0, size=3)
+        if period in (20, 21):
+            tau[1] = 2500.0  # saturated: adaptation frozen
+        if period in (30, 31, 32):
+            tau[:] = 0.0  # cut off while compensating: frozen
+        values = []
+        for system, context in zip((fused, stepwise), contexts, strict=True):
+            for name, value in (("estimated_state", x), ("desired_state", x_d),
+                                ("desired_acceleration", a_d), ("applied_torque", tau)):
+                if system.HasInputPort(name):
+                    system.GetInputPort(name).FixValue(context, value)
+            update = system.EvalUniquePeriodicDiscreteUpdate(context)
+            context.SetDiscreteState(update)
+            values.append([np.array(update.get_vector(i).value())
+                           for i in range(update.num_groups())])
+        for got, expected in zip(*values, strict=True):
+            np.testing.assert_array_equal(got, expected)
+    assert fused.rule_bank(contexts[0]).num_rules.max() > 1  # the structure grew

@@ -270,6 +270,12 @@ class ResidualSampler:
             self._stack = np.empty(self._u)
             self._no_torque = np.zeros(n)
 
+    @property
+    def realized_rows(self) -> np.ndarray:
+        """The compiled path's ξ rows over z (``(0, 5n)`` when ξ is not the realized motion's,
+        or on the NumPy path)."""
+        return self._rows if self.compiled else np.zeros((0, 5 * self.n))
+
     def initial(self) -> np.ndarray:
         """The empty memory."""
         return np.zeros(self.size)

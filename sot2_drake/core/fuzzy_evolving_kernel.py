@@ -94,7 +94,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
 from sot2_drake.core.fuzzy_kernel_loops import REDUCER_CODES, _types, numba
 from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank, kernel_unsupported_reason
 
-__all__ = ["AVAILABLE", "packed_step", "unsupported_reason", "warm_up"]
+__all__ = ["AVAILABLE", "compiled_layout", "packed_step", "unsupported_reason", "warm_up"]
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
@@ -215,6 +215,19 @@ def _layout(params: Any) -> tuple[Any, ...] | bool:
             raise ValueError(f"kernel='numba' cannot run the self-evolving cycle: {reason}")
     params._cache["kernel_packed"] = layout
     return layout
+
+
+def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(cfg, cuts)``: the kernel's configuration vector and its output's cuts (bank,
+    activity, y, k_d, num_rules, covariances; int64), or None when the kernel does not apply
+    to ``params`` (the NumPy path). For callers that run the kernel inside their own compiled
+    call (:mod:`sot2_drake.core.compensator_period`)."""
+    layout = params._cache.get("kernel_packed")
+    if layout is None:
+        layout = _layout(params)
+    if layout is False:
+        return None
+    return layout[0], np.asarray(layout[1], dtype=np.int64)
 
 
 def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):

@@ -27,7 +27,13 @@ from typing import Any, Literal
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.core import compensator_inputs, fuzzy_evolving_kernel, fuzzy_kernel
+from sot2_drake.core import (
+    compensator_inputs,
+    compensator_period,
+    fuzzy_evolving_kernel,
+    fuzzy_kernel,
+    inverse_dynamics_kernel,
+)
 from sot2_drake.core.checks import per_joint, positive_scalar
 from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
@@ -193,24 +199,27 @@ class FuzzyCompensator(LeafSystem):
             self._effort_list = self._effort.tolist()
         if effort_limits is not None or self._residual_model is not None:
             self._applied = self.DeclareVectorInputPort("applied_torque", n)
-        empty = (params.new_bank() if self.evolving else base.new_bank()).pack()
-        self._bank_index = self.DeclareDiscreteState(empty)
-        self._compensation_index = self.DeclareDiscreteState(n)
-        self._rules_index = self.DeclareDiscreteState(batch)
-        self._kd_index = self.DeclareDiscreteState(batch)
-        if self.evolving:
-            self._activity_index = self.DeclareDiscreteState(batch * base.max_rules)
         if self._residual_model is not None:
-            # the previous period's [valid, q̇, q, antecedent inputs, regressors] (and the
-            # residual filter's stages), the covariances and the fit
             self._sampler = ResidualSampler(n, batch * width, batch * (params.n_regressors - 1),
                                             self.period, params.residual_regressors,
                                             params.residual_filter,
                                             realized_rows=self._regressor_rows(base))
-            self._sample_index = self.DeclareDiscreteState(self._sampler.initial())
-            self._covariance_index = self.DeclareDiscreteState(
-                params.new_covariance().reshape(-1))
-            self._fit_index = self.DeclareDiscreteState(params.new_fit().reshape(-1))
+        # group 0: the paper cycle's bank, or the self-evolving cycle's learning memory
+        # [bank | activity | covariances | fits | the residual sampler's memory]
+        parts = {"bank": (params.new_bank() if self.evolving else base.new_bank()).pack()}
+        if self.evolving:
+            parts["activity"] = np.zeros(batch * base.max_rules)
+            if self._residual_model is not None:
+                parts["covariance"] = params.new_covariance().reshape(-1)
+                parts["fit"] = params.new_fit().reshape(-1)
+                parts["sample"] = self._sampler.initial()
+        cuts = np.cumsum([0] + [v.size for v in parts.values()]).tolist()
+        self._parts = {name: slice(a, b) for name, a, b in zip(parts, cuts, cuts[1:], strict=False)}
+        self._initial_learning = np.concatenate(list(parts.values()))
+        self._bank_index = self.DeclareDiscreteState(self._initial_learning)
+        self._compensation_index = self.DeclareDiscreteState(n)
+        self._rules_index = self.DeclareDiscreteState(batch)
+        self._kd_index = self.DeclareDiscreteState(batch)
         self._whole_arm = structure == "whole_arm"
         self._single = batch == 1
         self._limits = self._effort if self._effort is not None else np.full(n, math.inf)
@@ -229,33 +238,88 @@ class FuzzyCompensator(LeafSystem):
             fuzzy_evolving_kernel.warm_up(params)
         else:
             fuzzy_kernel.warm_up(base, bank=False)
+        self._period_arguments = self._fused_period(params) if self.evolving else None
+
+    def _fused_period(self, params: EvolvingParameters) -> tuple | None:
+        """The constant arguments of :func:`~sot2_drake.core.compensator_period.evolving_period`
+        (the whole period in one compiled call), compiled now; None where a step stays on
+        NumPy or Drake (``kernel: numpy``, numba missing, a model plant the compiled inverse
+        dynamics cannot read): then :meth:`_update` calls each step itself."""
+        layout = fuzzy_evolving_kernel.compiled_layout(params) if (
+            self._compiled_inputs and compensator_period.AVAILABLE) else None
+        residual = self._residual_model is not None
+        if layout is None or (residual and (not self._sampler.compiled
+                                            or self._residual_model.tree is None)):
+            return None
+        compensator_period.warm_up()
+        cfg, cuts = layout
+        self._out_cuts = tuple(int(c) for c in cuts[1:5])  # y, k_d, num_rules and its end
+        base = params.base
+        sizes = np.array([self._parts[k].stop - self._parts[k].start if k in self._parts else 0
+                          for k in ("bank", "activity", "covariance", "fit", "sample")])
+        shape = np.array([base.batch, base.n_inputs, base.n_outputs, params.n_regressors])
+        sampler = self._sampler if residual else ResidualSampler(1, 1, 0, self.period)
+        tree = self._residual_model.tree if residual else inverse_dynamics_kernel.tiny_tree()
+        arguments = (self._input_matrix, self._k_in, self._whole_arm, cfg, sizes, cuts, shape,
+                     residual, sampler.period, sampler.alpha, sampler.filter_time > 0.0,
+                     sampler.realized_rows, *tree.packed())
+        n, memory = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
+        compensator_period.evolving_period(
+            np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), arguments[0], arguments[1],
+            arguments[2], np.zeros(n), False, self._limits, False, memory, np.zeros(n),
+            *arguments[3:], np.empty_like(memory))
+        return arguments
 
     @property
     def num_joints(self) -> int:
         return self._n
 
     @property
-    def residual_sample_index(self) -> int | None:
-        """The discrete-state group holding the residual sampler's memory (None without the
-        residual fit)."""
-        return self._sample_index if self._residual_model is not None else None
+    def learning_parts(self) -> tuple[str, ...]:
+        """The parts of the learning memory (discrete-state group 0), in order: ``bank``, and
+        for the self-evolving cycle ``activity`` (each rule's activation average) and, with
+        the residual fit, ``covariance``, ``fit`` and ``sample`` (the residual sampler's)."""
+        return tuple(self._parts)
+
+    def learning_part(self, context: Context, part: str) -> np.ndarray:
+        """One part of the learning memory held in ``context`` (a copy), flat."""
+        return np.array(context.get_discrete_state(self._bank_index).get_value()[
+            self.learning_slice(part)])
+
+    def set_learning_part(self, context: Context, part: str, values: np.ndarray) -> None:
+        """Writes one part of the learning memory into ``context``."""
+        where = self.learning_slice(part)
+        memory = np.array(context.get_discrete_state(self._bank_index).get_value())
+        values = np.asarray(values, dtype=float).reshape(-1)
+        if values.size != where.stop - where.start:
+            raise ValueError(f"learning part {part!r} has {where.stop - where.start} entries, "
+                             f"got {values.size}")
+        memory[where] = values
+        context.SetDiscreteState(self._bank_index, memory)
+
+    def learning_slice(self, part: str) -> slice:
+        """Where ``part`` sits in the learning memory (discrete-state group 0)."""
+        if part not in self._parts:
+            raise ValueError(f"unknown learning part {part!r}; this compensator has "
+                             f"{list(self._parts)}")
+        return self._parts[part]
 
     def _composite_sample(
-        self, state: DiscreteValues, discrete_state: DiscreteValues, x: np.ndarray,
-        features: np.ndarray, xi: np.ndarray, applied: np.ndarray | None,
+        self, memory: np.ndarray, new_memory: np.ndarray, x: np.ndarray, features: np.ndarray,
+        xi: np.ndarray, applied: np.ndarray | None,
     ) -> CompositeSample:
         """The residual measured over the last period, r̂ = τ_applied − model(q, q̇, q̈) with
         q̈ = Δq̇/h, and what the network saw then (or the realized motion's regressors, and
-        filtered: :class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`); stores this
-        period's state and network inputs for the next one. ``state``: the context's discrete
-        state; ``applied``: the applied torque this period (None when not connected)."""
-        covariance = state.get_value(self._covariance_index)
-        fit = state.get_value(self._fit_index)
-        memory = state.get_value(self._sample_index)
-        memory, sample = self._sampler.step(memory, x, features, xi, applied,
-                                            self._residual_model.inverse_dynamics,
-                                            self._realized_regressors)
-        discrete_state.set_value(self._sample_index, memory)
+        filtered: :class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`); writes this
+        period's state and network inputs for the next one into ``new_memory`` (the learning
+        memory's next value). ``memory``: the current learning memory; ``applied``: the
+        applied torque this period (None when not connected)."""
+        parts = self._parts
+        sample_memory, sample = self._sampler.step(
+            memory[parts["sample"]], x, features, xi, applied,
+            self._residual_model.inverse_dynamics, self._realized_regressors)
+        new_memory[parts["sample"]] = sample_memory
+        covariance, fit = memory[parts["covariance"]], memory[parts["fit"]]
         if sample is None:
             return CompositeSample(covariance, fit)
         return CompositeSample(covariance, fit, *sample)
@@ -320,13 +384,12 @@ class FuzzyCompensator(LeafSystem):
 
     def rule_bank(self, context: Context) -> RuleBank:
         """The rule bank held in ``context``, as named matrices (a copy)."""
-        vector = context.get_discrete_state(self._bank_index).get_value()
-        return RuleBank.unpack(np.array(vector), *self._shape)
+        return RuleBank.unpack(self.learning_part(context, "bank"), *self._shape)
 
     def set_rule_bank(self, context: Context, bank: RuleBank) -> None:
         """Writes ``bank`` into ``context``'s discrete state (e.g. to warm-start a run), and
         its rule counts into ``num_rules``."""
-        context.SetDiscreteState(self._bank_index, bank.pack())
+        self.set_learning_part(context, "bank", bank.pack())
         context.SetDiscreteState(self._rules_index, bank.num_rules.astype(float))
 
     def _frozen(self, context: Context) -> bool:
@@ -350,6 +413,22 @@ class FuzzyCompensator(LeafSystem):
                    if self._applied is not None and self._applied.HasValue(context) else None)
         check_applied = self._effort is not None and applied is not None
         state = context.get_discrete_state()
+        memory = state.get_value(self._bank_index)
+        if self._period_arguments is not None:  # the whole period in one compiled call
+            arguments = self._period_arguments
+            status, out, change = compensator_period.evolving_period(
+                x, x_d, a_d, arguments[0], arguments[1], arguments[2],
+                self._zeros if applied is None else applied, applied is not None,
+                self._limits, check_applied, memory, state.get_value(self._compensation_index),
+                *arguments[3:], discrete_state.get_mutable_value(self._bank_index))
+            if status == compensator_inputs.NON_FINITE:
+                self._non_finite(context)
+            y_at, kd_at, rules_at, end = self._out_cuts
+            discrete_state.set_value(self._compensation_index, out[y_at:kd_at])
+            if (change[0] if self._single else change.any()):
+                discrete_state.set_value(self._rules_index, out[rules_at:end])
+            discrete_state.set_value(self._kd_index, out[kd_at:rules_at])
+            return
         if self._compiled_inputs:
             features, signal, xi, status = self._form_inputs(
                 x, x_d, a_d, self._input_matrix, self._k_in, self._whole_arm,
@@ -362,29 +441,33 @@ class FuzzyCompensator(LeafSystem):
                 if check_applied and self._frozen(context):
                     status = compensator_inputs.SATURATED
         if status == compensator_inputs.NON_FINITE:
-            raise RuntimeError(
-                f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}"
-            )
-        bank = state.get_value(self._bank_index)
+            self._non_finite(context)
+        parts = self._parts
         if not self.evolving:
-            result = step_packed(bank, features, signal, self.params)
+            result = step_packed(memory, features, signal, self.params)
+            discrete_state.set_value(self._bank_index, result.vector)
         else:
             frozen = status == compensator_inputs.SATURATED or (
                 status == compensator_inputs.CUT_OFF
                 and bool(state.get_value(self._compensation_index).any()))
+            new_memory = np.empty(memory.size)
             sample = (None if self._residual_model is None else self._composite_sample(
-                state, discrete_state, x, features, xi, applied))
-            result = evolving_step_packed(
-                bank, state.get_value(self._activity_index), features, signal, xi,
-                self.params, frozen, sample,
-            )
-            discrete_state.set_value(self._activity_index, result.activity)
+                memory, new_memory, x, features, xi, applied))
+            result = evolving_step_packed(memory[parts["bank"]], memory[parts["activity"]],
+                                          features, signal, xi, self.params, frozen, sample)
+            new_memory[parts["bank"]] = result.vector
+            new_memory[parts["activity"]] = result.activity
             if result.covariance is not None:
-                discrete_state.set_value(self._covariance_index, result.covariance)
-                discrete_state.set_value(self._fit_index, result.fit)
-        discrete_state.set_value(self._bank_index, result.vector)
+                new_memory[parts["covariance"]] = np.reshape(result.covariance, -1)
+                new_memory[parts["fit"]] = np.reshape(result.fit, -1)
+            discrete_state.set_value(self._bank_index, new_memory)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
         # the count changes only with the structure (first rule: +1)
         if (result.change[0] if self._single else result.change.any()):
             discrete_state.set_value(self._rules_index, result.num_rules)
         discrete_state.set_value(self._kd_index, result.k_d)
+
+    def _non_finite(self, context: Context) -> None:
+        raise RuntimeError(
+            f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}"
+        )

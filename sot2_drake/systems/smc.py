@@ -22,9 +22,12 @@ from pydrake.systems.primitives import (
     ZeroOrderHold,
 )
 
+from sot2_drake.core import inverse_dynamics_kernel
 from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
+from sot2_drake.core.inverse_dynamics_kernel import TreeArrays, tree_inverse_dynamics
 from sot2_drake.core.tracking_signals import signal_matrix
 from sot2_drake.systems.friction import CoulombFriction
+from sot2_drake.systems.model_tree import tree_arrays, unsupported
 
 
 class ArmModel:
@@ -64,6 +67,14 @@ class ArmModel:
             scale_body_inertias(plant, self.context, mass_scale)
         self._has_viscous = bool(np.any(self.viscous_friction))
         self._forces = MultibodyForces(plant)
+        self.tree: TreeArrays | None = None
+        """The model as the compiled inverse dynamics' arrays (read from ``context`` now), or
+        None (numba missing, or a plant :func:`~sot2_drake.systems.model_tree.unsupported`
+        names): then :meth:`inverse_dynamics` calls Drake."""
+        if inverse_dynamics_kernel.AVAILABLE and unsupported(plant) is None:
+            inverse_dynamics_kernel.warm_up()
+            self.tree = tree_arrays(plant, self.context, self.coulomb_friction,
+                                    self.viscous_friction, self.friction_smoothing)
 
     def friction(self, v: np.ndarray) -> np.ndarray:
         """F(q̇) = λ sgn(q̇) of (18) (or λ tanh(q̇/ε) when smoothed), + b q̇ if assumed."""
@@ -96,7 +107,17 @@ class ArmModel:
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, vdot: np.ndarray) -> np.ndarray:
         """The joint torque the model says produces ``vdot`` at (q, q̇ = v):
-        H(q) q̈ + C(q,q̇) q̇ + G(q) + F(q̇), (15) with the model's friction."""
+        H(q) q̈ + C(q,q̇) q̇ + G(q) + F(q̇), (15) with the model's friction (and its joints'
+        damping and reflected inertia). Compiled when :attr:`tree` is set (the plant's
+        parameters as the context held them when the model was made), else Drake's."""
+        if self.tree is not None:
+            return tree_inverse_dynamics(self.tree, q, v, vdot)
+        return self.drake_inverse_dynamics(q, v, vdot)
+
+    def drake_inverse_dynamics(self, q: np.ndarray, v: np.ndarray,
+                               vdot: np.ndarray) -> np.ndarray:
+        """:meth:`inverse_dynamics` by Drake's ``CalcInverseDynamics`` on the model's context
+        (the reference of the compiled path)."""
         plant, context = self.plant, self.context
         plant.SetPositionsAndVelocities(context, np.concatenate((q, v)))
         forces = self._forces

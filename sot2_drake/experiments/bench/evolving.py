@@ -73,13 +73,12 @@ def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
     diagram, context = in_diagram(compensator, inputs)
     local = compensator.GetMyMutableContextFromRoot(context)
     compensator.set_rule_bank(local, bank)
-    local.SetDiscreteState(4, activity)
-    sampler = compensator.residual_sample_index
-    for _ in range(2 if sampler is not None else 0):
+    compensator.set_learning_part(local, "activity", activity)
+    for _ in range(2 if "sample" in compensator.learning_parts else 0):
         # the sampler's memory as in a running loop: a period seen, then the filter started
         # (else every update would find no sample, and time no fit)
-        memory = compensator.EvalUniquePeriodicDiscreteUpdate(local).get_vector(sampler)
-        local.SetDiscreteState(sampler, memory.value())
+        memory = compensator.EvalUniquePeriodicDiscreteUpdate(local).get_vector(0).value()
+        compensator.set_learning_part(local, "sample", memory[compensator.learning_slice("sample")])
     vector = bank.pack()
 
     sample = None

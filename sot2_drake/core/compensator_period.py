@@ -1,0 +1,118 @@
+"""The self-evolving compensator's whole period in one compiled call.
+
+Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the networks' inputs
+(:func:`~sot2_drake.core.compensator_inputs.form_inputs`), with the residual fit the last
+period's sample (:func:`~sot2_drake.core.residual_sample_kernel.sample_step`) and its residual
+r̂ = τ_applied − model(q, q̇_mid, q̈) (:func:`~sot2_drake.core.inverse_dynamics_kernel.
+inverse_dynamics`), then runs the self-evolving cycle (``fuzzy_evolving_loops._evolving_kernel``)
+— the same compiled functions the separate calls run, so the results are those of the separate
+path to the last bit. One call instead of five saves their Python glue and the dispatch of each
+(~20 µs per period at 3 DOF). The NumPy reference of every step stays where it is.
+
+The compensator's learning memory is one flat vector (one Drake discrete-state group):
+``[bank | activity | covariances | fits | the sampler's memory]`` (the last three only with the
+residual fit); :func:`evolving_period` reads the current one and writes the next into another.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sot2_drake.core import (
+    compensator_inputs,
+    fuzzy_evolving_kernel,
+    inverse_dynamics_kernel,
+    residual_sample_kernel,
+)
+from sot2_drake.core.compensator_inputs import form_inputs
+from sot2_drake.core.fuzzy_evolving_loops import _evolving_kernel
+from sot2_drake.core.fuzzy_kernel_loops import numba
+from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
+from sot2_drake.core.residual_sample_kernel import sample_step
+
+__all__ = ["AVAILABLE", "evolving_period", "warm_up"]
+
+AVAILABLE: bool = numba is not None
+"""Whether numba could be imported (else the compensator calls each step itself)."""
+
+
+def evolving_period(x, x_d, a_d, matrix, k_in, whole_arm, applied, has_applied, limits,
+                    check_applied, learning, compensation, cfg, parts, cuts, shape, residual,
+                    period, alpha, filtered, rows, tree_ints, tree_floats, new_learning):
+    """One period; returns ``(status, out, change)`` and writes the next learning memory into
+    ``new_learning`` (nothing when ``status`` is ``NON_FINITE``: then ``out`` is empty).
+
+    x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
+    :func:`~sot2_drake.core.compensator_inputs.form_inputs` (``applied`` zeros when
+    ``has_applied`` is false). learning, compensation: the current memory and y. cfg: the
+    kernel's configuration; parts (5,) int: the memory's part sizes (bank, activity,
+    covariances, fits, sampler); cuts (6,) int: the kernel's output cuts (bank, activity, y,
+    k_d, num_rules, covariances); shape (4,) int: B, d, m, P. residual: whether the fit runs;
+    period, alpha, filtered, rows: the sampler's (``ResidualSampler``); tree_ints,
+    tree_floats: the model's ``TreeArrays.packed()``. ``out`` is the kernel's: y, k_d and
+    num_rules are its slices by ``cuts``.
+    """
+    b, d, m, p = shape[0], shape[1], shape[2], shape[3]
+    n = a_d.size
+    features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
+                                               limits, check_applied)
+    if status == compensator_inputs.NON_FINITE:
+        return status, np.zeros(0), np.zeros(0, dtype=np.int8)
+    frozen = status == compensator_inputs.SATURATED
+    if status == compensator_inputs.CUT_OFF:
+        for value in compensation:
+            if value != 0.0:
+                frozen = True
+    if p == 1:
+        xi = np.zeros((b, 0))
+    bank_end = parts[0]
+    activity_end = bank_end + parts[1]
+    cov_end = activity_end + parts[2]
+    fit_end = cov_end + parts[3]
+    bank = np.ascontiguousarray(learning[:bank_end])
+    activity = np.ascontiguousarray(learning[bank_end:activity_end])
+    covariance = np.ascontiguousarray(learning[activity_end:cov_end])
+    fit = np.ascontiguousarray(learning[cov_end:fit_end])
+    xs, xis, target = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
+    has_target = False
+    if residual:
+        memory = np.ascontiguousarray(learning[fit_end:])
+        new_memory = np.empty(memory.size)
+        width, regressors = b * d, b * (p - 1)
+        stack = np.empty(4 * n + width + regressors)
+        has_target = sample_step(memory, x, features, xi, applied, has_applied, n, period,
+                                 alpha, filtered, rows, new_memory, stack)
+        new_learning[fit_end:] = new_memory
+        if has_target:
+            tau = np.empty(n)
+            packed_inverse_dynamics(tree_ints, tree_floats, stack[:n].copy(),
+                                    stack[n:2 * n].copy(), stack[2 * n:3 * n].copy(), tau)
+            residuals = np.empty(n)
+            for i in range(n):
+                residuals[i] = stack[3 * n + i] - tau[i]
+            target = residuals.reshape(b, m)
+            xs = stack[4 * n:4 * n + width].copy().reshape(b, d)
+            xis = stack[4 * n + width:].copy().reshape(b, p - 1)
+    out, change = _evolving_kernel(bank, activity, features, signal, xi, frozen, cfg,
+                                   covariance, fit, xs, xis, target, has_target)
+    new_learning[:bank_end] = out[:cuts[0]]
+    new_learning[bank_end:activity_end] = out[cuts[0]:cuts[1]]
+    if residual:
+        new_learning[activity_end:cov_end] = out[cuts[4]:cuts[5]]
+        new_learning[cov_end:fit_end] = out[cuts[5]:]
+    return status, out, change
+
+
+if AVAILABLE:
+    evolving_period = numba.njit(cache=True)(evolving_period)
+
+
+def warm_up() -> None:
+    """Compiles (or loads) the steps :func:`evolving_period` calls; itself it compiles on its
+    first call (its argument types are the compensator's)."""
+    if not AVAILABLE:
+        return
+    compensator_inputs.warm_up()
+    residual_sample_kernel.warm_up()
+    inverse_dynamics_kernel.warm_up()
+    fuzzy_evolving_kernel._ensure_compiled()
