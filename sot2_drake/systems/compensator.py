@@ -93,13 +93,21 @@ class FuzzyCompensator(LeafSystem):
 
     Discrete state (updated by a periodic event at the control period, held in between):
 
-    - group 0, the rule bank, :meth:`RuleBank.pack` layout: centres, widths, weights, the
-      active mask, q and the cycle count. Use :meth:`rule_bank` / :meth:`set_rule_bank` to read
-      and write it as named matrices;
+    - group 0, the learning memory: the rule bank (:meth:`RuleBank.pack` layout: centres,
+      widths, weights, the active mask, q and the cycle count) and, for the self-evolving
+      cycle, each rule's activation average and, with the residual fit, the covariances, the
+      fits and the residual sampler's memory (:attr:`learning_parts`). Use :meth:`rule_bank` /
+      :meth:`set_rule_bank` for the bank as named matrices, :meth:`learning_part` /
+      :meth:`set_learning_part` for any part (one group: each group costs its own read and
+      write in every update);
     - group 1, ``compensation`` y(t) ∈ R^n, added to the SMC torque;
     - group 2, ``num_rules`` K per network; group 3, ``index`` k_d of (33) per network (NaN in
-      the cycle that creates a network's first rule: k_d is undefined at K = 0);
-    - group 4 (self-evolving cycle only), each rule's activation average.
+      the cycle that creates a network's first rule: k_d is undefined at K = 0).
+
+    The self-evolving cycle's period runs in one compiled call where it can
+    (:mod:`sot2_drake.core.compensator_period`: the inputs, the residual's sample and the model's
+    inverse dynamics, the cycle), else step by step (``kernel: numpy``, numba missing, a model
+    plant the compiled inverse dynamics cannot read); the results are the same.
 
     Every output is a state output port: no direct feedthrough. The bank starts empty, so the
     first update creates the first rule from the first data. ``desired_acceleration`` exists
