@@ -9,9 +9,12 @@ inverse_dynamics`), then runs the self-evolving cycle (``fuzzy_evolving_loops._e
 path to the last bit. One call instead of five saves their Python glue and the dispatch of each
 (~20 µs per period at 3 DOF). The NumPy reference of every step stays where it is.
 
-The compensator's learning memory is one flat vector (one Drake discrete-state group):
-``[bank | activity | covariances | fits | the sampler's memory]`` (the last three only with the
-residual fit); :func:`evolving_period` reads the current one and writes the next into another.
+The compensator's learning memory is one flat vector (one Drake discrete-state group): the
+cycle's whole output ``[bank | activity | y | k_d | num_rules | covariances | fits]`` (the last
+two with the residual fit), then with the residual fit the sampler's memory;
+:func:`evolving_period` reads the current one and updates the next in Drake's buffer, which
+Drake fills with the current state before every discrete update (``LeafSystem``'s
+``DispatchDiscreteVariableUpdateHandler``): no allocation, no copy of the covariances.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from sot2_drake.core import (
     residual_sample_kernel,
 )
 from sot2_drake.core.compensator_inputs import form_inputs
-from sot2_drake.core.fuzzy_evolving_loops import _evolving_kernel
+from sot2_drake.core.fuzzy_evolving_loops import _evolving_kernel_into
 from sot2_drake.core.fuzzy_kernel_loops import numba
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
 from sot2_drake.core.residual_sample_kernel import sample_step
@@ -37,52 +40,45 @@ AVAILABLE: bool = numba is not None
 
 
 def evolving_period(x, x_d, a_d, matrix, k_in, whole_arm, applied, has_applied, limits,
-                    check_applied, learning, compensation, cfg, parts, cuts, shape, residual,
+                    check_applied, learning, cfg, cuts, size, shape, residual,
                     period, alpha, filtered, rows, tree_ints, tree_floats, new_learning):
-    """One period; returns ``(status, out, change)`` and writes the next learning memory into
-    ``new_learning`` (nothing when ``status`` is ``NON_FINITE``: then ``out`` is empty).
+    """One period; returns ``(status, change)`` and writes the next learning memory into
+    ``new_learning`` (nothing when ``status`` is ``NON_FINITE``).
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.compensator_inputs.form_inputs` (``applied`` zeros when
-    ``has_applied`` is false). learning, compensation: the current memory and y. cfg: the
-    kernel's configuration; parts (5,) int: the memory's part sizes (bank, activity,
-    covariances, fits, sampler); cuts (6,) int: the kernel's output cuts (bank, activity, y,
-    k_d, num_rules, covariances); shape (4,) int: B, d, m, P. residual: whether the fit runs;
-    period, alpha, filtered, rows: the sampler's (``ResidualSampler``); tree_ints,
-    tree_floats: the model's ``TreeArrays.packed()``. ``out`` is the kernel's: y, k_d and
-    num_rules are its slices by ``cuts``.
+    ``has_applied`` is false). learning: the current memory (y of the last period in it). cfg: the
+    kernel's configuration; cuts (6,) int: its output's cuts (bank, activity, y, k_d,
+    num_rules, covariances), which the memory's first ``size`` entries follow (the sampler's
+    memory after them); shape (4,) int: B, d, m, P. residual: whether the fit runs; period,
+    alpha, filtered, rows: the sampler's (``ResidualSampler``); tree_ints, tree_floats: the
+    model's ``TreeArrays.packed()``. ``new_learning`` must hold the current memory on entry
+    (Drake's discrete-update buffer does): the cycle updates it in place of a copy.
     """
     b, d, m, p = shape[0], shape[1], shape[2], shape[3]
     n = a_d.size
     features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
                                                limits, check_applied)
     if status == compensator_inputs.NON_FINITE:
-        return status, np.zeros(0), np.zeros(0, dtype=np.int8)
+        return status, np.zeros(0, dtype=np.int8)
     frozen = status == compensator_inputs.SATURATED
-    if status == compensator_inputs.CUT_OFF:
-        for value in compensation:
+    if status == compensator_inputs.CUT_OFF:  # frozen while this compensator outputs something
+        for value in learning[cuts[1]:cuts[2]]:
             if value != 0.0:
                 frozen = True
     if p == 1:
         xi = np.zeros((b, 0))
-    bank_end = parts[0]
-    activity_end = bank_end + parts[1]
-    cov_end = activity_end + parts[2]
-    fit_end = cov_end + parts[3]
-    bank = np.ascontiguousarray(learning[:bank_end])
-    activity = np.ascontiguousarray(learning[bank_end:activity_end])
-    covariance = np.ascontiguousarray(learning[activity_end:cov_end])
-    fit = np.ascontiguousarray(learning[cov_end:fit_end])
+    bank = learning[:cuts[0]]
+    activity = learning[cuts[0]:cuts[1]]
+    covariance = learning[cuts[4]:cuts[5]]
+    fit = learning[cuts[5]:size]
     xs, xis, target = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
     has_target = False
     if residual:
-        memory = np.ascontiguousarray(learning[fit_end:])
-        new_memory = np.empty(memory.size)
         width, regressors = b * d, b * (p - 1)
         stack = np.empty(4 * n + width + regressors)
-        has_target = sample_step(memory, x, features, xi, applied, has_applied, n, period,
-                                 alpha, filtered, rows, new_memory, stack)
-        new_learning[fit_end:] = new_memory
+        has_target = sample_step(learning[size:], x, features, xi, applied, has_applied, n,
+                                 period, alpha, filtered, rows, new_learning[size:], stack)
         if has_target:
             tau = np.empty(n)
             packed_inverse_dynamics(tree_ints, tree_floats, stack[:n].copy(),
@@ -93,14 +89,10 @@ def evolving_period(x, x_d, a_d, matrix, k_in, whole_arm, applied, has_applied, 
             target = residuals.reshape(b, m)
             xs = stack[4 * n:4 * n + width].copy().reshape(b, d)
             xis = stack[4 * n + width:].copy().reshape(b, p - 1)
-    out, change = _evolving_kernel(bank, activity, features, signal, xi, frozen, cfg,
-                                   covariance, fit, xs, xis, target, has_target)
-    new_learning[:bank_end] = out[:cuts[0]]
-    new_learning[bank_end:activity_end] = out[cuts[0]:cuts[1]]
-    if residual:
-        new_learning[activity_end:cov_end] = out[cuts[4]:cuts[5]]
-        new_learning[cov_end:fit_end] = out[cuts[5]:]
-    return status, out, change
+    change = _evolving_kernel_into(new_learning[:size], True, bank, activity, features, signal,
+                                   xi, frozen, cfg, covariance, fit, xs, xis, target,
+                                   has_target)
+    return status, change
 
 
 if AVAILABLE:

@@ -90,6 +90,7 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     NEW_WEIGHT_CODES,
     PRUNE_CODES,
     _evolving_kernel,
+    _evolving_kernel_into,
 )
 from sot2_drake.core.fuzzy_kernel_loops import REDUCER_CODES, _types, numba
 from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank, kernel_unsupported_reason
@@ -119,6 +120,11 @@ def _ensure_compiled() -> None:
         return _types.Array(_types.float64, ndim, "C", readonly=True)
 
     t0 = time.perf_counter()
+    out = _types.Array(_types.float64, 1, "C")
+    _evolving_kernel_into.compile((out, _types.boolean, ro(1), ro(1), ro(2), ro(2), ro(2),
+                                   _types.boolean, ro(1), ro(1), ro(1), ro(2), ro(2), ro(2),
+                                   _types.boolean))
+    _evolving_kernel_into.disable_compile()
     _evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, ro(1),
                               ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean))
     _evolving_kernel.disable_compile()

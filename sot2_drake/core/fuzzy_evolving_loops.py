@@ -133,6 +133,33 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     ``out = [new vector | activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]`` and, with the
     composite fit, ``| covariances (B·R·P·P) | fitted consequents (B·R·P·m)]``; ``cov_in``,
     ``fit_in``, the sample ``xs``/``xis``/``target`` are read only then."""
+    out = np.empty(_output_size(cfg))
+    change = _evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen, cfg,
+                                   cov_in, fit_in, xs, xis, target, has_target)
+    return out, change
+
+
+@_jit
+def _output_size(cfg):
+    """The length of :func:`_evolving_kernel`'s ``out`` for the configuration ``cfg``."""
+    nb, nr, nd = int(cfg[_E_B]), int(cfg[_E_R]), int(cfg[_E_D])
+    nm, np_ = int(cfg[_E_M]), int(cfg[_E_P])
+    nw = np_ * nm
+    head = nb * nr * (2 * nd + nw + 1) + nb + 1 + nb * nr + nb * nm + 2 * nb
+    if cfg[_E_COMPOSITE] == 0.0:
+        return head
+    slots = nb * (nr + (1 if int(cfg[_E_GLOBAL]) > 0 else 0))
+    return head + slots * (np_ * np_ + nw)
+
+
+@_jit
+def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen, cfg,
+                          cov_in, fit_in, xs, xis, target, has_target):
+    """:func:`_evolving_kernel` writing into ``out`` (its layout and length, apart from every
+    input) and returning ``change``. ``preloaded``: ``out`` already holds the inputs where the
+    layouts share them (the bank, the activity, the covariances and fits, bit for bit: e.g. a
+    Drake discrete-state buffer, which Drake initializes with the current state before every
+    discrete update), so the cycle skips copying them in."""
     nb = int(cfg[_E_B])
     nr = int(cfg[_E_R])
     nd = int(cfg[_E_D])
@@ -193,19 +220,22 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
     scale = cfg[o + nm + nw : o + nm + nw + np_]
 
     head = n + br + nb * nm + 2 * nb
-    out = np.empty(head + (brg * (npp + nw) if composite else 0))
+    if out.shape[0] != head + (brg * (npp + nw) if composite else 0):
+        raise ValueError("fuzzy_evolving_kernel: out does not match the parameters")
     if composite:
         cov = out[head : head + brg * npp].reshape((nb, nr + ng, np_, np_))
         fit = out[head + brg * npp :].reshape((nb, nr + ng, nw))
-        for k in range(brg * npp):
-            out[head + k] = cov_in[k]
-        for k in range(brg * nw):
-            out[head + brg * npp + k] = fit_in[k]
+        if not preloaded:
+            for k in range(brg * npp):
+                out[head + k] = cov_in[k]
+            for k in range(brg * nw):
+                out[head + brg * npp + k] = fit_in[k]
     else:
         cov = np.empty((0, 0, 0, 0))
         fit = np.empty((0, 0, 0))
-    for i in range(tail):
-        out[i] = vector[i]
+    if not preloaded:
+        for i in range(tail):
+            out[i] = vector[i]
     c = out[:brd].reshape((nb, nr, nd))
     s = out[brd : 2 * brd].reshape((nb, nr, nd))
     w = out[2 * brd : tail].reshape((nb, nr, nw))
@@ -221,8 +251,9 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
         q[b] = vector[tail + br + b]
     cycle = int(np.rint(vector[n - 1]))  # RuleBank.unpack: int(round(v[-1]))
     act_avg = out[n : n + br].reshape((nb, nr))
-    for k in range(br):
-        out[n + k] = activity[k]
+    if not preloaded:
+        for k in range(br):
+            out[n + k] = activity[k]
     y = out[n + br : n + br + nb * nm].reshape((nb, nm))
     kd = out[n + br + nb * nm : n + br + nb * nm + nb]
 
@@ -509,4 +540,4 @@ def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in
                 out[tail + b * nr + j] = 0.0
         out[rules_at + b] = rules
     out[n - 1] = float(cycle + 1)
-    return out, change
+    return change

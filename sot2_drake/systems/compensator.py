@@ -95,8 +95,9 @@ class FuzzyCompensator(LeafSystem):
 
     - group 0, the learning memory: the rule bank (:meth:`RuleBank.pack` layout: centres,
       widths, weights, the active mask, q and the cycle count) and, for the self-evolving
-      cycle, each rule's activation average and, with the residual fit, the covariances, the
-      fits and the residual sampler's memory (:attr:`learning_parts`). Use :meth:`rule_bank` /
+      cycle, the rest of its compiled cycle's output (each rule's activation average, and
+      copies of y, k_d and K) and, with the residual fit, the covariances, the fits and the
+      residual sampler's memory (:attr:`learning_parts`). Use :meth:`rule_bank` /
       :meth:`set_rule_bank` for the bank as named matrices, :meth:`learning_part` /
       :meth:`set_learning_part` for any part (one group: each group costs its own read and
       write in every update);
@@ -212,11 +213,12 @@ class FuzzyCompensator(LeafSystem):
                                             self.period, params.residual_regressors,
                                             params.residual_filter,
                                             realized_rows=self._regressor_rows(base))
-        # group 0: the paper cycle's bank, or the self-evolving cycle's learning memory
-        # [bank | activity | covariances | fits | the residual sampler's memory]
+        # group 0: the paper cycle's bank, or the self-evolving cycle's learning memory, laid
+        # out as the compiled cycle's output (core/compensator_period.py) and the sampler's
         parts = {"bank": (params.new_bank() if self.evolving else base.new_bank()).pack()}
         if self.evolving:
             parts["activity"] = np.zeros(batch * base.max_rules)
+            parts.update(output=np.zeros(n), index=np.zeros(batch), num_rules=np.zeros(batch))
             if self._residual_model is not None:
                 parts["covariance"] = params.new_covariance().reshape(-1)
                 parts["fit"] = params.new_fit().reshape(-1)
@@ -261,21 +263,22 @@ class FuzzyCompensator(LeafSystem):
             return None
         compensator_period.warm_up()
         cfg, cuts = layout
-        self._out_cuts = tuple(int(c) for c in cuts[1:5])  # y, k_d, num_rules and its end
+        size = self._parts["fit" if residual else "num_rules"].stop
+        ours = [self._parts[k].stop for k in ("bank", "activity", "output", "index", "num_rules")]
+        if ours != cuts[:5].tolist() or (residual and self._parts["covariance"].stop != cuts[5]):
+            raise AssertionError("the learning memory's layout is not the compiled cycle's")
         base = params.base
-        sizes = np.array([self._parts[k].stop - self._parts[k].start if k in self._parts else 0
-                          for k in ("bank", "activity", "covariance", "fit", "sample")])
         shape = np.array([base.batch, base.n_inputs, base.n_outputs, params.n_regressors])
         sampler = self._sampler if residual else ResidualSampler(1, 1, 0, self.period)
         tree = self._residual_model.tree if residual else inverse_dynamics_kernel.tiny_tree()
-        arguments = (self._input_matrix, self._k_in, self._whole_arm, cfg, sizes, cuts, shape,
+        arguments = (self._input_matrix, self._k_in, self._whole_arm, cfg, cuts, size, shape,
                      residual, sampler.period, sampler.alpha, sampler.filter_time > 0.0,
                      sampler.realized_rows, *tree.packed())
         n, memory = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
         compensator_period.evolving_period(
             np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), arguments[0], arguments[1],
-            arguments[2], np.zeros(n), False, self._limits, False, memory, np.zeros(n),
-            *arguments[3:], np.empty_like(memory))
+            arguments[2], np.zeros(n), False, self._limits, False, memory, *arguments[3:],
+            memory.copy())
         return arguments
 
     @property
@@ -285,8 +288,9 @@ class FuzzyCompensator(LeafSystem):
     @property
     def learning_parts(self) -> tuple[str, ...]:
         """The parts of the learning memory (discrete-state group 0), in order: ``bank``, and
-        for the self-evolving cycle ``activity`` (each rule's activation average) and, with
-        the residual fit, ``covariance``, ``fit`` and ``sample`` (the residual sampler's)."""
+        for the self-evolving cycle ``activity`` (each rule's activation average), ``output``,
+        ``index``, ``num_rules`` (copies of groups 1, 3, 2) and, with the residual fit,
+        ``covariance``, ``fit`` and ``sample`` (the residual sampler's)."""
         return tuple(self._parts)
 
     def learning_part(self, context: Context, part: str) -> np.ndarray:
@@ -424,18 +428,18 @@ class FuzzyCompensator(LeafSystem):
         memory = state.get_value(self._bank_index)
         if self._period_arguments is not None:  # the whole period in one compiled call
             arguments = self._period_arguments
-            status, out, change = compensator_period.evolving_period(
+            new_memory = discrete_state.get_mutable_value(self._bank_index)  # = memory now
+            status, change = compensator_period.evolving_period(
                 x, x_d, a_d, arguments[0], arguments[1], arguments[2],
                 self._zeros if applied is None else applied, applied is not None,
-                self._limits, check_applied, memory, state.get_value(self._compensation_index),
-                *arguments[3:], discrete_state.get_mutable_value(self._bank_index))
+                self._limits, check_applied, memory, *arguments[3:], new_memory)
             if status == compensator_inputs.NON_FINITE:
                 self._non_finite(context)
-            y_at, kd_at, rules_at, end = self._out_cuts
-            discrete_state.set_value(self._compensation_index, out[y_at:kd_at])
+            parts = self._parts
+            discrete_state.set_value(self._compensation_index, new_memory[parts["output"]])
             if (change[0] if self._single else change.any()):
-                discrete_state.set_value(self._rules_index, out[rules_at:end])
-            discrete_state.set_value(self._kd_index, out[kd_at:rules_at])
+                discrete_state.set_value(self._rules_index, new_memory[parts["num_rules"]])
+            discrete_state.set_value(self._kd_index, new_memory[parts["index"]])
             return
         if self._compiled_inputs:
             features, signal, xi, status = self._form_inputs(
@@ -465,6 +469,9 @@ class FuzzyCompensator(LeafSystem):
                                           features, signal, xi, self.params, frozen, sample)
             new_memory[parts["bank"]] = result.vector
             new_memory[parts["activity"]] = result.activity
+            new_memory[parts["output"]] = result.y.reshape(-1)
+            new_memory[parts["index"]] = result.k_d
+            new_memory[parts["num_rules"]] = result.num_rules
             if result.covariance is not None:
                 new_memory[parts["covariance"]] = np.reshape(result.covariance, -1)
                 new_memory[parts["fit"]] = np.reshape(result.fit, -1)
