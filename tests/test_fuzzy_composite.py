@@ -618,3 +618,54 @@ def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
         for got, expected in zip(*values, strict=True):
             np.testing.assert_array_equal(got, expected)
     assert fused.rule_bank(contexts[0]).num_rules.max() > 1  # the structure grew
+
+
+def test_a_model_the_compiled_dynamics_cannot_read_runs_step_by_step():
+    """A residual model without the compiled tree (here: taken away) keeps the step-by-step
+    period, with Drake's inverse dynamics: the same memory as the fused period to round-off."""
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+
+    fused, arm = light_model_compensator(FuzzyConfig(max_rules=6))
+    tree, arm.tree = arm.tree, None
+    try:
+        from sot2_drake.systems.compensator import FuzzyCompensator
+
+        params, structure = FuzzyConfig(max_rules=6).parameters(3, type2=True,
+                                                                 effort_limits=np.full(3, 2000.0))
+        v = FuzzyConfig(max_rules=6).resolved()
+        drake_side = FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
+                                      regressors=v["consequent_inputs"],
+                                      learning_signal=v["learning_signal"],
+                                      surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
+        assert drake_side._period_arguments is None
+        contexts = [system.CreateDefaultContext() for system in (fused, drake_side)]
+        rng = np.random.default_rng(4)
+        for _ in range(30):
+            x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+            tau = rng.normal(scale=20.0, size=3)
+            memories = []
+            for system, context in zip((fused, drake_side), contexts, strict=True):
+                for name, value in (("estimated_state", x), ("desired_state", x_d),
+                                    ("desired_acceleration", a_d), ("applied_torque", tau)):
+                    system.GetInputPort(name).FixValue(context, value)
+                context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+                memories.append(np.array(context.get_discrete_state(0).get_value()))
+            np.testing.assert_allclose(memories[0], memories[1], rtol=1e-9, atol=1e-9)
+    finally:
+        arm.tree = tree
+
+
+def test_learning_parts_are_named_and_sized():
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+
+    system, _ = light_model_compensator(FuzzyConfig(max_rules=5))
+    assert system.learning_parts == ("bank", "activity", "output", "index", "num_rules",
+                                     "covariance", "fit", "sample")
+    context = system.CreateDefaultContext()
+    activity = np.linspace(0.1, 0.5, 5)
+    system.set_learning_part(context, "activity", activity)
+    np.testing.assert_array_equal(system.learning_part(context, "activity"), activity)
+    with pytest.raises(ValueError, match="unknown learning part 'weights'"):
+        system.learning_part(context, "weights")
+    with pytest.raises(ValueError, match="'activity' has 5 entries, got 4"):
+        system.set_learning_part(context, "activity", np.zeros(4))
