@@ -13,7 +13,7 @@ import pytest
 
 from sot2_drake.cli import main
 from sot2_drake.core.fuzzy_types import numba_available
-from sot2_drake.experiments.bench import common, inference, report, scaling, updates
+from sot2_drake.experiments.bench import common, evolving, inference, report, scaling, updates
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.systems.controllers import CONTROLLERS
 
@@ -65,6 +65,10 @@ def test_quick_bench_update_costs(quick):
             assert ("smc", "panda_7dof", None, path) in seen
             assert all(("t2_default", "panda_7dof", k, path) in seen for k in (10, 50))
         assert {r["dof"] for r in records if r["arm"] == "panda_7dof"} == {7}
+    # the default T2's compiled period alone beside its whole update (numba is in `test`)
+    for arm, rules in evolving.EVOLVING_RULES.items():
+        assert all(("t2_default", arm, k, path) in seen for k in rules
+                   for path in ("simulator", "core", "period"))
     for r in records:
         assert positive(r["median_us"]) and positive(r["p99_us"]) and r["samples"] > 0
         assert r["p99_us"] >= r["median_us"]

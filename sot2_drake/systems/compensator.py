@@ -21,7 +21,7 @@ type-2 network (T2-SOFNNEC).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -481,6 +481,33 @@ class FuzzyCompensator(LeafSystem):
         if (result.change[0] if self._single else result.change.any()):
             discrete_state.set_value(self._rules_index, result.num_rules)
         discrete_state.set_value(self._kd_index, result.k_d)
+
+    def period_call(self, context: Context) -> Callable[[], object] | None:
+        """The compiled period alone on the inputs and the learning memory ``context`` holds
+        now, as a call without arguments (for timing the adapter's share of an update: each
+        call first fills a scratch memory with the current one, as Drake fills its buffer),
+        or None where the period runs step by step."""
+        arguments = self._period_arguments
+        if arguments is None:
+            return None
+        n = self._n
+        inputs = [self.GetInputPort(name).Eval(context) if self.HasInputPort(name) else None
+                  for name in ("estimated_state", "desired_state", "desired_acceleration",
+                               "applied_torque")]
+        x, x_d, a_d, applied = inputs
+        a_d = np.zeros(n) if a_d is None else a_d
+        memory = np.array(context.get_discrete_state(self._bank_index).get_value())
+        scratch = memory.copy()
+        check_applied = self._effort is not None and applied is not None
+        period = compensator_period.evolving_period
+
+        def call() -> object:
+            scratch[:] = memory
+            return period(x, x_d, a_d, arguments[0], arguments[1], arguments[2],
+                          np.zeros(n) if applied is None else applied, applied is not None,
+                          self._limits, check_applied, memory, *arguments[3:], scratch)
+
+        return call
 
     def _non_finite(self, context: Context) -> None:
         raise RuntimeError(

@@ -90,8 +90,18 @@ def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
         return evolving_step_packed(vector, activity, features, signal, xi, params,
                                     composite=sample)
 
-    return {"n": n, "active": active, "capacity": params.base.max_rules,
+    case = {"n": n, "active": active, "capacity": params.base.max_rules,
             "simulator": periodic_update(diagram, context), "core": core}
+    period = compensator.period_call(local)
+    if period is not None:  # the compiled period alone: the rest of "simulator" is the adapter
+        case["period"] = period
+    return case
+
+
+def case_paths(case: dict[str, Any]) -> dict[str, Callable[[], object]]:
+    """The timed calls of an :func:`evolving_case`: ``simulator``, ``core`` and, where the
+    period runs compiled, ``period``."""
+    return {path: case[path] for path in ("simulator", "core", "period") if path in case}
 
 
 def bench_evolving(
@@ -106,9 +116,9 @@ def bench_evolving(
         for k in EVOLVING_RULES[arm]:
             case = evolving_case(scenario, model, k, seed=200 + k + arm_index)
             built.append(case)
-            for path in ("simulator", "core"):
+            for path, call in case_paths(case).items():
                 key = f"t2_default/{arm}/{k}/{path}"
-                cases[key] = case[path]
+                cases[key] = call
                 labels[key] = (arm, n, k, case["capacity"], path)
     times = interleaved(cases, settings.update_samples, settings.block, seed=3)
     for case in built:

@@ -168,14 +168,23 @@ def format_table(results: dict[str, Any]) -> str:
     defaults = [r for r in updates if r["controller"] == "t2_default"]
     if defaults:
         lines += ["", "T2 with the general defaults (`fuzzy: {preset: default}`: antecedents over "
-                  "q, TSK consequents in [1, q̈_r, q̇_r], s-driven; core: `evolving_step_packed`):",
+                  "q, TSK consequents in [1, q̈_r, q̇_r], s-driven; core: `evolving_step_packed`; "
+                  "compiled period: the compensator's one compiled call of the period alone "
+                  "(the inputs, the residual's sample and the model's inverse dynamics, the "
+                  "cycle); adapter: simulator − compiled period, Drake's dispatch, the port "
+                  "reads and the state writes):",
                   "", "| arm | K | R | simulator median | simulator p99 | core median | "
-                  "core p99 |", "|---|--:|--:|--:|--:|--:|--:|"]
+                  "core p99 | compiled period median | adapter |",
+                  "|---|--:|--:|--:|--:|--:|--:|--:|--:|"]
         for sim in (r for r in defaults if r["path"] == "simulator"):
             core = _find(defaults, arm=sim["arm"], active_rules=sim["active_rules"], path="core")
+            period = _find(defaults, arm=sim["arm"], active_rules=sim["active_rules"],
+                           path="period")
+            fused = (f"{_f(period['median_us'])} | "
+                     f"{_f(sim['median_us'] - period['median_us'])}" if period else "– | –")
             lines.append(f"| {sim['arm']} | {sim['active_rules']} | {sim['max_rules']} | "
                          f"{_f(sim['median_us'])} | {_f(sim['p99_us'])} | "
-                         f"{_f(core['median_us'])} | {_f(core['p99_us'])} |")
+                         f"{_f(core['median_us'])} | {_f(core['p99_us'])} | {fused} |")
     lines += ["", "| arm | K | T2/T1 simulator | T2/T1 core | T2 simulator/core |",
               "|---|--:|--:|--:|--:|"]
     for row in results["update_ratios"]:

@@ -30,7 +30,7 @@ from sot2_drake.experiments.bench.common import (
     steady_parameters,
     timing_stats,
 )
-from sot2_drake.experiments.bench.evolving import EVOLVING_RULES, evolving_case
+from sot2_drake.experiments.bench.evolving import EVOLVING_RULES, case_paths, evolving_case
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.schema import Scenario, load_scenario
 from sot2_drake.systems.arm import ArmError
@@ -211,8 +211,8 @@ def bench_updates(
         for k in EVOLVING_RULES["chain_7dof"]:  # its scenario's T2: the general defaults
             case = evolving_case(robot, smc.model, k, seed=300 + k + arm_index)
             robot_t2.append(case)
-            for path in ("simulator", "core"):
-                cases[f"t2_default/{arm}/{k}/{path}"] = case[path]
+            for path, call in case_paths(case).items():
+                cases[f"t2_default/{arm}/{k}/{path}"] = call
                 labels[f"t2_default/{arm}/{k}/{path}"] = ("t2_default", arm, n, k,
                                                           case["capacity"], path)
     for arm_index, (arm, n) in enumerate(ARMS.items()):
