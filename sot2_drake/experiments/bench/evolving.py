@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sot2_drake.core.fuzzy_composite import CompositeSample
 from sot2_drake.core.fuzzy_evolving import evolving_step_packed
@@ -36,6 +37,36 @@ from sot2_drake.systems.smc import ArmModel
 EVOLVING_RULES: dict[str, tuple[int, ...]] = {"paper_3dof": (1, 10, 40), "chain_7dof": (10, 50)}
 """Active rules K per arm (the capacity is max(K, the preset's 40))."""
 EFFORT = 2000.0
+
+
+class AdapterFloor(LeafSystem):
+    """The floor of any Python compensator shaped like ``compensator``: its input ports and
+    discrete-state groups, and a periodic update that only reads every input, reads the
+    learning memory, takes Drake's buffer for the next one and writes y and k_d — what
+    :class:`~sot2_drake.systems.compensator.FuzzyCompensator` does around its compiled period
+    (Drake's dispatch into Python and its copy of the state included)."""
+
+    def __init__(self, compensator: FuzzyCompensator, context: Context) -> None:
+        super().__init__()
+        self._inputs = []
+        for index in range(compensator.num_input_ports()):
+            port = compensator.get_input_port(index)
+            self._inputs.append(self.DeclareVectorInputPort(port.get_name(), port.size()))
+        state = context.get_discrete_state()
+        for group in range(state.num_groups()):
+            self.DeclareDiscreteState(np.array(state.get_value(group)))
+        self._output = compensator.learning_slice("output")
+        self._index = compensator.learning_slice("index")
+        self.DeclarePeriodicDiscreteUpdateEvent(compensator.period, 0.0, self._update)
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        for port in self._inputs:
+            if port.HasValue(context):
+                port.Eval(context)
+        context.get_discrete_state().get_value(0)
+        memory = discrete_state.get_mutable_value(0)
+        discrete_state.set_value(1, memory[self._output])
+        discrete_state.set_value(3, memory[self._index])
 
 
 def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
@@ -95,13 +126,17 @@ def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
     period = compensator.period_call(local)
     if period is not None:  # the compiled period alone: the rest of "simulator" is the adapter
         case["period"] = period
+        floor = AdapterFloor(compensator, local)
+        floor_diagram, floor_context = in_diagram(floor, inputs)
+        case["adapter_floor"] = periodic_update(floor_diagram, floor_context)
     return case
 
 
 def case_paths(case: dict[str, Any]) -> dict[str, Callable[[], object]]:
     """The timed calls of an :func:`evolving_case`: ``simulator``, ``core`` and, where the
-    period runs compiled, ``period``."""
-    return {path: case[path] for path in ("simulator", "core", "period") if path in case}
+    period runs compiled, ``period`` and ``adapter_floor`` (:class:`AdapterFloor`)."""
+    return {path: case[path] for path in ("simulator", "core", "period", "adapter_floor")
+            if path in case}
 
 
 def bench_evolving(

@@ -172,16 +172,20 @@ def format_table(results: dict[str, Any]) -> str:
                   "compiled period: the compensator's one compiled call of the period alone "
                   "(the inputs, the residual's sample and the model's inverse dynamics, the "
                   "cycle); adapter: simulator − compiled period, Drake's dispatch, the port "
-                  "reads and the state writes):",
+                  "reads and the state writes; its floor: a LeafSystem with the same ports and "
+                  "state whose update only does those reads and writes):",
                   "", "| arm | K | R | simulator median | simulator p99 | core median | "
-                  "core p99 | compiled period median | adapter |",
-                  "|---|--:|--:|--:|--:|--:|--:|--:|--:|"]
+                  "core p99 | compiled period median | adapter | adapter floor |",
+                  "|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|"]
         for sim in (r for r in defaults if r["path"] == "simulator"):
             core = _find(defaults, arm=sim["arm"], active_rules=sim["active_rules"], path="core")
             period = _find(defaults, arm=sim["arm"], active_rules=sim["active_rules"],
                            path="period")
+            floor = _find(defaults, arm=sim["arm"], active_rules=sim["active_rules"],
+                          path="adapter_floor")
             fused = (f"{_f(period['median_us'])} | "
-                     f"{_f(sim['median_us'] - period['median_us'])}" if period else "– | –")
+                     f"{_f(sim['median_us'] - period['median_us'])} | "
+                     f"{_f(floor['median_us'])}" if period and floor else "– | – | –")
             lines.append(f"| {sim['arm']} | {sim['active_rules']} | {sim['max_rules']} | "
                          f"{_f(sim['median_us'])} | {_f(sim['p99_us'])} | "
                          f"{_f(core['median_us'])} | {_f(core['p99_us'])} | {fused} |")
