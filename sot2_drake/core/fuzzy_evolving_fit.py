@@ -95,12 +95,13 @@ def _slot_prediction(fit, b, j, v, xis, scale, nm):
 
 @_jit
 def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
-                   global_forgetting):
+                   global_forgetting, used):
     """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
     ``(B, R+G, P, P)`` (``fuzzy_composite.composite_update``): ``order`` 0 the rules alone;
     1 (global first) the global slot R a plain RLS step (activation 1, λ_0), then the rules
     towards what it leaves; 2 (local first) the rules towards ``target``, then the global slot
-    towards what their firing-weighted prediction leaves."""
+    towards what their firing-weighted prediction leaves. No rule from slot ``used`` on is
+    active (their zero firing adds exact zeros: skipped)."""
     if order == 0:
         _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr)
         return
@@ -117,7 +118,7 @@ def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, 
             for v in range(nm):
                 # einsum('br,brm->bm', a, the rules' predictions)
                 total = 0.0
-                for j in range(nr):
+                for j in range(used):
                     a = psi[b, j] if act[b, j] else 0.0
                     total = total + a * _slot_prediction(fit, b, j, v, xis, scale, nm)
                 left[b, v] = target[b, v] - total

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy_evolving_fit import _composite_fit, _dot2
-from sot2_drake.core.fuzzy_kernel_loops import _KM, _forward, _jit, numba
+from sot2_drake.core.fuzzy_kernel_loops import _KM, _forward_upto, _jit, numba
 from sot2_drake.core.type_reduction_kernel import km_size, km_views
 
 AVAILABLE: bool = numba is not None
@@ -42,12 +42,12 @@ _INF = math.inf
 
 
 @_jit
-def _consequents(w, xi, np_, nm, vals):
+def _consequents(w, xi, np_, nm, vals, used):
     """``c_jυ = Σ_p W_{j,p,υ} ξ̃_p`` into ``vals`` ``(B, R, m)`` (``einsum('brpm,bp->brm')``:
-    a sequential sum over p, ξ̃_0 = 1)."""
-    nb, nr, _ = w.shape
+    a sequential sum over p, ξ̃_0 = 1), for the slots before ``used``."""
+    nb = w.shape[0]
     for b in range(nb):
-        for j in range(nr):
+        for j in range(used):
             for v in range(nm):
                 acc = 0.0 + w[b, j, v]
                 for p in range(1, np_):
@@ -87,12 +87,12 @@ def _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite):
 
 
 @_jit
-def _sum_fits(w, fit, ng, wt):
+def _sum_fits(w, fit, ng, wt, used):
     """``wt = W + F`` per rule, ``+ F_0`` (the global slot R) with ``ng`` (as the reference:
-    ``(w + fit) + F_0``)."""
+    ``(w + fit) + F_0``), for the slots before ``used``."""
     nb, nr, nw = w.shape
     for b in range(nb):
-        for j in range(nr):
+        for j in range(used):
             for k in range(nw):
                 v = w[b, j, k] + fit[b, j, k]
                 wt[b, j, k] = v + fit[b, nr, k] if ng > 0 else v + 0.0
@@ -259,6 +259,15 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
 
     kcount = np.empty(nb, dtype=np.int64)
     _index(act, sigma, cycle, cfg, kcount, kd)
+    # no slot from `used` on is active in this cycle (the last active one, and one grown
+    # after it): the loops that only compute stop there (Karnik-Mendel sees every slot)
+    used = 1
+    for b in range(nb):
+        for j in range(nr):
+            if act[b, j] and j + 2 > used:
+                used = j + 2
+    if used > nr or km:
+        used = nr
     change = np.zeros(nb, dtype=np.int8)
     logf = np.empty((nb, 2, nr))
     f = np.empty((nb, 2, nr))
@@ -278,12 +287,12 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
             if kcount[b] > 0:
                 any_rule = True
         if any_rule:
-            _forward(c, s, w if np_ == 1 else vals, act, q, xs, dsig, mode, logf, f, coef,
-                     psi, y, kmb)
+            _forward_upto(c, s, w if np_ == 1 else vals, act, q, xs, dsig, mode, logf, f,
+                          coef, psi, y, kmb, used)
             _composite_fit(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
-                           cfg[_E_P0] * np_, nr, order, cfg[_E_FORGET0])
+                           cfg[_E_P0] * np_, nr, order, cfg[_E_FORGET0], used)
     if composite:
-        _sum_fits(w, fit, ng, wt)
+        _sum_fits(w, fit, ng, wt, used)
 
     # The forward pass of the bank as it came (novelty growth reads its upper firing, index
     # pruning its activations; reused as the cycle's output when nothing changes).
@@ -294,8 +303,8 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                 have_before = True
     if have_before:
         if np_ > 1:
-            _consequents(wt, xi, np_, nm, vals)
-        _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
+            _consequents(wt, xi, np_, nm, vals, used)
+        _forward_upto(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used)
 
     # (34)-(36) decisions, from the bank as it came (each network's own numbers).
     grow = np.zeros(nb, dtype=np.bool_)
@@ -354,8 +363,8 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
         if usage_psi:
             if not have_before:
                 if np_ > 1:
-                    _consequents(wt, xi, np_, nm, vals)
-                _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
+                    _consequents(wt, xi, np_, nm, vals, used)
+                _forward_upto(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used)
             psi_before = psi.copy()
         new_weight = np.empty(nw)
         for b in range(nb):
@@ -380,14 +389,14 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                     # consequents only matter for P = 1, where y is the local consequent of W,
                     # and for Karnik-Mendel, whose activations depend on them)
                     if km and np_ > 1:
-                        _consequents(wt, xi, np_, nm, vals)
-                    _forward(c, s, w if np_ == 1 else vals, act, q, x, dsig, mode, logf, f,
-                             coef, psi, y, kmb)
+                        _consequents(wt, xi, np_, nm, vals, used)
+                    _forward_upto(c, s, w if np_ == 1 else vals, act, q, x, dsig, mode, logf,
+                                  f, coef, psi, y, kmb, used)
                 if composite:  # the fitted part starts from the local fit (zero at K = 0)
                     for k in range(nw):
                         acc = 0.0
                         if local:
-                            for j in range(nr):
+                            for j in range(used):
                                 acc = acc + psi[b, j] * fit[b, j, k]
                         fit[b, kk, k] = acc
                     for p in range(np_):
@@ -398,7 +407,7 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                         for v in range(nm):
                             new_weight[v] = 0.0 + y[b, v]
                     else:  # Σ_j φ_j W_j, sequential in j (j outermost: P·m chains at once)
-                        for j in range(nr):
+                        for j in range(used):
                             ph = psi[b, j]
                             for k in range(nw):
                                 new_weight[k] = new_weight[k] + ph * w[b, j, k]
@@ -433,10 +442,10 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
     # (27)-(30) with the post-structure parameters: the output of this cycle.
     if any_change or not have_before:
         if composite:
-            _sum_fits(w, fit, ng, wt)
+            _sum_fits(w, fit, ng, wt, used)
         if np_ > 1:
-            _consequents(wt, xi, np_, nm, vals)
-        _forward(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
+            _consequents(wt, xi, np_, nm, vals, used)
+        _forward_upto(c, s, vals, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used)
     if bounded and np_ > 1:
         for b in range(nb):
             for v in range(nm):
@@ -475,7 +484,7 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
             eta_w = eta_w0
             if normalized and not km:  # η / Σ_j φ_j² (inactive rules have φ = 0)
                 sq = 0.0
-                for j in range(nr):
+                for j in range(used):
                     sq = sq + psi[b, j] * psi[b, j]
                 eta_w = eta_w0 / sq
             elif normalized:  # Karnik-Mendel: η / Σ_j ψ_jυ² per output, kept in rate
@@ -486,7 +495,9 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                     rate[v] = eta_w0 / sq
             # σ-modification: W ← W − leak W; e-modification: W ← W − leak |σ| W
             lk = min(leak * math.sqrt(_dot2(sigma[b], sigma[b])), 1.0) if emod else leak
-            for j in range(nr):
+            # the slots from `used` on hold no rule: only the projection could change them,
+            # and they hold projected values (zeros, or a deleted rule's): skipped
+            for j in range(used):
                 if act[b, j]:
                     ph = psi[b, j]
                     if km:  # Σ_υ c_jυ ψ_jυ(1-ψ_jυ) σ_υ, as einsum sums it (sequentially)

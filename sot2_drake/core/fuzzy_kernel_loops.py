@@ -79,7 +79,7 @@ _KM = 2
 
 
 @_jit
-def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
+def _forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used):
     """Eqs. (27)-(30) into the scratch arrays (the NumPy ``_forward``, scalar loops).
 
     ``mode``: the reducer's code (:data:`REDUCER_CODES`). ``logf``/``f``: ``(B, 2, R)``
@@ -87,9 +87,20 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
     ``((1-q)/S̄, q/S)`` or Nie-Tan ``(1/S, 1/S)``; ``psi``: ``(B, R)`` (Karnik-Mendel: the
     mean over outputs of its per-output activations); ``y``: ``(B, m)``; ``kmb``: the
     Karnik-Mendel scratch (``type_reduction_kernel.km_views``; empty for the other reducers).
+    ``used``: no rule from this slot on is active, so their firing is zero without computing
+    it (the sums skip only exact zeros: the same bits); Karnik-Mendel always sees every slot.
     """
     nb, nr, nd = c.shape
     nm = w.shape[2]
+    if mode == _KM or used > nr:
+        used = nr
+    for b in range(nb):
+        for j in range(used, nr):
+            logf[b, 0, j] = -_INF
+            logf[b, 1, j] = -_INF
+            f[b, 0, j] = 0.0
+            f[b, 1, j] = 0.0
+            psi[b, j] = 0.0
     # Type-1 (Δσ = 0): the lower branch is the upper one, bit for bit (the same operations on
     # the same numbers), so it is copied instead of computed a second time.
     type1 = True
@@ -97,7 +108,7 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
         if dsig[i] != 0.0:
             type1 = False
     for b in range(nb):
-        for j in range(nr):
+        for j in range(used):
             if act[b, j]:
                 lu = 0.0
                 ll = 0.0
@@ -126,12 +137,12 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
         for b in range(nb):
             for k in range(2):
                 if k == 1 and type1:
-                    for j in range(nr):
+                    for j in range(used):
                         f[b, 1, j] = f[b, 0, j]
                     coef[b, 1] = coef[b, 0]
                     continue
                 tot = 0.0
-                for j in range(nr):
+                for j in range(used):
                     v = math.exp(logf[b, k, j])
                     f[b, k, j] = v
                     tot += v
@@ -147,25 +158,25 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
             else:
                 for k in range(2):
                     mx = -_INF
-                    for j in range(nr):
+                    for j in range(used):
                         if logf[b, k, j] > mx:
                             mx = logf[b, k, j]
                     if not math.isfinite(mx):
                         mx = 0.0
                     tot = 0.0
-                    for j in range(nr):
+                    for j in range(used):
                         v = math.exp(logf[b, k, j] - mx)
                         f[b, k, j] = v
                         tot += v
                     inv = 1.0 / tot if tot > 0.0 else 0.0
                     coef[b, k] = (q_up if k == 0 else q_lo) * inv
-            for j in range(nr):
+            for j in range(used):
                 psi[b, j] = _fma(coef[b, 1], f[b, 1, j], coef[b, 0] * f[b, 0, j])
     else:
         # Nie-Tan and Karnik-Mendel: one common shift (the upper maximum) for both branches.
         for b in range(nb):
             tot = 0.0
-            for j in range(nr):
+            for j in range(used):
                 v = math.exp(logf[b, 0, j])
                 f[b, 0, j] = v
                 f[b, 1, j] = v if type1 else math.exp(logf[b, 1, j])
@@ -175,37 +186,43 @@ def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
         for b in range(nb):
             if tiny:
                 mx = -_INF
-                for j in range(nr):
+                for j in range(used):
                     if logf[b, 0, j] > mx:
                         mx = logf[b, 0, j]
                 if not math.isfinite(mx):
                     mx = 0.0
                 for k in range(2):
-                    for j in range(nr):
+                    for j in range(used):
                         f[b, k, j] = math.exp(logf[b, k, j] - mx)
             if mode == _KM:
                 continue
             tot = 0.0
-            for j in range(nr):
+            for j in range(used):
                 tot += f[b, 0, j] + f[b, 1, j]
             inv = 1.0 / tot if tot > 0.0 else 0.0
             coef[b, 0] = inv
             coef[b, 1] = inv
-            for j in range(nr):
+            for j in range(used):
                 psi[b, j] = (f[b, 0, j] + f[b, 1, j]) * inv
     if mode == _KM:  # the exact interval's midpoint; ψ for pruning: the mean over outputs
         psik, up, qs, kmv, order, suf = km_views(kmb, nb, nr, nm)
         for b in range(nb):
             km_network(f[b, 1], f[b, 0], w[b], y[b], psik[b], up[b], qs[b], kmv[b], order, suf)
-            for j in range(nr):
+            for j in range(used):
                 psi[b, j] = mean_last(psik[b, j], nm)
         return
     for b in range(nb):
         for v in range(nm):
             acc = 0.0
-            for j in range(nr):
+            for j in range(used):
                 acc = _fma(psi[b, j], w[b, j, v], acc)
             y[b, v] = acc
+
+
+@_jit
+def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
+    """:func:`_forward_upto` over every slot."""
+    _forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, c.shape[1])
 
 
 @_jit
