@@ -81,14 +81,13 @@ def evolving_period(x, x_d, a_d, matrix, k_in, whole_arm, applied, has_applied, 
                                  period, alpha, filtered, rows, new_learning[size:], stack)
         if has_target:
             tau = np.empty(n)
-            packed_inverse_dynamics(tree_ints, tree_floats, stack[:n].copy(),
-                                    stack[n:2 * n].copy(), stack[2 * n:3 * n].copy(), tau)
-            residuals = np.empty(n)
+            packed_inverse_dynamics(tree_ints, tree_floats, stack[:n], stack[n:2 * n],
+                                    stack[2 * n:3 * n], tau)
             for i in range(n):
-                residuals[i] = stack[3 * n + i] - tau[i]
-            target = residuals.reshape(b, m)
-            xs = stack[4 * n:4 * n + width].copy().reshape(b, d)
-            xis = stack[4 * n + width:].copy().reshape(b, p - 1)
+                tau[i] = stack[3 * n + i] - tau[i]  # r̂ = τ_applied − model
+            target = tau.reshape(b, m)
+            xs = stack[4 * n:4 * n + width].reshape(b, d)  # views of the stack
+            xis = stack[4 * n + width:].reshape(b, p - 1)
     change = _evolving_kernel_into(new_learning[:size], True, bank, activity, features, signal,
                                    xi, frozen, cfg, covariance, fit, xs, xis, target,
                                    has_target)

@@ -267,32 +267,32 @@ def packed_inverse_dynamics(ints: np.ndarray, floats: np.ndarray, q: np.ndarray,
                             v: np.ndarray, vdot: np.ndarray, tau: np.ndarray) -> None:
     """:func:`inverse_dynamics` of the tree :meth:`TreeArrays.packed` gives."""
     count, n = ints[0], ints[1]
-    parent = ints[2:2 + count].copy()
-    kind = ints[2 + count:2 + 2 * count].copy()
-    velocity = ints[2 + 2 * count:2 + 3 * count].copy()
+    parent = ints[2:2 + count]  # contiguous slices and their reshapes: views, no copies
+    kind = ints[2 + count:2 + 2 * count]
+    velocity = ints[2 + 2 * count:2 + 3 * count]
     at = 0
-    axis = floats[at:at + 3 * count].copy().reshape(count, 3)
+    axis = floats[at:at + 3 * count].reshape(count, 3)
     at += 3 * count
-    R_PF = floats[at:at + 9 * count].copy().reshape(count, 3, 3)
+    R_PF = floats[at:at + 9 * count].reshape(count, 3, 3)
     at += 9 * count
-    p_PF = floats[at:at + 3 * count].copy().reshape(count, 3)
+    p_PF = floats[at:at + 3 * count].reshape(count, 3)
     at += 3 * count
-    R_MB = floats[at:at + 9 * count].copy().reshape(count, 3, 3)
+    R_MB = floats[at:at + 9 * count].reshape(count, 3, 3)
     at += 9 * count
-    p_MB = floats[at:at + 3 * count].copy().reshape(count, 3)
+    p_MB = floats[at:at + 3 * count].reshape(count, 3)
     at += 3 * count
-    mass = floats[at:at + count].copy()
+    mass = floats[at:at + count]
     at += count
-    com = floats[at:at + 3 * count].copy().reshape(count, 3)
+    com = floats[at:at + 3 * count].reshape(count, 3)
     at += 3 * count
-    inertia = floats[at:at + 9 * count].copy().reshape(count, 3, 3)
+    inertia = floats[at:at + 9 * count].reshape(count, 3, 3)
     at += 9 * count
-    gravity = floats[at:at + 3].copy()
+    gravity = floats[at:at + 3]
     at += 3
-    damping = floats[at:at + n].copy()
-    reflected = floats[at + n:at + 2 * n].copy()
-    coulomb = floats[at + 2 * n:at + 3 * n].copy()
-    viscous = floats[at + 3 * n:at + 4 * n].copy()
+    damping = floats[at:at + n]
+    reflected = floats[at + n:at + 2 * n]
+    coulomb = floats[at + 2 * n:at + 3 * n]
+    viscous = floats[at + 3 * n:at + 4 * n]
     inverse_dynamics(parent, kind, velocity, axis, R_PF, p_PF, R_MB, p_MB, mass, com, inertia,
                      gravity, damping, reflected, coulomb, viscous, floats[at + 4 * n], q, v,
                      vdot, tau)
