@@ -669,3 +669,25 @@ def test_learning_parts_are_named_and_sized():
         system.learning_part(context, "weights")
     with pytest.raises(ValueError, match="'activity' has 5 entries, got 4"):
         system.set_learning_part(context, "activity", np.zeros(4))
+
+
+def test_the_period_call_the_bench_times_is_the_update():
+    """``period_call`` (the compiled period alone, for the bench) writes what the update does,
+    and leaves the context alone; it is None where the period runs step by step."""
+    from sot2_drake.scenario.fuzzy_config import FuzzyConfig
+
+    system, _ = light_model_compensator(FuzzyConfig(max_rules=6))
+    context = system.CreateDefaultContext()
+    rng = np.random.default_rng(9)
+    for _ in range(3):  # a sampler that has seen periods: the call fits a sample
+        for name, size, scale in (("estimated_state", 6, 1.0), ("desired_state", 6, 1.0),
+                                  ("desired_acceleration", 3, 1.0), ("applied_torque", 3, 20.0)):
+            system.GetInputPort(name).FixValue(context, rng.normal(scale=scale, size=size))
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+    before = np.array(context.get_discrete_state(0).get_value())
+    after = system.period_call(context)()
+    np.testing.assert_array_equal(context.get_discrete_state(0).get_value(), before)
+    np.testing.assert_array_equal(
+        after, system.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).value())
+    numpy_path, _ = light_model_compensator(FuzzyConfig(max_rules=6, kernel="numpy"))
+    assert numpy_path.period_call(numpy_path.CreateDefaultContext()) is None

@@ -482,11 +482,12 @@ class FuzzyCompensator(LeafSystem):
             discrete_state.set_value(self._rules_index, result.num_rules)
         discrete_state.set_value(self._kd_index, result.k_d)
 
-    def period_call(self, context: Context) -> Callable[[], object] | None:
+    def period_call(self, context: Context) -> Callable[[], np.ndarray] | None:
         """The compiled period alone on the inputs and the learning memory ``context`` holds
-        now, as a call without arguments (for timing the adapter's share of an update: each
-        call first fills a scratch memory with the current one, as Drake fills its buffer),
-        or None where the period runs step by step."""
+        now, as a call without arguments that returns the next memory (for timing the
+        adapter's share of an update: each call first fills one scratch array with the current
+        memory, as Drake fills its buffer, and returns it), or None where the period runs step
+        by step. ``context`` is not changed."""
         arguments = self._period_arguments
         if arguments is None:
             return None
@@ -501,11 +502,12 @@ class FuzzyCompensator(LeafSystem):
         check_applied = self._effort is not None and applied is not None
         period = compensator_period.evolving_period
 
-        def call() -> object:
+        def call() -> np.ndarray:
             scratch[:] = memory
-            return period(x, x_d, a_d, arguments[0], arguments[1], arguments[2],
-                          np.zeros(n) if applied is None else applied, applied is not None,
-                          self._limits, check_applied, memory, *arguments[3:], scratch)
+            period(x, x_d, a_d, arguments[0], arguments[1], arguments[2],
+                   np.zeros(n) if applied is None else applied, applied is not None,
+                   self._limits, check_applied, memory, *arguments[3:], scratch)
+            return scratch
 
         return call
 
