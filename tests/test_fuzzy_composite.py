@@ -568,6 +568,9 @@ def light_model_compensator(config):
     {"residual_learning": "local_rls", "structure": "per_joint"},
     {"residual_learning": "none", "max_rules": 4},
     {"residual_learning": "none", "structure": "per_joint", "consequent_inputs": []},
+    {"consequent_inputs": []},  # P = 1 with the residual fit
+    {"residual_learning": "none", "type_reducer": "karnik_mendel"},  # KM sees every slot
+    {"type_reducer": "nie_tan", "learning_signal": "error", "weight_sharing": 0.0},
 ])
 def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
     """The fused period (core/compensator_period.py) against the adapter calling each step
