@@ -118,6 +118,9 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
         record.append(np.concatenate((global_part, target)))
         return result
 
+    # the step-by-step period (bit for bit the fused one's) calls evolving_step_packed
+    fused = compensator.FuzzyCompensator._fused_period
+    compensator.FuzzyCompensator._fused_period = lambda self, params: None
     compensator.evolving_step_packed = recording
     try:
         scenario = with_text(with_overrides(load_scenario(path), controller="t2"), text,
@@ -125,6 +128,7 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
         result = simulate(scenario)
     finally:
         compensator.evolving_step_packed = original
+        compensator.FuzzyCompensator._fused_period = fused
     forgetting = seen["forgetting"]
     record = np.array(record)
     t, residual = result.logs["model_residual"]
