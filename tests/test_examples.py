@@ -178,3 +178,29 @@ def test_the_learning_windows_example_measures_what_the_docs_say():
     lines = module.fit(scenario, rules=(1, 27))
     one, many = ([float(v) for v in text.split("error ")[1].split(" / ")] for text in lines[1:])
     assert all(m < 0.2 * o for m, o in zip(many, one, strict=True))  # observed ≤ 0.06×
+
+
+def test_the_global_probe_reproduces_the_docs_figures():
+    """examples/learning_windows.py global (docs/fuzzy.md, "the global part alone does not fix
+    the payload") on the defaults of the time: the samples' r̂ and F_0 ξ̃ it prints there."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("learning_windows",
+                                                  ROOT / "examples" / "learning_windows.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    lines = module.global_probe(
+        str(ROOT / "diagrams" / "suite" / "payload_5kg.yaml"),
+        "fuzzy: {residual_learning: global_local_rls, residual_regressors: realized, "
+        "residual_filter: 0.01, global_forgetting: 0.98, leakage: 0.0001, weight_sharing: 0.0}",
+        [8.03, 8.05], [8.2, 8.7])
+    import re
+
+    numbers = [[float(v) for v in re.findall(r"-?\d+\.\d", line.split(":", 1)[-1])]
+               for line in lines]
+    # docs: at 8.03 / 8.05 s joint 2's r̂ 69.0 / 93.7 N·m, F_0 ξ̃ 2.7 / −0.5; in-loop r − u
+    # 13.6 / 110.2 / 29.3 N·m RMS over 8.2–8.7 s, the offline RLS 0.8 / 4.7 / 2.2
+    np.testing.assert_allclose([numbers[0][1], numbers[0][4], numbers[1][1], numbers[1][4]],
+                               [2.7, 69.0, -0.5, 93.7], atol=0.3)
+    np.testing.assert_allclose(numbers[2][-3:], [13.6, 110.2, 29.3], rtol=0.03)
+    np.testing.assert_allclose(numbers[3][-3:], [0.8, 4.7, 2.2], atol=0.2)
