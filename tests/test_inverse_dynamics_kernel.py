@@ -156,3 +156,18 @@ def test_tree_inverse_dynamics_of_one_pendulum_is_the_closed_form():
         tau = tree_inverse_dynamics(tree, np.array([q]), np.array([v]), np.array([a]))
         expected = mass * length**2 * a + mass * 9.81 * length * np.sin(q)
         assert tau[0] == pytest.approx(expected, rel=1e-13, abs=1e-13)
+
+
+def test_refresh_tree_follows_a_changed_context():
+    """The compiled tree holds the context's parameters as read; after scaling the masses in
+    the context the compiled path is stale until ``refresh_tree``, then equal to Drake again."""
+    from sot2_drake.systems.smc import scale_body_inertias
+
+    model = bench_model("paper_3dof").arm_model()
+    q, v, a = np.array([0.3, -0.4, 0.5]), np.array([0.2, 0.1, -0.3]), np.array([1.0, 2.0, 3.0])
+    scale_body_inertias(model.plant, model.context, 1.5)
+    assert not np.allclose(model.inverse_dynamics(q, v, a),
+                           model.drake_inverse_dynamics(q, v, a), rtol=1e-6)
+    model.refresh_tree()
+    np.testing.assert_allclose(model.inverse_dynamics(q, v, a),
+                               model.drake_inverse_dynamics(q, v, a), rtol=1e-12, atol=1e-12)

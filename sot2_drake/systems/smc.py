@@ -68,12 +68,21 @@ class ArmModel:
         self._has_viscous = bool(np.any(self.viscous_friction))
         self._forces = MultibodyForces(plant)
         self.tree: TreeArrays | None = None
-        """The model as the compiled inverse dynamics' arrays (read from ``context`` now), or
-        None (numba missing, or a plant :func:`~sot2_drake.systems.model_tree.unsupported`
-        names): then :meth:`inverse_dynamics` calls Drake."""
-        if inverse_dynamics_kernel.AVAILABLE and unsupported(plant) is None:
+        """The model as the compiled inverse dynamics' arrays (read from ``context`` when the
+        model is made, or by :meth:`refresh_tree`), or None (numba missing, or a plant
+        :func:`~sot2_drake.systems.model_tree.unsupported` names): then
+        :meth:`inverse_dynamics` calls Drake."""
+        self.refresh_tree()
+
+    def refresh_tree(self) -> None:
+        """Reads :attr:`tree` anew from the plant and :attr:`context`: call it after changing
+        the context's parameters (masses, damping, rotor inertia) or the friction attributes,
+        which the compiled path otherwise does not see. Systems made from this model before
+        keep the tree they read (the compensator packs it when it is built)."""
+        self.tree = None
+        if inverse_dynamics_kernel.AVAILABLE and unsupported(self.plant) is None:
             inverse_dynamics_kernel.warm_up()
-            self.tree = tree_arrays(plant, self.context, self.coulomb_friction,
+            self.tree = tree_arrays(self.plant, self.context, self.coulomb_friction,
                                     self.viscous_friction, self.friction_smoothing)
 
     def friction(self, v: np.ndarray) -> np.ndarray:
