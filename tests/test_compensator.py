@@ -185,3 +185,37 @@ def test_fuzzy_parameters_from_the_config():
     np.testing.assert_allclose(params.footprint_vector, 0.2 * params.initial_width_vector)
     type1, _ = FuzzyConfig(preset="paper").parameters(3, type2=False)
     assert np.all(type1.footprint_vector == 0.0)
+
+
+@pytest.mark.parametrize("structure", ["whole_arm", "per_joint"])
+@pytest.mark.parametrize("type2", [True, False])
+def test_the_paper_period_in_one_compiled_call_is_the_step_by_step_path(structure, type2):
+    """The paper cycle's fused period (core/compensator_period.paper_period) against the
+    adapter calling the input formation and the packed step itself: every state group, bit for
+    bit, every period, through growth and pruning (α thresholds around a moving k_d)."""
+    from sot2_drake.core import compensator_period
+
+    if not compensator_period.AVAILABLE:
+        pytest.skip("numba is not installed")
+    config = FuzzyConfig(preset="paper", structure=structure, max_rules=4)
+    params, _ = config.parameters(3, type2=type2)
+    fused, stepwise = (FuzzyCompensator(3, params, 0.001, structure) for _ in range(2))
+    assert fused._paper_arguments is not None
+    stepwise._paper_arguments = None
+    contexts = [system.CreateDefaultContext() for system in (fused, stepwise)]
+    rng = np.random.default_rng(6)
+    counts = set()
+    for _ in range(80):
+        x, x_d = rng.normal(scale=0.5, size=6), rng.normal(scale=0.5, size=6)
+        values = []
+        for system, context in zip((fused, stepwise), contexts, strict=True):
+            system.GetInputPort("estimated_state").FixValue(context, x)
+            system.GetInputPort("desired_state").FixValue(context, x_d)
+            update = system.EvalUniquePeriodicDiscreteUpdate(context)
+            context.SetDiscreteState(update)
+            values.append([np.array(update.get_vector(i).value())
+                           for i in range(update.num_groups())])
+        for got, expected in zip(*values, strict=True):
+            np.testing.assert_array_equal(got, expected)
+        counts.add(tuple(fused.rule_bank(contexts[0]).num_rules))
+    assert len(counts) > 1  # the structure changed along the way

@@ -103,6 +103,7 @@ __all__ = [
     "SUPPORTED_INDICES",
     "SUPPORTED_TYPE_REDUCERS",
     "PackedStepResult",
+    "compiled_layout",
     "packed_step",
     "step",
     "unsupported_reason",
@@ -296,6 +297,20 @@ def packed_step(
         vec = np.ascontiguousarray(vector, dtype=float).ravel()
         out, change = _packed_kernel(vec, xx, ee, cfg)
     return PackedStepResult(out[:n], out[n:n_y].reshape(shape_y), out[n_y:n_kd], change, out[n_kd:])
+
+
+def compiled_layout(params: FuzzyParameters) -> tuple[np.ndarray, int, int, int] | None:
+    """``(cfg, bank, y_end, k_d_end)``: the packed kernel's configuration and its output's
+    cuts (the bank's length, then where y and k_d end; num_rules follow), or None when the
+    kernel does not apply to ``params``. For callers that run the kernel inside their own
+    compiled call (:mod:`sot2_drake.core.compensator_period`)."""
+    layout = params._cache.get("kernel_packed")
+    if layout is None:
+        layout = _packed_layout(params)
+    if layout is False:
+        return None
+    cfg, n, n_y, _, n_kd = layout
+    return cfg, n, n_y, n_kd
 
 
 def _packed_layout(params: FuzzyParameters) -> tuple[Any, ...] | bool:

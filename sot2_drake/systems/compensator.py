@@ -249,6 +249,7 @@ class FuzzyCompensator(LeafSystem):
         else:
             fuzzy_kernel.warm_up(base, bank=False)
         self._period_arguments = self._fused_period(params) if self.evolving else None
+        self._paper_arguments = None if self.evolving else self._fused_paper_period(base)
 
     def _fused_period(self, params: EvolvingParameters) -> tuple | None:
         """The constant arguments of :func:`~sot2_drake.core.compensator_period.evolving_period`
@@ -280,6 +281,23 @@ class FuzzyCompensator(LeafSystem):
             arguments[2], np.zeros(n), False, self._limits, False, memory, *arguments[3:],
             memory.copy())
         return arguments
+
+    def _fused_paper_period(self, params: FuzzyParameters) -> tuple | None:
+        """The constant arguments of :func:`~sot2_drake.core.compensator_period.paper_period`
+        (the paper cycle's period in one compiled call), compiled now; None where it runs step
+        by step (``kernel: numpy``, numba missing, an option the kernel does not run)."""
+        layout = fuzzy_kernel.compiled_layout(params) if (
+            self._compiled_inputs and compensator_period.AVAILABLE) else None
+        if layout is None:
+            return None
+        compensator_period.warm_up()
+        cfg, bank_size, y_end, kd_end = layout
+        self._paper_cuts = (bank_size, y_end, kd_end)
+        arguments = (self._input_matrix, self._k_in, self._whole_arm, self._zeros, self._limits)
+        n, bank = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
+        compensator_period.paper_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n),
+                                        *arguments, bank, cfg, bank.copy())
+        return (*arguments, cfg)
 
     @property
     def num_joints(self) -> int:
@@ -440,6 +458,19 @@ class FuzzyCompensator(LeafSystem):
             if (change[0] if self._single else change.any()):
                 discrete_state.set_value(self._rules_index, new_memory[parts["num_rules"]])
             discrete_state.set_value(self._kd_index, new_memory[parts["index"]])
+            return
+        if self._paper_arguments is not None:  # the paper cycle's period in one call
+            arguments = self._paper_arguments
+            status, out, change = compensator_period.paper_period(
+                x, x_d, a_d, *arguments[:5], memory, arguments[5],
+                discrete_state.get_mutable_value(self._bank_index))
+            if status == compensator_inputs.NON_FINITE:
+                self._non_finite(context)
+            bank_size, y_end, kd_end = self._paper_cuts
+            discrete_state.set_value(self._compensation_index, out[bank_size:y_end])
+            if (change[0] if self._single else change.any()):
+                discrete_state.set_value(self._rules_index, out[kd_end:])
+            discrete_state.set_value(self._kd_index, out[y_end:kd_end])
             return
         if self._compiled_inputs:
             features, signal, xi, status = self._form_inputs(
