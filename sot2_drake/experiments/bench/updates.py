@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 from pydrake.systems.framework import Context, Diagram
 
+from sot2_drake.core import compensator_period
 from sot2_drake.core.fuzzy import network_output
-from sot2_drake.core.fuzzy_learning import step, step_packed
+from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
@@ -259,10 +260,8 @@ def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
 
 T2_PARTS: tuple[str, ...] = (
     "input Eval (2 ports)",
-    "form_inputs (compiled: the inputs, the finite-state check)",
-    "read state (the bank)",
-    "fuzzy_kernel.step_packed (one cycle)",
-    "set_value: rule bank",
+    "read state (the bank), Drake's buffer for the next",
+    "compensator_period.paper_period (compiled: the inputs, the checks, one cycle)",
     "set_value: y, num_rules, k_d",
 )
 SMC_PARTS: tuple[str, ...] = (
@@ -278,36 +277,35 @@ SMC_PARTS: tuple[str, ...] = (
 def _compensator_pass(
     case: CompensatorCase, values: Any, log: list
 ) -> Callable[[], None]:
-    """The statements of ``FuzzyCompensator._update`` on the paper's cycle (as written), a
-    timestamp after each."""
-    comp, params = case.compensator, case.params
+    """The statements of ``FuzzyCompensator._update`` on the paper's cycle (as written: its
+    period in one compiled call), a timestamp after each."""
+    comp = case.compensator
     context = comp.GetMyContextFromRoot(case.context)
     est, des = comp.GetInputPort("estimated_state"), comp.GetInputPort("desired_state")
-    form, matrix, k_in = comp._form_inputs, comp._input_matrix, comp._k_in
-    zeros, limits, whole = comp._zeros, comp._limits, comp._whole_arm
+    arguments = comp._paper_arguments
+    if arguments is None:
+        raise RuntimeError("bench: the paper cycle's compiled period is not available")
+    bank_size, y_end, kd_end = comp._paper_cuts
+    period, zeros = compensator_period.paper_period, comp._zeros
     clock = time.perf_counter_ns
 
     def run() -> None:
         t0 = clock()
         x, x_d = est.Eval(context), des.Eval(context)
         t1 = clock()
-        features, signal, _, status = form(x, x_d, zeros, matrix, k_in, whole, zeros, limits,
-                                           False)
+        bank = context.get_discrete_state().get_value(0)
+        new = values.get_mutable_value(0)
+        t2 = clock()
+        status, out, change = period(x, x_d, zeros, *arguments[:5], bank, arguments[5], new)
         if status < 0:
             raise RuntimeError("non-finite state")
-        t2 = clock()
-        bank = context.get_discrete_state().get_value(0)
         t3 = clock()
-        result = step_packed(bank, features, signal, params)
+        values.set_value(1, out[bank_size:y_end])
+        if change[0]:
+            values.set_value(2, out[kd_end:])
+        values.set_value(3, out[y_end:kd_end])
         t4 = clock()
-        values.set_value(0, result.vector)
-        t5 = clock()
-        values.set_value(1, result.y.reshape(-1))
-        if result.change[0]:
-            values.set_value(2, result.num_rules)
-        values.set_value(3, result.k_d)
-        t6 = clock()
-        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5))
+        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3))
 
     return run
 
