@@ -119,8 +119,8 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
         return result
 
     # the step-by-step period (bit for bit the fused one's) calls evolving_step_packed
-    fused = compensator.FuzzyCompensator._fused_period
-    compensator.FuzzyCompensator._fused_period = lambda self, params: None
+    fused = compensator.FuzzyCompensator._fuse_period
+    compensator.FuzzyCompensator._fuse_period = lambda self, params: None
     compensator.evolving_step_packed = recording
     try:
         scenario = with_text(with_overrides(load_scenario(path), controller="t2"), text,
@@ -128,7 +128,7 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
         result = simulate(scenario)
     finally:
         compensator.evolving_step_packed = original
-        compensator.FuzzyCompensator._fused_period = fused
+        compensator.FuzzyCompensator._fuse_period = fused
     forgetting = seen["forgetting"]
     record = np.array(record)
     t, residual = result.logs["model_residual"]

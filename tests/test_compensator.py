@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lockstep import step_in_lockstep
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_learning import step
@@ -207,14 +208,8 @@ def test_the_paper_period_in_one_compiled_call_is_the_step_by_step_path(structur
     counts = set()
     for _ in range(80):
         x, x_d = rng.normal(scale=0.5, size=6), rng.normal(scale=0.5, size=6)
-        values = []
-        for system, context in zip((fused, stepwise), contexts, strict=True):
-            system.GetInputPort("estimated_state").FixValue(context, x)
-            system.GetInputPort("desired_state").FixValue(context, x_d)
-            update = system.EvalUniquePeriodicDiscreteUpdate(context)
-            context.SetDiscreteState(update)
-            values.append([np.array(update.get_vector(i).value())
-                           for i in range(update.num_groups())])
+        values = step_in_lockstep((fused, stepwise), contexts,
+                                  {"estimated_state": x, "desired_state": x_d})
         for got, expected in zip(*values, strict=True):
             np.testing.assert_array_equal(got, expected)
         counts.add(tuple(fused.rule_bank(contexts[0]).num_rules))

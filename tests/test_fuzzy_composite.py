@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from lockstep import step_in_lockstep
 
 from sot2_drake.core.fuzzy import _forward
 from sot2_drake.core.fuzzy_composite import (
@@ -608,16 +609,9 @@ def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
             tau[1] = 2500.0  # saturated: adaptation frozen
         if period in (30, 31, 32):
             tau[:] = 0.0  # cut off while compensating: frozen
-        values = []
-        for system, context in zip((fused, stepwise), contexts, strict=True):
-            for name, value in (("estimated_state", x), ("desired_state", x_d),
-                                ("desired_acceleration", a_d), ("applied_torque", tau)):
-                if system.HasInputPort(name):
-                    system.GetInputPort(name).FixValue(context, value)
-            update = system.EvalUniquePeriodicDiscreteUpdate(context)
-            context.SetDiscreteState(update)
-            values.append([np.array(update.get_vector(i).value())
-                           for i in range(update.num_groups())])
+        values = step_in_lockstep((fused, stepwise), contexts, {
+            "estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
+            "applied_torque": tau})
         for got, expected in zip(*values, strict=True):
             np.testing.assert_array_equal(got, expected)
     assert fused.rule_bank(contexts[0]).num_rules.max() > 1  # the structure grew
@@ -646,14 +640,11 @@ def test_a_model_the_compiled_dynamics_cannot_read_runs_step_by_step():
         for _ in range(30):
             x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
             tau = rng.normal(scale=20.0, size=3)
-            memories = []
-            for system, context in zip((fused, drake_side), contexts, strict=True):
-                for name, value in (("estimated_state", x), ("desired_state", x_d),
-                                    ("desired_acceleration", a_d), ("applied_torque", tau)):
-                    system.GetInputPort(name).FixValue(context, value)
-                context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
-                memories.append(np.array(context.get_discrete_state(0).get_value()))
-            np.testing.assert_allclose(memories[0], memories[1], rtol=1e-9, atol=1e-9)
+            (memory, *_), (drake_memory, *_) = step_in_lockstep(
+                (fused, drake_side), contexts, {
+                    "estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
+                    "applied_torque": tau})
+            np.testing.assert_allclose(memory, drake_memory, rtol=1e-9, atol=1e-9)
     finally:
         arm.tree = tree
 

@@ -4,10 +4,11 @@ Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the n
 (:func:`~sot2_drake.core.compensator_inputs.form_inputs`), with the residual fit the last
 period's sample (:func:`~sot2_drake.core.residual_sample_kernel.sample_step`) and its residual
 r̂ = τ_applied − model(q, q̇_mid, q̈) (:func:`~sot2_drake.core.inverse_dynamics_kernel.
-inverse_dynamics`), then runs the self-evolving cycle (``fuzzy_evolving_loops._evolving_kernel``)
-— the same compiled functions the separate calls run, so the results are those of the separate
-path to the last bit. One call instead of five saves their Python glue and the dispatch of each
-(~20 µs per period at 3 DOF). The NumPy reference of every step stays where it is.
+packed_inverse_dynamics`), then runs the self-evolving cycle
+(``fuzzy_evolving_loops._evolving_kernel_into``) — the same compiled functions the separate
+calls run, so the results are those of the separate path to the last bit. One call instead of
+five saves their Python glue and the dispatch of each (docs/performance.md has the figures).
+The NumPy reference of every step stays where it is.
 
 The compensator's learning memory is one flat vector (one Drake discrete-state group): the
 cycle's whole output ``[bank | activity | y | k_d | num_rules | covariances | fits]`` (the last
@@ -40,11 +41,12 @@ AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the compensator calls each step itself)."""
 
 
-def evolving_period(x, x_d, a_d, matrix, k_in, whole_arm, applied, has_applied, limits,
-                    check_applied, learning, cfg, cuts, size, shape, residual,
-                    period, alpha, filtered, rows, tree_ints, tree_floats, new_learning):
+def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, new_learning,
+                    matrix, k_in, whole_arm, limits, cfg, cuts, size, shape, residual,
+                    period, alpha, filtered, rows, tree_ints, tree_floats):
     """One period; returns ``(status, change)`` and writes the next learning memory into
-    ``new_learning`` (nothing when ``status`` is ``NON_FINITE``).
+    ``new_learning`` (nothing when ``status`` is ``NON_FINITE``). The arguments from ``matrix``
+    on are the compensator's constants.
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.compensator_inputs.form_inputs` (``applied`` zeros when
@@ -95,8 +97,8 @@ def evolving_period(x, x_d, a_d, matrix, k_in, whole_arm, applied, has_applied, 
     return status, change
 
 
-def paper_period(x, x_d, a_d, matrix, k_in, whole_arm, no_torque, limits, bank, cfg,
-                 new_bank):
+def paper_period(x, x_d, a_d, bank, new_bank, matrix, k_in, whole_arm, no_torque, limits,
+                 cfg):
     """The paper cycle's period: the inputs (:func:`~sot2_drake.core.compensator_inputs.
     form_inputs`, no torque check: the paper cycle has none) and the compiled cycle
     (``fuzzy_kernel_loops._packed_kernel``) on the packed bank; writes the next bank into

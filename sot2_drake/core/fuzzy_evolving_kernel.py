@@ -194,6 +194,14 @@ def _config(params: Any) -> np.ndarray:
     return cfg
 
 
+def _cached_layout(params: Any) -> tuple[Any, ...] | None:
+    """:func:`_layout`, computed once per ``params`` (cached on it); None for the NumPy path."""
+    layout = params._cache.get("kernel_packed")
+    if layout is None:
+        layout = _layout(params)
+    return None if layout is False else layout
+
+
 def _layout(params: Any) -> tuple[Any, ...] | bool:
     """``False`` (the NumPy path) or the kernel's config and output slicing, cached on
     ``params``. ``kernel="numba"`` with an unsupported configuration raises ``ValueError``."""
@@ -228,10 +236,8 @@ def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray] | None:
     activity, y, k_d, num_rules, covariances; int64), or None when the kernel does not apply
     to ``params`` (the NumPy path). For callers that run the kernel inside their own compiled
     call (:mod:`sot2_drake.core.compensator_period`)."""
-    layout = params._cache.get("kernel_packed")
+    layout = _cached_layout(params)
     if layout is None:
-        layout = _layout(params)
-    if layout is False:
         return None
     return layout[0], np.asarray(layout[1], dtype=np.int64)
 
@@ -274,10 +280,8 @@ def packed_step(
     of the result are views of one new buffer (nothing is shared with the inputs); with
     ``residual_learning`` so are its ``covariance`` and ``fit``, from ``composite`` (a
     :class:`~sot2_drake.core.fuzzy_composite.CompositeSample`)."""
-    layout = params._cache.get("kernel_packed")
+    layout = _cached_layout(params)
     if layout is None:
-        layout = _layout(params)
-    if layout is False:
         return None
     cfg, (n, n_act, n_y, n_kd, n_rules, n_cov), shape_y, empty, none, fitted = layout
     if empty is not None:  # P = 1: no regressors (xi is ignored, as in the reference)

@@ -277,10 +277,8 @@ def packed_step(
     """The compiled cycle on the packed bank, or ``None`` when the kernel does not apply to
     ``params`` (``kernel="numpy"``, numba missing, an unsupported option): the dispatching
     entry point is :func:`sot2_drake.core.fuzzy_learning.step_packed`."""
-    layout = params._cache.get("kernel_packed")
+    layout = _cached_layout(params)
     if layout is None:
-        layout = _packed_layout(params)
-    if layout is False:
         return None
     cfg, n, n_y, shape_y, n_kd = layout
     try:
@@ -304,13 +302,19 @@ def compiled_layout(params: FuzzyParameters) -> tuple[np.ndarray, int, int, int]
     cuts (the bank's length, then where y and k_d end; num_rules follow), or None when the
     kernel does not apply to ``params``. For callers that run the kernel inside their own
     compiled call (:mod:`sot2_drake.core.compensator_period`)."""
-    layout = params._cache.get("kernel_packed")
+    layout = _cached_layout(params)
     if layout is None:
-        layout = _packed_layout(params)
-    if layout is False:
         return None
     cfg, n, n_y, _, n_kd = layout
     return cfg, n, n_y, n_kd
+
+
+def _cached_layout(params: Any) -> tuple[Any, ...] | None:
+    """:func:`_packed_layout`, computed once per ``params`` (cached on it); None: NumPy."""
+    layout = params._cache.get("kernel_packed")
+    if layout is None:
+        layout = _packed_layout(params)
+    return None if layout is False else layout
 
 
 def _packed_layout(params: FuzzyParameters) -> tuple[Any, ...] | bool:

@@ -302,13 +302,16 @@ if AVAILABLE:
     packed_inverse_dynamics = numba.njit(cache=True)(packed_inverse_dynamics)
 
 
-def tree_inverse_dynamics(tree: TreeArrays, q: np.ndarray, v: np.ndarray,
-                          vdot: np.ndarray) -> np.ndarray:
-    """τ of the module docstring for ``tree`` (a new array)."""
-    tau = np.empty(tree.damping.size)
-    inverse_dynamics(*tree, np.ascontiguousarray(q, dtype=float),
-                     np.ascontiguousarray(v, dtype=float),
-                     np.ascontiguousarray(vdot, dtype=float), tau)
+def tree_inverse_dynamics(tree: TreeArrays | tuple[np.ndarray, np.ndarray], q: np.ndarray,
+                          v: np.ndarray, vdot: np.ndarray) -> np.ndarray:
+    """τ of the module docstring (a new array) for ``tree``, or for its
+    :meth:`TreeArrays.packed` form (cheaper to pass to the compiled call: keep it where the
+    same tree is evaluated again and again)."""
+    ints, floats = tree.packed() if isinstance(tree, TreeArrays) else tree
+    tau = np.empty(int(ints[1]))
+    packed_inverse_dynamics(ints, floats, np.ascontiguousarray(q, dtype=float),
+                            np.ascontiguousarray(v, dtype=float),
+                            np.ascontiguousarray(vdot, dtype=float), tau)
     return tau
 
 
@@ -327,6 +330,4 @@ def warm_up() -> None:
     :func:`packed_inverse_dynamics`."""
     if not AVAILABLE:
         return
-    tree = tiny_tree()
-    tree_inverse_dynamics(tree, np.zeros(1), np.zeros(1), np.zeros(1))
-    packed_inverse_dynamics(*tree.packed(), np.zeros(1), np.zeros(1), np.zeros(1), np.empty(1))
+    tree_inverse_dynamics(tiny_tree(), np.zeros(1), np.zeros(1), np.zeros(1))

@@ -226,6 +226,8 @@ class FuzzyCompensator(LeafSystem):
         cuts = np.cumsum([0] + [v.size for v in parts.values()]).tolist()
         self._parts = {name: slice(a, b) for name, a, b in zip(parts, cuts, cuts[1:], strict=False)}
         self._initial_learning = np.concatenate(list(parts.values()))
+        if self.evolving:  # where the fused period leaves y, K and k_d
+            self._result_parts = tuple(self._parts[k] for k in ("output", "num_rules", "index"))
         self._bank_index = self.DeclareDiscreteState(self._initial_learning)
         self._compensation_index = self.DeclareDiscreteState(n)
         self._rules_index = self.DeclareDiscreteState(batch)
@@ -248,20 +250,24 @@ class FuzzyCompensator(LeafSystem):
             fuzzy_evolving_kernel.warm_up(params)
         else:
             fuzzy_kernel.warm_up(base, bank=False)
-        self._period_arguments = self._fused_period(params) if self.evolving else None
-        self._paper_arguments = None if self.evolving else self._fused_paper_period(base)
+        self._period_arguments = self._paper_arguments = None
+        if self.evolving:
+            self._fuse_period(params)
+        else:
+            self._paper_arguments = self._fused_paper_period(base)
 
-    def _fused_period(self, params: EvolvingParameters) -> tuple | None:
-        """The constant arguments of :func:`~sot2_drake.core.compensator_period.evolving_period`
-        (the whole period in one compiled call), compiled now; None where a step stays on
-        NumPy or Drake (``kernel: numpy``, numba missing, a model plant the compiled inverse
-        dynamics cannot read): then :meth:`_update` calls each step itself."""
+    def _fuse_period(self, params: EvolvingParameters) -> None:
+        """Sets the constant arguments of
+        :func:`~sot2_drake.core.compensator_period.evolving_period` (the whole period in one
+        compiled call) and compiles it now; leaves them None where a step stays on NumPy or
+        Drake (``kernel: numpy``, numba missing, a model plant the compiled inverse dynamics
+        cannot read): then :meth:`_update` calls each step itself."""
         layout = fuzzy_evolving_kernel.compiled_layout(params) if (
             self._compiled_inputs and compensator_period.AVAILABLE) else None
         residual = self._residual_model is not None
         if layout is None or (residual and (not self._sampler.compiled
                                             or self._residual_model.tree is None)):
-            return None
+            return
         compensator_period.warm_up()
         cfg, cuts = layout
         size = self._parts["fit" if residual else "num_rules"].stop
@@ -270,17 +276,19 @@ class FuzzyCompensator(LeafSystem):
             raise AssertionError("the learning memory's layout is not the compiled cycle's")
         base = params.base
         shape = np.array([base.batch, base.n_inputs, base.n_outputs, params.n_regressors])
-        sampler = self._sampler if residual else ResidualSampler(1, 1, 0, self.period)
-        tree = self._residual_model.tree if residual else inverse_dynamics_kernel.tiny_tree()
-        arguments = (self._input_matrix, self._k_in, self._whole_arm, cfg, cuts, size, shape,
-                     residual, sampler.period, sampler.alpha, sampler.filter_time > 0.0,
-                     sampler.realized_rows, *tree.packed())
+        if residual:
+            sampler = self._sampler
+            filtering = (sampler.alpha, sampler.filter_time > 0.0, sampler.realized_rows)
+            tree = self._residual_model.tree
+        else:  # unused, of the types the compiled call takes
+            filtering = (1.0, False, np.zeros((0, 5 * self._n)))
+            tree = inverse_dynamics_kernel.tiny_tree()
+        self._period_arguments = (self._input_matrix, self._k_in, self._whole_arm, self._limits,
+                                  cfg, cuts, size, shape, residual, self.period, *filtering,
+                                  *tree.packed())
         n, memory = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
-        compensator_period.evolving_period(
-            np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), arguments[0], arguments[1],
-            arguments[2], np.zeros(n), False, self._limits, False, memory, *arguments[3:],
-            memory.copy())
-        return arguments
+        self._run_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), None, memory,
+                         memory.copy())
 
     def _fused_paper_period(self, params: FuzzyParameters) -> tuple | None:
         """The constant arguments of :func:`~sot2_drake.core.compensator_period.paper_period`
@@ -293,11 +301,12 @@ class FuzzyCompensator(LeafSystem):
         compensator_period.warm_up()
         cfg, bank_size, y_end, kd_end = layout
         self._paper_cuts = (bank_size, y_end, kd_end)
-        arguments = (self._input_matrix, self._k_in, self._whole_arm, self._zeros, self._limits)
+        arguments = (self._input_matrix, self._k_in, self._whole_arm, self._zeros, self._limits,
+                     cfg)
         n, bank = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
-        compensator_period.paper_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n),
-                                        *arguments, bank, cfg, bank.copy())
-        return (*arguments, cfg)
+        compensator_period.paper_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), bank,
+                                        bank.copy(), *arguments)
+        return arguments
 
     @property
     def num_joints(self) -> int:
@@ -441,29 +450,23 @@ class FuzzyCompensator(LeafSystem):
                else self._desired_acceleration.Eval(context))
         applied = (self._applied.Eval(context)
                    if self._applied is not None and self._applied.HasValue(context) else None)
-        check_applied = self._effort is not None and applied is not None
         state = context.get_discrete_state()
         memory = state.get_value(self._bank_index)
         if self._period_arguments is not None:  # the whole period in one compiled call
-            arguments = self._period_arguments
             new_memory = discrete_state.get_mutable_value(self._bank_index)  # = memory now
-            status, change = compensator_period.evolving_period(
-                x, x_d, a_d, arguments[0], arguments[1], arguments[2],
-                self._zeros if applied is None else applied, applied is not None,
-                self._limits, check_applied, memory, *arguments[3:], new_memory)
+            status, change = self._run_period(x, x_d, a_d, applied, memory, new_memory)
             if status == compensator_inputs.NON_FINITE:
                 self._non_finite(context)
-            parts = self._parts
-            discrete_state.set_value(self._compensation_index, new_memory[parts["output"]])
+            output, rules, index = self._result_parts
+            discrete_state.set_value(self._compensation_index, new_memory[output])
             if (change[0] if self._single else change.any()):
-                discrete_state.set_value(self._rules_index, new_memory[parts["num_rules"]])
-            discrete_state.set_value(self._kd_index, new_memory[parts["index"]])
+                discrete_state.set_value(self._rules_index, new_memory[rules])
+            discrete_state.set_value(self._kd_index, new_memory[index])
             return
         if self._paper_arguments is not None:  # the paper cycle's period in one call
-            arguments = self._paper_arguments
             status, out, change = compensator_period.paper_period(
-                x, x_d, a_d, *arguments[:5], memory, arguments[5],
-                discrete_state.get_mutable_value(self._bank_index))
+                x, x_d, a_d, memory, discrete_state.get_mutable_value(self._bank_index),
+                *self._paper_arguments)
             if status == compensator_inputs.NON_FINITE:
                 self._non_finite(context)
             bank_size, y_end, kd_end = self._paper_cuts
@@ -472,6 +475,7 @@ class FuzzyCompensator(LeafSystem):
                 discrete_state.set_value(self._rules_index, out[kd_end:])
             discrete_state.set_value(self._kd_index, out[y_end:kd_end])
             return
+        check_applied = self._effort is not None and applied is not None
         if self._compiled_inputs:
             features, signal, xi, status = self._form_inputs(
                 x, x_d, a_d, self._input_matrix, self._k_in, self._whole_arm,
@@ -519,8 +523,7 @@ class FuzzyCompensator(LeafSystem):
         adapter's share of an update: each call first fills one scratch array with the current
         memory, as Drake fills its buffer, and returns it), or None where the period runs step
         by step. ``context`` is not changed."""
-        arguments = self._period_arguments
-        if arguments is None:
+        if self._period_arguments is None:
             return None
         n = self._n
         inputs = [self.GetInputPort(name).Eval(context) if self.HasInputPort(name) else None
@@ -530,17 +533,24 @@ class FuzzyCompensator(LeafSystem):
         a_d = np.zeros(n) if a_d is None else a_d
         memory = np.array(context.get_discrete_state(self._bank_index).get_value())
         scratch = memory.copy()
-        check_applied = self._effort is not None and applied is not None
-        period = compensator_period.evolving_period
 
         def call() -> np.ndarray:
             scratch[:] = memory
-            period(x, x_d, a_d, arguments[0], arguments[1], arguments[2],
-                   np.zeros(n) if applied is None else applied, applied is not None,
-                   self._limits, check_applied, memory, *arguments[3:], scratch)
+            self._run_period(x, x_d, a_d, applied, memory, scratch)
             return scratch
 
         return call
+
+    def _run_period(self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray,
+                    applied: np.ndarray | None, memory: np.ndarray,
+                    new_memory: np.ndarray) -> tuple[int, np.ndarray]:
+        """:func:`~sot2_drake.core.compensator_period.evolving_period` on this compensator's
+        constants: ``(status, change)``, the next memory in ``new_memory`` (which holds
+        ``memory`` on entry). ``applied``: None when the port has no value."""
+        return compensator_period.evolving_period(
+            x, x_d, a_d, self._zeros if applied is None else applied, applied is not None,
+            self._effort is not None and applied is not None, memory, new_memory,
+            *self._period_arguments)
 
     def _non_finite(self, context: Context) -> None:
         raise RuntimeError(

@@ -67,23 +67,33 @@ class ArmModel:
             scale_body_inertias(plant, self.context, mass_scale)
         self._has_viscous = bool(np.any(self.viscous_friction))
         self._forces = MultibodyForces(plant)
-        self.tree: TreeArrays | None = None
+        self.refresh_tree()
+
+    @property
+    def tree(self) -> TreeArrays | None:
         """The model as the compiled inverse dynamics' arrays (read from ``context`` when the
         model is made, or by :meth:`refresh_tree`), or None (numba missing, or a plant
         :func:`~sot2_drake.systems.model_tree.unsupported` names): then
-        :meth:`inverse_dynamics` calls Drake."""
-        self.refresh_tree()
+        :meth:`inverse_dynamics` calls Drake. Setting it (None: Drake's) sets what
+        :meth:`inverse_dynamics` evaluates."""
+        return self._tree
+
+    @tree.setter
+    def tree(self, tree: TreeArrays | None) -> None:
+        self._tree = tree
+        self._packed_tree = None if tree is None else tree.packed()  # what the kernel takes
 
     def refresh_tree(self) -> None:
         """Reads :attr:`tree` anew from the plant and :attr:`context`: call it after changing
         the context's parameters (masses, damping, rotor inertia) or the friction attributes,
         which the compiled path otherwise does not see. Systems made from this model before
         keep the tree they read (the compensator packs it when it is built)."""
-        self.tree = None
+        tree = None
         if inverse_dynamics_kernel.AVAILABLE and unsupported(self.plant) is None:
             inverse_dynamics_kernel.warm_up()
-            self.tree = tree_arrays(self.plant, self.context, self.coulomb_friction,
-                                    self.viscous_friction, self.friction_smoothing)
+            tree = tree_arrays(self.plant, self.context, self.coulomb_friction,
+                               self.viscous_friction, self.friction_smoothing)
+        self.tree = tree
 
     def friction(self, v: np.ndarray) -> np.ndarray:
         """F(q̇) = λ sgn(q̇) of (18) (or λ tanh(q̇/ε) when smoothed), + b q̇ if assumed."""
@@ -119,8 +129,8 @@ class ArmModel:
         H(q) q̈ + C(q,q̇) q̇ + G(q) + F(q̇), (15) with the model's friction (and its joints'
         damping and reflected inertia). Compiled when :attr:`tree` is set (the plant's
         parameters as the context held them when the model was made), else Drake's."""
-        if self.tree is not None:
-            return tree_inverse_dynamics(self.tree, q, v, vdot)
+        if self._packed_tree is not None:
+            return tree_inverse_dynamics(self._packed_tree, q, v, vdot)
         return self.drake_inverse_dynamics(q, v, vdot)
 
     def drake_inverse_dynamics(self, q: np.ndarray, v: np.ndarray,

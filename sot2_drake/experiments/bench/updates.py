@@ -296,7 +296,7 @@ def _compensator_pass(
         bank = context.get_discrete_state().get_value(0)
         new = values.get_mutable_value(0)
         t2 = clock()
-        status, out, change = period(x, x_d, zeros, *arguments[:5], bank, arguments[5], new)
+        status, out, change = period(x, x_d, zeros, bank, new, *arguments)
         if status < 0:
             raise RuntimeError("non-finite state")
         t3 = clock()
