@@ -48,7 +48,6 @@ context = simulator.get_mutable_context()
 q0, v0 = reference.state_at(0.0)
 plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
                                 np.concatenate([q0, v0]))
-smc.latch_initial_sample(context)  # its holds start at τ(x(0)), not Drake's zero
 simulator.AdvanceTo(20.0)
 
 error = desired_log.FindLog(context).data()[:3] - state_log.FindLog(context).data()[:3]

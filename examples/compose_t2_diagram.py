@@ -158,7 +158,6 @@ def main() -> None:
     q0, v0 = reference.state_at(0.0)  # start on the reference
     plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
                                     np.concatenate([q0, v0]))
-    smc.latch_initial_sample(context)  # its holds start at τ(x(0)), not Drake's zero
     simulator.Initialize()
     simulator.AdvanceTo(args.duration)
 

@@ -6,9 +6,11 @@ The names a user composes diagrams with, importable from here (loaded on first u
 - arms: :func:`paper_arm_plant`, :func:`serial_chain_plant`, :func:`load_arm_plant`,
   :func:`add_arm` with the recipes :class:`PaperArm`, :class:`SerialChain`, :class:`ArmFile`,
   and :class:`CoulombFriction`;
-- controllers: :class:`ArmModel`, :class:`SlidingModeController`, :class:`FuzzyCompensator`,
-  :class:`FuzzyParameters`, and :func:`register_controller` for a controller of one's own
-  (a builder ``Wiring -> ControllerPorts``: :class:`Wiring`, :class:`ControllerPorts`);
+- controllers: :class:`ArmModel`, :class:`SlidingModeController` (and
+  :func:`make_sliding_mode_controller`, which falls back to :class:`SlidingModeControllerDiagram`
+  for arms the compiled one cannot model), :class:`FuzzyCompensator`, :class:`FuzzyParameters`,
+  and :func:`register_controller` for a controller of one's own (a builder
+  ``Wiring -> ControllerPorts``: :class:`Wiring`, :class:`ControllerPorts`);
 - signals: :class:`SinusoidReference`, :class:`MinimumJerkReference`,
   :class:`UniformTorqueNoise`, :class:`ControlOutage`, :class:`CommandDelay`,
   :class:`MeasurementNoise`;
@@ -36,6 +38,8 @@ _PUBLIC = {
     "CoulombFriction": "sot2_drake.systems.friction",
     "ArmModel": "sot2_drake.systems.smc",
     "SlidingModeController": "sot2_drake.systems.smc",
+    "SlidingModeControllerDiagram": "sot2_drake.systems.smc",
+    "make_sliding_mode_controller": "sot2_drake.systems.smc",
     "FuzzyCompensator": "sot2_drake.systems.compensator",
     "FuzzyParameters": "sot2_drake.core.fuzzy_types",
     "register_controller": "sot2_drake.systems.controllers",

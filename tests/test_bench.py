@@ -43,7 +43,7 @@ def test_quick_bench_json_has_every_part(quick):
     code, _, results = quick
     assert code == 0
     for key in ("meta", "updates", "update_ratios", "breakdown", "closed_loop", "pyit2fls",
-                "scaling", "targets"):
+                "scaling", "floor", "targets"):
         assert key in results
     assert results["meta"]["quick"] is True
 
@@ -55,6 +55,7 @@ def test_quick_bench_update_costs(quick):
     for arm in common.ARMS:
         for path in ("simulator", "core"):
             assert ("smc", arm, None, path) in seen
+            assert ("smc_diagram", arm, None, path) in seen  # the Drake-systems SMC
             assert ("smc_reference", arm, None, path) in seen  # the Python SMC, side by side
             for controller in ("t2", "t1"):
                 for k in common.ACTIVE_RULES:
@@ -81,13 +82,33 @@ def test_quick_bench_update_costs(quick):
         assert positive(part["whole_median_us"]) and positive(part["direct_call_median_us"])
         assert all(p["median_us"] >= 0 and math.isfinite(p["share"]) for p in part["parts"])
     assert positive(results["breakdown"]["smc"]["compiled_whole_median_us"])
+    assert positive(results["breakdown"]["smc"]["drake_systems_whole_median_us"])
+
+
+def test_quick_bench_floor(quick):
+    """Part 5: every configuration timed in every round, the implied costs finite, and the
+    report's section draws each row."""
+    _, out, results = quick
+    floor = results["floor"]
+    names = list(floor["configurations"])
+    assert names[:5] == ["plant alone", "plant + 10 unconnected Gains",
+                         "plant + 40 unconnected Gains", "plant + 20 chained Gains, flat",
+                         "plant + 20 chained Gains in 10 sub-diagrams"]
+    for controller in ("idc", "smc", "t2"):
+        assert {f"5.2 {controller}", f"5.2 {controller}, no disturbances",
+                f"5.2 {controller}, no divergence monitor"} <= set(names)
+    for row in floor["configurations"].values():
+        assert len(row["wall_s"]) == floor["rounds"] and positive(row["us_per_period"])
+    assert all(math.isfinite(v) for v in floor["implied"].values())
+    report = (out / "report" / "bench.md").read_text()
+    assert all(f"| {name} |" in report for name in names)
 
 
 def test_quick_bench_closed_loop(quick):
     _, _, results = quick
     loop = results["closed_loop"]
     expected = [c for c in common.CLOSED_LOOP_CONTROLLERS if c in CONTROLLERS]
-    extra = [c + suffix for suffix in (" (Python SMC)", " (every logger)")
+    extra = [c + suffix for suffix in (" (Drake-systems SMC)", " (every logger)")
              for c in ("smc", "t2") if c in expected]
     assert list(loop["controllers"]) == expected + extra
     for row in loop["controllers"].values():

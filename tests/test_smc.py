@@ -21,7 +21,9 @@ from sot2_drake.systems.arm import (
 from sot2_drake.systems.smc import (
     ArmModel,
     SlidingModeController,
+    SlidingModeControllerDiagram,
     SlidingModeControllerReference,
+    make_sliding_mode_controller,
 )
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
@@ -141,11 +143,13 @@ def damped_urdf_plant(tmp_path: Path):
     return plant
 
 
+@pytest.mark.parametrize("kind", [SlidingModeController, SlidingModeControllerDiagram])
 @pytest.mark.parametrize("arm", ["paper_sign", "paper_smoothed_viscous", "paper_lighter",
                                  "chain7", "urdf_damped"])
-def test_the_compiled_controller_samples_the_reference_law(arm, tmp_path):
-    """One sample of the compiled Diagram equals the Python reference's update, to rounding,
-    at random states (joints at rest included: sgn(0) = 0), for every kind of model."""
+def test_the_compiled_controller_samples_the_reference_law(arm, kind, tmp_path):
+    """One sample of the compiled LeafSystem and of the Diagram of Drake systems equals the
+    Python reference's update, to rounding, at random states (joints at rest included:
+    sgn(0) = 0), for every kind of model."""
     models = {
         "paper_sign": lambda: ArmModel(paper_arm_plant(), coulomb_friction=[5.0, 2.0, 0.0]),
         "paper_smoothed_viscous": lambda: ArmModel(
@@ -161,8 +165,7 @@ def test_the_compiled_controller_samples_the_reference_law(arm, tmp_path):
     n = model.num_joints
     gains = dict(surface_gain=np.linspace(4.0, 6.0, n), feedback_gain=np.linspace(40, 60, n),
                  period=0.001)
-    compiled, reference = SlidingModeController(model, **gains), \
-        SlidingModeControllerReference(model, **gains)
+    compiled, reference = kind(model, **gains), SlidingModeControllerReference(model, **gains)
     rng = np.random.default_rng(11)
     for trial in range(40):
         x = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n)])
@@ -188,11 +191,11 @@ def leaf_systems(diagram) -> list:
     return leaves
 
 
-def test_the_compiled_controller_has_no_python_system():
+def test_the_drake_systems_controller_has_no_python_system():
     model = ArmModel(paper_arm_plant(), coulomb_friction=5.0)
     for smoothing in (0.0, 1e-3):
         model.friction_smoothing = smoothing
-        smc = SlidingModeController(model, 5.0, 50.0, 0.001)
+        smc = SlidingModeControllerDiagram(model, 5.0, 50.0, 0.001)
         leaves = leaf_systems(smc)
         assert len(leaves) >= 10
         for system in leaves:
@@ -211,8 +214,34 @@ def test_a_model_with_other_force_elements_is_refused():
     PaperArm().populate(plant)
     plant.AddForceElement(RevoluteSpring(plant.GetJointByName("joint1"), 0.0, 10.0))
     plant.Finalize()
-    with pytest.raises(ValueError, match="force elements besides gravity"):
-        SlidingModeController(ArmModel(plant), 5.0, 50.0, 0.001)
+    for kind in (SlidingModeController, SlidingModeControllerDiagram,
+                 make_sliding_mode_controller):
+        with pytest.raises(ValueError, match="force elements besides gravity"):
+            kind(ArmModel(plant), 5.0, 50.0, 0.001)
+
+
+def test_without_the_compiled_tree_the_drake_systems_controller_is_wired():
+    """``make_sliding_mode_controller`` takes the compiled LeafSystem when the model has its
+    tree and the Diagram of Drake systems when not; the LeafSystem refuses such a model by
+    name; both compute the same law."""
+    model = ArmModel(paper_arm_plant(), coulomb_friction=5.0)
+    compiled = make_sliding_mode_controller(model, 5.0, 50.0, 0.001)
+    assert type(compiled) is SlidingModeController
+    x, x_d, a_d = np.array([0.3, -0.2, 0.1, 1.0, -0.5, 0.0]), np.zeros(6), np.ones(3)
+    expected = sampled(compiled, x, x_d, a_d)
+    model.tree = None
+    fallback = make_sliding_mode_controller(model, 5.0, 50.0, 0.001)
+    assert type(fallback) is SlidingModeControllerDiagram
+    for got, want in zip(sampled(fallback, x, x_d, a_d), expected, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="compiled law cannot model this arm.*Diagram"):
+        SlidingModeController(model, 5.0, 50.0, 0.001)
+
+
+def test_a_non_finite_state_is_named_at_the_update():
+    with pytest.raises(RuntimeError, match="non-finite estimated_state"):
+        sampled(make_smc(), np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0]), np.zeros(6),
+                np.zeros(3))
 
 
 def test_closed_loop_with_the_compiled_controller_is_the_reference_loop(monkeypatch):
@@ -221,24 +250,52 @@ def test_closed_loop_with_the_compiled_controller_is_the_reference_loop(monkeypa
         (DIAGRAMS / "paper_5_2_jitter_interference.yaml").read_text()
         + "\nduration: 3.0\nmetrics: {transient: 1.0}\n")
     compiled = simulate(scenario)
-    monkeypatch.setattr(controllers, "SlidingModeController", SlidingModeControllerReference)
+    assert type(compiled_smc(scenario)) is SlidingModeController
+    monkeypatch.setattr(controllers, "make_sliding_mode_controller",
+                        SlidingModeControllerReference)
     reference = simulate(scenario)
     for name in ("state", "tracking_error", "compensation", "smc_torque", "sliding_surface"):
         # observed max |Δ| 1e-15 rad, rad/s; 8e-13 N·m of torques up to ~560 N·m
         np.testing.assert_allclose(compiled.logs[name][1], reference.logs[name][1], rtol=0,
                                    atol=1e-10, err_msg=name)
-    # the logged sample at t = 0 (before the first update) is τ(x(0)) too: the latched holds
+    # the logged sample at t = 0 (before the first update) is τ(x(0)) too: the initialization
     assert np.abs(compiled.logs["smc_torque"][1][:, 0]).max() > 1.0
+
+
+def compiled_smc(scenario):
+    from sot2_drake.scenario.wiring import build_diagram
+
+    return build_diagram(scenario).diagram.GetSubsystemByName("smc")
+
+
+@pytest.mark.parametrize("plant_time_step", [0.0, 0.001])
+def test_closed_loop_with_the_drake_systems_controller_is_the_compiled_loop(
+    monkeypatch, plant_time_step
+):
+    """Scenario 5.2, 2 s (and the discrete plant, whose first step reads the holds' latched
+    initial value): the Diagram of Drake systems gives the compiled LeafSystem's trajectory."""
+    scenario = scenario_from_text(
+        (DIAGRAMS / "paper_5_2_jitter_interference.yaml").read_text()
+        + f"\nduration: 2.0\nplant_time_step: {plant_time_step}\nmetrics: {{transient: 1.0}}\n")
+    compiled = simulate(scenario)
+    monkeypatch.setattr(controllers, "make_sliding_mode_controller",
+                        SlidingModeControllerDiagram)
+    assert type(compiled_smc(scenario)) is SlidingModeControllerDiagram
+    diagram = simulate(scenario)
+    for name in ("state", "tracking_error", "compensation", "smc_torque"):
+        np.testing.assert_allclose(compiled.logs[name][1], diagram.logs[name][1], rtol=0,
+                                   atol=1e-10, err_msg=name)
 
 
 def test_a_discrete_plant_gets_the_first_command_in_its_first_step(monkeypatch):
     """A discrete plant reads its actuation before the updates of an instant: over [0, h) it
-    applies the holds' initial value, which latch_initial_sample sets to τ(x(0)) as the
-    reference's initialization event does (without it: zero torque, the arm drops)."""
+    applies the compiled controller's initialization sample τ(x(0)), as the reference's
+    initialization event does (without it: zero torque, the arm drops)."""
     scenario = scenario_from_text("controller: smc\nplant_time_step: 0.001\nduration: 0.05\n"
                                   "metrics: {transient: 0.01}\n")
     compiled = simulate(scenario)
-    monkeypatch.setattr(controllers, "SlidingModeController", SlidingModeControllerReference)
+    monkeypatch.setattr(controllers, "make_sliding_mode_controller",
+                        SlidingModeControllerReference)
     reference = simulate(scenario)
     np.testing.assert_allclose(compiled.logs["state"][1], reference.logs["state"][1], rtol=0,
                                atol=1e-12)  # observed 0 to 1e-16
@@ -341,3 +398,28 @@ def test_urdf_arm_under_smc_has_bounded_error(tmp_path):
     assert result.metrics.rmse.shape == (4,)
     # observed max |e| 4.4e-5 / 1.1e-5 / 2.9e-4 / 3.4e-4 rad
     assert np.all(result.metrics.max_abs_error < 7.5e-4), result.metrics.max_abs_error
+
+
+@pytest.mark.parametrize("kind", [SlidingModeController, SlidingModeControllerDiagram])
+def test_latch_initial_sample_holds_one_sample_of_the_inputs(kind):
+    """Both compiled controllers' ``latch_initial_sample``: the outputs become one update's
+    τ and s of the inputs as they are (for a diagram stepped without ``Initialize``)."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    smc = kind(ArmModel(paper_arm_plant(), coulomb_friction=5.0), 5.0, 50.0, 0.001)
+    x, x_d, a_d = np.array([0.1, 0.2, 0.3, 1.0, -2.0, 0.0]), np.full(6, 0.5), np.ones(3)
+    builder = DiagramBuilder()
+    builder.AddSystem(smc)
+    for name, value in (("estimated_state", x), ("desired_state", x_d),
+                        ("desired_acceleration", a_d)):
+        source = builder.AddSystem(ConstantVectorSource(value))
+        builder.Connect(source.get_output_port(), smc.GetInputPort(name))
+    root = builder.Build().CreateDefaultContext()
+    context = smc.GetMyContextFromRoot(root)
+    assert not smc.GetOutputPort("generalized_force").Eval(context).any()  # zeros before
+    smc.latch_initial_sample(root)
+    torque, s = sampled(smc, x, x_d, a_d)
+    np.testing.assert_array_equal(smc.GetOutputPort("generalized_force").Eval(context), torque)
+    np.testing.assert_array_equal(smc.GetOutputPort("sliding_surface").Eval(context), s)
+    assert np.abs(torque).max() > 1.0

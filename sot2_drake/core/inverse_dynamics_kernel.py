@@ -24,7 +24,8 @@ import numpy as np
 from sot2_drake.core.fuzzy_kernel_loops import numba
 
 __all__ = ["AVAILABLE", "WELD", "REVOLUTE", "PRISMATIC", "TreeArrays", "inverse_dynamics",
-           "packed_inverse_dynamics", "tiny_tree", "tree_inverse_dynamics", "warm_up"]
+           "packed_inverse_dynamics", "tiny_tree", "tree_inverse_dynamics", "unpack_tree",
+           "unpacked_inverse_dynamics", "warm_up"]
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the callers keep Drake's inverse dynamics)."""
@@ -89,18 +90,17 @@ def inverse_dynamics(parent, kind, velocity, axis, R_PF, p_PF, R_MB, p_MB, mass,
     arguments are :class:`TreeArrays`' fields in order (:func:`tree_inverse_dynamics` takes the
     tuple)."""
     count = parent.size
+    # the scratch arrays are rows of three blocks (three allocations per call, not fifteen)
+    rotations = np.empty((count + 2, 3, 3))
+    triples = np.empty((count + 4, 3))
+    spatial = np.zeros((4 * count + 3, 6))
     # per body: the rotation R_BP (parent to body coordinates) and p_PB (Bo from Po, in P)
-    R = np.empty((count, 3, 3))
-    r = np.empty((count, 3))
-    S = np.zeros((count, 6))
-    vel = np.zeros((count, 6))
-    acc = np.zeros((count, 6))
-    force = np.zeros((count, 6))
-    R_FM = np.empty((3, 3))
-    R_PM = np.empty((3, 3))
-    p_M = np.empty(3)
-    t1, t2, t3 = np.empty(3), np.empty(3), np.empty(3)
-    world_acc, still, h = np.zeros(6), np.zeros(6), np.empty(6)
+    R, R_FM, R_PM = rotations[:count], rotations[count], rotations[count + 1]
+    r, p_M = triples[:count], triples[count]
+    t1, t2, t3 = triples[count + 1], triples[count + 2], triples[count + 3]
+    S, vel = spatial[:count], spatial[count:2 * count]
+    acc, force = spatial[2 * count:3 * count], spatial[3 * count:4 * count]
+    world_acc, still, h = spatial[4 * count], spatial[4 * count + 1], spatial[4 * count + 2]
     for k in range(3):
         world_acc[3 + k] = -gravity[k]
     for i in range(count):
@@ -263,9 +263,10 @@ if AVAILABLE:
     inverse_dynamics = numba.njit(cache=True)(inverse_dynamics)
 
 
-def packed_inverse_dynamics(ints: np.ndarray, floats: np.ndarray, q: np.ndarray,
-                            v: np.ndarray, vdot: np.ndarray, tau: np.ndarray) -> None:
-    """:func:`inverse_dynamics` of the tree :meth:`TreeArrays.packed` gives."""
+def unpack_tree(ints: np.ndarray, floats: np.ndarray) -> tuple:
+    """The 17 fields of :class:`TreeArrays` (views of the arrays :meth:`TreeArrays.packed`
+    gives), for :func:`unpacked_inverse_dynamics`: unpack once where one tree is evaluated
+    several times in a call (each reshape here costs a compiled call ~40 ns)."""
     count, n = ints[0], ints[1]
     parent = ints[2:2 + count]  # contiguous slices and their reshapes: views, no copies
     kind = ints[2 + count:2 + 2 * count]
@@ -289,16 +290,28 @@ def packed_inverse_dynamics(ints: np.ndarray, floats: np.ndarray, q: np.ndarray,
     at += 9 * count
     gravity = floats[at:at + 3]
     at += 3
-    damping = floats[at:at + n]
-    reflected = floats[at + n:at + 2 * n]
-    coulomb = floats[at + 2 * n:at + 3 * n]
-    viscous = floats[at + 3 * n:at + 4 * n]
-    inverse_dynamics(parent, kind, velocity, axis, R_PF, p_PF, R_MB, p_MB, mass, com, inertia,
-                     gravity, damping, reflected, coulomb, viscous, floats[at + 4 * n], q, v,
-                     vdot, tau)
+    return (parent, kind, velocity, axis, R_PF, p_PF, R_MB, p_MB, mass, com, inertia, gravity,
+            floats[at:at + n], floats[at + n:at + 2 * n], floats[at + 2 * n:at + 3 * n],
+            floats[at + 3 * n:at + 4 * n], floats[at + 4 * n])
+
+
+def unpacked_inverse_dynamics(tree: tuple, q: np.ndarray, v: np.ndarray, vdot: np.ndarray,
+                              tau: np.ndarray) -> None:
+    """:func:`inverse_dynamics` of the fields :func:`unpack_tree` gives."""
+    inverse_dynamics(tree[0], tree[1], tree[2], tree[3], tree[4], tree[5], tree[6], tree[7],
+                     tree[8], tree[9], tree[10], tree[11], tree[12], tree[13], tree[14],
+                     tree[15], tree[16], q, v, vdot, tau)
+
+
+def packed_inverse_dynamics(ints: np.ndarray, floats: np.ndarray, q: np.ndarray,
+                            v: np.ndarray, vdot: np.ndarray, tau: np.ndarray) -> None:
+    """:func:`inverse_dynamics` of the tree :meth:`TreeArrays.packed` gives."""
+    unpacked_inverse_dynamics(unpack_tree(ints, floats), q, v, vdot, tau)
 
 
 if AVAILABLE:
+    unpack_tree = numba.njit(cache=True, inline="always")(unpack_tree)
+    unpacked_inverse_dynamics = numba.njit(cache=True, inline="always")(unpacked_inverse_dynamics)
     packed_inverse_dynamics = numba.njit(cache=True)(packed_inverse_dynamics)
 
 

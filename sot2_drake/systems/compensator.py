@@ -450,6 +450,20 @@ class FuzzyCompensator(LeafSystem):
                else self._desired_acceleration.Eval(context))
         applied = (self._applied.Eval(context)
                    if self._applied is not None and self._applied.HasValue(context) else None)
+        if self._paper_arguments is not None:  # the paper cycle's period in one call
+            # Drake's buffer holds the current bank on entry (LeafSystem's dispatch fills it):
+            # the cycle reads it whole, then writes the next bank over it
+            bank = discrete_state.get_mutable_value(self._bank_index)
+            status, out, change = compensator_period.paper_period(
+                x, x_d, a_d, bank, bank, *self._paper_arguments)
+            if status == compensator_inputs.NON_FINITE:
+                self._non_finite(context)
+            bank_size, y_end, kd_end = self._paper_cuts
+            discrete_state.set_value(self._compensation_index, out[bank_size:y_end])
+            if (change[0] if self._single else change.any()):
+                discrete_state.set_value(self._rules_index, out[kd_end:])
+            discrete_state.set_value(self._kd_index, out[y_end:kd_end])
+            return
         state = context.get_discrete_state()
         memory = state.get_value(self._bank_index)
         if self._period_arguments is not None:  # the whole period in one compiled call
@@ -462,18 +476,6 @@ class FuzzyCompensator(LeafSystem):
             if (change[0] if self._single else change.any()):
                 discrete_state.set_value(self._rules_index, new_memory[rules])
             discrete_state.set_value(self._kd_index, new_memory[index])
-            return
-        if self._paper_arguments is not None:  # the paper cycle's period in one call
-            status, out, change = compensator_period.paper_period(
-                x, x_d, a_d, memory, discrete_state.get_mutable_value(self._bank_index),
-                *self._paper_arguments)
-            if status == compensator_inputs.NON_FINITE:
-                self._non_finite(context)
-            bank_size, y_end, kd_end = self._paper_cuts
-            discrete_state.set_value(self._compensation_index, out[bank_size:y_end])
-            if (change[0] if self._single else change.any()):
-                discrete_state.set_value(self._rules_index, out[kd_end:])
-            discrete_state.set_value(self._kd_index, out[y_end:kd_end])
             return
         check_applied = self._effort is not None and applied is not None
         if self._compiled_inputs:

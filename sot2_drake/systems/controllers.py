@@ -16,18 +16,25 @@ from sot2_drake.systems.baselines import build_idc, build_pid
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.integral import ErrorIntegral
 from sot2_drake.systems.registry import ControllerBuilder, ControllerPorts, Wiring
-from sot2_drake.systems.smc import SlidingModeController
+from sot2_drake.systems.smc import (
+    SlidingModeController,
+    SlidingModeControllerDiagram,
+    make_sliding_mode_controller,
+)
 
 
-def add_sliding_mode_controller(wiring: Wiring) -> SlidingModeController:
+def add_sliding_mode_controller(
+    wiring: Wiring,
+) -> SlidingModeController | SlidingModeControllerDiagram:
     """Adds the scenario's SMC, with its own model of the arm (the scenario's
-    ``controller_model``), wired to the reference and state."""
+    ``controller_model``), wired to the reference and state: the compiled one when the model's
+    tree can be compiled (:func:`~sot2_drake.systems.smc.make_sliding_mode_controller`)."""
     config = wiring.scenario.smc
     builder = wiring.builder
     with wiring.section("controller_model"):
         model = wiring.controller_model.arm_model()
     with wiring.section("smc"):
-        smc = SlidingModeController(
+        smc = make_sliding_mode_controller(
             model,
             surface_gain=config.surface_gain,
             feedback_gain=config.feedback_gain,
@@ -92,7 +99,8 @@ def joint_effort_limits(plant) -> np.ndarray:
 
 
 def _smc_plus_compensation(
-    wiring: Wiring, smc: SlidingModeController, compensator: LeafSystem, name: str
+    wiring: Wiring, smc: SlidingModeController | SlidingModeControllerDiagram,
+    compensator: LeafSystem, name: str,
 ) -> ControllerPorts:
     """τ = τ_smc + u_c: adds ``compensator`` (inputs estimated_state, desired_state; output
     compensation) and the Adder; the diagnostics every compensated SMC logs."""

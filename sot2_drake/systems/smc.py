@@ -1,7 +1,9 @@
 """The sliding-mode controller of Section 3.1 (SPEC §2): its torque law on arrays
-(:func:`sliding_mode_law`), as a discrete Diagram of compiled Drake systems
-(:class:`SlidingModeController`, the one the scenarios wire) and as a Python LeafSystem
-(:class:`SlidingModeControllerReference`, the reference the compiled one is tested against)."""
+(:func:`sliding_mode_law`), compiled in one LeafSystem (:class:`SlidingModeController`, the one
+the scenarios wire when the compiled inverse dynamics can model the arm), as a discrete Diagram
+of Drake's own systems (:class:`SlidingModeControllerDiagram`, for the arms it cannot) and as a
+Python LeafSystem (:class:`SlidingModeControllerReference`, the reference both are tested
+against). :func:`make_sliding_mode_controller` picks the first that fits the model."""
 
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from pydrake.systems.primitives import (
     ZeroOrderHold,
 )
 
-from sot2_drake.core import inverse_dynamics_kernel
+from sot2_drake.core import inverse_dynamics_kernel, sliding_mode_kernel
 from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
 from sot2_drake.core.inverse_dynamics_kernel import TreeArrays, tree_inverse_dynamics
 from sot2_drake.core.tracking_signals import signal_matrix
@@ -222,9 +224,9 @@ class _SlidingModeLaw:
 
 class SlidingModeControllerReference(_SlidingModeLaw, LeafSystem):
     """The sliding-mode controller of Section 3.1 (SPEC §2) as a Python LeafSystem: the
-    reference :class:`SlidingModeController` is tested against (the scenarios wire the
-    compiled one). Each period it computes, from the arm's state (q, q̇) and the reference
-    (q_d, q̇_d, q̈_d),
+    reference :class:`SlidingModeController` and :class:`SlidingModeControllerDiagram` are
+    tested against (the scenarios wire those). Each period it computes, from the arm's state
+    (q, q̇) and the reference (q_d, q̇_d, q̈_d),
 
         e = q_d − q,   s = Λe + ė,   q̇_r = q̇_d + Λe,   q̈_r = q̈_d + Λė,
         τ = H(q) q̈_r + C(q,q̇) q̇_r + G(q) + F(q̇) + P s,
@@ -293,7 +295,7 @@ def _inverse_dynamics_context(model: ArmModel) -> Context:
     plant = model.plant
     if plant.num_force_elements() != 1:
         raise ValueError(
-            "SlidingModeController: the model plant has force elements besides gravity "
+            "SlidingModeControllerDiagram: the model plant has force elements besides gravity "
             f"({plant.num_force_elements() - 1}); the compiled law assumes gravity only "
             "(use SlidingModeControllerReference)"
         )
@@ -305,7 +307,7 @@ def _inverse_dynamics_context(model: ArmModel) -> Context:
     return context
 
 
-class SlidingModeController(_SlidingModeLaw, Diagram):
+class SlidingModeControllerDiagram(_SlidingModeLaw, Diagram):
     """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period, as a
     Diagram of compiled Drake systems: no Python runs in its update.
 
@@ -332,12 +334,16 @@ class SlidingModeController(_SlidingModeLaw, Diagram):
     [0, h) is the sample at t = 0. Equal to :class:`SlidingModeControllerReference` to
     rounding (tests/test_smc.py). A non-finite state gives a non-finite τ (the Simulator's
     divergence monitor of :func:`~sot2_drake.scenario.wiring.simulate` stops such a run).
+    :func:`make_sliding_mode_controller` wires it for the models the compiled
+    :class:`SlidingModeController` cannot take (any plant Drake's ``InverseDynamics`` takes;
+    its eleven systems cost every integration step of the diagram they are in:
+    docs/performance.md has the figures).
 
     ``generalized_force`` is in the plant's velocity (joint) order.
 
     .. pydrake_system::
 
-        name: SlidingModeController
+        name: SlidingModeControllerDiagram
         input_ports:
         - estimated_state
         - desired_state
@@ -422,8 +428,105 @@ class SlidingModeController(_SlidingModeLaw, Diagram):
 
 
 def latch_initial_samples(diagram: Diagram, root_context: Context) -> None:
-    """:meth:`SlidingModeController.latch_initial_sample` for every SMC directly in
-    ``diagram``."""
+    """:meth:`SlidingModeControllerDiagram.latch_initial_sample` for every such SMC directly
+    in ``diagram`` (the compiled :class:`SlidingModeController` samples at initialization)."""
     for system in diagram.GetSystems():
-        if isinstance(system, SlidingModeController):
+        if isinstance(system, SlidingModeControllerDiagram):
             system.latch_initial_sample(root_context)
+
+
+class SlidingModeController(_SlidingModeLaw, LeafSystem):
+    """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period, in
+    one compiled call per update (:func:`~sot2_drake.core.sliding_mode_kernel.
+    sliding_mode_period`, on the compiled inverse dynamics of the model's kinematic tree).
+
+    Each period it computes, from the arm's state (q, q̇) and the reference (q_d, q̇_d, q̈_d),
+
+        e = q_d − q,   s = Λe + ė,   q̇_r = q̇_d + Λe,   q̈_r = q̈_d + Λė,
+        τ = H(q) q̈_r + C(q,q̇) q̇_r + G(q) + F(q̇) + P s,
+
+    the Slotine–Li form of the paper's τ_smc = H q̈_d + HΛė + Cq̇ + G + F + Cs + Ps, with the
+    true Christoffel term C(q,q̇)q̇_r of its own model (:class:`ArmModel`: its tree as the
+    model's context held it when the model was made or last refreshed). τ and s are discrete
+    state, held between updates (zero-order hold); both output ports are state output ports
+    (no direct feedthrough); an initialization event samples τ from the initial state, so the
+    output is valid from t = 0. A non-finite ``estimated_state`` raises at the update. Equal
+    to :class:`SlidingModeControllerReference` and :class:`SlidingModeControllerDiagram` to
+    rounding (tests/test_smc.py). A model the compiled dynamics cannot read (``model.tree`` is
+    None: numba missing, or a plant :func:`~sot2_drake.systems.model_tree.unsupported` names) is
+    refused by name: :func:`make_sliding_mode_controller` then wires the Diagram.
+
+    ``generalized_force`` is in the plant's velocity (joint) order.
+
+    .. pydrake_system::
+
+        name: SlidingModeController
+        input_ports:
+        - estimated_state
+        - desired_state
+        - desired_acceleration
+        output_ports:
+        - generalized_force
+        - sliding_surface
+    """
+
+    def __init__(
+        self,
+        model: ArmModel,
+        surface_gain: Sequence[float] | float,
+        feedback_gain: Sequence[float] | float,
+        period: float,
+    ) -> None:
+        LeafSystem.__init__(self)
+        n = self._set_law(model, surface_gain, feedback_gain, period)
+        if model.tree is None or not sliding_mode_kernel.AVAILABLE:
+            reason = unsupported(model.plant) or "numba is not installed"
+            raise ValueError(
+                f"SlidingModeController: the compiled law cannot model this arm ({reason}); "
+                "use SlidingModeControllerDiagram (make_sliding_mode_controller picks it)"
+            )
+        sliding_mode_kernel.warm_up()
+        self._constants = sliding_mode_kernel.law_constants(
+            model.tree, self.surface_gain, self.feedback_gain)
+        self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
+        self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
+        self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
+        torque_index = self.DeclareDiscreteState(n)
+        surface_index = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareStateOutputPort("generalized_force", torque_index)
+        self.DeclareStateOutputPort("sliding_surface", surface_index)
+
+    def latch_initial_sample(self, root_context: Context) -> None:
+        """Sets the held τ and s in ``root_context`` (a context of the diagram this controller
+        is in) to what a sample of its current inputs gives, as the initialization event does
+        at ``Initialize`` (the same call as :meth:`SlidingModeControllerDiagram.
+        latch_initial_sample`, for diagrams that step without ``Initialize``)."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        values = self.AllocateDiscreteVariables()
+        self._update(context, values)
+        context.SetDiscreteState(values)
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        if not sliding_mode_kernel.sliding_mode_period(
+            *self._constants, self._estimated_state.Eval(context),
+            self._desired_state.Eval(context), self._desired_acceleration.Eval(context),
+            discrete_state.get_mutable_value(0), discrete_state.get_mutable_value(1),
+        ):
+            raise RuntimeError(
+                f"SlidingModeController: non-finite estimated_state at t = {context.get_time()}"
+            )
+
+
+def make_sliding_mode_controller(
+    model: ArmModel,
+    surface_gain: Sequence[float] | float,
+    feedback_gain: Sequence[float] | float,
+    period: float,
+) -> SlidingModeController | SlidingModeControllerDiagram:
+    """The compiled :class:`SlidingModeController` when ``model.tree`` is set, else the
+    :class:`SlidingModeControllerDiagram` of Drake's systems (the same law, to rounding)."""
+    if model.tree is not None and sliding_mode_kernel.AVAILABLE:
+        return SlidingModeController(model, surface_gain, feedback_gain, period)
+    return SlidingModeControllerDiagram(model, surface_gain, feedback_gain, period)

@@ -1,6 +1,6 @@
 """``sot2-drake bench``: how fast the controllers are, measured side by side in one run.
 
-Four parts, each timed with interleaved repetitions (machines are shared and noisy: every case
+Five parts, each timed with interleaved repetitions (machines are shared and noisy: every case
 of a part is run in short blocks, round-robin in a shuffled order, so slow phases of the
 machine hit all cases alike, and ratios are taken between cases of the same run):
 
@@ -32,11 +32,11 @@ machine hit all cases alike, and ratios are taken between cases of the same run)
 2. **Closed loop** of scenario 5.2 (``diagrams/paper_5_2_jitter_interference.yaml``): the
    real-time factor of ``smc``, ``t2`` and ``idc`` over rounds of (smc, t2, idc) (the order
    rotates each round; medians reported) and t2's wall time over idc's per round. One more t2
-   run wraps ``FuzzyCompensator._update`` and ``SlidingModeController._update`` (patched for
-   the systems of that run only) to record every update's wall and thread-CPU time: the
-   longest, against the paper's 2 ms, with the garbage collections that fell inside it. A last
-   t2 run with both callbacks replaced by no-ops gives the floor: the diagram's cost (plant
-   integration, friction, disturbances, loggers, event dispatch) without the controllers' work.
+   run wraps ``FuzzyCompensator._update`` (patched for the systems of that run only) to record
+   every update's wall and thread-CPU time, and each whole period (one compensator update's
+   start to the next): the longest, against the paper's 2 ms, with the garbage collections
+   that fell inside it. ``idc`` (Drake's InverseDynamicsController, no Python system in its
+   diagram) is the floor every row is divided by.
 3. **IT2 inference against pyit2fls** (optional: ``pip install 'sot2-drake[bench]'``): the same
    rule base as a pyit2fls ``IT2TSK`` (``IT2FS_Gaussian_UncertStd`` memberships with standard
    deviations σ ± Δσ, product t-norm, constant consequents = our weights). pyit2fls's IT2 TSK
@@ -49,6 +49,10 @@ machine hit all cases alike, and ratios are taken between cases of the same run)
 4. **Scaling** of the T2 update (core and simulator) with the DOF (3, 7, 12; 10 rules) and the
    number of rules (R = K = 10, 50, 200; 3 DOF), with fitted power-law exponents, as a table
    and a PNG plot.
+5. **The closed loop's floor** (``bench/floor.py``): µs per 1 ms period of the paper arm's
+   plant alone, beside unconnected and chained Drake systems (flat and nested: what a system
+   costs a loop by existing), and of scenario 5.2 with idc, smc and t2 with and without its
+   disturbances and the divergence monitor.
 
 Speed is measured here, never in tests; ``--quick`` is a smoke run whose numbers are only
 indicative.

@@ -23,7 +23,7 @@ from sot2_drake.scenario.loggers import SUMMARY_LOGS
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
-from sot2_drake.systems.smc import SlidingModeControllerReference
+from sot2_drake.systems.smc import SlidingModeControllerDiagram
 
 
 @contextmanager
@@ -55,16 +55,16 @@ def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int, int]]
 
 
 @contextmanager
-def reference_smc() -> Iterator[None]:
-    """Scenarios built inside the ``with`` get the Python
-    :class:`~sot2_drake.systems.smc.SlidingModeControllerReference` instead of the compiled
-    SMC: the before/after of the closed loop, side by side."""
-    original = controllers.SlidingModeController
-    controllers.SlidingModeController = SlidingModeControllerReference
+def drake_systems_smc() -> Iterator[None]:
+    """Scenarios built inside the ``with`` get the
+    :class:`~sot2_drake.systems.smc.SlidingModeControllerDiagram` of Drake systems instead of
+    the compiled LeafSystem: the before/after of the closed loop, side by side."""
+    original = controllers.make_sliding_mode_controller
+    controllers.make_sliding_mode_controller = SlidingModeControllerDiagram
     try:
         yield
     finally:
-        controllers.SlidingModeController = original
+        controllers.make_sliding_mode_controller = original
 
 
 @contextmanager
@@ -143,8 +143,9 @@ def _periods(log: list[tuple]) -> list[tuple]:
             in zip(log, log[1:], strict=False)]
 
 
-REFERENCE_SUFFIX = " (Python SMC)"
-"""Closed-loop rows run with :func:`reference_smc`: the SMC before it was compiled."""
+REFERENCE_SUFFIX = " (Drake-systems SMC)"
+"""Closed-loop rows run with :func:`drake_systems_smc`: the SMC before it was one compiled
+LeafSystem."""
 EVERY_LOGGER_SUFFIX = " (every logger)"
 """Closed-loop rows that log every signal (``sot2-drake run``'s default); the others log what
 the paper's and the suite's runs log (:data:`~sot2_drake.scenario.loggers.SUMMARY_LOGS`)."""
@@ -168,7 +169,7 @@ def bench_closed_loop(
             scenario = closed_loop_scenario(path, name, duration)
             logs = None if controller.endswith(EVERY_LOGGER_SUFFIX) else SUMMARY_LOGS
             if controller.endswith(REFERENCE_SUFFIX):
-                with reference_smc():
+                with drake_systems_smc():
                     built = build_diagram(scenario, logs)
             else:
                 built = build_diagram(scenario, logs)

@@ -138,8 +138,10 @@ def format_table(results: dict[str, Any]) -> str:
         "",
         "simulator: Drake-dispatched periodic update (EvalUniquePeriodicDiscreteUpdate in a "
         "diagram with constant inputs); core: `fuzzy.step` / `sliding_mode_law`. smc: the "
-        "compiled SMC (a Diagram of Drake systems, what the scenarios wire); smc_reference: "
-        "the Python LeafSystem it replaced, side by side. "
+        "compiled SMC (one LeafSystem, one compiled call per update: what the scenarios wire); "
+        "smc_diagram: the Diagram of Drake systems it replaced (and the fallback for arms the "
+        "compiled dynamics cannot model); smc_reference: the Python LeafSystem before that, "
+        "side by side. "
         "R = capacity, K = active rules; thresholds around k_d, no structural change (checked). "
         "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after). "
         "panda_7dof: the real Panda's SMC (diagrams/robots/panda.yaml: its model, its P from "
@@ -151,7 +153,7 @@ def format_table(results: dict[str, Any]) -> str:
     ]
     updates = results["updates"]
     arms = list(ARMS) + [a for a in results["meta"].get("robot_arms", []) if a not in ARMS]
-    for controller in ("smc", "smc_reference", "t2", "t1", "t2_numpy"):
+    for controller in ("smc", "smc_diagram", "smc_reference", "t2", "t1", "t2_numpy"):
         for arm in arms:
             for k in ((None,) if controller.startswith("smc") else ACTIVE_RULES):
                 sim = _find(updates, controller=controller, arm=arm, active_rules=k,
@@ -210,9 +212,11 @@ def format_table(results: dict[str, Any]) -> str:
         for part in bd[name]["parts"]:
             lines.append(f"| {name} | {part['part']} | {_f(part['median_us'])} | "
                          f"{100 * part['share']:.0f}% |")
-    lines.append(f"\nThe smc rows are the Python reference's statements; the compiled SMC's "
-                 f"whole update, interleaved with them: "
-                 f"{_f(bd['smc'].get('compiled_whole_median_us'))} µs. For reference, the T2 "
+    lines.append(f"\nThe smc rows are the Python reference's statements; interleaved with "
+                 f"them, the compiled SMC's whole update "
+                 f"{_f(bd['smc'].get('compiled_whole_median_us'))} µs and the Drake-systems "
+                 f"SMC's {_f(bd['smc'].get('drake_systems_whole_median_us'))} µs. For "
+                 f"reference, the T2 "
                  f"forward pass alone (`network_output`, warm loop): "
                  f"{_f(bd['t2']['forward_pass_alone_us'])} µs.")
 
@@ -231,8 +235,9 @@ def format_table(results: dict[str, Any]) -> str:
                      f"{row['wall_per_period_us']:.0f} | {row['realtime_factor']:.1f} | {over} | "
                      f"{rules} |")
     lines.append("\nidc: Drake's InverseDynamicsController with the compiled friction, no Python "
-                 "system in the diagram (the floor); '(Python SMC)': the same scenario with the "
-                 "SMC before it was compiled; every row logs what the paper's and the suite's "
+                 "system in the diagram (the floor); '(Drake-systems SMC)': the same scenario with "
+                 "the SMC as the Diagram of Drake systems it was before it was one compiled "
+                 "LeafSystem; every row logs what the paper's and the suite's "
                  "runs log (tracking error, actuation, rule counts) but '(every logger)', "
                  "`sot2-drake run`'s default; wall / idc: median of per-round ratios.")
     if loop["skipped"]:
@@ -314,6 +319,26 @@ def format_table(results: dict[str, Any]) -> str:
                      f"^{fs['exponent']:.2f} (simulator); linear: "
                      f"{fc['linear_slope_us']:.2f} µs/{unit} (core), "
                      f"{fs['linear_slope_us']:.2f} µs/{unit} (simulator)")
+
+    floor = results.get("floor")
+    if floor:
+        lines += ["", f"## 5. The closed loop's floor: one 1 ms period, piece by piece "
+                  f"({floor['duration_s']:g} s simulated, {floor['rounds']} interleaved rounds)",
+                  "", "| configuration | µs per period | real-time factor |", "|---|--:|--:|"]
+        for name, row in floor["configurations"].items():
+            lines.append(f"| {name} | {row['us_per_period']:.1f} | "
+                         f"{row['realtime_factor']:.1f} |")
+        implied = floor["implied"]
+        lines.append(
+            f"\nImplied: a leaf system that only exists costs "
+            f"{_f(implied['per_unconnected_leaf_us'], 2)} µs per period (40 − 10 unconnected "
+            f"Gains, over 30), a nested Diagram {_f(implied['per_sub_diagram_us'], 2)} µs "
+            f"(20 chained Gains in 10 sub-diagrams − flat, over 10): Drake's cache invalidation "
+            f"walks every system downstream of the time and the state at each of RK3's stages. "
+            + "; ".join(
+                f"{c}: the two disturbances {_f(implied[f'{c}_disturbances_us'])} µs, the "
+                f"divergence monitor {_f(implied[f'{c}_divergence_monitor_us'])} µs"
+                for c in ("idc", "smc", "t2") if f"{c}_disturbances_us" in implied) + ".")
 
     lines += ["", "## Targets", "", "| target | measured | threshold | met |", "|---|--:|--:|---|"]
     for t in results["targets"]:

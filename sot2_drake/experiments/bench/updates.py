@@ -40,7 +40,9 @@ from sot2_drake.systems.controller_model import ControllerModel
 from sot2_drake.systems.smc import (
     ArmModel,
     SlidingModeController,
+    SlidingModeControllerDiagram,
     SlidingModeControllerReference,
+    make_sliding_mode_controller,
 )
 
 
@@ -102,14 +104,17 @@ def compensator_case(
 
 @dataclasses.dataclass
 class SmcCase:
-    """The compiled SMC and its Python reference (same model, gains and inputs), each alone
-    in a diagram with constant inputs."""
+    """The SMC the scenarios wire (the compiled LeafSystem), the Diagram of Drake systems and
+    the Python reference (same model, gains and inputs), each alone in a diagram with constant
+    inputs."""
 
     n: int
     model: ArmModel
-    smc: SlidingModeController
+    smc: SlidingModeController | SlidingModeControllerDiagram
     diagram: Diagram
     context: Context
+    drake_systems_diagram: Diagram
+    drake_systems_context: Context
     reference: SlidingModeControllerReference
     reference_diagram: Diagram
     reference_context: Context
@@ -120,6 +125,10 @@ class SmcCase:
     @property
     def simulator_update(self) -> Callable[[], object]:
         return periodic_update(self.diagram, self.context)
+
+    @property
+    def drake_systems_update(self) -> Callable[[], object]:
+        return periodic_update(self.drake_systems_diagram, self.drake_systems_context)
 
     @property
     def reference_update(self) -> Callable[[], object]:
@@ -140,14 +149,15 @@ def smc_case(scenario: Scenario, arm: str, seed: int, model: ControllerModel | N
     arm_model = model.arm_model()
     n = arm_model.plant.num_velocities()
     gains = (config.surface_gain, config.feedback_gain, scenario.control_period)
-    smc, reference = SlidingModeController(arm_model, *gains), \
-        SlidingModeControllerReference(arm_model, *gains)
     x, x_d, a_d = reference_state(n, np.random.default_rng(seed))
     inputs = {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d}
+    smc = make_sliding_mode_controller(arm_model, *gains)
+    reference = SlidingModeControllerReference(arm_model, *gains)
     diagram, context = in_diagram(smc, inputs)
+    drake_systems = in_diagram(SlidingModeControllerDiagram(arm_model, *gains), inputs)
     reference_diagram, reference_context = in_diagram(reference, inputs)
-    return SmcCase(n, arm_model, smc, diagram, context, reference, reference_diagram,
-                   reference_context, x, x_d, a_d)
+    return SmcCase(n, arm_model, smc, diagram, context, *drake_systems, reference,
+                   reference_diagram, reference_context, x, x_d, a_d)
 
 
 def robot_scenarios(diagrams: str | Path) -> tuple[dict[str, Scenario], str]:
@@ -250,17 +260,20 @@ def bench_updates(
 
 
 def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
-    """(controller, path) → the timed call: ``smc`` is the compiled Diagram the scenarios
-    wire, ``smc_reference`` the Python LeafSystem it replaced (before/after, side by side);
-    both core paths are the law on arrays (:func:`~sot2_drake.systems.smc.sliding_mode_law`)."""
+    """(controller, path) → the timed call: ``smc`` is the compiled LeafSystem the scenarios
+    wire, ``smc_diagram`` the Diagram of Drake systems it replaced and ``smc_reference`` the
+    Python LeafSystem before that (before/after, side by side); every core path is the law on
+    arrays (:func:`~sot2_drake.systems.smc.sliding_mode_law`)."""
     return {("smc", "simulator"): smc.simulator_update, ("smc", "core"): smc.core_update,
+            ("smc_diagram", "simulator"): smc.drake_systems_update,
+            ("smc_diagram", "core"): smc.core_update,
             ("smc_reference", "simulator"): smc.reference_update,
             ("smc_reference", "core"): smc.core_update}
 
 
 T2_PARTS: tuple[str, ...] = (
     "input Eval (2 ports)",
-    "read state (the bank), Drake's buffer for the next",
+    "Drake's buffer (the bank now, the next bank written over it)",
     "compensator_period.paper_period (compiled: the inputs, the checks, one cycle)",
     "set_value: y, num_rules, k_d",
 )
@@ -289,14 +302,16 @@ def _compensator_pass(
     period, zeros = compensator_period.paper_period, comp._zeros
     clock = time.perf_counter_ns
 
+    current = context.get_discrete_state()
+
     def run() -> None:
+        values.SetFrom(current)  # what Drake's dispatch does before the callback (untimed)
         t0 = clock()
         x, x_d = est.Eval(context), des.Eval(context)
         t1 = clock()
-        bank = context.get_discrete_state().get_value(0)
-        new = values.get_mutable_value(0)
+        bank = values.get_mutable_value(0)
         t2 = clock()
-        status, out, change = period(x, x_d, zeros, bank, new, *arguments)
+        status, out, change = period(x, x_d, zeros, bank, bank, *arguments)
         if status < 0:
             raise RuntimeError("non-finite state")
         t3 = clock()
@@ -361,6 +376,7 @@ def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings
         "smc whole": smc.reference_update,
         "smc direct": _smc_pass(smc, smc.reference.AllocateDiscreteVariables(), smc_log),
         "smc compiled": smc.simulator_update,
+        "smc drake systems": smc.drake_systems_update,
     }
     times = interleaved(cases, settings.update_samples, settings.block, seed=2)
     med = {k: float(np.median(t)) for k, t in times.items()}
@@ -382,7 +398,8 @@ def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings
         "t2": {"dof": case.n, "active_rules": case.active, "max_rules": case.params.max_rules,
                **t2},
         "smc": {"dof": smc.n, **table("smc", SMC_PARTS, smc_log),
-                "compiled_whole_median_us": med["smc compiled"]},
+                "compiled_whole_median_us": med["smc compiled"],
+                "drake_systems_whole_median_us": med["smc drake systems"]},
     }
 
 
