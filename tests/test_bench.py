@@ -120,12 +120,17 @@ def test_quick_bench_closed_loop(quick):
         assert positive(loop["t2_over_idc"]["median"])
         assert loop["controllers"]["idc"]["over_idc"]["median"] == 1.0
     longest = loop["longest_update"]
-    for name in ("compensator", "whole_period"):
+    for name in ("compensator", "smc", "smc_plus_compensator", "whole_period"):
         stats = longest[name]
         assert stats["updates"] >= loop["duration_s"] / 0.001 - 1
         assert positive(stats["max_us"]) and stats["max_us"] >= stats["median_us"] > 0
-    # a whole period holds the compensator's update (and the plant's integration)
-    assert longest["whole_period"]["median_us"] > longest["compensator"]["median_us"]
+    # the SMC also samples at initialization: one more update, summed into the first period's
+    assert longest["smc"]["updates"] == longest["compensator"]["updates"] + 1
+    assert longest["smc_plus_compensator"]["updates"] == longest["compensator"]["updates"]
+    # a period's two updates together take longer than either; a whole period holds both
+    # (and the plant's integration)
+    assert longest["smc_plus_compensator"]["median_us"] > longest["compensator"]["median_us"]
+    assert longest["whole_period"]["median_us"] > longest["smc_plus_compensator"]["median_us"]
     assert longest["gc"]["total_ms"] >= 0
     for rows in longest["longest_updates"].values():
         assert rows and all(positive(r["wall_us"]) and r["gc_us"] >= 0 for r in rows)

@@ -516,7 +516,7 @@ def simulate(
     plant.SetPositionsAndVelocities(
         plant.GetMyMutableContextFromRoot(context), built.initial_state()
     )
-    latch_initial_samples(diagram, context)  # the compiled SMC's holds start at τ(x(0))
+    latch_initial_samples(diagram, context)  # a Drake-systems SMC's holds start at τ(x(0))
     diverged: list[tuple[float, str]] = []
     bound = scenario.metrics.divergence_bound
     if built.tracking_error is not None and bound != math.inf:

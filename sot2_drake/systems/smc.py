@@ -214,6 +214,19 @@ class _SlidingModeLaw:
         """The controller's model of the arm."""
         return self._model
 
+    def _declare_sampled_law(self, n: int) -> None:
+        """A LeafSystem's ports, state and events: the three inputs, τ and s as discrete
+        groups 0 and 1 (state output ports), ``self._update`` periodic and at initialization."""
+        self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
+        self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
+        self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
+        self._torque_index = self.DeclareDiscreteState(n)
+        self._surface_index = self.DeclareDiscreteState(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclareStateOutputPort("generalized_force", self._torque_index)
+        self.DeclareStateOutputPort("sliding_surface", self._surface_index)
+
     def compute(
         self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -259,17 +272,7 @@ class SlidingModeControllerReference(_SlidingModeLaw, LeafSystem):
         period: float,
     ) -> None:
         LeafSystem.__init__(self)
-        n = self._set_law(model, surface_gain, feedback_gain, period)
-        self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
-        self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
-        self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
-        torque_index = self.DeclareDiscreteState(n)
-        surface_index = self.DeclareDiscreteState(n)
-        self._torque_index, self._surface_index = torque_index, surface_index
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self.DeclareStateOutputPort("generalized_force", torque_index)
-        self.DeclareStateOutputPort("sliding_surface", surface_index)
+        self._declare_sampled_law(self._set_law(model, surface_gain, feedback_gain, period))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
@@ -488,15 +491,7 @@ class SlidingModeController(_SlidingModeLaw, LeafSystem):
         sliding_mode_kernel.warm_up()
         self._constants = sliding_mode_kernel.law_constants(
             model.tree, self.surface_gain, self.feedback_gain)
-        self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
-        self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
-        self._desired_acceleration = self.DeclareVectorInputPort("desired_acceleration", n)
-        torque_index = self.DeclareDiscreteState(n)
-        surface_index = self.DeclareDiscreteState(n)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        self.DeclareStateOutputPort("generalized_force", torque_index)
-        self.DeclareStateOutputPort("sliding_surface", surface_index)
+        self._declare_sampled_law(n)
 
     def latch_initial_sample(self, root_context: Context) -> None:
         """Sets the held τ and s in ``root_context`` (a context of the diagram this controller
@@ -512,7 +507,8 @@ class SlidingModeController(_SlidingModeLaw, LeafSystem):
         if not sliding_mode_kernel.sliding_mode_period(
             *self._constants, self._estimated_state.Eval(context),
             self._desired_state.Eval(context), self._desired_acceleration.Eval(context),
-            discrete_state.get_mutable_value(0), discrete_state.get_mutable_value(1),
+            discrete_state.get_mutable_value(self._torque_index),
+            discrete_state.get_mutable_value(self._surface_index),
         ):
             raise RuntimeError(
                 f"SlidingModeController: non-finite estimated_state at t = {context.get_time()}"

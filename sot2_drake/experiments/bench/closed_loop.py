@@ -23,35 +23,53 @@ from sot2_drake.scenario.loggers import SUMMARY_LOGS
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
-from sot2_drake.systems.smc import SlidingModeControllerDiagram
+from sot2_drake.systems.smc import SlidingModeController, SlidingModeControllerDiagram
 
 
 @contextmanager
 def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int, int]]]]:
-    """Patches the compensator's update callback (for systems built inside the ``with``: a
-    LeafSystem binds its callback when constructed) to record (simulated time, duration ns,
-    start ns, thread CPU ns, thread CPU clock at the start) of every call; restores the class
-    after. A wall time well above the CPU time is time the thread was not running
-    (preempted). The SMC is compiled (no Python callback to wrap): its cost is inside the
-    whole period, from one compensator update's start to the next (:func:`_periods`)."""
-    records: dict[str, list[tuple[float, int, int, int, int]]] = {"compensator": []}
-    original = FuzzyCompensator._update
+    """Patches the compensator's and the compiled SMC's update callbacks (for systems built
+    inside the ``with``: a LeafSystem binds its callback when constructed) to record
+    (simulated time, duration ns, start ns, thread CPU ns, thread CPU clock at the start) of
+    every call; restores the classes after. A wall time well above the CPU time is time the
+    thread was not running (preempted)."""
+    records: dict[str, list[tuple[float, int, int, int, int]]] = {"compensator": [], "smc": []}
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
-    log = records["compensator"]
+    patched = ((FuzzyCompensator, records["compensator"]),
+               (SlidingModeController, records["smc"]))
+    originals = [cls._update for cls, _ in patched]
 
-    def timed(self, context, discrete_state):
-        c0 = cpu()
-        t0 = clock()
-        original(self, context, discrete_state)
-        elapsed = clock() - t0
-        used = cpu() - c0
-        log.append((context.get_time(), elapsed, t0, used, c0))
+    def timed(original, log):
+        def update(self, context, discrete_state):
+            c0 = cpu()
+            t0 = clock()
+            original(self, context, discrete_state)
+            elapsed = clock() - t0
+            used = cpu() - c0
+            log.append((context.get_time(), elapsed, t0, used, c0))
 
-    FuzzyCompensator._update = timed
+        return update
+
+    for (cls, log), original in zip(patched, originals, strict=True):
+        cls._update = timed(original, log)
     try:
         yield records
     finally:
-        FuzzyCompensator._update = original
+        for (cls, _), original in zip(patched, originals, strict=True):
+            cls._update = original
+
+
+def _per_period_sum(*logs: list[tuple]) -> list[tuple]:
+    """The updates of each control period (the same simulated time) summed: wall and CPU ns,
+    the earliest start, as rows for :func:`_update_stats` (the SMC + compensator update)."""
+    periods: dict[float, list] = {}
+    for log in logs:
+        for t, elapsed, start, used, cpu_start in log:
+            row = periods.setdefault(t, [t, 0, start, 0, cpu_start])
+            row[1] += elapsed
+            row[2] = min(row[2], start)
+            row[3] += used
+    return [tuple(row) for _, row in sorted(periods.items())]
 
 
 @contextmanager
@@ -212,6 +230,9 @@ def bench_closed_loop(
         with gc_pauses() as pauses:
             result = simulate(scenario, built)
         period = scenario.control_period
+        if not records["smc"]:  # an SMC that is a Diagram of Drake systems: nothing to wrap
+            del records["smc"]
+        records["smc_plus_compensator"] = _per_period_sum(*records.values())
         longest = {name: _update_stats(log_, period) for name, log_ in records.items()}
         updates = records["compensator"]
         longest["whole_period"] = _update_stats(_periods(updates), period)

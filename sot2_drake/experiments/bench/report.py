@@ -76,16 +76,15 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
         targets.append(_target("IT2 inference speed-up over pyit2fls", None, 20.0, "x", True,
                                it2["message"]))
     longest = loop.get("longest_update", {})
-    whole = longest.get("whole_period", {})
-    note = ("each whole 1 ms period: plant, compiled SMC, loggers and compensator, an upper "
-            "bound of the SMC + compensator update")
-    targets.append(_target("controller period p99.9 in the t2 run, wall", whole.get("p999_us"),
-                           150.0, "µs", False, note))
-    targets.append(_target("controller period max in the t2 run, thread CPU time",
-                           whole.get("max_cpu_us"), 400.0, "µs", False,
+    both = longest.get("smc_plus_compensator", {})
+    note = "the two updates of each 1 ms period, summed"
+    targets.append(_target("SMC + compensator update p99.9 in the t2 run, wall",
+                           both.get("p999_us"), 150.0, "µs", False, note))
+    targets.append(_target("SMC + compensator update max in the t2 run, wall",
+                           both.get("max_us"), 400.0, "µs", False, note))
+    targets.append(_target("SMC + compensator update max in the t2 run, thread CPU time",
+                           both.get("max_cpu_us"), 400.0, "µs", False,
                            "without the time the thread was preempted"))
-    targets.append(_target("controller period max in the t2 run, wall", whole.get("max_us"),
-                           400.0, "µs", False, note))
     compensator = longest.get("compensator", {})
     targets.append(_target("longest compensator update in the t2 run, thread CPU time",
                            compensator.get("max_cpu_us"), LONGEST_UPDATE_TARGET_US, "µs", False,
@@ -137,7 +136,8 @@ def format_table(results: dict[str, Any]) -> str:
         "## 1. One controller update (µs)",
         "",
         "simulator: Drake-dispatched periodic update (EvalUniquePeriodicDiscreteUpdate in a "
-        "diagram with constant inputs); core: `fuzzy.step` / `sliding_mode_law`. smc: the "
+        "diagram with constant inputs); core: `fuzzy.step` / the SMC's law on arrays (smc: the "
+        "compiled `sliding_mode_period`; smc_diagram, smc_reference: `sliding_mode_law`). smc: the "
         "compiled SMC (one LeafSystem, one compiled call per update: what the scenarios wire); "
         "smc_diagram: the Diagram of Drake systems it replaced (and the fallback for arms the "
         "compiled dynamics cannot model); smc_reference: the Python LeafSystem before that, "
@@ -248,15 +248,19 @@ def format_table(results: dict[str, Any]) -> str:
             lines.append(f"\n{label} wall time: median {loop[key]['median']:.2f} (rounds: {per})")
     if "longest_update" in loop:
         lu = loop["longest_update"]
-        lines += ["", "Every compensator update of one more t2 run, timed by wrapping its "
-                  f"callback, and every whole period (one update's start to the next) "
+        lines += ["", "Every compensator and SMC update of one more t2 run, timed by wrapping "
+                  f"their callbacks, their sum per period, and every whole period (one "
+                  f"compensator update's start to the next: the plant's integration, the "
+                  f"loggers, the updates) "
                   f"({lu['realtime_factor']:.1f}x real time with the wrappers; µs, wall clock "
                   f"unless CPU; 'its CPU time' is the thread CPU time of the longest update); "
                   f"paper: {lu['paper_budget_us'] / 1000:g} ms.", "",
                   "| system | updates | median | p99 | p99.9 | max | max at t (s) | "
                   "max after t=0 | its CPU time | max CPU time | share of wall |",
                   "|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|"]
-        for name in ("compensator", "whole_period"):
+        for name in ("compensator", "smc", "smc_plus_compensator", "whole_period"):
+            if name not in lu:
+                continue
             s = lu[name]
             lines.append(f"| {name} | {s['updates']} | {_f(s['median_us'])} | {_f(s['p99_us'])} "
                          f"| {_f(s['p999_us'])} | {_f(s['max_us'])} | {s['max_at_s']:.3f} | "

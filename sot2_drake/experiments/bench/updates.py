@@ -17,6 +17,7 @@ from sot2_drake.core import compensator_period
 from sot2_drake.core.fuzzy import network_output
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.sliding_mode_kernel import sliding_mode_period
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
     ARMS,
@@ -136,6 +137,19 @@ class SmcCase:
 
     def core_update(self) -> object:
         return self.smc.compute(self.x, self.x_d, self.a_d)
+
+    def compiled_law(self) -> Callable[[], object]:
+        """The compiled SMC's law alone (:func:`~sot2_drake.core.sliding_mode_kernel.
+        sliding_mode_period` on arrays), or the law on arrays when the SMC is the Diagram."""
+        if not isinstance(self.smc, SlidingModeController):
+            return self.core_update
+        constants, x, x_d, a_d = self.smc._constants, self.x, self.x_d, self.a_d
+        torque, surface, law = np.empty(self.n), np.empty(self.n), sliding_mode_period
+
+        def run() -> object:
+            return law(*constants, x, x_d, a_d, torque, surface)
+
+        return run
 
 
 def smc_case(scenario: Scenario, arm: str, seed: int, model: ControllerModel | None = None
@@ -261,10 +275,11 @@ def bench_updates(
 
 def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
     """(controller, path) → the timed call: ``smc`` is the compiled LeafSystem the scenarios
-    wire, ``smc_diagram`` the Diagram of Drake systems it replaced and ``smc_reference`` the
-    Python LeafSystem before that (before/after, side by side); every core path is the law on
-    arrays (:func:`~sot2_drake.systems.smc.sliding_mode_law`)."""
-    return {("smc", "simulator"): smc.simulator_update, ("smc", "core"): smc.core_update,
+    wire (core: its compiled law alone), ``smc_diagram`` the Diagram of Drake systems it
+    replaced and ``smc_reference`` the Python LeafSystem before that (before/after, side by
+    side; their core path: the law on arrays with Drake's terms,
+    :func:`~sot2_drake.systems.smc.sliding_mode_law`)."""
+    return {("smc", "simulator"): smc.simulator_update, ("smc", "core"): smc.compiled_law(),
             ("smc_diagram", "simulator"): smc.drake_systems_update,
             ("smc_diagram", "core"): smc.core_update,
             ("smc_reference", "simulator"): smc.reference_update,
