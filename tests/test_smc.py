@@ -54,10 +54,12 @@ def test_torque_law_matches_the_closed_form_with_the_christoffel_term():
         x = np.concatenate([rng.uniform(-np.pi, np.pi, 3), rng.uniform(-3, 3, 3)])
         x_d = np.concatenate([rng.uniform(-np.pi, np.pi, 3), rng.uniform(-3, 3, 3)])
         a_d = rng.uniform(-3, 3, 3)
-        torque, s = smc.compute(x, x_d, a_d)
         expected = closed_form_torque(x, x_d, a_d, lam, P)
-        np.testing.assert_allclose(torque, expected, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(s, lam * (x_d[:3] - x[:3]) + x_d[3:] - x[3:], atol=1e-12)
+        # the law on arrays (Drake's terms) and the compiled controller's update
+        for torque, s in (smc.compute(x, x_d, a_d), sampled(smc, x, x_d, a_d)):
+            np.testing.assert_allclose(torque, expected, rtol=1e-10, atol=1e-9)
+            np.testing.assert_allclose(s, lam * (x_d[:3] - x[:3]) + x_d[3:] - x[3:],
+                                       atol=1e-12)
 
 
 def test_the_models_inverse_dynamics_is_the_closed_form():
