@@ -103,7 +103,8 @@ def paper_period(x, x_d, a_d, bank, new_bank, matrix, k_in, whole_arm, no_torque
     form_inputs`, no torque check: the paper cycle has none) and the compiled cycle
     (``fuzzy_kernel_loops._packed_kernel``) on the packed bank; writes the next bank into
     ``new_bank`` and returns ``(status, out, change)`` with the kernel's ``out`` (y, k_d and
-    num_rules after the bank), ``out`` empty when ``status`` is ``NON_FINITE``."""
+    num_rules after the bank), ``out`` empty when ``status`` is ``NON_FINITE``. ``new_bank``
+    may be ``bank`` itself (the cycle reads the bank whole before the next one is written)."""
     features, signal, _, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, no_torque,
                                               limits, False)
     if status == compensator_inputs.NON_FINITE:

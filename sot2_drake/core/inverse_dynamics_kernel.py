@@ -266,7 +266,7 @@ if AVAILABLE:
 def unpack_tree(ints: np.ndarray, floats: np.ndarray) -> tuple:
     """The 17 fields of :class:`TreeArrays` (views of the arrays :meth:`TreeArrays.packed`
     gives), for :func:`unpacked_inverse_dynamics`: unpack once where one tree is evaluated
-    several times in a call (each reshape here costs a compiled call ~40 ns)."""
+    several times in a call (the reshapes take ~0.5 µs at 3 DOF, a third of one evaluation)."""
     count, n = ints[0], ints[1]
     parent = ints[2:2 + count]  # contiguous slices and their reshapes: views, no copies
     kind = ints[2 + count:2 + 2 * count]
