@@ -97,20 +97,20 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     return status, change
 
 
-def paper_period(x, x_d, a_d, bank, new_bank, matrix, k_in, whole_arm, no_torque, limits,
-                 cfg):
+def paper_period(x, x_d, a_d, bank, matrix, k_in, whole_arm, no_torque, limits, cfg):
     """The paper cycle's period: the inputs (:func:`~sot2_drake.core.compensator_inputs.
     form_inputs`, no torque check: the paper cycle has none) and the compiled cycle
-    (``fuzzy_kernel_loops._packed_kernel``) on the packed bank; writes the next bank into
-    ``new_bank`` and returns ``(status, out, change)`` with the kernel's ``out`` (y, k_d and
-    num_rules after the bank), ``out`` empty when ``status`` is ``NON_FINITE``. ``new_bank``
-    may be ``bank`` itself (the cycle reads the bank whole before the next one is written)."""
+    (``fuzzy_kernel_loops._packed_kernel``) on the packed bank, which it replaces by the next
+    one in place (the cycle reads it whole first: Drake's update buffer, holding the current
+    bank on entry, is updated where it is); returns ``(status, out, change)`` with the kernel's
+    ``out`` (y, k_d and num_rules after the bank), ``out`` empty (and ``bank`` unchanged) when
+    ``status`` is ``NON_FINITE``."""
     features, signal, _, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, no_torque,
                                               limits, False)
     if status == compensator_inputs.NON_FINITE:
         return status, np.zeros(0), np.zeros(0, dtype=np.int8)
     out, change = _packed_kernel(bank, features, signal, cfg)
-    new_bank[:] = out[:new_bank.size]
+    bank[:] = out[:bank.size]
     return status, out, change
 
 

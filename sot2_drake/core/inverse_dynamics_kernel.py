@@ -25,7 +25,7 @@ from sot2_drake.core.fuzzy_kernel_loops import numba
 
 __all__ = ["AVAILABLE", "WELD", "REVOLUTE", "PRISMATIC", "TreeArrays", "inverse_dynamics",
            "packed_inverse_dynamics", "tiny_tree", "tree_inverse_dynamics", "unpack_tree",
-           "unpacked_inverse_dynamics", "warm_up"]
+           "unpacked_inverse_dynamics", "coulomb_friction", "warm_up"]
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the callers keep Drake's inverse dynamics)."""
@@ -81,6 +81,17 @@ def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+def coulomb_friction(coulomb: float, smoothing: float, velocity: float) -> float:
+    """λ sgn(q̇) of one joint (sgn(0) = 0), or λ tanh(q̇/ε) when ``smoothing`` ε > 0."""
+    if smoothing > 0.0:
+        return coulomb * math.tanh(velocity / smoothing)
+    return coulomb * (1.0 if velocity > 0.0 else (-1.0 if velocity < 0.0 else 0.0))
+
+
+if AVAILABLE:
+    coulomb_friction = numba.njit(cache=True, inline="always")(coulomb_friction)
 
 
 def inverse_dynamics(parent, kind, velocity, axis, R_PF, p_PF, R_MB, p_MB, mass, com, inertia,
@@ -251,11 +262,8 @@ def inverse_dynamics(parent, kind, velocity, axis, R_PF, p_PF, R_MB, p_MB, mass,
                 force[p, 3 + a] += t2[a]
     for j in range(tau.size):
         w = v[j]
-        if smoothing > 0.0:
-            friction = coulomb[j] * math.tanh(w / smoothing)
-        else:
-            friction = coulomb[j] * (1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0))
-        tau[j] += damping[j] * w + reflected[j] * vdot[j] + friction + viscous[j] * w
+        tau[j] += (damping[j] * w + reflected[j] * vdot[j]
+                   + coulomb_friction(coulomb[j], smoothing, w) + viscous[j] * w)
 
 
 if AVAILABLE:

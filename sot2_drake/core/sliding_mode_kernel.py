@@ -28,6 +28,7 @@ import numpy as np
 from sot2_drake.core.fuzzy_kernel_loops import numba
 from sot2_drake.core.inverse_dynamics_kernel import (
     TreeArrays,
+    coulomb_friction,
     tiny_tree,
     unpack_tree,
     unpacked_inverse_dynamics,
@@ -41,7 +42,8 @@ AVAILABLE: bool = numba is not None
 
 def law_constants(tree: TreeArrays, surface_gain: np.ndarray, feedback_gain: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(tree_ints, tree_floats, gains)`` for :func:`sliding_mode_period`: the model's tree
+    """``(tree_ints, tree_floats, gains)`` for :func:`sliding_mode_period` (Λ, P per joint,
+    size n): the model's tree
     (:meth:`TreeArrays.packed`) without its friction and joint damping (the law's H, C, G see
     gravity and the reflected inertia only), and ``gains`` = [Λ, P, λ, b, ε] (the friction F
     from ``tree``'s coulomb, viscous and smoothing)."""
@@ -49,9 +51,8 @@ def law_constants(tree: TreeArrays, surface_gain: np.ndarray, feedback_gain: np.
     zeros = np.zeros(n)
     bare = tree._replace(damping=zeros, coulomb=zeros, viscous=zeros, smoothing=0.0)
     ints, floats = bare.packed()
-    gains = np.concatenate([np.broadcast_to(np.asarray(surface_gain, dtype=float), (n,)),
-                            np.broadcast_to(np.asarray(feedback_gain, dtype=float), (n,)),
-                            tree.coulomb, tree.viscous, [tree.smoothing]])
+    gains = np.concatenate([surface_gain, feedback_gain, tree.coulomb, tree.viscous,
+                            [tree.smoothing]]).astype(float)
     return ints, floats, gains
 
 
@@ -83,12 +84,8 @@ def sliding_mode_period(tree_ints: np.ndarray, tree_floats: np.ndarray, gains: n
     unpacked_inverse_dynamics(tree, q, w_plus, a_r, plus)
     unpacked_inverse_dynamics(tree, q, w_minus, a_r, minus)
     for i in range(n):
-        w = v[i]
-        if smoothing > 0.0:
-            friction = coulomb[i] * math.tanh(w / smoothing)
-        else:
-            friction = coulomb[i] * (1.0 if w > 0.0 else (-1.0 if w < 0.0 else 0.0))
-        torque[i] = 2.0 * plus[i] - minus[i] + friction + (gain[i] * surface[i] + viscous[i] * w)
+        torque[i] = (2.0 * plus[i] - minus[i] + coulomb_friction(coulomb[i], smoothing, v[i])
+                     + (gain[i] * surface[i] + viscous[i] * v[i]))
     return True
 
 

@@ -305,7 +305,7 @@ class FuzzyCompensator(LeafSystem):
                      cfg)
         n, bank = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
         compensator_period.paper_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), bank,
-                                        bank.copy(), *arguments)
+                                        *arguments)
         return arguments
 
     @property
@@ -455,7 +455,7 @@ class FuzzyCompensator(LeafSystem):
             # the cycle reads it whole, then writes the next bank over it
             bank = discrete_state.get_mutable_value(self._bank_index)
             status, out, change = compensator_period.paper_period(
-                x, x_d, a_d, bank, bank, *self._paper_arguments)
+                x, x_d, a_d, bank, *self._paper_arguments)
             if status == compensator_inputs.NON_FINITE:
                 self._non_finite(context)
             bank_size, y_end, kd_end = self._paper_cuts

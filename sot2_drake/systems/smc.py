@@ -482,8 +482,9 @@ class SlidingModeController(_SlidingModeLaw, LeafSystem):
     ) -> None:
         LeafSystem.__init__(self)
         n = self._set_law(model, surface_gain, feedback_gain, period)
-        if model.tree is None or not sliding_mode_kernel.AVAILABLE:
-            reason = unsupported(model.plant) or "numba is not installed"
+        if model.tree is None:  # ArmModel leaves it None without numba or for such a plant
+            reason = unsupported(model.plant) or (
+                "model.tree is None" if sliding_mode_kernel.AVAILABLE else "numba is not installed")
             raise ValueError(
                 f"SlidingModeController: the compiled law cannot model this arm ({reason}); "
                 "use SlidingModeControllerDiagram (make_sliding_mode_controller picks it)"
@@ -523,6 +524,6 @@ def make_sliding_mode_controller(
 ) -> SlidingModeController | SlidingModeControllerDiagram:
     """The compiled :class:`SlidingModeController` when ``model.tree`` is set, else the
     :class:`SlidingModeControllerDiagram` of Drake's systems (the same law, to rounding)."""
-    if model.tree is not None and sliding_mode_kernel.AVAILABLE:
+    if model.tree is not None:
         return SlidingModeController(model, surface_gain, feedback_gain, period)
     return SlidingModeControllerDiagram(model, surface_gain, feedback_gain, period)

@@ -326,7 +326,7 @@ def _compensator_pass(
         t1 = clock()
         bank = values.get_mutable_value(0)
         t2 = clock()
-        status, out, change = period(x, x_d, zeros, bank, bank, *arguments)
+        status, out, change = period(x, x_d, zeros, bank, *arguments)
         if status < 0:
             raise RuntimeError("non-finite state")
         t3 = clock()
