@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from lockstep import step_in_lockstep
 
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.core.fuzzy_learning import step
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
+from sot2_drake.core.fuzzy_types import RuleBank
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import build_diagram, simulate
@@ -55,12 +54,13 @@ def test_the_update_is_the_core_step_and_the_state_round_trips():
     system.GetInputPort("estimated_state").FixValue(context, x)
     system.GetInputPort("desired_state").FixValue(context, x_d)
     bank = system.params.new_bank()
+    activity = np.zeros((1, 5))
     for _ in range(3):
         values = system.EvalUniquePeriodicDiscreteUpdate(context)
         context.SetDiscreteState(values)
         features, error = system.network_input(x, x_d)
-        expected = step(bank, features, error, system.params)
-        bank = expected.bank
+        expected = evolving_step(bank, activity, features, error, None, system.params)
+        bank, activity = expected.bank, expected.activity
         np.testing.assert_array_equal(system.GetOutputPort("compensation").Eval(context),
                                       expected.y.ravel())
         np.testing.assert_array_equal(system.rule_bank(context).pack(), bank.pack())
@@ -180,37 +180,12 @@ def test_per_joint_structure_runs_and_compensates():
 
 def test_fuzzy_parameters_from_the_config():
     params, structure = FuzzyConfig(preset="paper").parameters(3, type2=True)
-    assert isinstance(params, FuzzyParameters) and structure == "whole_arm"
-    np.testing.assert_allclose(params.initial_width_vector,
+    assert isinstance(params, EvolvingParameters) and structure == "whole_arm"
+    base = params.base
+    np.testing.assert_allclose(base.initial_width_vector,
                                np.repeat([0.05, 0.5, 1.0, 1.0], 3))
-    np.testing.assert_allclose(params.footprint_vector, 0.2 * params.initial_width_vector)
+    np.testing.assert_allclose(base.footprint_vector, 0.2 * base.initial_width_vector)
     type1, _ = FuzzyConfig(preset="paper").parameters(3, type2=False)
-    assert np.all(type1.footprint_vector == 0.0)
+    assert np.all(type1.base.footprint_vector == 0.0)
 
 
-@pytest.mark.parametrize("structure", ["whole_arm", "per_joint"])
-@pytest.mark.parametrize("type2", [True, False])
-def test_the_paper_period_in_one_compiled_call_is_the_step_by_step_path(structure, type2):
-    """The paper cycle's fused period (core/compensator_period.paper_period) against the
-    adapter calling the input formation and the packed step itself: every state group, bit for
-    bit, every period, through growth and pruning (α thresholds around a moving k_d)."""
-    from sot2_drake.core import compensator_period
-
-    if not compensator_period.AVAILABLE:
-        pytest.skip("numba is not installed")
-    config = FuzzyConfig(preset="paper", structure=structure, max_rules=4)
-    params, _ = config.parameters(3, type2=type2)
-    fused, stepwise = (FuzzyCompensator(3, params, 0.001, structure) for _ in range(2))
-    assert fused._paper_arguments is not None
-    stepwise._paper_arguments = None
-    contexts = [system.CreateDefaultContext() for system in (fused, stepwise)]
-    rng = np.random.default_rng(6)
-    counts = set()
-    for _ in range(80):
-        x, x_d = rng.normal(scale=0.5, size=6), rng.normal(scale=0.5, size=6)
-        values = step_in_lockstep((fused, stepwise), contexts,
-                                  {"estimated_state": x, "desired_state": x_d})
-        for got, expected in zip(*values, strict=True):
-            np.testing.assert_array_equal(got, expected)
-        counts.add(tuple(fused.rule_bank(contexts[0]).num_rules))
-    assert len(counts) > 1  # the structure changed along the way

@@ -10,7 +10,7 @@ import pytest
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy_types import RuleBank
 from sot2_drake.scenario.fuzzy_config import PRESETS, FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_text
 from sot2_drake.scenario.wiring import build_diagram, simulate
@@ -32,15 +32,17 @@ def default_compensator(structure: str = "whole_arm", **config) -> FuzzyCompensa
                             learning_signal=v["learning_signal"], surface_gain=LAMBDA)
 
 
-def test_the_default_preset_is_the_self_evolving_cycle_and_paper_is_the_paper_cycle():
+def test_every_preset_is_the_self_evolving_cycle():
     params, _ = FuzzyConfig().parameters(3, True, np.full(3, 2000.0))
     assert isinstance(params, EvolvingParameters)
     assert params.growth == "novelty" and params.n_regressors == 1 + 2 * 3
     assert params.residual_learning == "local_global_rls" and params.weight_sharing == 0.4
     np.testing.assert_allclose(params._cache["limit"], 1000.0)  # 0.5 × the effort limits
     paper, _ = FuzzyConfig(preset="paper").parameters(3, True)
-    assert isinstance(paper, FuzzyParameters) and paper.weight_limit == 30.0
-    assert FuzzyConfig(preset="paper", leakage=0.01).uses_paper_cycle() is False
+    assert isinstance(paper, EvolvingParameters) and paper.n_regressors == 1
+    assert (paper.growth, paper.pruning, paper.new_rule_weight) == ("index", "index", "error")
+    np.testing.assert_array_equal(paper._cache["limit"], 30.0)
+    assert paper.leakage == 0.0 and paper.residual_learning == "none"
     assert set(PRESETS["paper"]) == set(PRESETS["default"])
 
 

@@ -43,10 +43,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": dict(
         structure="whole_arm", max_rules=20, inputs=list(PAPER_INPUTS), initial_width=[],
         footprint_ratio=0.2, q=0.5, type_reducer="q_factor", index="ratio", alpha_grow=0.25,
-        alpha_prune=0.75, eta_center=1e-3, eta_width=1e-3, eta_weight=0.5, gradient="paper",
+        alpha_prune=0.75, eta_center=1e-3, eta_width=1e-3, eta_weight=0.5,
         new_rule_width="preset", at_capacity="skip", min_width_margin=1e-3,
         new_rule_weight="error", experience_scale=0.1, weight_limit=30.0,
-        weight_limit_of_effort=None, kernel="auto", adapt_q=False, eta_q=0.0,
+        weight_limit_of_effort=None, kernel="auto",
         learning_signal="error", consequent_inputs=[], growth="index", pruning="index",
         novelty_threshold=0.3, activity_window=2000, prune_threshold=1e-3, leakage=0.0,
         dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
@@ -123,8 +123,6 @@ class FuzzyConfig:
     """η_θ of (37)–(38), per control cycle."""
     eta_weight: float | None = None
     """η_ω of (38), per control cycle."""
-    gradient: str | None = None
-    """"paper" (38) or "exact" (paper cycle only)."""
     new_rule_width: str | None = None
     """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
     at_capacity: str | None = None
@@ -187,10 +185,6 @@ class FuzzyConfig:
     units of θ_M (0: the preset θ_M; needs new_rule_width "preset")."""
     kernel: str | None = None
     """"auto": the compiled (numba) step where it applies, else NumPy; "numpy"; "numba"."""
-    adapt_q: bool | None = None
-    """Adapt q of (30) by gradient (the q-factor reducer, the paper's cycle)."""
-    eta_q: float | None = None
-    """Learning rate of q per control cycle."""
 
     def resolved(self) -> dict[str, Any]:
         """Every field's value: the YAML's where set, else the preset's."""
@@ -227,17 +221,6 @@ class FuzzyConfig:
                 math.isfinite(tau) and tau >= 0.0):
             raise ValueError(f"residual_filter must be a finite number >= 0 (s), got {tau!r}")
 
-    def uses_paper_cycle(self) -> bool:
-        """Whether the options are the paper's cycle (FuzzyParameters, the compiled kernel)."""
-        v = self.resolved()
-        return (list(v["inputs"]) == list(PAPER_INPUTS) and not v["consequent_inputs"]
-                and v["learning_signal"] == "error" and v["growth"] == "index"
-                and v["pruning"] == "index" and v["new_rule_weight"] != "output"
-                and not v["leakage"] and not v["dead_zone"] and not v["freeze_when_saturated"]
-                and v["weight_rate"] == "firing" and not v["weight_sharing"]
-                and v["residual_learning"] == "none"
-                and v["weight_limit"] is not None)
-
     def weight_limits(self, effort_limits: np.ndarray | None = None) -> float | np.ndarray:
         """The projection bound: ``weight_limit`` if set (by the YAML or the preset), else
         ``weight_limit_of_effort`` × each joint's effort limit."""
@@ -270,8 +253,12 @@ class FuzzyConfig:
 
     def parameters(
         self, num_joints: int, type2: bool, effort_limits: np.ndarray | None = None
-    ) -> tuple[FuzzyParameters | EvolvingParameters, str]:
-        """The core's parameters for an arm of ``num_joints`` joints, and the structure."""
+    ) -> tuple[EvolvingParameters, str]:
+        """The cycle's parameters for an arm of ``num_joints`` joints, and the structure.
+
+        Every preset runs the one self-evolving cycle: ``preset: paper`` is that cycle with the
+        paper's options (growth and pruning on the index (33)–(36), learning from e (38),
+        constant consequents)."""
         self.check()
         v = self.resolved()
         structure = v["structure"]
@@ -289,15 +276,12 @@ class FuzzyConfig:
             q=v["q"], type_reducer=v["type_reducer"], index=v["index"],
             alpha_grow=v["alpha_grow"], alpha_prune=v["alpha_prune"],
             eta_center=v["eta_center"], eta_width=v["eta_width"], eta_weight=v["eta_weight"],
-            gradient=v["gradient"], new_rule_width=v["new_rule_width"],
-            at_capacity=v["at_capacity"], adapt_q=v["adapt_q"], eta_q=v["eta_q"],
+            new_rule_width=v["new_rule_width"], at_capacity=v["at_capacity"],
             new_rule_weight=("error" if v["new_rule_weight"] == "output"
                              else v["new_rule_weight"]),
             experience_scale=v["experience_scale"],
             weight_limit=limit if np.ndim(limit) == 0 else math.inf, kernel=v["kernel"],
         )
-        if self.uses_paper_cycle():
-            return base, structure
         regressors = list(v["consequent_inputs"])
         per = num_joints if structure == "whole_arm" else 1
         scale = np.repeat([INPUT_WIDTHS.get(k, 1.0) for k in regressors], per)

@@ -1,20 +1,16 @@
 """The self-organizing fuzzy compensator (SPEC §3) as a discrete Drake LeafSystem.
 
 A thin adapter over the core: each control period it forms the network's inputs from the arm's
-state and the reference, runs one cycle on the rule bank held in its discrete state and holds
-the output u_c until the next period. Two cycles:
+state and the reference, runs one cycle of the self-evolving network
+(:class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`,
+:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`) on the learning memory held in its
+discrete state and holds the output u_c until the next period. The network sees any input kinds
+of :data:`INPUT_KINDS` in its antecedents and optional TSK regressors in its consequents, learns
+from e or s = Λe + ė, grows and prunes on the index (33)–(36) or by novelty and activity, and
+freezes while the torque reaching the arm is saturated or cut off; the paper's pipeline is one
+configuration of it (x = [e, ė, q, q̇], the index, learning from e, constant consequents).
 
-- the paper's (:class:`~sot2_drake.core.fuzzy_types.FuzzyParameters`): x = [e, ė, q, q̇],
-  structure change on the index (33)–(36), output (27)–(30), one gradient step (37)–(38) from
-  the error e, through :func:`sot2_drake.core.fuzzy_learning.step_packed` (the compiled kernel
-  where it applies, the NumPy reference otherwise; the same result);
-- the self-evolving one (:class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`): any
-  input kinds of :data:`INPUT_KINDS` in the antecedents, optional TSK regressors in the
-  consequents, teaching signal e or s = Λe + ė, novelty growth and activity pruning, bounded
-  learning, and adaptation frozen while the torque reaching the arm is saturated or cut off
-  (:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`).
-
-With ``footprint`` Δσ = 0 either is the type-1 network (T1-SOFNNEC); with Δσ > 0 the interval
+With ``footprint`` Δσ = 0 it is the type-1 network (T1-SOFNNEC); with Δσ > 0 the interval
 type-2 network (T2-SOFNNEC).
 """
 
@@ -31,14 +27,12 @@ from sot2_drake.core import (
     compensator_inputs,
     compensator_period,
     fuzzy_evolving_kernel,
-    fuzzy_kernel,
     inverse_dynamics_kernel,
 )
 from sot2_drake.core.checks import per_joint, positive_scalar
 from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
-from sot2_drake.core.fuzzy_learning import step_packed
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy_types import RuleBank
 from sot2_drake.core.tracking_signals import signal_matrix
 from sot2_drake.systems.smc import ArmModel
 
@@ -94,8 +88,8 @@ class FuzzyCompensator(LeafSystem):
     Discrete state (updated by a periodic event at the control period, held in between):
 
     - group 0, the learning memory: the rule bank (:meth:`RuleBank.pack` layout: centres,
-      widths, weights, the active mask, q and the cycle count) and, for the self-evolving
-      cycle, the rest of its compiled cycle's output (each rule's activation average, and
+      widths, weights, the active mask, q and the cycle count) and the rest of the compiled
+      cycle's output (each rule's activation average, and
       copies of y, k_d and K) and, with the residual fit, the covariances, the fits and the
       residual sampler's memory (:attr:`learning_parts`). Use :meth:`rule_bank` /
       :meth:`set_rule_bank` for the bank as named matrices, :meth:`learning_part` /
@@ -105,7 +99,7 @@ class FuzzyCompensator(LeafSystem):
     - group 2, ``num_rules`` K per network; group 3, ``index`` k_d of (33) per network (NaN in
       the cycle that creates a network's first rule: k_d is undefined at K = 0).
 
-    The self-evolving cycle's period runs in one compiled call where it can
+    The period runs in one compiled call where it can
     (:mod:`sot2_drake.core.compensator_period`: the inputs, the residual's sample and the model's
     inverse dynamics, the cycle), else step by step (``kernel: numpy``, numba missing, a model
     plant the compiled inverse dynamics cannot read); the results are the same.
@@ -132,7 +126,7 @@ class FuzzyCompensator(LeafSystem):
     def __init__(
         self,
         num_joints: int,
-        params: FuzzyParameters | EvolvingParameters,
+        params: EvolvingParameters,
         period: float,
         structure: Structure = "whole_arm",
         *,
@@ -148,12 +142,9 @@ class FuzzyCompensator(LeafSystem):
         self._n = n
         self.inputs = check_kinds("inputs", inputs)
         self.regressors = check_kinds("consequent_inputs", regressors)
-        self.evolving = isinstance(params, EvolvingParameters)
-        base = params.base if self.evolving else params
-        if not self.evolving and (self.inputs != PAPER_INPUTS or self.regressors
-                                  or learning_signal != "error" or effort_limits is not None):
-            raise ValueError("the paper's cycle (FuzzyParameters) sees x = [e, ė, q, q̇] and "
-                             "learns from e; use EvolvingParameters for other inputs")
+        if not isinstance(params, EvolvingParameters):
+            raise ValueError(f"params must be EvolvingParameters, got {type(params).__name__}")
+        base = params.base
         batch, width, outputs = network_shape(n, structure, len(self.inputs))
         if (base.batch, base.n_inputs, base.n_outputs) != (batch, width, outputs):
             raise ValueError(
@@ -163,7 +154,7 @@ class FuzzyCompensator(LeafSystem):
             )
         per_regressor = n if structure == "whole_arm" else 1
         expected = 1 + len(self.regressors) * per_regressor
-        if self.evolving and params.n_regressors != expected:
+        if params.n_regressors != expected:
             raise ValueError(f"n_regressors is {params.n_regressors}; consequent_inputs "
                              f"{list(self.regressors)} need {expected} (with the constant)")
         if learning_signal not in LEARNING_SIGNALS:
@@ -187,8 +178,7 @@ class FuzzyCompensator(LeafSystem):
         signal_kind = "s" if learning_signal == "sliding_surface" else "e"
         rows = [self._kind_matrix(k) for k in (*self.inputs, signal_kind, *self.regressors)]
         self._map = self._arrange(rows, len(self.inputs))
-        self._shape = (batch, base.max_rules, width,
-                       params.weight_width if self.evolving else outputs)
+        self._shape = (batch, base.max_rules, width, params.weight_width)
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
         self._desired_acceleration = None
@@ -198,7 +188,7 @@ class FuzzyCompensator(LeafSystem):
         self._applied = None
         self._zeros = np.zeros(n)
         self._residual_model = None
-        if self.evolving and params.residual_learning != "none":
+        if params.residual_learning != "none":
             if residual_model is None or residual_model.num_joints != n:
                 raise ValueError(f"residual_learning={params.residual_learning!r} needs the "
                                  f"controller's {n}-joint model (residual_model)")
@@ -213,21 +203,19 @@ class FuzzyCompensator(LeafSystem):
                                             self.period, params.residual_regressors,
                                             params.residual_filter,
                                             realized_rows=self._regressor_rows(base))
-        # group 0: the paper cycle's bank, or the self-evolving cycle's learning memory, laid
-        # out as the compiled cycle's output (core/compensator_period.py) and the sampler's
-        parts = {"bank": (params.new_bank() if self.evolving else base.new_bank()).pack()}
-        if self.evolving:
-            parts["activity"] = np.zeros(batch * base.max_rules)
-            parts.update(output=np.zeros(n), index=np.zeros(batch), num_rules=np.zeros(batch))
-            if self._residual_model is not None:
-                parts["covariance"] = params.new_covariance().reshape(-1)
-                parts["fit"] = params.new_fit().reshape(-1)
-                parts["sample"] = self._sampler.initial()
+        # group 0: the learning memory, laid out as the compiled cycle's output
+        # (core/compensator_period.py) and the sampler's
+        parts = {"bank": params.new_bank().pack(), "activity": np.zeros(batch * base.max_rules),
+                 "output": np.zeros(n), "index": np.zeros(batch), "num_rules": np.zeros(batch)}
+        if self._residual_model is not None:
+            parts["covariance"] = params.new_covariance().reshape(-1)
+            parts["fit"] = params.new_fit().reshape(-1)
+            parts["sample"] = self._sampler.initial()
         cuts = np.cumsum([0] + [v.size for v in parts.values()]).tolist()
         self._parts = {name: slice(a, b) for name, a, b in zip(parts, cuts, cuts[1:], strict=False)}
         self._initial_learning = np.concatenate(list(parts.values()))
-        if self.evolving:  # where the fused period leaves y, K and k_d
-            self._result_parts = tuple(self._parts[k] for k in ("output", "num_rules", "index"))
+        # where the fused period leaves y, K and k_d
+        self._result_parts = tuple(self._parts[k] for k in ("output", "num_rules", "index"))
         self._bank_index = self.DeclareDiscreteState(self._initial_learning)
         self._compensation_index = self.DeclareDiscreteState(n)
         self._rules_index = self.DeclareDiscreteState(batch)
@@ -246,15 +234,9 @@ class FuzzyCompensator(LeafSystem):
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
         # compile (or load) the kernel now, not in the first period
-        if self.evolving:
-            fuzzy_evolving_kernel.warm_up(params)
-        else:
-            fuzzy_kernel.warm_up(base, bank=False)
-        self._period_arguments = self._paper_arguments = None
-        if self.evolving:
-            self._fuse_period(params)
-        else:
-            self._paper_arguments = self._fused_paper_period(base)
+        fuzzy_evolving_kernel.warm_up(params)
+        self._period_arguments = None
+        self._fuse_period(params)
 
     def _fuse_period(self, params: EvolvingParameters) -> None:
         """Sets the constant arguments of
@@ -290,24 +272,6 @@ class FuzzyCompensator(LeafSystem):
         self._run_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), None, memory,
                          memory.copy())
 
-    def _fused_paper_period(self, params: FuzzyParameters) -> tuple | None:
-        """The constant arguments of :func:`~sot2_drake.core.compensator_period.paper_period`
-        (the paper cycle's period in one compiled call), compiled now; None where it runs step
-        by step (``kernel: numpy``, numba missing, an option the kernel does not run)."""
-        layout = fuzzy_kernel.compiled_layout(params) if (
-            self._compiled_inputs and compensator_period.AVAILABLE) else None
-        if layout is None:
-            return None
-        compensator_period.warm_up()
-        cfg, bank_size, y_end, kd_end = layout
-        self._paper_cuts = (bank_size, y_end, kd_end)
-        arguments = (self._input_matrix, self._k_in, self._whole_arm, self._zeros, self._limits,
-                     cfg)
-        n, bank = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
-        compensator_period.paper_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), bank,
-                                        *arguments)
-        return arguments
-
     @property
     def num_joints(self) -> int:
         return self._n
@@ -315,7 +279,7 @@ class FuzzyCompensator(LeafSystem):
     @property
     def learning_parts(self) -> tuple[str, ...]:
         """The parts of the learning memory (discrete-state group 0), in order: ``bank``, and
-        for the self-evolving cycle ``activity`` (each rule's activation average), ``output``,
+        ``activity`` (each rule's activation average), ``output``,
         ``index``, ``num_rules`` (copies of groups 1, 3, 2) and, with the residual fit,
         ``covariance``, ``fit`` and ``sample`` (the residual sampler's)."""
         return tuple(self._parts)
@@ -396,9 +360,6 @@ class FuzzyCompensator(LeafSystem):
     ) -> tuple[np.ndarray, np.ndarray]:
         """(x, σ) of every network, shaped (B, d) and (B, m): the antecedent inputs and the
         teaching signal (e, or s with ``learning_signal="sliding_surface"``)."""
-        if not self.evolving and self.structure == "whole_arm":  # the paper's hot path
-            error = x_d - x  # [e, ė]
-            return np.concatenate([error, x])[None, :], error[None, : self._n]
         features, signal, _ = self._inputs(x, x_d, a_d)
         return features, signal
 
@@ -450,20 +411,6 @@ class FuzzyCompensator(LeafSystem):
                else self._desired_acceleration.Eval(context))
         applied = (self._applied.Eval(context)
                    if self._applied is not None and self._applied.HasValue(context) else None)
-        if self._paper_arguments is not None:  # the paper cycle's period in one call
-            # Drake's buffer holds the current bank on entry (LeafSystem's dispatch fills it):
-            # the cycle reads it whole, then writes the next bank over it
-            bank = discrete_state.get_mutable_value(self._bank_index)
-            status, out, change = compensator_period.paper_period(
-                x, x_d, a_d, bank, *self._paper_arguments)
-            if status == compensator_inputs.NON_FINITE:
-                self._non_finite(context)
-            bank_size, y_end, kd_end = self._paper_cuts
-            discrete_state.set_value(self._compensation_index, out[bank_size:y_end])
-            if (change[0] if self._single else change.any()):
-                discrete_state.set_value(self._rules_index, out[kd_end:])
-            discrete_state.set_value(self._kd_index, out[y_end:kd_end])
-            return
         state = context.get_discrete_state()
         memory = state.get_value(self._bank_index)
         if self._period_arguments is not None:  # the whole period in one compiled call
@@ -492,27 +439,23 @@ class FuzzyCompensator(LeafSystem):
         if status == compensator_inputs.NON_FINITE:
             self._non_finite(context)
         parts = self._parts
-        if not self.evolving:
-            result = step_packed(memory, features, signal, self.params)
-            discrete_state.set_value(self._bank_index, result.vector)
-        else:
-            frozen = status == compensator_inputs.SATURATED or (
-                status == compensator_inputs.CUT_OFF
-                and bool(state.get_value(self._compensation_index).any()))
-            new_memory = np.empty(memory.size)
-            sample = (None if self._residual_model is None else self._composite_sample(
-                memory, new_memory, x, features, xi, applied))
-            result = evolving_step_packed(memory[parts["bank"]], memory[parts["activity"]],
-                                          features, signal, xi, self.params, frozen, sample)
-            new_memory[parts["bank"]] = result.vector
-            new_memory[parts["activity"]] = result.activity
-            new_memory[parts["output"]] = result.y.reshape(-1)
-            new_memory[parts["index"]] = result.k_d
-            new_memory[parts["num_rules"]] = result.num_rules
-            if result.covariance is not None:
-                new_memory[parts["covariance"]] = np.reshape(result.covariance, -1)
-                new_memory[parts["fit"]] = np.reshape(result.fit, -1)
-            discrete_state.set_value(self._bank_index, new_memory)
+        frozen = status == compensator_inputs.SATURATED or (
+            status == compensator_inputs.CUT_OFF
+            and bool(state.get_value(self._compensation_index).any()))
+        new_memory = np.empty(memory.size)
+        sample = (None if self._residual_model is None else self._composite_sample(
+            memory, new_memory, x, features, xi, applied))
+        result = evolving_step_packed(memory[parts["bank"]], memory[parts["activity"]],
+                                      features, signal, xi, self.params, frozen, sample)
+        new_memory[parts["bank"]] = result.vector
+        new_memory[parts["activity"]] = result.activity
+        new_memory[parts["output"]] = result.y.reshape(-1)
+        new_memory[parts["index"]] = result.k_d
+        new_memory[parts["num_rules"]] = result.num_rules
+        if result.covariance is not None:
+            new_memory[parts["covariance"]] = np.reshape(result.covariance, -1)
+            new_memory[parts["fit"]] = np.reshape(result.fit, -1)
+        discrete_state.set_value(self._bank_index, new_memory)
         discrete_state.set_value(self._compensation_index, result.y.reshape(-1))
         # the count changes only with the structure (first rule: +1)
         if (result.change[0] if self._single else result.change.any()):

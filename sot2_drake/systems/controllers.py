@@ -66,17 +66,13 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
             effort = joint_effort_limits(wiring.plant)
             params, structure = config.parameters(n, type2, effort)
             options = config.resolved()
-            kwargs = {}
-            if not config.uses_paper_cycle():
-                kwargs = dict(
-                    inputs=options["inputs"], regressors=options["consequent_inputs"],
-                    learning_signal=options["learning_signal"], surface_gain=smc.surface_gain,
-                    effort_limits=effort if options["freeze_when_saturated"] else None,
-                    residual_model=(None if options["residual_learning"] == "none"
-                                    else wiring.controller_model.arm_model()),
-                )
             compensator = FuzzyCompensator(
-                n, params, wiring.scenario.control_period, structure, **kwargs
+                n, params, wiring.scenario.control_period, structure,
+                inputs=options["inputs"], regressors=options["consequent_inputs"],
+                learning_signal=options["learning_signal"], surface_gain=smc.surface_gain,
+                effort_limits=effort if options["freeze_when_saturated"] else None,
+                residual_model=(None if options["residual_learning"] == "none"
+                                else wiring.controller_model.arm_model()),
             )
         name = "t2_compensator" if type2 else "t1_compensator"
         ports = _smc_plus_compensation(wiring, smc, compensator, name)
