@@ -1,4 +1,5 @@
-"""Tests of the plain-NumPy self-organizing IT2 fuzzy network core (SPEC section 3)."""
+"""The NumPy inference (27)-(30) and the cycle (31)-(38) with the paper's options (the
+self-evolving cycle configured as the paper's: docs/equations.md)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,16 @@ from sot2_drake.core.fuzzy import (
     karnik_mendel_interval,
     memberships,
     network_output,
-    output_gradients,
     rule_firing,
     type_reduce,
 )
-from sot2_drake.core.fuzzy_learning import estimation_error, experience_error, rule_index, step
+from sot2_drake.core.fuzzy_evolving import (
+    EvolvingParameters,
+    estimation_error,
+    evolving_step,
+    experience_error,
+    rule_index,
+)
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
@@ -45,6 +51,15 @@ def random_bank(params: FuzzyParameters, rng: np.random.Generator, k=None) -> Ru
     bank.q[:] = rng.uniform(0.0, 1.0, size=b)
     bank.cycle = 100
     return bank
+
+
+def step(bank: RuleBank, x: np.ndarray, e: np.ndarray, params: FuzzyParameters):
+    """One cycle of the paper's network: the self-evolving cycle with the paper's options
+    (index growth and pruning, constant consequents, the paper's new-rule weight and bound)."""
+    cycle = EvolvingParameters(base=params, new_rule_weight=params.new_rule_weight,
+                               weight_limit=params.weight_limit)
+    b = params.batch
+    return evolving_step(bank, np.zeros((b, params.max_rules)), x, e, np.zeros((b, 0)), cycle)
 
 
 def constant_index(value: float):
@@ -191,74 +206,34 @@ def test_q_factor_and_nie_tan_closed_forms():
 
 
 # ------------------------------------------------------------------------------------------
-# Exact gradients
+# The weight gradient of (38)
 # ------------------------------------------------------------------------------------------
-
-
-def finite_difference(bank, x, params, name, h=1e-6):
-    base = getattr(bank, name)
-    b, m = params.batch, params.n_outputs
-    out = np.zeros((b, m) + base.shape[1:])
-    for idx in np.ndindex(base.shape):
-        plus, minus = bank.copy(), bank.copy()
-        getattr(plus, name)[idx] += h
-        getattr(minus, name)[idx] -= h
-        dy = (network_output(plus, x, params) - network_output(minus, x, params)) / (2 * h)
-        out[(idx[0], slice(None)) + idx[1:]] = dy[idx[0]]
-    return out
 
 
 @pytest.mark.parametrize("reducer", REDUCERS)
 @pytest.mark.parametrize("batch", [1, 3])
-def test_output_gradients_match_finite_differences(reducer, batch):
+def test_the_weight_gradient_is_the_activation_by_finite_differences(reducer, batch):
+    """∂y_υ/∂ω_jυ = φ_j (the activations), the exact gradient behind Δω = η φ e of (38)."""
     rng = np.random.default_rng(6 + batch)
     p = make_params(batch=batch, n_inputs=3, max_rules=4, type_reducer=reducer)
-    k = [4] if batch == 1 else [4, 2, 1]
-    bank = random_bank(p, rng, k=k)
+    bank = random_bank(p, rng, k=[4] if batch == 1 else [4, 2, 1])
     x = rng.normal(scale=0.7, size=(batch, 3))
-    grads = output_gradients(bank, x, p)
-    for name, analytic in (
-        ("centers", grads.centers),
-        ("widths", grads.widths),
-        ("weights", grads.weights),
-    ):
-        numeric = finite_difference(bank, x, p, name)
-        err = np.linalg.norm(analytic - numeric) / np.linalg.norm(numeric)
-        assert err < 1e-5, (name, err)
-    # d/dq (non-zero only for the q-factor)
     h = 1e-6
-    plus, minus = bank.copy(), bank.copy()
-    plus.q += h
-    minus.q -= h
-    numeric = (network_output(plus, x, p) - network_output(minus, x, p)) / (2 * h)
-    np.testing.assert_allclose(grads.q, numeric, rtol=1e-5, atol=1e-9)
-    # inactive rules have zero derivatives
-    assert np.all(grads.centers[~np.repeat(bank.active[:, None], 2, axis=1)] == 0)
+    numeric = np.zeros((batch, p.max_rules, p.n_outputs))
+    for b, j, v in np.ndindex(numeric.shape):
+        plus, minus = bank.copy(), bank.copy()
+        plus.weights[b, j, v] += h
+        minus.weights[b, j, v] -= h
+        dy = network_output(plus, x, p) - network_output(minus, x, p)
+        numeric[b, j, v] = dy[b, v] / (2 * h)
+    if reducer == "karnik_mendel":  # per output at the active switch points: the mean
+        numeric = numeric.mean(axis=-1, keepdims=True)
+    # central differences of a function linear in ω: error ~ eps·|y|/h ≈ 1e-10
+    np.testing.assert_allclose(numeric[..., 0], activations(bank, x, p), atol=1e-8)
 
 
 def no_change_params(**kw):
     return make_params(index=constant_index(0.5), alpha_grow=0.1, alpha_prune=0.9, **kw)
-
-
-@pytest.mark.parametrize("reducer", REDUCERS)
-def test_exact_gradient_step_is_eta_times_jacobian_transpose_error(reducer):
-    rng = np.random.default_rng(7)
-    rates = dict(eta_center=0.03, eta_width=0.02, eta_weight=0.05)
-    p = no_change_params(batch=2, type_reducer=reducer, gradient="exact", **rates)
-    bank = random_bank(p, rng, k=[6, 4])
-    x = rng.normal(size=(2, 4))
-    e = rng.normal(size=(2, 2))
-    grads = output_gradients(bank, x, p)
-    res = step(bank, x, e, p)
-    assert np.all(res.change == 0)
-    np.testing.assert_allclose(res.y, network_output(bank, x, p), rtol=1e-12)
-    dc = 0.03 * np.einsum("bvrd,bv->brd", grads.centers, e)
-    ds = 0.02 * np.einsum("bvrd,bv->brd", grads.widths, e)
-    dw = 0.05 * np.einsum("bvrk,bv->brk", grads.weights, e)
-    np.testing.assert_allclose(res.bank.centers, bank.centers + dc, rtol=1e-12, atol=1e-14)
-    expect_s = np.maximum(bank.widths + ds, p.width_floor)
-    np.testing.assert_allclose(res.bank.widths, expect_s, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(res.bank.weights, bank.weights + dw, rtol=1e-12, atol=1e-14)
 
 
 def test_paper_gradient_step_matches_equation_38():
@@ -296,7 +271,7 @@ def test_paper_gradient_step_matches_equation_38():
 # ------------------------------------------------------------------------------------------
 
 
-def type1_reference_step(c, s, w, x, e, eta_c, eta_s, eta_w, floor, exact):
+def type1_reference_step(c, s, w, x, e, eta_c, eta_s, eta_w, floor):
     """A straightforward type-1 normalised Gaussian fuzzy network and its update (one net)."""
     r = len(c)
     f = np.array(
@@ -309,10 +284,7 @@ def type1_reference_step(c, s, w, x, e, eta_c, eta_s, eta_w, floor, exact):
     y = phi @ w
     c2, s2, w2 = c.copy(), s.copy(), w.copy()
     for j in range(r):
-        if exact:
-            g = sum(phi[j] * (w[j, v] - y[v]) * e[v] for v in range(len(e)))
-        else:
-            g = sum(w[j, v] * phi[j] * (1 - phi[j]) * e[v] for v in range(len(e)))
+        g = sum(w[j, v] * phi[j] * (1 - phi[j]) * e[v] for v in range(len(e)))
         for i in range(len(x)):
             dx = x[i] - c[j, i]
             c2[j, i] = c[j, i] + eta_c * dx / s[j, i] ** 2 * g
@@ -321,12 +293,11 @@ def type1_reference_step(c, s, w, x, e, eta_c, eta_s, eta_w, floor, exact):
     return c2, s2, w2, y
 
 
-@pytest.mark.parametrize("gradient", ["paper", "exact"])
 @pytest.mark.parametrize("reducer", ["q_factor", "nie_tan", "karnik_mendel"])
-def test_zero_footprint_equals_type1_network(gradient, reducer):
+def test_zero_footprint_equals_type1_network(reducer):
     rng = np.random.default_rng(9)
     rates = dict(eta_center=0.05, eta_width=0.05, eta_weight=0.1)
-    p = no_change_params(batch=2, footprint=0.0, gradient=gradient, type_reducer=reducer, **rates)
+    p = no_change_params(batch=2, footprint=0.0, type_reducer=reducer, **rates)
     bank = random_bank(p, rng, k=[5, 3])
     ref = [
         (bank.centers[b, :k].copy(), bank.widths[b, :k].copy(), bank.weights[b, :k].copy())
@@ -338,8 +309,7 @@ def test_zero_footprint_equals_type1_network(gradient, reducer):
         res = step(bank, x, e, p)
         for b in range(2):
             c2, s2, w2, y = type1_reference_step(
-                *ref[b], x[b], e[b], 0.05, 0.05, 0.1, p.width_floor, gradient == "exact"
-            )
+                *ref[b], x[b], e[b], 0.05, 0.05, 0.1, p.width_floor)
             ref[b] = (c2, s2, w2)
             np.testing.assert_allclose(res.y[b], y, rtol=1e-10, atol=1e-12)
         bank = res.bank
@@ -372,7 +342,7 @@ def test_first_cycle_creates_a_rule_from_the_data():
 
 def test_empty_bank_with_unit_widths_and_a_wide_footprint_is_safe():
     """RuleBank.empty fills width 1.0; with Δσ >= 1 the inactive rows must still be harmless."""
-    p = make_params(initial_width=3.0, footprint=1.0, gradient="exact")
+    p = make_params(initial_width=3.0, footprint=1.0)
     bank = RuleBank.empty(1, 6, 4, 2)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -415,10 +385,9 @@ def test_growth_puts_the_rule_at_the_data(new_rule_width):
     np.testing.assert_allclose(res2.y, network_output(pre, x, p2), rtol=1e-12)
 
 
-@pytest.mark.parametrize("gradient", ["paper", "exact"])
-def test_widths_are_clamped_above_the_footprint(gradient):
+def test_widths_are_clamped_above_the_footprint():
     rng = np.random.default_rng(19)
-    p = no_change_params(batch=2, gradient=gradient, eta_width=1e3, min_width_margin=0.01)
+    p = no_change_params(batch=2, eta_width=1e3, min_width_margin=0.01)
     floor = p.width_floor
     np.testing.assert_allclose(floor, 0.2 + 0.01 * 1.0)
     bank = random_bank(p, rng)
@@ -585,7 +554,7 @@ def test_empty_bank_and_copy():
 
 def test_step_does_not_mutate_and_is_deterministic():
     rng = np.random.default_rng(17)
-    p = make_params(batch=2, alpha_grow=0.45, alpha_prune=0.55, adapt_q=True, eta_q=0.01)
+    p = make_params(batch=2, alpha_grow=0.45, alpha_prune=0.55)
     data = [
         (rng.normal(size=(2, 4)), rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(-3, 1))
         for _ in range(60)
@@ -611,15 +580,13 @@ def test_step_does_not_mutate_and_is_deterministic():
     for a, b in zip(first, second, strict=True):
         for u, v in zip(a, b, strict=True):
             np.testing.assert_array_equal(u, v)
-    qs = np.array([o[3][-3:-1] for o in first])
-    assert np.all((qs >= 0) & (qs <= 1)) and np.any(qs != 0.5)
+    assert len({int(o[3][-1]) for o in first}) == len(data)  # the cycle count advanced
 
 
 @pytest.mark.parametrize("reducer", REDUCERS)
-@pytest.mark.parametrize("gradient", ["paper", "exact"])
-def test_far_away_inputs_give_finite_output(reducer, gradient):
+def test_far_away_inputs_give_finite_output(reducer):
     rng = np.random.default_rng(18)
-    p = make_params(batch=2, type_reducer=reducer, gradient=gradient, index=constant_index(0.5))
+    p = make_params(batch=2, type_reducer=reducer, index=constant_index(0.5))
     bank = random_bank(p, rng, k=[6, 3])
     x = bank.centers[:, 0] + 1e3 * bank.widths[:, 0]
     for sign in (1.0, -1.0):
@@ -686,7 +653,6 @@ def test_per_joint_batch_uses_own_error():
         (dict(eta_center=-1e-3), "eta_center"),
         (dict(eta_width=-1e-3), "eta_width"),
         (dict(eta_weight=-1e-3), "eta_weight"),
-        (dict(eta_q=-1.0), "eta_q"),
         (dict(max_rules=0), "max_rules"),
         (dict(batch=0), "batch"),
         (dict(n_inputs=0), "n_inputs"),
@@ -696,11 +662,9 @@ def test_per_joint_batch_uses_own_error():
         (dict(min_width_margin=0.9), "min_width_margin"),
         (dict(type_reducer="centroid"), "type_reducer"),
         (dict(index="other"), "index"),
-        (dict(gradient="full"), "gradient"),
         (dict(new_rule_width="widest"), "new_rule_width"),
         (dict(at_capacity="grow"), "at_capacity"),
         (dict(epsilon=0.0), "epsilon"),
-        (dict(adapt_q=True, type_reducer="nie_tan"), "adapt_q"),
         (dict(new_rule_weight="zero"), "new_rule_weight"),
         (dict(experience_scale=0.0), "experience_scale"),
         (dict(weight_limit=0.0), "weight_limit"),
@@ -716,7 +680,7 @@ def test_step_rejects_wrong_shapes():
     bank = p.new_bank()
     with pytest.raises(ValueError, match="x must have shape"):
         step(bank, np.zeros((1, 3)), np.zeros((1, 2)), p)
-    with pytest.raises(ValueError, match="e must have shape"):
+    with pytest.raises(ValueError, match="sigma must have shape"):
         step(bank, np.zeros((1, 4)), np.zeros((1, 3)), p)
     with pytest.raises(ValueError, match="bank shape"):
         step(RuleBank.empty(1, 5, 4, 2), np.zeros((1, 4)), np.zeros((1, 2)), p)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from lockstep import step_in_lockstep
 
-from sot2_drake.core.fuzzy import _forward
+from sot2_drake.core.fuzzy import forward_pass
 from sot2_drake.core.fuzzy_composite import (
     LOCAL_FIRST,
     CompositeSample,
@@ -131,7 +131,7 @@ def test_the_covariances_follow_growth_and_pruning():
     np.testing.assert_array_equal(grown.covariance[0, :2], pruned.covariance[0, :2])
     # the new rule's fitted part is the network's local fit at its centre
     pb = pruned.bank
-    phi = _forward(pb.centers, pb.widths, pb.weights[:, :, :2], pb.active, pb.q, far,
+    phi = forward_pass(pb.centers, pb.widths, pb.weights[:, :, :2], pb.active, pb.q, far,
                    params.base).psi[0]
     np.testing.assert_allclose(grown.fit[0, 2], phi @ pruned.fit[0], rtol=1e-12)
 
@@ -157,7 +157,7 @@ def test_the_normalised_rate_moves_the_output_as_one_rule_would():
 
         def output(b, x=x, xi_full=xi_full):
             values = np.einsum("rpm,p->rm", b.weights[0].reshape(4, 3, 2), xi_full)[None]
-            return _forward(b.centers, b.widths, values, b.active, b.q, x, fb).y[0]
+            return forward_pass(b.centers, b.widths, values, b.active, b.q, x, fb).y[0]
 
         change = output(result.bank) - output(bank)
         one_rule = fb.eta_weight * (xi_full @ xi_full) * sigma[0]

@@ -9,10 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from paper_cycle_oracle import paper_step
 
 from sot2_drake.core.fuzzy import network_output
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
-from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 PAPER_OPTIONS = list(itertools.product(
@@ -42,7 +42,8 @@ def base_params(rng: np.random.Generator, reducer: str, width: str, weight: str,
 @pytest.mark.parametrize("options", PAPER_OPTIONS)
 def test_with_the_paper_options_it_is_the_paper_cycle(options):
     """Index growth and pruning, constant consequents, no leakage: step for step the paper's
-    cycle (fuzzy_learning.step), over 60 cycles of random inputs from an empty bank."""
+    cycle (the NumPy transcription of (31)-(38) in paper_cycle_oracle.py), over 60 cycles of
+    random inputs from an empty bank."""
     rng = np.random.default_rng(abs(hash(options)) % 2**32)
     for _ in range(4):
         base = base_params(rng, *options)
@@ -53,7 +54,7 @@ def test_with_the_paper_options_it_is_the_paper_cycle(options):
         for _ in range(60):
             x = rng.normal(scale=1.5, size=(base.batch, base.n_inputs))
             e = rng.normal(scale=0.3, size=(base.batch, base.n_outputs))
-            paper = step(bank_a, x, e, base)
+            paper = paper_step(bank_a, x, e, base)
             mine = evolving_step(bank_b, activity, x, e, np.zeros((base.batch, 0)), evolving)
             np.testing.assert_array_equal(mine.change, paper.change)
             np.testing.assert_array_equal(mine.bank.active, paper.bank.active)

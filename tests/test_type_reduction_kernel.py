@@ -9,11 +9,11 @@ import itertools
 
 import numpy as np
 import pytest
+from paper_cycle_oracle import library_paper_step
 
 from sot2_drake.core import fuzzy, type_reduction_kernel
 from sot2_drake.core.fuzzy import activations, karnik_mendel_interval, network_output
 from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
-from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 
 needs_numba = pytest.mark.skipif(not type_reduction_kernel.AVAILABLE,
@@ -125,12 +125,11 @@ def subnormal_bank(p: FuzzyParameters) -> tuple[RuleBank, np.ndarray]:
     return bank, np.zeros((1, 1))
 
 
-@pytest.mark.parametrize("gradient", ["paper", "exact"])
-def test_subnormal_firing_gives_finite_activations(gradient):
+def test_subnormal_firing_gives_finite_activations():
     """θ_j/Σθ is formed as a ratio (≤ 1): θ·(1/Σθ) overflowed at a subnormal Σθ and put NaN
     into the activations and the learnt bank."""
     p = FuzzyParameters(n_inputs=1, n_outputs=1, initial_width=1.0, footprint=0.5, max_rules=2,
-                        type_reducer="karnik_mendel", gradient=gradient, kernel="numpy",
+                        type_reducer="karnik_mendel", kernel="numpy",
                         alpha_grow=1e-9, alpha_prune=0.999999)
     bank, x = subnormal_bank(p)
     fr = fuzzy.rule_firing(bank, x, p)
@@ -139,21 +138,21 @@ def test_subnormal_firing_gives_finite_activations(gradient):
     np.testing.assert_allclose([y_l[0, 0], y_r[0, 0]], [-1.0, 0.5])
     with np.errstate(over="raise", invalid="raise", divide="raise"):
         np.testing.assert_allclose(activations(bank, x, p), [[0.5, 0.5]])
-        res = step(bank, x, np.full((1, 1), 0.3), p)
+        res = library_paper_step(bank, x, np.full((1, 1), 0.3), p)
     assert res.change.tolist() == [0] and np.isfinite(res.bank.pack()).all()
     if type_reduction_kernel.AVAILABLE:
-        got = step(bank, x, np.full((1, 1), 0.3), dataclasses.replace(p, kernel="numba"))
+        got = library_paper_step(bank, x, np.full((1, 1), 0.3),
+                                 dataclasses.replace(p, kernel="numba"))
         np.testing.assert_allclose(got.bank.pack(), res.bank.pack(), rtol=1e-12, atol=1e-12)
 
 
 @needs_numba
-@pytest.mark.parametrize("gradient", ["paper", "exact"])
-def test_clipped_weights_step_for_step(gradient):
+def test_clipped_weights_step_for_step():
     """The paper cycle with Karnik-Mendel on the kernel and on NumPy, with a weight limit that
     the weights reach (equal consequents: ties at the optimum), step for step."""
     rng = np.random.default_rng(31)
     ref = FuzzyParameters(n_inputs=3, n_outputs=2, initial_width=1.0, footprint=0.25, batch=2,
-                          max_rules=5, type_reducer="karnik_mendel", gradient=gradient,
+                          max_rules=5, type_reducer="karnik_mendel",
                           eta_weight=0.5, eta_center=0.02, eta_width=0.02, weight_limit=0.3,
                           kernel="numpy")
     ker = dataclasses.replace(ref, kernel="numba")
@@ -161,7 +160,8 @@ def test_clipped_weights_step_for_step(gradient):
     clipped = 0
     for _ in range(300):
         x, e = rng.normal(size=(2, 3)), rng.normal(scale=0.5, size=(2, 2))
-        a, b = step(bank_ref, x, e, ref), step(bank_ker, x, e, ker)
+        a = library_paper_step(bank_ref, x, e, ref)
+        b = library_paper_step(bank_ker, x, e, ker)
         np.testing.assert_array_equal(b.change, a.change)
         np.testing.assert_allclose(b.bank.pack(), a.bank.pack(), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-12)

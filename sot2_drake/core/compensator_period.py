@@ -1,4 +1,4 @@
-"""The compensator's whole period in one compiled call (both cycles).
+"""The compensator's whole period in one compiled call.
 
 Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the networks' inputs
 (:func:`~sot2_drake.core.compensator_inputs.form_inputs`), with the residual fit the last
@@ -25,17 +25,16 @@ import numpy as np
 from sot2_drake.core import (
     compensator_inputs,
     fuzzy_evolving_kernel,
-    fuzzy_kernel,
     inverse_dynamics_kernel,
     residual_sample_kernel,
 )
 from sot2_drake.core.compensator_inputs import form_inputs
 from sot2_drake.core.fuzzy_evolving_loops import _evolving_kernel_into
-from sot2_drake.core.fuzzy_kernel_loops import _packed_kernel, numba
+from sot2_drake.core.fuzzy_kernel_loops import numba
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
 from sot2_drake.core.residual_sample_kernel import sample_step
 
-__all__ = ["AVAILABLE", "evolving_period", "paper_period", "warm_up"]
+__all__ = ["AVAILABLE", "evolving_period", "warm_up"]
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the compensator calls each step itself)."""
@@ -97,26 +96,8 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     return status, change
 
 
-def paper_period(x, x_d, a_d, bank, matrix, k_in, whole_arm, no_torque, limits, cfg):
-    """The paper cycle's period: the inputs (:func:`~sot2_drake.core.compensator_inputs.
-    form_inputs`, no torque check: the paper cycle has none) and the compiled cycle
-    (``fuzzy_kernel_loops._packed_kernel``) on the packed bank, which it replaces by the next
-    one in place (the cycle reads it whole first: Drake's update buffer, holding the current
-    bank on entry, is updated where it is); returns ``(status, out, change)`` with the kernel's
-    ``out`` (y, k_d and num_rules after the bank), ``out`` empty (and ``bank`` unchanged) when
-    ``status`` is ``NON_FINITE``."""
-    features, signal, _, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, no_torque,
-                                              limits, False)
-    if status == compensator_inputs.NON_FINITE:
-        return status, np.zeros(0), np.zeros(0, dtype=np.int8)
-    out, change = _packed_kernel(bank, features, signal, cfg)
-    bank[:] = out[:bank.size]
-    return status, out, change
-
-
 if AVAILABLE:
     evolving_period = numba.njit(cache=True)(evolving_period)
-    paper_period = numba.njit(cache=True)(paper_period)
 
 
 def warm_up() -> None:
@@ -128,4 +109,3 @@ def warm_up() -> None:
     residual_sample_kernel.warm_up()
     inverse_dynamics_kernel.warm_up()
     fuzzy_evolving_kernel._ensure_compiled()
-    fuzzy_kernel._ensure_compiled("packed")

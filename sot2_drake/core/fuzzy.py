@@ -1,11 +1,12 @@
-"""Self-organizing interval type-2 fuzzy neural network: a Drake-free NumPy core.
+"""The interval type-2 fuzzy inference, eqs. (27)-(30): a Drake-free NumPy reference.
 
-This module implements SPEC section 3 (the paper's equations (27)-(38), Sun, Zhao & Liu,
-*Entropy* 2023, 25(5), 789) on a fixed-capacity rule bank with a leading batch axis ``B`` of
-independent networks:
+The network's forward pass (Sun, Zhao & Liu, *Entropy* 2023, 25(5), 789; the map from the
+paper's equations to the code is ``docs/equations.md``) on a fixed-capacity rule bank with a
+leading batch axis ``B`` of independent networks:
 
-* ``B = 1``: one network for the whole arm, ``x = [e, ė, q, q̇] ∈ R^{4n}``, ``y ∈ R^n``;
-* ``B = n``: one network per joint, ``x_i = [e_i, ė_i, q_i, q̇_i]``, ``y_i`` scalar.
+* ``B = 1``: one network for the whole arm, ``x ∈ R^{k·n}`` (the paper's ``[e, ė, q, q̇]``),
+  ``y ∈ R^n``;
+* ``B = n``: one network per joint, ``x_i`` the kinds of joint ``i``, ``y_i`` scalar.
 
 Equation-to-code map
 --------------------
@@ -14,37 +15,19 @@ Equation-to-code map
 (28)       :func:`rule_firing` (product t-norm in log space, max-shifted normalisation)
 (29)-(30)  :func:`type_reduce`, :func:`network_output` (q-factor; Nie-Tan and exact
            Karnik-Mendel options, :func:`karnik_mendel_interval`)
-(31)       :func:`estimation_error`
-(32)       :func:`experience_error`
-(33)       :func:`rule_index`
-(34)-(35)  growth inside :func:`step`
-(36)       pruning inside :func:`step` (the least active rule by :func:`activations`)
-(37)-(38)  the gradient step inside :func:`step`; exact derivatives in :func:`output_gradients`
+(31)-(38)  the cycle: :mod:`sot2_drake.core.fuzzy_evolving`
 =========  ===========================================================================
 
-Choices this module makes (the paper leaves them open; see SPEC section 3)
---------------------------------------------------------------------------
-* ``T_g`` is ``bank.cycle`` (the number of control cycles completed before the current one,
-  i.e. ``t / t_s`` at the sampling instant of the current cycle), guarded to ``T_g >= 2``.
-* In a cycle where a network has no rule, the first rule is created and ``k_d`` is reported as
-  NaN for that network (the index is undefined at ``K = 0``).
-* The output ``y`` returned by :func:`step` is computed with the post-structure, pre-gradient
-  parameters: it is the compensation fed forward in this cycle. The gradient step then uses the
-  same forward pass, and ``σ`` is clamped afterwards.
+Choices this module makes (the paper leaves them open; ``docs/equations.md``)
+-----------------------------------------------------------------------------
 * Normalisation (28) is softmax-like. Every log-firing is ``<= 0``, so the unshifted ``exp``
   cannot overflow; the max shift (per branch for the q-factor, the upper maximum for Nie-Tan and
   KM) is applied whenever a firing sum falls below ``1e-250`` (far-away inputs), where the
   unshifted sum could underflow to 0/0. Elsewhere both give the same result to round-off, and
   skipping the shift saves two NumPy calls per cycle.
-* The width floor is ``Δσ_i + min_width_margin · θ_M,i`` (the margin is relative to the preset
-  width of each input dimension, because input scales differ by ~50x).
-* Rules are kept compacted: active rules occupy the first ``K`` slots in creation order (growth
-  writes slot ``K``; pruning shifts the later rules down by one). "newest" therefore means the
-  highest-index active rule. Inactive rows hold zero centres and weights and the preset width
-  (``RuleBank.empty`` fills width 1.0 unless told otherwise; use ``FuzzyParameters.new_bank``).
-* ``at_capacity="skip"`` (default): a growth request with all ``max_rules`` slots active is
-  ignored (``change = 0``). ``"replace_least_active"``: the least active rule is removed and the
-  new rule appended; ``change = +1`` is reported although ``num_rules`` is unchanged.
+* Rules are kept compacted: active rules occupy the first ``K`` slots in creation order.
+  Inactive rows hold zero centres and weights and the preset width (``RuleBank.empty`` fills
+  width 1.0 unless told otherwise; use the parameters' ``new_bank``).
 * The "type-reduced activation" ``φ_j`` used by pruning and by the paper-form gradient is, per
   type reducer: q-factor ``(1-q)φ̄_j + qφ_j``; Nie-Tan ``(f̄_j+f_j)/Σ_k(f̄_k+f_k)``; exact
   Karnik-Mendel, per output ``υ``, ``½(θˡ_jυ/Σθˡ + θʳ_jυ/Σθʳ)`` with ``θ`` the firing levels
@@ -56,43 +39,33 @@ Choices this module makes (the paper leaves them open; see SPEC section 3)
   point whose centroid is within ``KM_TIE·max_j|ω_jυ|`` (≈ 9e-13 relative) of the optimum is
   taken — with all consequents equal ``φ_j = ½(f_j/Σf + f̄_j/Σf̄)`` — rather than the one the
   round-off favours, so that the compiled kernel and this code agree.
-* ``gradient="exact"`` is supported for all three reducers; for Karnik-Mendel it
-  differentiates through the active switch points (exact almost everywhere: the switch points
-  are piecewise constant).
-* ``adapt_q`` (q-factor only): ``q += η_q (y̲ - ȳ)·e``, clipped to ``[0, 1]``.
-
-Contract of :func:`step`: it never mutates its input bank; the returned bank shares no array
-with it (``StepResult.change`` may be a shared read-only zero array). Structural decisions
-(grow/prune) are per-network scalars and are taken on Python floats; all numerical work is
-vectorized across batch, rules and inputs (no Python loop over rules).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_kernel
+from sot2_drake.core import fuzzy_kernel_loops
 from sot2_drake.core.fuzzy_types import (
     KM_TIE,
     TINY_SUM,
     TYPE_REDUCERS,
     FuzzyParameters,
     RuleBank,
-    StepResult,
+    kernel_unsupported_reason,
 )
 
 __all__ = [
-    "OutputGradients",
+    "ForwardPass",
     "RuleFiring",
     "activations",
     "karnik_mendel_interval",
     "memberships",
+    "forward_pass",
     "network_output",
-    "output_gradients",
     "rule_firing",
     "type_reduce",
 ]
@@ -269,8 +242,8 @@ def karnik_mendel_interval(
     return y_l, y_r
 
 
-class _Forward(NamedTuple):
-    """Everything the gradient step needs from one forward pass."""
+class ForwardPass(NamedTuple):
+    """One forward pass (27)-(30): what the cycle's output, pruning and gradient step read."""
 
     logf: np.ndarray  # (B, 2, R)
     diff: np.ndarray  # (B, R, d)
@@ -316,7 +289,7 @@ def _safe_ratio(a: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.divide(a, d, out=np.zeros_like(a), where=d > 0)
 
 
-def _forward(
+def forward_pass(
     c: np.ndarray,
     s: np.ndarray,
     w: np.ndarray,
@@ -324,7 +297,7 @@ def _forward(
     q: np.ndarray,
     x: np.ndarray,
     params: FuzzyParameters,
-) -> _Forward:
+) -> ForwardPass:
     """Eqs. (27)-(30) on raw arrays. Every exponent is <= 0, so the unshifted ``exp`` cannot
     overflow; the softmax-style max shift is applied whenever a firing sum is small enough to
     lose precision (far-away inputs), which gives the same result to round-off otherwise. A
@@ -343,7 +316,7 @@ def _forward(
             coef = _q_weights(q, cache) * _safe_reciprocal(f.sum(axis=-1))
         psi = np.vecmat(coef, f)  # (1-q)φ̄ + qφ
         y = np.vecmat(psi, w)
-        return _Forward(logf, diff, d2, sb, f, psi, y, coef, None)
+        return ForwardPass(logf, diff, d2, sb, f, psi, y, coef, None)
     # Nie-Tan and KM combine both branches: one common shift (the upper maximum).
     if min(f[:, 0].sum(axis=-1).tolist()) < TINY_SUM:
         f = _shifted_exp(logf, common=True)
@@ -352,7 +325,7 @@ def _forward(
         inv_s = _safe_reciprocal(fs.sum(axis=-1))
         psi = fs * inv_s[:, None]
         y = np.vecmat(psi, w)
-        return _Forward(logf, diff, d2, sb, f, psi, y, inv_s, None)
+        return ForwardPass(logf, diff, d2, sb, f, psi, y, inv_s, None)
     y_l, y_r, up_l, up_r, dl, dr = _km_core(f[:, 1], f[:, 0], w)
     fu, fl = f[:, 0, :, None], f[:, 1, :, None]
     # θ_j/Σθ at the active switch points (<= 1; θ·(1/Σθ) could overflow at subnormal Σθ)
@@ -360,7 +333,7 @@ def _forward(
     qr = _safe_ratio(np.where(up_r, fu, fl), dr[:, None, :])
     psi = 0.5 * (ql + qr)  # (B, R, m)
     y = np.where(np.isfinite(y_l), 0.5 * (y_l + y_r), 0.0)
-    return _Forward(logf, diff, d2, sb, f, psi, y, None, (y_l, y_r, up_l, up_r, ql, qr))
+    return ForwardPass(logf, diff, d2, sb, f, psi, y, None, (y_l, y_r, up_l, up_r, ql, qr))
 
 
 def type_reduce(
@@ -396,12 +369,16 @@ def network_output(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np
     """Eqs. (27)-(30): the network output ``y(t)``, ``(B, m)``, for the bank as it is."""
     x = np.asarray(x, dtype=float)
     _check_shapes(bank, x, params)
-    kernel_step = params._cache.get("kernel_step", _UNRESOLVED)
-    if kernel_step is _UNRESOLVED:
-        kernel_step = _resolve_kernel(params)
-    if kernel_step is not None:  # the compiled forward pass, the same arithmetic
-        return fuzzy_kernel._output_checked(bank, x, params)
-    return _forward(
+    if params.kernel != "numpy" and kernel_unsupported_reason(params) is None:
+        # the compiled forward pass (fuzzy_kernel_loops.output_kernel), the same arithmetic
+        args = [np.ascontiguousarray(a, dtype=float) for a in (
+            bank.centers, bank.widths, bank.weights)]
+        return fuzzy_kernel_loops.output_kernel(
+            *args, np.ascontiguousarray(bank.active, dtype=bool),
+            np.ascontiguousarray(bank.q, dtype=float), np.ascontiguousarray(x),
+            params._cache["footprint"], int(fuzzy_kernel_loops.REDUCER_CODES[
+                params.type_reducer]))
+    return forward_pass(
         bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params
     ).y.copy()
 
@@ -414,100 +391,6 @@ def activations(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.nd
     """
     x = np.asarray(x, dtype=float)
     _check_shapes(bank, x, params)
-    fw = _forward(bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params)
+    fw = forward_pass(bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params)
     psi = fw.psi if fw.psi.ndim == 2 else fw.psi.mean(axis=-1)
     return np.where(bank.active, psi, 0.0)
-
-
-# --------------------------------------------------------------------------------------------
-# Gradients: (37)-(38)
-# --------------------------------------------------------------------------------------------
-
-
-def _log_sensitivities(fw: _Forward, w: np.ndarray) -> np.ndarray:
-    """``G[b, k, j, υ] = ∂y_υ / ∂ ln f^k_j`` (k = 0 upper, 1 lower), shape ``(B, 2, R, m)``."""
-    f = fw.f
-    if fw.km is not None:  # ∂y_l/∂ln θ_j = θ_j (ω_j - y_l)/Σθ, the same for y_r
-        y_l, y_r, up_l, up_r, ql, qr = fw.km
-        a_l = ql * (w - y_l[:, None, :])  # (B, R, m)
-        a_r = qr * (w - y_r[:, None, :])
-        g_up = 0.5 * (np.where(up_l, a_l, 0.0) + np.where(up_r, a_r, 0.0))
-        g_lo = 0.5 * (np.where(up_l, 0.0, a_l) + np.where(up_r, 0.0, a_r))
-        return np.stack((g_up, g_lo), axis=1)
-    if fw.coef is not None and fw.coef.ndim == 2:  # q-factor
-        wphi = fw.coef[:, :, None] * f  # ((1-q)φ̄, qφ)  (B, 2, R)
-        phi = f / f.sum(axis=-1, keepdims=True)
-        y_branch = phi @ w  # (ȳ, y̲)  (B, 2, m)
-    else:  # Nie-Tan
-        wphi = f * fw.coef[:, None, None]
-        y_branch = np.broadcast_to(fw.y[:, None, :], (f.shape[0], 2, w.shape[-1]))
-    return wphi[..., None] * (w[:, None] - y_branch[:, :, None, :])
-
-
-@dataclass(frozen=True, eq=False)
-class OutputGradients:
-    """Exact derivatives of the network output ``y_υ`` (:func:`output_gradients`).
-
-    Attributes:
-        centers: ``(B, m, R, d)`` ``∂y_υ/∂c_ij``.
-        widths: ``(B, m, R, d)`` ``∂y_υ/∂σ_ij``.
-        weights: ``(B, m, R, m)`` ``∂y_υ/∂ω_jκ`` (zero unless ``κ = υ``).
-        q: ``(B, m)`` ``∂y_υ/∂q`` (zero unless the reducer is the q-factor).
-    """
-
-    centers: np.ndarray
-    widths: np.ndarray
-    weights: np.ndarray
-    q: np.ndarray
-
-
-def output_gradients(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> OutputGradients:
-    """Exact ``∂y/∂c``, ``∂y/∂σ``, ``∂y/∂ω``, ``∂y/∂q`` of eqs. (27)-(30), through the
-    normalisation (the full Jacobian the paper's (38) approximates by its diagonal term).
-
-    With ``G^k_jυ = ∂y_υ/∂ln f^k_j`` (k = upper, lower): ``∂y_υ/∂c_ij = Σ_k G^k_jυ
-    (x_i-c_ij)/s^k_ij²`` and ``∂y_υ/∂σ_ij = Σ_k G^k_jυ (x_i-c_ij)²/s^k_ij³`` with
-    ``s^k = σ ± Δσ``; ``∂y_υ/∂ω_jκ = δ_υκ φ_jυ``. For Karnik-Mendel the derivative is taken
-    at the active switch points. Inactive rules get zeros.
-    """
-    x = np.asarray(x, dtype=float)
-    _check_shapes(bank, x, params)
-    w, act = bank.weights, bank.active
-    fw = _forward(bank.centers, bank.widths, w, act, bank.q, x, params)
-    g = _log_sensitivities(fw, w)  # (B, 2, R, m)
-    inv2 = 1.0 / (fw.sb * fw.sb)  # (B, 2, R, d)
-    mask = act[:, None, :, None]
-    d_c = np.einsum("bkjv,bkji->bvji", g, inv2) * fw.diff[:, None]
-    d_s = np.einsum("bkjv,bkji->bvji", g, inv2 / fw.sb) * fw.d2[:, None]
-    d_c = np.where(mask, d_c, 0.0)
-    d_s = np.where(mask, d_s, 0.0)
-    b, r, m = w.shape
-    psi = fw.psi if fw.psi.ndim == 3 else np.broadcast_to(fw.psi[:, :, None], (b, r, m))
-    eye = np.eye(m)
-    d_w = psi.transpose(0, 2, 1)[:, :, :, None] * eye[None, :, None, :]
-    d_w = np.where(act[:, None, :, None], d_w, 0.0)
-    if params.type_reducer == "q_factor":
-        phi = fw.f / fw.f.sum(axis=-1, keepdims=True)
-        y_branch = phi @ w
-        d_q = y_branch[:, 1] - y_branch[:, 0]
-    else:
-        d_q = np.zeros((b, m))
-    return OutputGradients(centers=d_c, widths=d_s, weights=d_w, q=d_q)
-
-
-# --------------------------------------------------------------------------------------------
-# One control cycle
-# --------------------------------------------------------------------------------------------
-
-
-def _resolve_kernel(params: FuzzyParameters) -> Callable[..., StepResult] | None:
-    """The compiled kernel's step for ``params`` (``None``: the NumPy path), cached."""
-    impl = None
-    if params.kernel != "numpy":
-        if fuzzy_kernel.unsupported_reason(params) is None:
-            impl = fuzzy_kernel._step_checked
-    params._cache["kernel_step"] = impl
-    return impl
-
-
-_UNRESOLVED = object()

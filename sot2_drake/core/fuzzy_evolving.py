@@ -1,9 +1,9 @@
-"""The self-evolving cycle: structure that grows where the arm goes, learning that stays bounded.
+"""The self-evolving cycle, eqs. (31)-(38) and beyond: the one cycle of every compensator.
 
-The paper's cycle (:func:`sot2_drake.core.fuzzy_learning.step`) grows and prunes on the index
-k_d of (33) and learns from the tracking error e (38). This cycle keeps the paper's inference
-(27)-(30) (:func:`sot2_drake.core.fuzzy._forward`) and generalises the rest, each part an option
-of :class:`EvolvingParameters`:
+The paper's cycle (Fig. 4) grows and prunes on the index k_d of (31)-(33) and learns from the
+tracking error e (38). This cycle keeps the paper's inference (27)-(30)
+(:func:`sot2_drake.core.fuzzy.forward_pass`) and generalises the rest, each part an option of
+:class:`EvolvingParameters` (the paper's own choice is the first of each):
 
 * **teaching signal** σ: whatever the caller passes — e as printed in (38), or the sliding
   variable s = Λe + ė of the Lyapunov-based adaptive fuzzy SMC laws (with V = ½sᵀHs +
@@ -35,9 +35,9 @@ of :class:`EvolvingParameters`:
   while the actuation saturates).
 
 With growth and pruning ``"index"``, constant consequents, no leakage or dead zone and an
-infinite-or-scalar limit, one cycle is the paper's cycle exactly (tested against
-:func:`~sot2_drake.core.fuzzy_learning.step`). The centre and width step is the paper form of
-(38) with the rule consequents c_j in place of ω_j.
+infinite-or-scalar limit, one cycle is the paper's cycle (31)-(38) exactly (tested against a
+NumPy transcription of the paper's equations, ``tests/paper_cycle_oracle.py``). The centre and
+width step is the paper form of (38) with the rule consequents c_j in place of ω_j.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sot2_drake.core import fuzzy_evolving_kernel
-from sot2_drake.core.fuzzy import _forward
+from sot2_drake.core.fuzzy import forward_pass
 from sot2_drake.core.fuzzy_composite import (
     RESIDUAL_LEARNING,
     RESIDUAL_REGRESSORS,
@@ -59,17 +59,76 @@ from sot2_drake.core.fuzzy_composite import (
     global_slots,
     new_covariance,
 )
-from sot2_drake.core.fuzzy_learning import rule_index
-from sot2_drake.core.fuzzy_types import FuzzyParameters, PackedEvolvingResult, RuleBank
+from sot2_drake.core.fuzzy_types import (
+    INDEX_READINGS,
+    FuzzyParameters,
+    IndexFunction,
+    PackedEvolvingResult,
+    RuleBank,
+)
 
 __all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters",
-           "EvolvingResult", "PackedEvolvingResult", "evolving_step", "evolving_step_packed"]
+           "EvolvingResult", "PackedEvolvingResult", "estimation_error", "evolving_step",
+           "evolving_step_packed", "experience_error", "rule_index"]
 
 GROWTH = ("index", "novelty")
 WEIGHT_RATES = ("firing", "normalized")
 LEAKAGE_MODIFICATIONS = ("sigma", "e", "e_per_output")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
+
+
+def _guard_cycles(cycles: float) -> float:
+    return float(cycles) if cycles > 2 else 2.0
+
+
+def estimation_error(num_rules: np.ndarray | int, cycles: float) -> np.ndarray:
+    """Eq. (31): ``ρ1 = (K ln²T_g - ln K) / T_g`` with ``T_g`` guarded to ``>= 2``.
+
+    NaN where ``K = 0``.
+    """
+    k = np.asarray(num_rules, dtype=float)
+    tg = _guard_cycles(cycles)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_k = np.where(k > 0, np.log(np.where(k > 0, k, 1.0)), np.nan)
+    return (k * math.log(tg) ** 2 - log_k) / tg
+
+
+def experience_error(e: np.ndarray) -> np.ndarray:
+    """Eq. (32): ``ρ2 = ½ eᵀe`` over the last axis (each network's own outputs)."""
+    e = np.asarray(e, dtype=float)
+    return 0.5 * np.vecdot(e, e)
+
+
+def rule_index(
+    num_rules: np.ndarray | int,
+    cycles: float,
+    rho2: np.ndarray | float,
+    index: str | IndexFunction = "ratio",
+    epsilon: float = 1e-12,
+) -> np.ndarray:
+    """Eq. (33), the rule increase/decrease index ``k_d`` (NaN where ``K = 0``).
+
+    ``"ratio"`` (default reading): ``k_d = ρ1 / (ρ1 + ρ2 + ε) ∈ [0, 1)``;
+    ``"literal"``: ``k_d = (K-1)² ln²T_g / (2 K T_g)``; a callable gets
+    ``(num_rules, T_g, ρ2)`` with ``T_g`` guarded to ``>= 2``. ``T_g`` is the number of control
+    cycles completed before the current one (``bank.cycle``).
+    """
+    k = np.asarray(num_rules, dtype=float)
+    tg = _guard_cycles(cycles)
+    rho2 = np.asarray(rho2, dtype=float)
+    if callable(index):
+        kd = np.asarray(index(np.asarray(num_rules), tg, rho2), dtype=float)
+        shape = np.broadcast_shapes(k.shape, rho2.shape)
+        return np.where(k > 0, np.broadcast_to(kd, shape), np.nan)
+    if index == "ratio":
+        rho1 = estimation_error(k, tg)
+        return rho1 / (rho1 + rho2 + epsilon)
+    if index == "literal":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kd = (k - 1.0) ** 2 * math.log(tg) ** 2 / (2.0 * k * tg)
+        return np.where(k > 0, kd, np.nan)
+    raise ValueError(f"index must be one of {INDEX_READINGS} or a callable, got {index!r}")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -181,9 +240,6 @@ class EvolvingParameters:
         limit = np.broadcast_to(np.asarray(self.weight_limit, dtype=float), (m,)).copy()
         if np.any(np.isnan(limit)) or np.any(limit <= 0):
             raise ValueError(f"weight_limit must be > 0 (inf for none), got {self.weight_limit}")
-        if base.gradient != "paper" or base.adapt_q:
-            raise ValueError("the self-evolving cycle uses the paper-form gradient of (38) "
-                             "(gradient='paper') and a fixed q (adapt_q=False)")
         # bound of each stored weight (P·m,), P-major: L_υ for the constant, L_υ/scale_p else
         bound = np.concatenate([limit] + [limit / s for s in scale])
         self._cache.update(limit=limit, bound=bound, bounded=bool(np.isfinite(limit).any()),
@@ -239,6 +295,14 @@ class EvolvingResult(NamedTuple):
     global fit in slot R with G = 1)."""
 
 
+def _shaped(name: str, value: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``value`` as a float array of ``shape`` (``reshape`` semantics), or ValueError naming it."""
+    arr = np.asarray(value, dtype=float)
+    if arr.size != shape[0] * shape[1]:
+        raise ValueError(f"{name} must have shape {shape}, got shape {arr.shape}")
+    return arr.reshape(shape)
+
+
 def _consequents(w: np.ndarray, xi_full: np.ndarray, p: int, m: int) -> np.ndarray:
     """c_j = W_j ξ̃ per network and rule: ``(B, R, m)`` from W ``(B, R, P·m)``, ξ̃ ``(B, P)``."""
     if p == 1:
@@ -291,11 +355,13 @@ def evolving_step(
     cache = base._cache
     b, r, d = cache["shape"]
     m, p = base.n_outputs, params.n_regressors
-    x = np.asarray(x, dtype=float).reshape(b, d)
-    sigma = np.asarray(sigma, dtype=float).reshape(b, m)
+    if bank.centers.shape != (b, r, d) or bank.weights.shape != (b, r, p * m):
+        raise ValueError(f"bank shape {bank.centers.shape} (weights {bank.weights.shape}) does "
+                         f"not match the parameters: {(b, r, d)} (weights {(b, r, p * m)})")
+    x, sigma = _shaped("x", x, (b, d)), _shaped("sigma", sigma, (b, m))
     xi_full = np.ones((b, p))
     if p > 1:
-        xi_full[:, 1:] = np.asarray(xi, dtype=float).reshape(b, p - 1)
+        xi_full[:, 1:] = _shaped("xi", xi, (b, p - 1))
     theta = cache["theta"]
     c, s, w = bank.centers.copy(), bank.widths.copy(), bank.weights.copy()
     act = bank.active.copy()
@@ -316,7 +382,7 @@ def evolving_step(
             if p > 1:
                 zs[:, 1:] = np.asarray(composite.xi, dtype=float).reshape(b, p - 1)
             scale_full = params._cache["scale_full"]
-            at_sample = _forward(c, s, _consequents(w, zs, p, m), act, bank.q, xs, base)
+            at_sample = forward_pass(c, s, _consequents(w, zs, p, m), act, bank.q, xs, base)
             composite_update(fit_all, cov_all, act, _activations(at_sample.psi), zs / scale_full,
                              np.asarray(composite.target, dtype=float).reshape(b, m),
                              scale_full, params.forgetting, params.initial_covariance * p,
@@ -328,7 +394,7 @@ def evolving_step(
         kd = rule_index(k, tg, 0.5 * ee, base.index, base.epsilon)
     change = np.zeros(b, dtype=np.int8)
 
-    fw = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)  # the firing
+    fw = forward_pass(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)  # the firing
     best = np.where(act, fw.logf[:, 0], -np.inf).max(axis=1)  # ln max_j f̄_j(x)
     psi_before = _activations(fw.psi)
     for row in range(b):
@@ -373,7 +439,7 @@ def evolving_step(
             local = None
             if kk > 0 and (params.new_rule_weight != "error" or fit is not None):
                 # the network's local consequent at x, from the bank as it is after a removal
-                local = _forward(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)
+                local = forward_pass(c, s, _consequents(w, xi_full, p, m), act, bank.q, x, base)
             if params.new_rule_weight != "error" and local is not None:
                 new_weight += (local.y[row] if p == 1
                                else _activations(local.psi)[row] @ w[row])
@@ -393,7 +459,7 @@ def evolving_step(
     else:  # (W_j + F_j [+ F_0]) ξ̃
         values = _consequents(w + fit + fit_all[:, r:].sum(axis=1, keepdims=True), xi_full, p,
                               m)
-    fw = _forward(c, s, values, act, bank.q, x, base)
+    fw = forward_pass(c, s, values, act, bank.q, x, base)
     y = fw.y.copy()
     limit = params._cache["limit"]
     if params._cache["bounded"] and p > 1:  # constant consequents: y is a mean of bounded ω

@@ -21,13 +21,13 @@ any batch ``B``, type-1 (``Δσ = 0``) and
 type-2 — i.e. whatever :func:`sot2_drake.core.fuzzy_types.kernel_unsupported_reason` accepts
 for ``params.base``.
 
-Floating point: as the paper kernel (:mod:`sot2_drake.core.fuzzy_kernel`), no fast-math, the
-NumPy formulas operation by operation and in the same order of decisions: the inference is the
-paper kernel's ``_forward`` (the batch-wide switch to the shifted normalisation included) fed
-the rule consequents ``c_j = W_j ξ̃`` (a sequential sum over p, as ``einsum`` does); ``σᵀσ``
-and ``c_jᵀσ`` are summed in two lanes like NumPy's ``einsum`` on contiguous operands;
-``ln² T_g`` is libm ``pow`` like Python's ``math.log(T_g) ** 2``; the local consequent of a new
-TSK rule (``φ @ W``, BLAS in NumPy) is a sequential sum, so it can differ in the last bits.
+Floating point: no fast-math, the NumPy formulas operation by operation and in the same order
+of decisions: the inference is the compiled forward pass of :mod:`.fuzzy_kernel_loops` (the
+batch-wide switch to the shifted normalisation included) fed the rule consequents
+``c_j = W_j ξ̃`` (a sequential sum over p, as ``einsum`` does); ``σᵀσ`` and ``c_jᵀσ`` are
+summed in two lanes like NumPy's ``einsum`` on contiguous operands; ``ln² T_g`` is libm
+``pow`` like Python's ``math.log(T_g) ** 2``; the local consequent of a new TSK rule
+(``φ @ W``, BLAS in NumPy) is a sequential sum, so it can differ in the last bits.
 
 Compilation: on first use (a few seconds) or from the on-disk cache next to the loops module;
 :func:`warm_up` does it ahead of time (call it in a parent process before starting workers).

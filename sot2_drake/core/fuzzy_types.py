@@ -1,10 +1,9 @@
-"""The fuzzy network's shared types: the rule bank, its parameters and step results.
+"""The fuzzy network's shared types: the rule bank, the inference parameters, the cycle's result.
 
-Used alike by the NumPy reference (:mod:`sot2_drake.core.fuzzy`,
-:mod:`sot2_drake.core.fuzzy_learning`) and the compiled kernel
-(:mod:`sot2_drake.core.fuzzy_kernel`), which therefore never import each other's types.
-The conventions (compacted rules, the batch axis, the width floor) are described in
-:mod:`sot2_drake.core.fuzzy`.
+Used alike by the NumPy references (:mod:`sot2_drake.core.fuzzy`,
+:mod:`sot2_drake.core.fuzzy_evolving`) and the compiled kernels, which therefore never import
+each other's types. The conventions (compacted rules, the batch axis, the width floor) are
+described in :mod:`sot2_drake.core.fuzzy`.
 """
 
 from __future__ import annotations
@@ -19,14 +18,12 @@ import numpy as np
 
 TYPE_REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
 INDEX_READINGS = ("ratio", "literal")
-GRADIENTS = ("paper", "exact")
 NEW_RULE_WIDTHS = ("preset", "newest")
 AT_CAPACITY = ("skip", "replace_least_active")
 NEW_RULE_WEIGHTS = ("error", "output_plus_error")
 KERNELS = ("auto", "numpy", "numba")
 SUPPORTED_TYPE_REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
-"""Type reducers the compiled kernel implements (:mod:`sot2_drake.core.fuzzy_kernel`)."""
-SUPPORTED_GRADIENTS = ("paper", "exact")
+"""Type reducers the compiled kernels implement."""
 SUPPORTED_INDICES = ("ratio", "literal")
 
 TINY_SUM = 1e-250
@@ -196,10 +193,12 @@ def _check_int(value: Any, name: str, minimum: int) -> None:
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class FuzzyParameters:
-    """Configuration of the self-organizing IT2 fuzzy network (SPEC section 3).
+    """The inference settings and the paper's options of the self-organizing IT2 fuzzy network
+    (eqs. (27)-(38); the cycle's own options are
+    :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`).
 
-    None of the numerical defaults below are printed in the paper; they are placeholders to be
-    chosen by the experiment.
+    None of the numerical defaults below are printed in the paper; they are placeholders (the
+    scenario's ``fuzzy:`` presets set every one).
 
     Attributes:
         n_inputs: ``d``, input dimension of each network.
@@ -219,13 +218,11 @@ class FuzzyParameters:
             ``index(num_rules (B,), T_g (float, guarded), rho2 (B,)) -> k_d (B,)``.
         alpha_grow: ``α1``; grow when ``k_d < α1``.
         alpha_prune: ``α2``; prune when ``k_d > α2``. ``0 < α1 < α2 < 1``.
-        eta_center, eta_width, eta_weight: learning rates ``η_c, η_θ, η_ω`` per control cycle.
-        gradient: ``"paper"`` (eq. (38), diagonal ``φ(1-φ)`` term) or ``"exact"``.
+        eta_center, eta_width, eta_weight: learning rates ``η_c, η_θ, η_ω`` per control cycle
+            (the paper form of (38): the diagonal ``φ(1-φ)`` term).
         new_rule_width: ``"preset"`` (``θ_M``) or ``"newest"`` (copy the newest rule), eq. (35).
         epsilon: ``ε > 0`` of the ratio index.
         at_capacity: ``"skip"`` or ``"replace_least_active"`` (see the module docstring).
-        adapt_q: adapt q by gradient (q-factor reducer only).
-        eta_q: learning rate of q.
         new_rule_weight: consequent of a new rule, eq. (35): ``"error"`` ``ω_new = e(t)`` (the
             paper) or ``"output_plus_error"`` ``ω_new = y(x(t)) + e(t)`` (the network's current
             output plus the error: a new rule, which dominates the firing at its own centre,
@@ -238,11 +235,11 @@ class FuzzyParameters:
             controllers use against windup: while no torque reaches the arm, e.g. during the
             outage of 5.3, (38) would integrate the error without bound). ``inf``: none, the
             paper's form.
-        kernel: implementation of :func:`step`: ``"auto"`` (the compiled numba kernel of
-            :mod:`sot2_drake.core.fuzzy_kernel` when numba is importable and the configuration is
-            supported, else NumPy), ``"numpy"`` (always the NumPy reference) or ``"numba"``
-            (the kernel; ``ValueError`` if numba is missing or the configuration unsupported).
-            Both give the same results to round-off.
+        kernel: implementation of the cycle and the inference: ``"auto"`` (the compiled numba
+            kernels when numba is importable and the configuration is supported, else NumPy),
+            ``"numpy"`` (always the NumPy reference) or ``"numba"`` (the kernel; ``ValueError``
+            if numba is missing or the configuration unsupported). Both give the same results
+            to round-off.
     """
 
     n_inputs: int
@@ -260,15 +257,12 @@ class FuzzyParameters:
     eta_center: float = 1e-3
     eta_width: float = 1e-3
     eta_weight: float = 1e-2
-    gradient: str = "paper"
     new_rule_width: str = "preset"
     epsilon: float = 1e-12
     at_capacity: str = "skip"
     new_rule_weight: str = "error"
     experience_scale: float = 1.0
     weight_limit: float = math.inf
-    adapt_q: bool = False
-    eta_q: float = 0.0
     kernel: str = "auto"
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
@@ -315,10 +309,8 @@ class FuzzyParameters:
             raise ValueError(f"alpha_prune (α2) must be in (0, 1), got {a2!r}")
         if not a1 < a2:
             raise ValueError(f"alpha_grow (α1) must be < alpha_prune (α2), got {a1!r} >= {a2!r}")
-        for name in ("eta_center", "eta_width", "eta_weight", "eta_q"):
+        for name in ("eta_center", "eta_width", "eta_weight"):
             _check_rate(getattr(self, name), name)
-        if self.gradient not in GRADIENTS:
-            raise ValueError(f"gradient must be one of {GRADIENTS}, got {self.gradient!r}")
         if self.new_rule_width not in NEW_RULE_WIDTHS:
             raise ValueError(
                 f"new_rule_width must be one of {NEW_RULE_WIDTHS}, got {self.new_rule_width!r}"
@@ -338,10 +330,6 @@ class FuzzyParameters:
         scale = self.experience_scale
         if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
             raise ValueError(f"experience_scale must be a finite number > 0, got {scale!r}")
-        if not isinstance(self.adapt_q, bool):
-            raise ValueError(f"adapt_q must be a bool, got {self.adapt_q!r}")
-        if self.adapt_q and self.type_reducer != "q_factor":
-            raise ValueError("adapt_q requires type_reducer='q_factor' (q is unused otherwise)")
         if self.kernel not in KERNELS:
             raise ValueError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
         if self.kernel == "numba":
@@ -358,12 +346,10 @@ class FuzzyParameters:
             "footprint": dsig,
             "floor": np.ascontiguousarray(np.broadcast_to(floor, (b, r, d))),
             "pm": np.ascontiguousarray(np.broadcast_to(pm, (b, 2, r, d))),
-            "no_change": np.zeros(b, dtype=np.int8),
         }
         for arr in constants.values():
             arr.flags.writeable = False
         self._cache.update(constants)
-        self._cache["log_k_list"] = [math.nan] + [math.log(kk) for kk in range(1, r + 1)]
         self._cache["shape"] = (b, r, d)
 
     @property
@@ -393,40 +379,6 @@ class FuzzyParameters:
         )
 
 
-
-
-class StepResult(NamedTuple):
-    """Result of one control cycle.
-
-    Attributes:
-        bank: the updated bank (a new object; the input bank is left untouched).
-        y: ``(B, m)`` compensation output of this cycle (post-structure, pre-gradient).
-        k_d: ``(B,)`` rule index of eq. (33) (NaN where the network had no rule).
-        change: ``(B,)`` int8: -1 pruned, 0 none, +1 grew (also +1 for a replacement).
-    """
-
-    bank: RuleBank
-    y: np.ndarray
-    k_d: np.ndarray
-    change: np.ndarray
-
-
-class PackedStepResult(NamedTuple):
-    """Result of :func:`sot2_drake.core.fuzzy_learning.step_packed`.
-
-    Attributes:
-        vector: the updated bank, :meth:`RuleBank.pack` layout (new memory).
-        y: ``(B, m)`` compensation output of this cycle.
-        k_d: ``(B,)`` rule index (NaN where the network had no rule).
-        change: ``(B,)`` int8: -1 pruned, 0 none, +1 grew.
-        num_rules: ``(B,)`` float number of active rules after the cycle.
-    """
-
-    vector: np.ndarray
-    y: np.ndarray
-    k_d: np.ndarray
-    change: np.ndarray
-    num_rules: np.ndarray
 
 
 class PackedEvolvingResult(NamedTuple):
@@ -467,8 +419,4 @@ def kernel_unsupported_reason(params: FuzzyParameters) -> str | None:
         )
     if callable(params.index) or params.index not in SUPPORTED_INDICES:
         return f"index={params.index!r} is not supported by the kernel ({SUPPORTED_INDICES})"
-    if params.gradient not in SUPPORTED_GRADIENTS:
-        return f"gradient={params.gradient!r} is not supported by the kernel"
-    if params.adapt_q:
-        return "adapt_q=True is not supported by the kernel"
     return None

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from sot2_drake.core import fuzzy_evolving_kernel, fuzzy_kernel
+from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.scenario.schema import first_line
 
@@ -37,7 +37,6 @@ def warm_worker() -> bool:
     """Compiles (or loads from numba's cache) the fuzzy kernels, once per process."""
     global _WARM
     if not _WARM:
-        fuzzy_kernel.warm_up()
         fuzzy_evolving_kernel.warm_up()
         _WARM = True
     return True
