@@ -155,6 +155,9 @@ def type_text(hint: typing.Any) -> str:
     if origin is list:
         (item,) = typing.get_args(hint)
         return f"list[{type_text(item)}]"
+    if origin is dict:  # controllers: a name → its registered block
+        _, item = typing.get_args(hint)
+        return "mapping: name → " + ("block" if item is typing.Any else type_text(item))
     if is_block(hint):
         return f"mapping ({hint.__name__}, below)"
     return getattr(hint, "__name__", str(hint))

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_load_data, yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_load_data, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
 from sot2_drake.core.checks import (
@@ -46,6 +46,7 @@ from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.disturbances import (
     check_range,
 )
+from sot2_drake.systems.registry import CONTROLLER_CONFIGS
 
 # --------------------------------------------------------------------------------------------
 # Schema
@@ -87,6 +88,10 @@ class Scenario:
     """The ``adaptive`` baseline: Slotine–Li adaptive control."""
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
     """The fuzzy compensator of ``t1`` and ``t2`` (SPEC §3); unset keys from its preset."""
+    controllers: dict[str, typing.Any] = field(default_factory=dict)
+    """The blocks of controllers registered with a config (``register_controller(NAME,
+    builder, config=SomeDataclass)``), by name: ``controllers: {NAME: {key: value}}``, each
+    read against its controller's dataclass; a controller without a block gets its defaults."""
     disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
     """The paper's disturbances of §5 (SPEC §4); all off by default."""
     plant_uncertainty: PlantUncertaintyConfig = field(default_factory=PlantUncertaintyConfig)
@@ -108,6 +113,16 @@ class Scenario:
     @property
     def base_directory(self) -> Path:
         return Path(self.source).parent if self.source else Path.cwd()
+
+    def controller_config(self, name: str) -> typing.Any:
+        """The typed config of controller ``name``: its block under ``controllers:``, or the
+        defaults of the dataclass it was registered with when this scenario has none. Raises
+        ``ValueError`` if ``name`` was not registered with a config."""
+        schema = CONTROLLER_CONFIGS.get(name)
+        if schema is None:
+            raise ValueError(f"controllers.{name}: {_no_config(name)}")
+        block = self.controllers.get(name)
+        return block if block is not None else schema()
 
 
 # --------------------------------------------------------------------------------------------
@@ -134,10 +149,7 @@ def scenario_from_text(text: str, source: str = "") -> Scenario:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{label}: expected a mapping of scenario keys at the top level")
     check_keys(raw, Scenario, "", label)
-    try:
-        scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
-    except Exception as error:
-        raise ScenarioError(f"{label}: {first_line(error)}") from None
+    scenario = _load_typed(text, raw, label) if raw else Scenario()
     scenario.source = source
     validate_scenario(scenario)
     return scenario
@@ -303,6 +315,7 @@ def validate_scenario(scenario: Scenario) -> None:
             raise ScenarioError(f"{source}: {name}: {error}") from None
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
+    _validate_controller_blocks(scenario, source)
     if scenario.controller not in CONTROLLERS:
         raise ScenarioError(
             f"{source}: controller: unknown controller {scenario.controller!r}; expected one of "
@@ -329,10 +342,7 @@ def with_text(scenario: Scenario, text: str, label: str = "overrides") -> Scenar
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys, got {raw!r}")
     check_keys(raw, Scenario, "", where)
-    try:
-        updated = yaml_load_typed(schema=Scenario, data=text, defaults=scenario)
-    except Exception as error:
-        raise ScenarioError(f"{where}: {first_line(error)}") from None
+    updated = _load_typed(text, raw, where, defaults=scenario)
     updated.source = scenario.source
     validate_scenario(updated)
     return updated
@@ -359,3 +369,80 @@ def with_overrides(
     updated = dataclasses.replace(scenario, **changes)
     validate_scenario(updated)
     return updated
+
+
+# --------------------------------------------------------------------------------------------
+# The blocks of users' controllers
+
+
+def _load_typed(text: str, raw: dict, label: str, defaults: Scenario | None = None) -> Scenario:
+    """Drake's ``yaml_load_typed`` of the scenario ``text`` (``raw`` its keys, checked), layered
+    on ``defaults`` if given; errors name ``label``.
+
+    A user's controller block cannot be a field of :class:`Scenario`: ``yaml_load_typed`` needs
+    a schema known when the class is defined, and a user's controller is registered at run
+    time. So the blocks sit under one key, ``controllers:`` (as Drake's hardware_sim keeps its
+    drivers under ``model_drivers:``, one dataclass per kind): the scenario is read without it
+    and each block with ``yaml_load_typed`` against the dataclass its controller was registered
+    with, after ``check_keys`` against that dataclass (an unknown key names the block). One key
+    also keeps a user's names clear of the scenario's own keys, and a block for a controller
+    that is not registered is told apart from a misspelt scenario key.
+    """
+    blocks = raw.get("controllers") or {}
+    for name, block in blocks.items():
+        schema = CONTROLLER_CONFIGS.get(name)
+        if schema is None:
+            raise ScenarioError(f"{label}: controllers.{name}: {_no_config(name)}")
+        check_keys(block, schema, f"controllers.{name}", label)
+    if "controllers" in raw:  # the rest as YAML again, without the blocks
+        text = yaml_dump({key: value for key, value in raw.items() if key != "controllers"})
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text, defaults=defaults)
+    except Exception as error:
+        raise ScenarioError(f"{label}: {first_line(error)}") from None
+    configs = dict(scenario.controllers)
+    for name, block in blocks.items():
+        schema = CONTROLLER_CONFIGS[name]
+        start = configs.get(name)
+        try:
+            configs[name] = yaml_load_typed(
+                schema=schema, data=yaml_dump(block),
+                defaults=start if isinstance(start, schema) else None,
+            )
+        except Exception as error:
+            raise ScenarioError(f"{label}: controllers.{name}: {first_line(error)}") from None
+    scenario.controllers = configs
+    return scenario
+
+
+def _no_config(name: str) -> str:
+    """Why controller ``name`` takes no ``controllers:`` block."""
+    if name in CONTROLLERS:
+        own = f"; its settings are the top-level {name}: block" if name in _yaml_fields(
+            Scenario) else ""
+        return f"controller {name!r} was registered without a config, so it has no block here{own}"
+    return (
+        f"no controller {name!r} is registered with a config (register it with "
+        "register_controller(name, builder, config=...) before the scenario is loaded); "
+        "controllers with one: " + (", ".join(sorted(CONTROLLER_CONFIGS)) or "none")
+    )
+
+
+def _validate_controller_blocks(scenario: Scenario, source: str) -> None:
+    """Each ``controllers:`` block belongs to a controller registered with a config, is of its
+    dataclass, and passes that dataclass's ``check()`` if it has one."""
+    for name, block in scenario.controllers.items():
+        where = f"{source}: controllers.{name}"
+        schema = CONTROLLER_CONFIGS.get(name)
+        if schema is None:
+            raise ScenarioError(f"{where}: {_no_config(name)}")
+        if not isinstance(block, schema):
+            raise ScenarioError(
+                f"{where}: expected a {schema.__name__}, got {type(block).__name__}"
+            )
+        check = getattr(block, "check", None)
+        if callable(check):
+            try:
+                check()
+            except ValueError as error:
+                raise ScenarioError(f"{where}: {error}") from None

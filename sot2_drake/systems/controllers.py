@@ -15,7 +15,13 @@ from sot2_drake.systems.adaptive import build_adaptive
 from sot2_drake.systems.baselines import build_idc, build_pid
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.integral import ErrorIntegral
-from sot2_drake.systems.registry import ControllerBuilder, ControllerPorts, Wiring
+from sot2_drake.systems.registry import (
+    CONTROLLER_CONFIGS,
+    ControllerBuilder,
+    ControllerPorts,
+    Wiring,
+    check_config_type,
+)
 from sot2_drake.systems.smc import (
     SlidingModeController,
     SlidingModeControllerDiagram,
@@ -153,11 +159,20 @@ CONTROLLERS: dict[str, ControllerBuilder] = {
 """Controller name → builder. Other modules register theirs here."""
 
 
-def register_controller(name: str, builder: ControllerBuilder, *, replace: bool = False) -> None:
+def register_controller(
+    name: str, builder: ControllerBuilder, *, config: type | None = None, replace: bool = False
+) -> None:
     """Makes ``builder`` available as ``controller: NAME`` in scenarios and ``--controller``.
 
+    ``config``, a dataclass whose fields all have defaults, gives the controller a typed block
+    of its own in scenarios, ``controllers: {NAME: {key: value, ...}}``: the loader checks its
+    keys and reads it with Drake's ``yaml_load_typed`` against ``config`` (as every built-in
+    block), an absent block is ``config()``, and the builder reads it with
+    ``wiring.controller_config()``. A ``check()`` method on it, if any, is called when a
+    scenario is validated (a ``ValueError`` from it names the block).
+
     Raises ``ValueError`` if ``name`` is taken (unless ``replace``) or is not an identifier-like
-    string, or if ``builder`` is not callable.
+    string, if ``builder`` is not callable, or if ``config`` is not such a dataclass.
     """
     if not (isinstance(name, str) and name.replace("_", "").isalnum()):
         raise ValueError(f"controller name must be letters, digits and '_', got {name!r}")
@@ -165,4 +180,9 @@ def register_controller(name: str, builder: ControllerBuilder, *, replace: bool 
         raise ValueError(f"controller builder for {name!r} must be callable, got {builder!r}")
     if name in CONTROLLERS and not replace:
         raise ValueError(f"controller {name!r} is already registered (replace=True to override)")
+    if config is not None:
+        check_config_type(name, config)
     CONTROLLERS[name] = builder
+    CONTROLLER_CONFIGS.pop(name, None)
+    if config is not None:
+        CONTROLLER_CONFIGS[name] = config

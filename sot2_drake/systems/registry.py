@@ -4,8 +4,13 @@ A builder is a function ``Wiring -> ControllerPorts``: it adds its systems to th
 builder, reads the signals :class:`Wiring` offers and returns its joint-order torque and the
 diagnostic ports to log by name. :data:`sot2_drake.systems.controllers.CONTROLLERS` maps
 names to builders; :func:`sot2_drake.systems.controllers.register_controller` adds one.
+A controller registered with a config dataclass has a typed block of its own in a scenario
+(``controllers: {NAME: {...}}``, :data:`CONTROLLER_CONFIGS`), which its builder reads with
+:meth:`Wiring.controller_config`.
 """
 
+import dataclasses
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,6 +46,13 @@ class Wiring:
     def num_joints(self) -> int:
         return self.plant.num_velocities()
 
+    def controller_config(self, name: str | None = None) -> Any:
+        """The typed config of controller ``name`` (default: the scenario's controller, the one
+        being built): its block under the scenario's ``controllers:``, or the defaults of the
+        dataclass it was registered with when the scenario has no block for it. Raises
+        ``ValueError`` if ``name`` was registered without a config."""
+        return self.scenario.controller_config(name or self.scenario.controller)
+
     def section(self, name: str) -> "Section":
         return Section(self.scenario.source or "<scenario>", name)
 
@@ -58,6 +70,11 @@ class ControllerPorts:
 
 ControllerBuilder = Callable[[Wiring], ControllerPorts]
 
+CONTROLLER_CONFIGS: dict[str, type] = {}
+"""Controller name → the dataclass of its ``controllers:`` block, for the controllers registered
+with ``config=`` (:func:`sot2_drake.systems.controllers.register_controller`); the built-in
+controllers have top-level blocks of their own (``smc:``, ``pid:``, ...) and are not here."""
+
 
 class Section:
     """Turns a ``ValueError``/``ArmError`` raised while building into a ScenarioError."""
@@ -74,3 +91,37 @@ class Section:
         ):
             raise ScenarioError(f"{self.source}: {self.name}: {error}") from None
         return False
+
+
+def check_config_type(name: str, config: object) -> None:
+    """Raises ``ValueError`` unless ``config`` is a dataclass type that YAML can fill: every
+    field has a default, and its annotations are types (not strings: Drake's ``yaml_load_typed``
+    reads ``dataclasses.fields(config)`` as written, so ``from __future__ import annotations``
+    in the config's module would make it misread every field)."""
+    if not (isinstance(config, type) and dataclasses.is_dataclass(config)):
+        raise ValueError(
+            f"config of controller {name!r} must be a dataclass type, got {config!r}"
+        )
+    try:
+        config()
+    except TypeError as error:
+        raise ValueError(
+            f"config {config.__name__} of controller {name!r}: every field needs a default "
+            f"(a missing block is {config.__name__}()): {error}"
+        ) from None
+    pending, seen = [config], set()
+    while pending:
+        schema = pending.pop()
+        if schema in seen:
+            continue
+        seen.add(schema)
+        for item in dataclasses.fields(schema):
+            if isinstance(item.type, str):
+                raise ValueError(
+                    f"config {config.__name__} of controller {name!r}: field "
+                    f"{schema.__name__}.{item.name} is annotated with the string "
+                    f"{item.type!r}; Drake's yaml_load_typed needs the type itself (drop "
+                    "'from __future__ import annotations' in the module that defines it)"
+                )
+            nested = [item.type, *typing.get_args(item.type)]
+            pending += [t for t in nested if isinstance(t, type) and dataclasses.is_dataclass(t)]
