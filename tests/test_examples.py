@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
@@ -22,13 +23,16 @@ from sot2_drake import (
     SinusoidReference,
     add_arm,
     paper_arm_plant,
+    register_controller,
 )
+from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.metrics import rmse
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.plant_config import default_simulator_config
 from sot2_drake.scenario.schema import load_scenario
-from sot2_drake.scenario.wiring import simulate
+from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.controllers import CONTROLLERS
+from sot2_drake.systems.registry import CONTROLLER_CONFIGS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -116,8 +120,18 @@ def test_the_t2_example_writes_out_the_scenario_defaults():
             )
 
 
+def printed_gains(stdout: str) -> tuple[float, float]:
+    """(kp, kd) from the example's 'my_pd: kp X 1/s², kd Y 1/s' line."""
+    (pair,) = re.findall(r"my_pd: kp ([0-9.e+-]+) 1/s², kd ([0-9.e+-]+) 1/s", stdout)
+    return float(pair[0]), float(pair[1])
+
+
 def test_a_users_controller_runs_through_the_registry_without_editing_the_library():
-    whole, late = printed_rmse(run_example("custom_controller.py", "--duration", "4"))
+    stdout = run_example("custom_controller.py", "--duration", "4")
+    whole, late = printed_rmse(stdout)
+    # the gains it ran with are its YAML block's (controllers.my_pd), not MyPdConfig's defaults
+    kp, kd = printed_gains(stdout)
+    assert (kp, kd) == (100.0, 20.0)
     # the library knows nothing of it: registered by the script, in its own process
     assert "my_pd" not in CONTROLLERS
     for path in (ROOT / "sot2_drake").rglob("*.py"):
@@ -131,7 +145,7 @@ def test_a_users_controller_runs_through_the_registry_without_editing_the_librar
     friction = builder.AddSystem(CoulombFriction([5.0, 5.0, 5.0]))
     reference = builder.AddSystem(SinusoidReference(3))
     controller = builder.AddSystem(user.ComputedTorquePD(
-        ArmModel(paper_arm_plant(), coulomb_friction=5.0), user.KP, user.KD, 0.001
+        ArmModel(paper_arm_plant(), coulomb_friction=5.0), kp, kd, 0.001
     ))
     state = plant.get_state_output_port()
     builder.Connect(state, friction.GetInputPort("state"))
@@ -204,3 +218,83 @@ def test_the_global_probe_reproduces_the_docs_figures():
                                [2.7, 69.0, -0.5, 93.7], atol=0.3)
     np.testing.assert_allclose(numbers[2][-3:], [13.6, 110.2, 29.3], rtol=0.03)
     np.testing.assert_allclose(numbers[3][-3:], [0.8, 4.7, 2.2], atol=0.2)
+
+
+@pytest.fixture
+def my_pd():
+    """examples/custom_controller.py as a module, its controller registered in this process
+    (with its config) for one test; the registry as it was afterwards."""
+    saved = [(registry, dict(registry)) for registry in (CONTROLLERS, CONTROLLER_CONFIGS)]
+    user = example_module("custom_controller")
+    register_controller(user.NAME, user.build_my_pd, config=user.MyPdConfig)
+    yield user
+    for registry, before in saved:
+        registry.clear()
+        registry.update(before)
+
+
+def scenario_copy(tmp_path: Path, old: str, new: str) -> Path:
+    """examples/custom_controller.yaml in ``tmp_path`` with ``old`` replaced by ``new``."""
+    text = (ROOT / "examples" / "custom_controller.yaml").read_text()
+    assert old in text
+    path = tmp_path / "custom_controller.yaml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+YAML_GAINS = "my_pd: {kp: 100.0, kd: 20.0}"
+
+
+def test_the_users_controller_takes_its_gains_from_its_yaml_block(tmp_path, my_pd):
+    """Softer gains written in a copy of the example's YAML reach its system and its script,
+    and the tracking follows: ë + 12 ė + 36 e = 0 (poles −6) tracks worse than −10's."""
+    softer = scenario_copy(tmp_path, YAML_GAINS, "my_pd: {kp: 36.0, kd: 12.0}")
+    runs = {}
+    for label, path in (("yaml", ROOT / "examples" / "custom_controller.yaml"),
+                        ("softer", softer)):
+        scenario = dataclasses.replace(load_scenario(path), duration=3.0)
+        system = build_diagram(scenario).diagram.GetSubsystemByName("my_pd")
+        runs[label] = (system.gains, simulate(scenario).metrics)
+    assert runs["yaml"][0] == (100.0, 20.0)
+    assert runs["softer"][0] == (36.0, 12.0)
+    stiff, soft = runs["yaml"][1], runs["softer"][1]
+    # observed (drake 1.51.1): RMSE 1.7e-5 / 4.8e-6 / 6.9e-5 rad at −10; ~2-4x that at −6
+    assert np.all(soft.rmse > 1.5 * stiff.rmse), (soft.rmse, stiff.rmse)
+
+    # the script, run on the copy, says and uses the copy's gains
+    stdout = run_example("custom_controller.py", "--duration", "3", "--scenario", str(softer))
+    assert printed_gains(stdout) == (36.0, 12.0)
+    whole, late = printed_rmse(stdout)
+    np.testing.assert_allclose(whole, soft.rmse, rtol=1e-11, atol=1e-15)
+    np.testing.assert_allclose(late, soft.rmse_after_transient, rtol=1e-11, atol=1e-15)
+
+
+def test_the_users_controller_without_its_block_gets_the_config_defaults(tmp_path, my_pd):
+    path = scenario_copy(tmp_path, "controllers:\n  " + YAML_GAINS, "")
+    scenario = load_scenario(path)
+    assert scenario.controllers == {}
+    assert scenario.controller_config("my_pd") == my_pd.MyPdConfig() == my_pd.MyPdConfig(25.0, 10.0)
+    system = build_diagram(scenario).diagram.GetSubsystemByName("my_pd")
+    assert system.gains == (25.0, 10.0)
+    # a block with one key: the other keeps its default
+    path = scenario_copy(tmp_path, YAML_GAINS, "my_pd: {kd: 14.0}")
+    assert load_scenario(path).controller_config("my_pd") == my_pd.MyPdConfig(25.0, 14.0)
+
+
+def test_a_bad_key_or_value_in_the_users_block_is_named(tmp_path, my_pd):
+    path = scenario_copy(tmp_path, YAML_GAINS, "my_pd: {kp: 100.0, kq: 20.0}")
+    with pytest.raises(ScenarioError, match=r"controllers\.my_pd\.kq: unknown key; expected one "
+                                            r"of kd, kp"):
+        load_scenario(path)
+    # the script: exit 2 (as sot2-drake on bad input), the key named
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "custom_controller.py"), "--scenario", str(path)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert done.returncode == 2, done.stderr
+    assert "controllers.my_pd.kq: unknown key" in done.stderr
+    assert "joint 1" not in done.stdout  # nothing ran
+    # a value MyPdConfig.check() refuses, named with its block
+    path = scenario_copy(tmp_path, YAML_GAINS, "my_pd: {kp: -1.0}")
+    with pytest.raises(ScenarioError, match=r"controllers\.my_pd: kp and kd must be > 0"):
+        load_scenario(path)
