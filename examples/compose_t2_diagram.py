@@ -33,7 +33,7 @@ from sot2_drake import (
     CommandDelay,
     CoulombFriction,
     FuzzyCompensator,
-    FuzzyParameters,
+    FuzzyConfig,
     PaperArm,
     SinusoidReference,
     SlidingModeController,
@@ -46,36 +46,13 @@ N = 3  # joints
 H = 0.001  # control period (s): controllers, noise samples, delay and loggers
 
 
-def t2_parameters() -> FuzzyParameters:
-    """The compensator of T2-SOFNNEC as the scenarios configure it by default: one network over
-    x = [e, ė, q, q̇] ∈ R¹², widths θ_M per input kind, footprint Δσ = 0.2 θ_M (type 2)."""
-    initial_width = np.repeat([0.05, 0.5, 1.0, 1.0], N)  # θ_M for e, ė, q, q̇ (rad, rad/s)
-    return FuzzyParameters(
-        n_inputs=4 * N,
-        n_outputs=N,
-        batch=1,
-        initial_width=initial_width,
-        footprint=0.2 * initial_width,
-        max_rules=20,
-        min_width_margin=1e-3,
-        q=0.5,
-        type_reducer="q_factor",
-        index="ratio",
-        alpha_grow=0.25,
-        alpha_prune=0.75,
-        eta_center=1e-3,
-        eta_width=1e-3,
-        eta_weight=0.5,
-        gradient="paper",
-        new_rule_width="preset",
-        at_capacity="skip",
-        adapt_q=False,
-        eta_q=0.0,
-        new_rule_weight="error",
-        experience_scale=0.1,
-        weight_limit=30.0,
-        kernel="auto",
-    )
+def t2_compensator() -> FuzzyCompensator:
+    """The compensator of T2-SOFNNEC as the paper's scenarios configure it (``fuzzy: {preset:
+    paper}``): one network over x = [e, ė, q, q̇] ∈ R¹², widths θ_M per input kind, footprint
+    Δσ = 0.2 θ_M (type 2), growth and pruning on the index (33)–(36), learning from e (38).
+    Every value comes from the preset, written once in the library; a field given here would
+    override it, as in the YAML (e.g. ``FuzzyConfig(preset="paper", max_rules=10)``)."""
+    return FuzzyConfig(preset="paper").make_compensator(N, H, type2=True)
 
 
 def main() -> None:
@@ -99,7 +76,7 @@ def main() -> None:
         "smc", SlidingModeController(model, surface_gain=5.0, feedback_gain=50.0, period=H)
     )
     compensator = builder.AddNamedSystem(
-        "t2_compensator", FuzzyCompensator(N, t2_parameters(), H, "whole_arm")
+        "t2_compensator", t2_compensator()
     )
     controller = builder.AddNamedSystem("smc_plus_compensation", Adder(2, N))
     interference = builder.AddNamedSystem(

@@ -8,9 +8,11 @@ The names a user composes diagrams with, importable from here (loaded on first u
   and :class:`CoulombFriction`;
 - controllers: :class:`ArmModel`, :class:`SlidingModeController` (and
   :func:`make_sliding_mode_controller`, which falls back to :class:`SlidingModeControllerDiagram`
-  for arms the compiled one cannot model), :class:`FuzzyCompensator`, :class:`FuzzyParameters`,
-  and :func:`register_controller` for a controller of one's own (a builder
-  ``Wiring -> ControllerPorts``: :class:`Wiring`, :class:`ControllerPorts`);
+  for arms the compiled one cannot model), :class:`FuzzyCompensator` (built by
+  :meth:`FuzzyConfig.make_compensator` from the ``fuzzy:`` block's typed configuration, its
+  presets ``"paper"`` and ``"default"``; the core's :class:`EvolvingParameters` and
+  :class:`FuzzyParameters` underneath), and :func:`register_controller` for a controller of
+  one's own (a builder ``Wiring -> ControllerPorts``: :class:`Wiring`, :class:`ControllerPorts`);
 - signals: :class:`SinusoidReference`, :class:`MinimumJerkReference`,
   :class:`UniformTorqueNoise`, :class:`ControlOutage`, :class:`CommandDelay`,
   :class:`MeasurementNoise`;
@@ -42,6 +44,8 @@ _PUBLIC = {
     "make_sliding_mode_controller": "sot2_drake.systems.smc",
     "FuzzyCompensator": "sot2_drake.systems.compensator",
     "FuzzyParameters": "sot2_drake.core.fuzzy_types",
+    "EvolvingParameters": "sot2_drake.core.fuzzy_evolving",
+    "FuzzyConfig": "sot2_drake.scenario.fuzzy_config",
     "register_controller": "sot2_drake.systems.controllers",
     "Wiring": "sot2_drake.systems.registry",
     "ControllerPorts": "sot2_drake.systems.registry",

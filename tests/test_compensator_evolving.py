@@ -155,3 +155,28 @@ def test_the_defaults_learn_the_model_error():
     # observed ratios: t2/smc <= 0.004, t2/smc_i <= 0.028
     assert np.all(rmse["t2"] < 0.01 * rmse["smc"])
     assert np.all(rmse["t2"] < 0.07 * rmse["smc_i"])
+
+
+def test_the_factory_builds_each_preset_and_names_what_it_lacks():
+    """FuzzyConfig.make_compensator, the one factory of the wiring and the public face."""
+    from sot2_drake.systems.arm import paper_arm_plant
+    from sot2_drake.systems.smc import ArmModel
+
+    paper = FuzzyConfig(preset="paper").make_compensator(3, 0.001)
+    assert paper.inputs == ("e", "e_dot", "q", "q_dot") and not paper.HasInputPort(
+        "applied_torque")
+    assert paper.params.base.footprint_vector.any()
+    assert not FuzzyConfig(preset="paper").make_compensator(
+        3, 0.001, type2=False).params.base.footprint_vector.any()
+    with pytest.raises(ValueError, match="effort limits"):
+        FuzzyConfig().make_compensator(3, 0.001, surface_gain=LAMBDA)
+    with pytest.raises(ValueError, match="surface_gain"):
+        FuzzyConfig(residual_learning="none").make_compensator(
+            3, 0.001, effort_limits=np.full(3, 2000.0))
+    with pytest.raises(ValueError, match="residual_model"):
+        FuzzyConfig().make_compensator(3, 0.001, effort_limits=np.full(3, 2000.0),
+                                       surface_gain=LAMBDA)
+    default = FuzzyConfig().make_compensator(
+        3, 0.001, effort_limits=np.full(3, 2000.0), surface_gain=LAMBDA,
+        model=ArmModel(paper_arm_plant()))
+    assert default.HasInputPort("applied_torque") and "covariance" in default.learning_parts

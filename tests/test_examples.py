@@ -27,7 +27,6 @@ from sot2_drake import (
 )
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.metrics import rmse
-from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.plant_config import default_simulator_config
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.scenario.wiring import build_diagram, simulate
@@ -107,17 +106,6 @@ def test_the_hand_wired_t2_diagram_equals_the_scenario():
     # whole run; 9.970e-3, 8.433e-3, 3.728e-3 after 2 s)
     np.testing.assert_allclose(whole, metrics.rmse, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(late, metrics.rmse_after_transient, rtol=1e-11, atol=1e-12)
-
-
-def test_the_t2_example_writes_out_the_scenario_defaults():
-    written = example_module("compose_t2_diagram").t2_parameters()
-    defaults, structure = FuzzyConfig(preset="paper").parameters(3, type2=True)
-    assert structure == "whole_arm"
-    for field in dataclasses.fields(defaults):
-        if field.init:
-            np.testing.assert_array_equal(
-                getattr(written, field.name), getattr(defaults, field.name), err_msg=field.name
-            )
 
 
 def printed_gains(stdout: str) -> tuple[float, float]:

@@ -28,9 +28,11 @@ from sot2_drake.systems.compensator import (
     LEARNING_SIGNALS,
     PAPER_INPUTS,
     STRUCTURES,
+    FuzzyCompensator,
     check_kinds,
     network_shape,
 )
+from sot2_drake.systems.smc import ArmModel
 
 INPUT_WIDTHS: dict[str, float] = {
     "e": 0.05, "e_dot": 0.5, "q": 1.0, "q_dot": 1.0, "q_d": 1.0, "q_dot_d": 1.0,
@@ -301,3 +303,35 @@ class FuzzyConfig:
             width_overlap=float(v["width_overlap"]),
             weight_sharing=float(v["weight_sharing"]),
         ), structure
+
+    def make_compensator(
+        self,
+        num_joints: int,
+        period: float,
+        *,
+        type2: bool = True,
+        effort_limits: np.ndarray | None = None,
+        surface_gain: float | np.ndarray | None = None,
+        model: ArmModel | None = None,
+    ) -> FuzzyCompensator:
+        """The compensator this block describes, for an arm of ``num_joints`` joints controlled
+        every ``period`` seconds: the one factory the scenarios' wiring and a hand-wired diagram
+        both call. ``type2`` False gives T1-SOFNNEC (Δσ = 0).
+
+        What the configuration needs from the controller, and ``ValueError`` naming it when
+        missing: ``effort_limits`` (N·m per joint) for ``weight_limit_of_effort`` and
+        ``freeze_when_saturated``; ``surface_gain`` (the SMC's Λ) for the inputs q̇_r, q̈_r, s
+        and the ``sliding_surface`` signal; ``model`` (the controller's own
+        :class:`~sot2_drake.systems.smc.ArmModel`, never the simulated plant) for
+        ``residual_learning``."""
+        params, structure = self.parameters(num_joints, type2, effort_limits)
+        v = self.resolved()
+        if v["freeze_when_saturated"] and effort_limits is None:
+            raise ValueError("freeze_when_saturated needs the arm's effort_limits")
+        return FuzzyCompensator(
+            num_joints, params, period, structure, inputs=v["inputs"],
+            regressors=v["consequent_inputs"], learning_signal=v["learning_signal"],
+            surface_gain=surface_gain,
+            effort_limits=effort_limits if v["freeze_when_saturated"] else None,
+            residual_model=None if v["residual_learning"] == "none" else model,
+        )

@@ -13,7 +13,6 @@ from pydrake.systems.primitives import Adder
 
 from sot2_drake.systems.adaptive import build_adaptive
 from sot2_drake.systems.baselines import build_idc, build_pid
-from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.integral import ErrorIntegral
 from sot2_drake.systems.registry import (
     CONTROLLER_CONFIGS,
@@ -70,16 +69,11 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
         config = wiring.scenario.fuzzy
         with wiring.section("fuzzy"):
             effort = joint_effort_limits(wiring.plant)
-            params, structure = config.parameters(n, type2, effort)
-            options = config.resolved()
-            compensator = FuzzyCompensator(
-                n, params, wiring.scenario.control_period, structure,
-                inputs=options["inputs"], regressors=options["consequent_inputs"],
-                learning_signal=options["learning_signal"], surface_gain=smc.surface_gain,
-                effort_limits=effort if options["freeze_when_saturated"] else None,
-                residual_model=(None if options["residual_learning"] == "none"
-                                else wiring.controller_model.arm_model()),
-            )
+            model = (None if config.resolved()["residual_learning"] == "none"
+                     else wiring.controller_model.arm_model())
+            compensator = config.make_compensator(
+                n, wiring.scenario.control_period, type2=type2, effort_limits=effort,
+                surface_gain=smc.surface_gain, model=model)
         name = "t2_compensator" if type2 else "t1_compensator"
         ports = _smc_plus_compensation(wiring, smc, compensator, name)
         if compensator.HasInputPort("desired_acceleration"):
