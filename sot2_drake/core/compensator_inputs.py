@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_kernel_loops import numba
+from sot2_drake.core.jit import numba
 
 __all__ = ["AVAILABLE", "RUNNING", "SATURATED", "CUT_OFF", "NON_FINITE", "form_inputs",
            "warm_up"]

@@ -30,8 +30,8 @@ from sot2_drake.core import (
 )
 from sot2_drake.core.compensator_inputs import form_inputs
 from sot2_drake.core.fuzzy_evolving_loops import _evolving_kernel_into
-from sot2_drake.core.fuzzy_kernel_loops import numba
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
+from sot2_drake.core.jit import numba
 from sot2_drake.core.residual_sample_kernel import sample_step
 
 __all__ = ["AVAILABLE", "evolving_period", "warm_up"]

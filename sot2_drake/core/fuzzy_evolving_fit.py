@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_kernel_loops import _jit
+from sot2_drake.core.jit import jit as _jit
 
 
 @_jit

@@ -31,11 +31,8 @@ summed in two lanes like NumPy's ``einsum`` on contiguous operands; ``ln² T_g``
 
 Compilation: on first use (a few seconds) or from the on-disk cache next to the loops module;
 :func:`warm_up` does it ahead of time (call it in a parent process before starting workers).
-The loops call ``fuzzy_kernel_loops._forward`` (and through it
-``type_reduction_kernel``) and ``fuzzy_evolving_fit``: numba's cache does not notice edits to
-those other files, so after changing them delete
-``sot2_drake/core/__pycache__/fuzzy_evolving_loops.*`` (or touch ``fuzzy_evolving_loops.py``)
-to recompile.
+The cache is keyed on every source file of the core (:mod:`sot2_drake.core.jit`), so an edit
+to a file the loops call into recompiles them too.
 
 This module does not import :mod:`sot2_drake.core.fuzzy_evolving` (which imports it): it reads
 the :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters` it is given by attribute.
@@ -92,8 +89,10 @@ from sot2_drake.core.fuzzy_evolving_loops import (
     _evolving_kernel,
     _evolving_kernel_into,
 )
-from sot2_drake.core.fuzzy_kernel_loops import REDUCER_CODES, _types, numba
+from sot2_drake.core.fuzzy_kernel_loops import REDUCER_CODES
 from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank, kernel_unsupported_reason
+from sot2_drake.core.jit import numba
+from sot2_drake.core.jit import types as _types
 
 __all__ = ["AVAILABLE", "compiled_layout", "packed_step", "unsupported_reason", "warm_up"]
 

@@ -14,7 +14,10 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy_evolving_fit import _composite_fit, _dot2
-from sot2_drake.core.fuzzy_kernel_loops import _KM, _forward_upto, _jit, numba
+from sot2_drake.core.fuzzy_kernel_loops import KARNIK_MENDEL as _KM
+from sot2_drake.core.fuzzy_kernel_loops import forward_upto as _forward_upto
+from sot2_drake.core.jit import jit as _jit
+from sot2_drake.core.jit import numba
 from sot2_drake.core.type_reduction_kernel import km_size, km_views
 
 AVAILABLE: bool = numba is not None

@@ -13,58 +13,19 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy_types import TINY_SUM as _TINY_SUM
+from sot2_drake.core.jit import AVAILABLE  # noqa: F401 (whether the kernels can run)
+from sot2_drake.core.jit import fma as _fma
+from sot2_drake.core.jit import jit as _jit
 from sot2_drake.core.type_reduction_kernel import km_network, km_size, km_views, mean_last
-
-try:
-    import numba
-    from llvmlite import ir as _ir
-    from numba import types as _types
-    from numba.core import cgutils as _cgutils
-    from numba.extending import intrinsic as _intrinsic
-except ImportError:  # pragma: no cover - exercised in a subprocess by the tests
-    numba = None
-    _types = None
-
-AVAILABLE: bool = numba is not None
-"""Whether numba could be imported (the kernel can run at all)."""
-
-# --------------------------------------------------------------------------------------------
-# numba plumbing
-# --------------------------------------------------------------------------------------------
-
-if AVAILABLE:
-    _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
-
-    @_intrinsic
-    def _fma(typingctx, a, b, c):
-        """Fused ``a·b + c`` (one rounding), the ``llvm.fma.f64`` intrinsic."""
-        if not all(t == _types.float64 for t in (a, b, c)):
-            return None
-        sig = _types.float64(_types.float64, _types.float64, _types.float64)
-
-        def codegen(context, builder, signature, args):
-            dbl = _ir.DoubleType()
-            fnty = _ir.FunctionType(dbl, [dbl, dbl, dbl])
-            fn = _cgutils.get_or_insert_function(builder.module, fnty, "llvm.fma.f64")
-            return builder.call(fn, args)
-
-        return sig, codegen
-
-else:  # pragma: no cover - plain Python stand-ins so that the module imports without numba
-
-    def _jit(func):
-        return func
-
-    def _fma(a, b, c):
-        return a * b + c
-
 
 _NAN = math.nan
 _INF = math.inf
 
 REDUCER_CODES = {"q_factor": 0.0, "nie_tan": 1.0, "karnik_mendel": 2.0}
 """The type reducer's code in the configuration vectors (paper and self-evolving kernels)."""
-_KM = 2
+KARNIK_MENDEL = 2
+"""The Karnik-Mendel reducer's code in :data:`REDUCER_CODES`."""
+_KM = KARNIK_MENDEL
 
 
 # --------------------------------------------------------------------------------------------
@@ -73,7 +34,7 @@ _KM = 2
 
 
 @_jit
-def _forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used):
+def forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used):
     """Eqs. (27)-(30) into the scratch arrays (the NumPy ``_forward``, scalar loops).
 
     ``mode``: the reducer's code (:data:`REDUCER_CODES`). ``logf``/``f``: ``(B, 2, R)``
@@ -215,8 +176,8 @@ def _forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, us
 
 @_jit
 def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
-    """:func:`_forward_upto` over every slot."""
-    _forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, c.shape[1])
+    """:func:`forward_upto` over every slot."""
+    forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, c.shape[1])
 
 
 @_jit

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_kernel_loops import numba
+from sot2_drake.core.jit import numba
 
 __all__ = ["AVAILABLE", "WELD", "REVOLUTE", "PRISMATIC", "TreeArrays", "inverse_dynamics",
            "packed_inverse_dynamics", "tiny_tree", "tree_inverse_dynamics", "unpack_tree",

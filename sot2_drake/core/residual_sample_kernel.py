@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_kernel_loops import numba
+from sot2_drake.core.jit import numba
 
 __all__ = ["AVAILABLE", "sample_step", "warm_up"]
 

@@ -25,7 +25,6 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_kernel_loops import numba
 from sot2_drake.core.inverse_dynamics_kernel import (
     TreeArrays,
     coulomb_friction,
@@ -33,6 +32,7 @@ from sot2_drake.core.inverse_dynamics_kernel import (
     unpack_tree,
     unpacked_inverse_dynamics,
 )
+from sot2_drake.core.jit import numba
 
 __all__ = ["AVAILABLE", "law_constants", "sliding_mode_period", "warm_up"]
 

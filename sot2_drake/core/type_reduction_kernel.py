@@ -27,9 +27,6 @@ output ``(y_l + y_r)/2`` of one network, the per-output activations
 the exact gradient, into caller-owned scratch (:func:`km_views` of one buffer of
 :func:`km_size` floats). :func:`karnik_mendel_interval` is the compiled counterpart of the
 oracle's public function.
-
-numba's on-disk cache does not notice edits to this file in the modules that call it: after
-changing it, delete ``sot2_drake/core/__pycache__/fuzzy_*loops.*`` (or touch those files).
 """
 
 from __future__ import annotations
@@ -39,26 +36,9 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy_types import KM_TIE as _KM_TIE
-
-try:
-    import numba
-except ImportError:  # pragma: no cover - exercised in a subprocess by the tests
-    numba = None
-
-AVAILABLE: bool = numba is not None
-"""Whether numba could be imported (the compiled reducer can run at all)."""
-
-if AVAILABLE:
-    _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
-    # inlined into its caller (numba IR)
-    _inline = numba.njit(cache=True, error_model="numpy", nogil=True, inline="always")
-else:  # pragma: no cover - plain Python stand-in so that the module imports without numba
-
-    def _jit(func):
-        return func
-
-    _inline = _jit
-
+from sot2_drake.core.jit import AVAILABLE
+from sot2_drake.core.jit import inline as _inline
+from sot2_drake.core.jit import jit as _jit
 
 __all__ = ["AVAILABLE", "karnik_mendel_interval", "km_network", "km_size", "km_views",
            "mean_last"]
