@@ -22,10 +22,10 @@ import numpy as np
 from sot2_drake.experiments.runner import group, mean_std
 from sot2_drake.experiments.suite import run_suite
 
-EARLIER_DEFAULTS = ("residual_learning: none, residual_regressors: reference, "
-                    "residual_filter: 0.0, global_forgetting: 0.999, weight_sharing: 0.0")
+EARLIER_DEFAULTS = "residual_learning: none, weight_sharing: 0.0"
 """The keys the defaults have gained since these rounds ran (docs/fuzzy.md), pinned in front of
-every variant so that it runs what it ran then (each variant sets its own leakage)."""
+every variant so that it runs what it ran then (each variant sets its own leakage; the residual
+fit's own options need no pinning: without the fit they do not apply)."""
 
 ROUNDS = {
     1: {  # around the first guess (η_ω 5, θ_M(q) 0.5, TSK [1, q̈_r, q̇_r], s-driven)

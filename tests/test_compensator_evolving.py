@@ -180,3 +180,25 @@ def test_the_factory_builds_each_preset_and_names_what_it_lacks():
         3, 0.001, effort_limits=np.full(3, 2000.0), surface_gain=LAMBDA,
         model=ArmModel(paper_arm_plant()))
     assert default.HasInputPort("applied_torque") and "covariance" in default.learning_parts
+
+
+@pytest.mark.parametrize(("options", "name"), [
+    (dict(alpha_grow=0.3), "alpha_grow"),  # the default grows by novelty
+    (dict(preset="paper", novelty_threshold=0.2), "novelty_threshold"),
+    (dict(preset="paper", prune_threshold=0.01), "prune_threshold"),
+    (dict(preset="paper", leakage_modification="e"), "leakage_modification"),
+    (dict(residual_learning="none", forgetting=0.99), "forgetting"),
+    (dict(residual_learning="local_rls", global_forgetting=0.99), "global_forgetting"),
+    (dict(weight_limit=10.0, weight_limit_of_effort=0.2), "weight_limit_of_effort"),
+    (dict(type_reducer="nie_tan", q=0.3), "q"),
+])
+def test_an_option_the_configuration_ignores_is_an_error_naming_it(options, name):
+    with pytest.raises(ValueError, match=f"^{name} is set but this configuration ignores it"):
+        FuzzyConfig(**options).check()
+    applies = {"alpha_grow": dict(growth="index"), "novelty_threshold": dict(growth="novelty"),
+               "prune_threshold": dict(pruning="activity"), "leakage_modification":
+               dict(leakage=1e-3), "forgetting": dict(residual_learning="local_rls"),
+               "global_forgetting": dict(residual_learning="global_local_rls"),
+               "weight_limit_of_effort": dict(weight_limit=None), "q": dict(
+                   type_reducer="q_factor")}[name]
+    FuzzyConfig(**{**options, **applies}).check()  # where it applies, it is accepted

@@ -71,6 +71,28 @@ PRESETS["default"] = dict(
 """The general defaults (see README for the sweep they come from)."""
 
 
+IGNORED_UNLESS: dict[str, tuple[Any, str]] = {
+    "novelty_threshold": (lambda v: v["growth"] == "novelty", "growth: novelty"),
+    "alpha_grow": (lambda v: v["growth"] == "index", "growth: index"),
+    "alpha_prune": (lambda v: v["pruning"] == "index", "pruning: index"),
+    "activity_window": (lambda v: v["pruning"] == "activity", "pruning: activity"),
+    "prune_threshold": (lambda v: v["pruning"] == "activity", "pruning: activity"),
+    "leakage_modification": (lambda v: v["leakage"] > 0.0, "leakage > 0"),
+    "q": (lambda v: v["type_reducer"] == "q_factor", "type_reducer: q_factor"),
+    "weight_limit_of_effort": (lambda v: v["weight_limit"] is None, "weight_limit unset"),
+    "forgetting": (lambda v: v["residual_learning"] != "none", "a residual_learning"),
+    "initial_covariance": (lambda v: v["residual_learning"] != "none", "a residual_learning"),
+    "residual_regressors": (lambda v: v["residual_learning"] != "none", "a residual_learning"),
+    "residual_filter": (lambda v: v["residual_learning"] != "none", "a residual_learning"),
+    "global_forgetting": (
+        lambda v: v["residual_learning"] in ("global_local_rls", "local_global_rls"),
+        "residual_learning: global_local_rls or local_global_rls"),
+    "width_overlap": (lambda v: v["new_rule_width"] == "preset", "new_rule_width: preset"),
+}
+"""Options a configuration may ignore, and when they apply: one set in the YAML (or given to
+:class:`FuzzyConfig`) while it does not apply is an error naming it, not silently unused."""
+
+
 @dataclass
 class FuzzyConfig:
     """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
@@ -202,6 +224,10 @@ class FuzzyConfig:
     def check(self) -> None:
         """ValueError naming the field, for what can be checked before the arm is built."""
         v = self.resolved()
+        for name, reason in IGNORED_UNLESS.items():
+            if getattr(self, name) is not None and not reason[0](v):
+                raise ValueError(f"{name} is set but this configuration ignores it: it applies "
+                                 f"only with {reason[1]}")
         check_kinds("inputs", v["inputs"])
         check_kinds("consequent_inputs", v["consequent_inputs"])
         if not v["inputs"]:
