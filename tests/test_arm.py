@@ -1,4 +1,4 @@
-"""Tests for sot2_drake.systems.arm: the Drake plants against the closed form of SPEC §1
+"""Tests for sot2_drake.systems.arm: the Drake plants against the closed form of (16)-(19)
 (paper_model)."""
 
 from __future__ import annotations
@@ -92,7 +92,8 @@ class _Dynamics:
         return -self.plant.CalcGravityGeneralizedForces(self.context)
 
     def C(self, q, v) -> np.ndarray:
-        """Christoffel C(q, v), column j = [c(q, v + e_j) - c(q, v - e_j)] / 4 (SPEC §2)."""
+        """Christoffel C(q, v), column j = [c(q, v + e_j) - c(q, v - e_j)] / 4
+        (docs/equations.md, 'The sliding-mode controller')."""
         n = len(v)
         eye = np.eye(n)
         return np.column_stack(

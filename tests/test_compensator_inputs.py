@@ -115,7 +115,8 @@ def test_every_input_kind_is_covered():
 
 def test_the_tracking_signals_are_their_definitions():
     """core.tracking_signals (the compiled SMC's rows and the compensator's kinds) against
-    SPEC §2 written out, at random z; the compensator's kinds are exactly these signals."""
+    their definitions (docs/equations.md, 'The sliding-mode controller') written out, at random
+    z; the compensator's kinds are exactly these signals."""
     from sot2_drake.core.tracking_signals import SIGNALS, signal_matrix
 
     assert set(SIGNALS) == set(INPUT_KINDS)

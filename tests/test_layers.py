@@ -1,5 +1,6 @@
 """The package's layers, read from its imports: arrows only ever point down, and no two modules
-import each other (DESIGN.md, "Layout")."""
+import each other (docs/layout.md). Also: no file of the package, its docs or its examples cites
+a document that is not in the repository."""
 
 from __future__ import annotations
 
@@ -141,6 +142,41 @@ def test_every_layer_has_a_docstring():
     for layer in ALLOWED:
         init = PACKAGE / layer / "__init__.py"
         assert ast.get_docstring(ast.parse(init.read_text())), f"{init} needs a docstring"
+
+
+# A document that is not in the repository: the package, its docs and its examples cite the
+# paper's equation numbers or docs/equations.md instead (issue 25).
+UNFOLLOWABLE = ("SPEC §", "SPEC section", "SPEC.md")
+CITING = (PACKAGE, PACKAGE.parent / "docs", PACKAGE.parent / "examples")
+
+
+def unfollowable_references(roots: tuple[Path, ...] = CITING) -> list[str]:
+    """``path:line: text`` of every line under ``roots`` that cites one of UNFOLLOWABLE."""
+    found = []
+    for root in roots:
+        for path in sorted(root.rglob("*")):
+            if not path.is_file() or "__pycache__" in path.parts:
+                continue
+            try:
+                text = path.read_text(encoding="utf-8")
+            except UnicodeDecodeError:  # a binary file (an image)
+                continue
+            for number, line in enumerate(text.splitlines(), 1):
+                if any(word.lower() in line.lower() for word in UNFOLLOWABLE):
+                    found.append(f"{path.relative_to(root.parent)}:{number}: {line.strip()}")
+    return found
+
+
+def test_no_file_cites_a_document_outside_the_repository():
+    assert unfollowable_references() == []
+
+
+def test_a_spec_reference_is_caught(tmp_path):
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "a.py").write_text('"""The law (SPEC §2)."""\n')
+    (tmp_path / "pkg" / "b.md").write_text("see spec Section 4\nfine: TIMESPEC\n")
+    assert unfollowable_references((tmp_path / "pkg",)) == [
+        "pkg/a.py:1: \"\"\"The law (SPEC §2).\"\"\"", "pkg/b.md:1: see spec Section 4"]
 
 
 def write_package(root: Path, files: dict[str, str]) -> Path:

@@ -1,4 +1,5 @@
-"""Tests for sot2_drake.core.paper_model: the paper's closed-form arm (SPEC section 1)."""
+"""Tests for sot2_drake.core.paper_model: the paper's closed-form arm (Table 1, (16)-(19);
+docs/equations.md, 'The arm')."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """A controller model's inverse dynamics, compiled: recursive Newton–Euler on a kinematic tree.
 
-τ = H(q) q̈ + C(q, q̇) q̇ + G(q) + D q̇ + diag(ρ) q̈ + F(q̇), (15) of SPEC §2 with the model's joint
+τ = H(q) q̈ + C(q, q̇) q̇ + G(q) + D q̇ + diag(ρ) q̈ + F(q̇), the dynamics (15) with the model's joint
 damping D, reflected (rotor) inertia ρ and friction F = λ sgn(q̇) (or λ tanh(q̇/ε)) + b q̇ — what
 :meth:`sot2_drake.systems.smc.ArmModel.inverse_dynamics` computes with Drake's
 ``CalcInverseDynamics`` (its Python calls cost ~6–9 µs per evaluation at 3 DOF; this ~1 µs).

@@ -1,7 +1,7 @@
 """The paper's three-joint arm in closed form (plain NumPy, no Drake).
 
 Sun, Zhao & Liu, *Entropy* 2023, 25(5), 789, Section 2 and Table 1; the project's reading of
-the equations is ``SPEC.md`` section 1.
+the equations is ``docs/equations.md``, 'The arm'.
 
 Equation-to-code map
 --------------------
@@ -98,7 +98,7 @@ def _as_triple(name: str, value: object) -> Vector3:
 
 @dataclass(frozen=True)
 class PaperArmParameters:
-    """Physical parameters of the paper's arm (Table 1, decoded in SPEC section 1).
+    """Physical parameters of the paper's arm (Table 1, read as in docs/equations.md, 'The arm').
 
     Index ``i`` of every triple is joint/link ``i + 1``. Links 2 and 3 are modelled as point
     masses at their centroids and each rotor inertia adds to the diagonal of H only (gear ratio
@@ -158,7 +158,7 @@ class PaperArmParameters:
             raise ValueError(f"gravity must be finite and >= 0, got {self.gravity!r}")
         object.__setattr__(self, "gravity", g)
 
-    # Constants of SPEC section 1 (used by (16)-(19)).
+    # The constants a1, a2, a3, b1, b2 of (16)-(19).
 
     @property
     def a1(self) -> float:
@@ -203,7 +203,7 @@ class PaperArmParameters:
         return replace(self, link_masses=(m[0] * s, m[1] * s, m[2] * s))
 
 
-#: Table 1 as decoded in SPEC section 1.
+#: Table 1 (read as in docs/equations.md, 'The arm').
 DEFAULT_PARAMETERS = PaperArmParameters()
 
 

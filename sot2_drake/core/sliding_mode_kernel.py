@@ -1,4 +1,4 @@
-"""The sliding-mode law of Section 3.1 (SPEC §2), compiled: one call per control period.
+"""The sliding-mode law of Section 3.1, compiled: one call per control period.
 
 From the arm's state x = [q, q̇], the desired [q_d, q̇_d] and q̈_d (Λ the surface gain, P the
 feedback gain, per joint):

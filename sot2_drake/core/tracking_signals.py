@@ -1,4 +1,4 @@
-"""The tracking signals of SPEC §2 as linear maps of z = [q, q̇, q_d, q̇_d, q̈_d].
+"""The SMC's tracking signals (Section 3.1) as linear maps of z = [q, q̇, q_d, q̇_d, q̈_d].
 
 With Λ the SMC's surface gain (diagonal): e = q_d − q, ė = q̇_d − q̇, s = Λe + ė,
 q̇_r = q̇_d + Λe, q̈_r = q̈_d + Λė, and the plain q, q̇, q_d, q̇_d, q̈_d. Each is an (n, 5n)

@@ -1,5 +1,5 @@
 """Scenario blocks about the controllers: the SMC's gains, the baselines' gains and the
-fuzzy compensator's parameters (SPEC §2-§3)."""
+fuzzy compensator's parameters (Section 3 of the paper)."""
 
 import dataclasses
 from dataclasses import dataclass, field
@@ -42,7 +42,7 @@ class ControllerModelConfig:
 
 @dataclass
 class SmcConfig:
-    """Gains and model of the sliding-mode controller (SPEC §2)."""
+    """Gains and model of the sliding-mode controller (Section 3.1)."""
 
     surface_gain: list[float] = field(default_factory=lambda: [5.0])
     """Λ in s = Λe + ė, per joint (1/s)."""

@@ -71,7 +71,7 @@ PRESETS["default"] = dict(
 
 @dataclass
 class FuzzyConfig:
-    """The self-organizing fuzzy compensator of SPEC §3, shared by ``t1`` and ``t2``.
+    """The self-organizing fuzzy compensator of eqs. (27)-(38), shared by ``t1`` and ``t2``.
 
     ``t2`` (T2-SOFNNEC) uses Δσ = footprint_ratio · θ_M; ``t1`` (T1-SOFNNEC) the same pipeline
     with Δσ = 0. Unset fields come from ``preset`` (see the module docstring).

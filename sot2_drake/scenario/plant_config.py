@@ -28,7 +28,8 @@ from sot2_drake.systems.robots import Robot
 
 @dataclass
 class PaperArmConfig:
-    """The paper's arm, Table 1 (SPEC §1). Each field overrides one column of the table."""
+    """The paper's arm, Table 1 (docs/equations.md, 'The arm'). Each field overrides one column
+    of the table."""
 
     link_masses: list[float] = field(default_factory=lambda: [34.0, 30.0, 26.0])
     """m1, m2, m3 (kg, > 0)."""
@@ -228,10 +229,12 @@ class MeasurementNoiseConfig:
 
 @dataclass
 class DisturbancesConfig:
-    """The experiments' disturbances (SPEC §4); everything off by default.
+    """The experiments' disturbances (Section 5; docs/equations.md, 'The experiments');
+    everything off by default.
 
-    By default base jitter and signal interference both subtract from the torque ("push the
-    same way", SPEC §4), so their means add up to 10 N·m instead of cancelling.
+    By default base jitter and signal interference both subtract from the torque (they "push
+    the same way", the reading of 5.2 on that page), so their means add up to 10 N·m instead of
+    cancelling.
     """
 
     base_jitter: UniformNoiseConfig = field(default_factory=UniformNoiseConfig)

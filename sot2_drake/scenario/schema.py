@@ -65,7 +65,7 @@ class Scenario:
     plant_time_step: float = 0.0
     """0 for a continuous plant (integrated by ``simulator``), > 0 for Drake's discrete plant."""
     friction_smoothing: float = 0.0
-    """ε of the simulated friction λ tanh(q̇/ε); 0 means the exact sign (SPEC (18))."""
+    """ε of the simulated friction λ tanh(q̇/ε); 0 means the exact sign of (18)."""
     reference: AnyReferenceConfig = field(default_factory=ReferenceConfig)
     """The sinusoid (untagged, or ``!ReferenceConfig``) or ``!MinimumJerkConfig``."""
     initial_state: InitialStateConfig = field(default_factory=InitialStateConfig)
@@ -77,7 +77,7 @@ class Scenario:
     controller_model: ControllerModelConfig = field(default_factory=ControllerModelConfig)
     """What every model-based controller believes about the arm."""
     smc: SmcConfig = field(default_factory=SmcConfig)
-    """The sliding-mode controller's gains Λ, P (SPEC §2)."""
+    """The sliding-mode controller's gains Λ, P (Section 3.1)."""
     smc_i: SmcIConfig = field(default_factory=SmcIConfig)
     """The ``smc_i`` baseline: the SMC plus a discrete integral."""
     idc: IdcConfig = field(default_factory=IdcConfig)
@@ -87,13 +87,13 @@ class Scenario:
     adaptive: AdaptiveConfig = field(default_factory=AdaptiveConfig)
     """The ``adaptive`` baseline: Slotine–Li adaptive control."""
     fuzzy: FuzzyConfig = field(default_factory=FuzzyConfig)
-    """The fuzzy compensator of ``t1`` and ``t2`` (SPEC §3); unset keys from its preset."""
+    """The fuzzy compensator of ``t1`` and ``t2`` (eqs. (27)-(38)); unset keys from its preset."""
     controllers: dict[str, typing.Any] = field(default_factory=dict)
     """The blocks of controllers registered with a config (``register_controller(NAME,
     builder, config=SomeDataclass)``), by name: ``controllers: {NAME: {key: value}}``, each
     read against its controller's dataclass; a controller without a block gets its defaults."""
     disturbances: DisturbancesConfig = field(default_factory=DisturbancesConfig)
-    """The paper's disturbances of §5 (SPEC §4); all off by default."""
+    """The paper's disturbances of §5 (docs/equations.md, 'The experiments'); all off by default."""
     plant_uncertainty: PlantUncertaintyConfig = field(default_factory=PlantUncertaintyConfig)
     """A tip payload and viscous friction on the simulated arm only (no controller knows)."""
     duration: float = 20.0

@@ -4,7 +4,7 @@
 ``VectorLogSink`` s; :func:`simulate` runs it and returns the logs and the metrics;
 :func:`add_loop_side` builds one half of the loop for the co-simulation.
 
-The diagram (see ``DESIGN.md``)::
+The diagram (as drawn for the paper's scenarios in ``diagrams/*.svg``)::
 
     reference ──► controller ──► generalized_force ──► [torque path] ──► plant.actuation
         (desired_state,   ▲                                                   │
@@ -360,7 +360,8 @@ def _add_torque_path(
     signals: dict[str, OutputPort],
     outage: bool = True,
 ) -> OutputPort:
-    """Controller torque → + signal interference → command delay → outage gate (SPEC §4).
+    """Controller torque → + signal interference → command delay → outage gate (Section 5;
+    docs/equations.md, 'The experiments').
 
     The delay comes before the gate, so after the outage the plant gets exactly the delayed
     command u(t − Nh) and nothing at all before it (the §5.4 wording). ``outage=False`` leaves

@@ -11,9 +11,10 @@ along its own +x axis by ``length`` to the next joint, its mass is a point at ``
 that axis, and ``rotor_inertia`` is the inertia of the joint's rotor (gear ratio 1), which adds
 to the diagonal of the mass matrix only. The world's +z points up and gravity pulls along -z.
 
-For the paper's arm (SPEC §1): joint 1 turns about the vertical (+z); joints 2 and 3 turn about
--y, so that q2 and q3 are elevation angles measured from the horizontal and positive angles raise
-the links, exactly the convention of the dynamics (16)-(19). The kinematics (1)-(3) of the paper
+For the paper's arm (docs/equations.md, 'The arm'): joint 1 turns about the vertical (+z);
+joints 2 and 3 turn about -y, so that q2 and q3 are elevation angles measured from the
+horizontal and positive angles raise the links, exactly the convention of the dynamics
+(16)-(19). The kinematics (1)-(3) of the paper
 measure q2 from the vertical: see :func:`sot2_drake.core.paper_model.dynamics_to_paper_angles`.
 """
 
@@ -159,7 +160,7 @@ def _register_link_visuals(plant: MultibodyPlant, body, link: SerialLink, index:
 
 
 def paper_arm_links(params: PaperArmParameters | None = None) -> list[SerialLink]:
-    """The paper's 3-DOF arm (Table 1, SPEC §1) as serial links."""
+    """The paper's 3-DOF arm (Table 1; docs/equations.md, 'The arm') as serial links."""
     p = params or PaperArmParameters()
     axes = ("z", "-y", "-y")
     return [
@@ -426,7 +427,8 @@ def add_arm(
 def paper_arm_plant(
     time_step: float = 0.0, params: PaperArmParameters | None = None
 ) -> MultibodyPlant:
-    """The paper's arm (Table 1, SPEC §1) as a finalized standalone MultibodyPlant.
+    """The paper's arm (Table 1; docs/equations.md, 'The arm') as a finalized standalone
+    MultibodyPlant.
 
     Its state is [q1, q2, q3, q̇1, q̇2, q̇3] in the dynamics convention of (16)-(19).
     """

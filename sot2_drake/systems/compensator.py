@@ -1,4 +1,4 @@
-"""The self-organizing fuzzy compensator (SPEC §3) as a discrete Drake LeafSystem.
+"""The self-organizing fuzzy compensator (eqs. (27)-(38)) as a discrete Drake LeafSystem.
 
 A thin adapter over the core: each control period it forms the network's inputs from the arm's
 state and the reference, runs one cycle of the self-evolving network
@@ -39,7 +39,7 @@ from sot2_drake.systems.smc import ArmModel
 Structure = Literal["whole_arm", "per_joint"]
 STRUCTURES: tuple[str, ...] = ("whole_arm", "per_joint")
 PAPER_INPUTS: tuple[str, ...] = ("e", "e_dot", "q", "q_dot")
-"""The paper's four input kinds, in the order of x = [e, ė, q, q̇] (SPEC §3)."""
+"""The paper's four input kinds, in the order of x = [e, ė, q, q̇] (Section 3.2)."""
 INPUT_KINDS: dict[str, str] = {
     "e": "tracking error q_d − q (rad)",
     "e_dot": "ė = q̇_d − q̇ (rad/s)",
@@ -83,7 +83,7 @@ def check_kinds(name: str, kinds: Sequence[str]) -> tuple[str, ...]:
 
 
 class FuzzyCompensator(LeafSystem):
-    """Self-organizing IT2 (or type-1) fuzzy neural network compensation u_c = y(t), SPEC §3.
+    """Self-organizing IT2 (or type-1) fuzzy neural network compensation u_c = y(t), eqs. (27)-(38).
 
     Discrete state (updated by a periodic event at the control period, held in between):
 

@@ -62,7 +62,8 @@ def _build_smc(wiring: Wiring) -> ControllerPorts:
 
 
 def _fuzzy_controller(type2: bool) -> ControllerBuilder:
-    """SMC + self-organizing fuzzy compensation: τ = τ_smc + u_c (SPEC §2–§3)."""
+    """SMC + self-organizing fuzzy compensation: τ = τ_smc + u_c (docs/equations.md, 'The
+    sliding-mode controller')."""
 
     def build(wiring: Wiring) -> ControllerPorts:
         n = wiring.num_joints

@@ -1,4 +1,6 @@
-"""The disturbances of the experiments (SPEC §4), built from Drake's own systems.
+"""The disturbances of the experiments (Section 5), built from Drake's own systems.
+
+How the code reads the paper's disturbances: docs/equations.md, 'The experiments'.
 
 * :class:`UniformTorqueNoise`: a joint torque ~ U[low, high] per joint, resampled every period:
   the base jitter λ(t) of (15) (scenario 5.1) and the signal interference d_s (scenario 5.2).
@@ -101,10 +103,11 @@ def _add_latched_switch(
 class UniformTorqueNoise(Diagram):
     """A joint torque ``sign`` · u with u ~ U[low, high] per joint, resampled every ``period``.
 
-    SPEC §4: the base jitter λ(t) of (15), "a time-varying random matrix of [0, 10]"
-    (scenario 5.1), wired to the plant's ``applied_generalized_force``, and the signal
-    interference d_s(t) (scenario 5.2), added to the controller's torque. λ stands on the left
-    of (15), H q̈ + C q̇ + G + F + λ = τ, so the force it applies is −λ: ``sign = -1``.
+    Section 5 (docs/equations.md, 'The experiments'): the base jitter λ(t) of (15), "a
+    time-varying random matrix of [0, 10]" (scenario 5.1), wired to the plant's
+    ``applied_generalized_force``, and the signal interference d_s(t) (scenario 5.2), added to
+    the controller's torque. λ stands on the left of (15), H q̈ + C q̇ + G + F + λ = τ, so the
+    force it applies is −λ: ``sign = -1``.
 
     Built from a ``RandomSource`` (kUniform, which draws U[0, 1)) and an ``AffineSystem``
     y = sign·(high − low)·w + sign·low: the joints are independent, each sample is held on
@@ -164,7 +167,7 @@ class UniformTorqueNoise(Diagram):
 
 
 class ControlOutage(Diagram):
-    """No control signal before ``off_until``: scenarios 5.3 (1 s) and 5.4 (2 s) of SPEC §4.
+    """No control signal before ``off_until``: scenarios 5.3 (1 s) and 5.4 (2 s) of Section 5.
 
     ``generalized_force`` (output) is exactly 0 for t < ``off_until`` and exactly the input
     ``generalized_force`` for t ≥ ``off_until``: a ``PortSwitch`` that copies either a zero

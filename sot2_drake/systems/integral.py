@@ -1,6 +1,6 @@
 """A discrete integral of the tracking error (or of the sliding variable): the ``smc_i`` baseline.
 
-With one rule the normalised firing (28) is φ ≡ 1 and the fuzzy network of SPEC §3 is an
+With one rule the normalised firing (28) is φ ≡ 1 and the fuzzy network of (27)-(30) is an
 adaptive bias: its output is its weight ω, and the gradient step (38) is ω += η_ω φ e. This
 system is that, written as what it is — so a comparison with it tells what the self-organized
 structure adds beyond an integral term.

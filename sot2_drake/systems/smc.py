@@ -1,9 +1,10 @@
-"""The sliding-mode controller of Section 3.1 (SPEC §2): its torque law on arrays
-(:func:`sliding_mode_law`), compiled in one LeafSystem (:class:`SlidingModeController`, the one
-the scenarios wire when the compiled inverse dynamics can model the arm), as a discrete Diagram
-of Drake's own systems (:class:`SlidingModeControllerDiagram`, for the arms it cannot) and as a
-Python LeafSystem (:class:`SlidingModeControllerReference`, the reference both are tested
-against). :func:`make_sliding_mode_controller` picks the first that fits the model."""
+"""The sliding-mode controller of Section 3.1 (docs/equations.md, 'The sliding-mode
+controller'): its torque law on arrays (:func:`sliding_mode_law`), compiled in one LeafSystem
+(:class:`SlidingModeController`, the one the scenarios wire when the compiled inverse dynamics
+can model the arm), as a discrete Diagram of Drake's own systems
+(:class:`SlidingModeControllerDiagram`, for the arms it cannot) and as a Python LeafSystem
+(:class:`SlidingModeControllerReference`, the reference both are tested against).
+:func:`make_sliding_mode_controller` picks the first that fits the model."""
 
 from __future__ import annotations
 
@@ -113,7 +114,8 @@ class ArmModel:
         """H(q), C(q,q̇)w and G(q) at (q, q̇ = v).
 
         C(q,v)w = [c(q,v+w) − c(q,v−w)]/4 with c(q,v) = C(q,v)v Drake's bias term, exact for
-        the Christoffel form because it is symmetric in its two velocity arguments (SPEC §2).
+        the Christoffel form because it is symmetric in its two velocity arguments
+        (docs/equations.md, 'The sliding-mode controller').
         """
         plant, context = self.plant, self.context
         plant.SetPositions(context, q)
@@ -174,8 +176,9 @@ def sliding_mode_law(
     x_d: np.ndarray,
     a_d: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """τ and s of SPEC §2 for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d (Λ =
-    ``surface_gain``, P = ``feedback_gain``, per joint), from ``model``'s terms:
+    """τ and s of the sliding-mode law (Section 3.1; docs/equations.md, 'The sliding-mode
+    controller') for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d (Λ = ``surface_gain``,
+    P = ``feedback_gain``, per joint), from ``model``'s terms:
 
         e = q_d − q,   s = Λe + ė,   q̇_r = q̇_d + Λe,   q̈_r = q̈_d + Λė,
         τ = H(q) q̈_r + C(q,q̇) q̇_r + G(q) + F(q̇) + P s.
@@ -230,13 +233,14 @@ class _SlidingModeLaw:
     def compute(
         self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """τ and s of SPEC §2 for state ``x`` = [q, q̇], desired [q_d, q̇_d] and q̈_d
-        (:func:`sliding_mode_law` with this controller's model and gains): one update."""
+        """τ and s of the sliding-mode law (Section 3.1) for state ``x`` = [q, q̇], desired
+        [q_d, q̇_d] and q̈_d (:func:`sliding_mode_law` with this controller's model and gains):
+        one update."""
         return sliding_mode_law(self._model, self.surface_gain, self.feedback_gain, x, x_d, a_d)
 
 
 class SlidingModeControllerReference(_SlidingModeLaw, LeafSystem):
-    """The sliding-mode controller of Section 3.1 (SPEC §2) as a Python LeafSystem: the
+    """The sliding-mode controller of Section 3.1 as a Python LeafSystem: the
     reference :class:`SlidingModeController` and :class:`SlidingModeControllerDiagram` are
     tested against (the scenarios wire those). Each period it computes, from the arm's state
     (q, q̇) and the reference (q_d, q̇_d, q̈_d),
@@ -311,7 +315,7 @@ def _inverse_dynamics_context(model: ArmModel) -> Context:
 
 
 class SlidingModeControllerDiagram(_SlidingModeLaw, Diagram):
-    """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period, as a
+    """The sliding-mode controller of Section 3.1, sampled at a control period, as a
     Diagram of compiled Drake systems: no Python runs in its update.
 
     Each period it samples, from the arm's state (q, q̇) and the reference (q_d, q̇_d, q̈_d),
@@ -439,7 +443,7 @@ def latch_initial_samples(diagram: Diagram, root_context: Context) -> None:
 
 
 class SlidingModeController(_SlidingModeLaw, LeafSystem):
-    """The sliding-mode controller of Section 3.1 (SPEC §2), sampled at a control period, in
+    """The sliding-mode controller of Section 3.1, sampled at a control period, in
     one compiled call per update (:func:`~sot2_drake.core.sliding_mode_kernel.
     sliding_mode_period`, on the compiled inverse dynamics of the model's kinematic tree).
 
