@@ -148,8 +148,8 @@ def test_subnormal_firing_gives_finite_activations():
 
 @needs_numba
 def test_clipped_weights_step_for_step():
-    """The paper cycle with Karnik-Mendel on the kernel and on NumPy, with a weight limit that
-    the weights reach (equal consequents: ties at the optimum), step for step."""
+    """The cycle with the paper's options and Karnik-Mendel, on the kernel and on NumPy, with a
+    weight limit that the weights reach (equal consequents: ties at the optimum), step for step."""
     rng = np.random.default_rng(31)
     ref = FuzzyParameters(n_inputs=3, n_outputs=2, initial_width=1.0, footprint=0.25, batch=2,
                           max_rules=5, type_reducer="karnik_mendel",
