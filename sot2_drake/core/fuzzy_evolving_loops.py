@@ -1,8 +1,8 @@
 """The compiled loops of the self-evolving cycle (``numba.njit(cache=True)``): one loop nest
 behind :func:`sot2_drake.core.fuzzy_evolving_kernel.packed_step`, which documents what it
 computes and how its floating point follows the NumPy reference
-(:func:`sot2_drake.core.fuzzy_evolving.evolving_step`). The inference (27)-(30) is the paper
-kernel's own ``_forward`` (:mod:`sot2_drake.core.fuzzy_kernel_loops`), fed the rule
+(:func:`sot2_drake.core.fuzzy_evolving.evolving_step`). The inference (27)-(30) is the compiled
+forward pass (:func:`sot2_drake.core.fuzzy_kernel_loops.forward_upto`), fed the rule
 consequents c_j = W_j ξ̃. Without numba the functions are plain Python (never called on the
 hot path: the kernel then reports itself unavailable).
 """

@@ -1,11 +1,11 @@
 """The ``fuzzy:`` block: every parameter of the compensator, resolved from a preset.
 
 Every field left unset (null) takes its value from the preset: ``preset: paper`` is the
-paper's pipeline as reproduced before (x = [e, ė, q, q̇], growth and pruning on the index
-(33), learning from e (38), constant consequents, |ω| ≤ 30 N·m; bit for bit the earlier
-results), ``preset: default`` the general defaults chosen on the robustness suite (README
-"The fuzzy compensator and its defaults", the sweep in ``examples/sweep_fuzzy_defaults.py``).
-A field given in the YAML overrides its preset's value.
+paper's pipeline (x = [e, ė, q, q̇], growth and pruning on the index (31)-(36), learning from
+e (38), constant consequents, ``|ω| ≤ 30`` N·m), ``preset: default`` the general defaults chosen
+on the robustness suite (docs/fuzzy.md, the sweep in ``examples/sweep_fuzzy_defaults.py``).
+Both are configurations of the one self-evolving cycle. A field given in the YAML overrides its
+preset's value; one the configuration then ignores is an error (:data:`IGNORED_UNLESS`).
 """
 
 import dataclasses
@@ -159,7 +159,7 @@ class FuzzyConfig:
     experience_scale: float | None = None
     """e_s (rad): the index (33) sees ρ2 = ½ Σ (σ/e_s)²; 1 is the paper's literal ρ2."""
     weight_limit: float | None = None
-    """|ω| ≤ weight_limit (N·m) after every update (.inf: none); unset with the default preset:
+    """``|ω| ≤ weight_limit`` (N·m) after every update (.inf: none); unset with the default preset:
     weight_limit_of_effort × each joint's effort limit."""
     weight_limit_of_effort: float | None = None
     """The projection bound as a fraction of each joint's effort limit (used when
@@ -170,10 +170,10 @@ class FuzzyConfig:
     leakage_modification: str | None = None
     """"sigma" (a constant leakage, Ioannou & Kokotović 1983), "e" (leakage in proportion to
     the teaching signal's norm ‖σ‖, Narendra & Annaswamy 1987: no decay once σ → 0) or
-    "e_per_output" (each output's weights leak in proportion to its own |σ_υ|); either
+    "e_per_output" (each output's weights leak in proportion to its own ``|σ_υ|``); either
     e-modification's factor is capped at 1 (W never changes sign by leaking)."""
     dead_zone: float | None = None
-    """No adaptation while max|σ| < dead_zone (unit of the learning signal)."""
+    """No adaptation while ``max|σ| < dead_zone`` (unit of the learning signal)."""
     freeze_when_saturated: bool | None = None
     """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
     weight_rate: str | None = None
