@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.core.checks import ScenarioError
+from sot2_drake.scenario.overrides import ScenarioOverrides
 from sot2_drake.scenario.schema import load_scenario, with_overrides
 from sot2_drake.scenario.wiring import RunResult, SimulationError, build_diagram, simulate
 from sot2_drake.systems.arm import ArmError
@@ -72,6 +73,25 @@ def _add_grid_arguments(parser: argparse.ArgumentParser, out: str, quick: str) -
     parser.add_argument("--quick", action="store_true", help=quick)
 
 
+def _add_override_arguments(parser: argparse.ArgumentParser, grid: bool = False) -> None:
+    """--scenario-text and --set (sot2_drake.scenario.overrides): the scenario's keys from the
+    command line, the same for run, graph, cosim, paper and suite."""
+    every = " on every scenario of the grid" if grid else ""
+    parser.add_argument("--scenario-text", default="", metavar="YAML",
+                        help=f"YAML layered over the scenario file{every}, as Drake's "
+                             "hardware_sim does, e.g. '{fuzzy: {preset: paper}}'")
+    parser.add_argument("--set", dest="sets", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help=f"set a scenario key{every} by its dotted name, the value as "
+                             "YAML, e.g. duration=2.5, smc.surface_gain=[5,5,3] (repeatable; "
+                             "after --scenario-text)")
+
+
+def _overrides(args: argparse.Namespace) -> ScenarioOverrides:
+    return ScenarioOverrides(getattr(args, "scenario_text", "") or "",
+                             tuple(getattr(args, "sets", None) or ()))
+
+
 def _engine_options(args: argparse.Namespace) -> dict[str, object]:
     return {"jobs": args.workers, "scheduler": args.scheduler, "dashboard": args.dashboard,
             "timeout": args.timeout}
@@ -92,7 +112,7 @@ def format_rmse_table(result: RunResult) -> str:
 
 
 def _load(args: argparse.Namespace):
-    scenario = load_scenario(args.scenario)
+    scenario = _overrides(args).apply(load_scenario(args.scenario))
     return with_overrides(
         scenario,
         controller=getattr(args, "controller", None),
@@ -159,15 +179,20 @@ def command_run(args: argparse.Namespace) -> int:
 
 
 def export_graph(
-    scenario_path: str | Path, out: str | Path, controller: str | None = None
+    scenario_path: str | Path, out: str | Path, controller: str | None = None,
+    overrides: ScenarioOverrides | None = None,
 ) -> list[Path]:
-    """Writes the scenario's diagram as ``NAME.dot`` (and ``NAME.svg`` when ``dot`` exists)."""
-    scenario = with_overrides(load_scenario(scenario_path), controller=controller)
+    """Writes the scenario's diagram as ``NAME.dot`` (and ``NAME.svg`` when ``dot`` exists),
+    with ``overrides`` layered on the file first."""
+    scenario = load_scenario(scenario_path)
+    if overrides:
+        scenario = overrides.apply(scenario)
+    scenario = with_overrides(scenario, controller=controller)
     return write_graph(build_diagram(scenario).diagram, out, Path(scenario_path).stem)
 
 
 def command_graph(args: argparse.Namespace) -> int:
-    written = export_graph(args.scenario, args.out, args.controller)
+    written = export_graph(args.scenario, args.out, args.controller, _overrides(args))
     for path in written:
         print(f"wrote {path}")
     if len(written) == 1:
@@ -183,7 +208,7 @@ def command_paper(args: argparse.Namespace) -> int:
 
     records, table = run_paper(
         Path(args.diagrams), Path(args.out), seeds=args.seeds, quick=args.quick,
-        **_engine_options(args),
+        overrides=_overrides(args), **_engine_options(args),
     )
     print(table)
     print(f"wrote {Path(args.out) / 'table2.md'}, results.json and fig7-fig11.png "
@@ -199,7 +224,8 @@ def command_suite(args: argparse.Namespace) -> int:
         controllers = [name.strip() for name in args.controllers.split(",") if name.strip()]
     records, table = run_suite(
         Path(args.out), args.scenarios or DEFAULT_GLOB, controllers, seeds=args.seeds,
-        quick=args.quick, variants=args.variant, **_engine_options(args),
+        quick=args.quick, variants=args.variant, overrides=_overrides(args),
+        **_engine_options(args),
     )
     print(table)
     diverged = sum(record.diverged for record in records)
@@ -252,6 +278,7 @@ def command_cosim(args: argparse.Namespace) -> int:
     options = CosimOptions(
         lcm_url=check_lcm_url(args.lcm), command_timeout=args.command_timeout,
         meshcat=args.meshcat, rt_priority=args.rt_priority, pin_cpus=args.pin_cpus,
+        overrides=_overrides(args),
     )
     result = run_cosim(scenario, options)
     print(format_summary(result.summary))
@@ -278,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--controller", help="controller name (overrides the scenario's)")
     run.add_argument("--seed", type=_nonnegative_int, help="random seed (overrides)")
     run.add_argument("--duration", type=_positive_float, help="simulated seconds (overrides)")
+    _add_override_arguments(run)
     run.add_argument("--out", help="directory for the logs (.npz) and the error plot (.png)")
     run.add_argument("--json", help="write a JSON summary of the run to this file")
     run.add_argument("--html", help="write a self-contained 3-D replay (Meshcat) to this file")
@@ -287,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("scenario", help="scenario YAML file")
     graph.add_argument("--out", required=True, help="output directory")
     graph.add_argument("--controller", help="controller name (overrides the scenario's)")
+    _add_override_arguments(graph)
     graph.set_defaults(handler=command_graph)
 
     paper = commands.add_parser(
@@ -295,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_grid_arguments(paper, "out/paper", "one seed, 4 s runs: a smoke test")
     paper.add_argument("--diagrams", default="diagrams",
                        help="folder with the paper_5_*.yaml scenarios (diagrams)")
+    _add_override_arguments(paper, grid=True)
     paper.set_defaults(handler=command_paper)
 
     suite = commands.add_parser(
@@ -310,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "'fast=t2:{fuzzy: {eta_weight: 10.0}}' (repeatable)")
     suite.add_argument("--scenarios", default=None,
                        help="glob of scenario files (default: diagrams/suite/*.yaml)")
+    _add_override_arguments(suite, grid=True)
     suite.set_defaults(handler=command_suite)
 
     sweep = commands.add_parser(
@@ -343,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     cosim.add_argument("--controller", help="controller name (overrides the scenario's)")
     cosim.add_argument("--seed", type=_nonnegative_int, help="random seed (overrides)")
     cosim.add_argument("--duration", type=_positive_float, help="simulated seconds (overrides)")
+    _add_override_arguments(cosim)
     cosim.add_argument("--lcm", default=DEFAULT_LCM_URL,
                        help=f"LCM URL ({DEFAULT_LCM_URL}); memq:// runs both in one process")
     cosim.add_argument("--command-timeout", type=_positive_float,

@@ -114,6 +114,7 @@ from sot2_drake.deploy.messages import (
 )
 from sot2_drake.deploy.processes import run_arm, run_controller
 from sot2_drake.deploy.realtime import IdleCollector, cosim_cpus
+from sot2_drake.scenario.overrides import ScenarioOverrides
 from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 from sot2_drake.scenario.wiring import (
     SimulationError,
@@ -139,6 +140,9 @@ class CosimOptions:
     :func:`~.realtime.realtime_priority`."""
     pin_cpus: bool = False
     """The arm and the controller each on a CPU of its own (:func:`~.realtime.cosim_cpus`)."""
+    overrides: ScenarioOverrides = field(default_factory=ScenarioOverrides)
+    """The ``--scenario-text``/``--set`` the scenario was loaded with: the two processes
+    reload its file, and layer these again, so they run the same scenario."""
 
 
 @dataclass
@@ -244,7 +248,7 @@ def _child_command(role: str, scenario: Scenario, options: CosimOptions, report:
         sys.executable, "-m", "sot2_drake.deploy.cosim", role, scenario.source,
         "--controller", scenario.controller, "--seed", str(scenario.seed),
         "--duration", repr(scenario.duration), "--lcm", options.lcm_url,
-        "--report", str(report),
+        "--report", str(report), *options.overrides.arguments(),
     ]
     if options.rt_priority:
         command += ["--rt-priority", str(options.rt_priority)]
@@ -438,6 +442,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--controller")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--duration", type=float)
+    parser.add_argument("--scenario-text", default="", help="YAML layered over the file")
+    parser.add_argument("--set", dest="sets", action="append", default=[],
+                        help="KEY=VALUE (repeatable), after --scenario-text")
     parser.add_argument("--lcm", default=DEFAULT_LCM_URL)
     parser.add_argument("--report", required=True, help="JSON file for this side's report")
     parser.add_argument("--logs", help="arm: .npz file for the logs")
@@ -456,8 +463,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         check_lcm_url(args.lcm)
-        scenario = with_overrides(load_scenario(args.scenario), controller=args.controller,
-                                  seed=args.seed, duration=args.duration)
+        overrides = ScenarioOverrides(args.scenario_text, tuple(args.sets))
+        scenario = with_overrides(overrides.apply(load_scenario(args.scenario)),
+                                  controller=args.controller, seed=args.seed,
+                                  duration=args.duration)
         run = run_arm if args.role == "arm" else run_controller
         return run(scenario, args)
     except (ValueError, SimulationError) as error:

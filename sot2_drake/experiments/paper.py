@@ -24,12 +24,14 @@ from sot2_drake.experiments.runner import (
     RunRecord,
     RunSpec,
     group,
+    load_layered,
     mean_std,
     resolve_controllers,
     run_grid,
     terminal_progress,
 )
-from sot2_drake.scenario.schema import load_scenario, with_text
+from sot2_drake.scenario.overrides import ScenarioOverrides
+from sot2_drake.scenario.schema import with_text
 from sot2_drake.systems.controllers import CONTROLLERS
 
 SCENARIOS: tuple[str, ...] = (
@@ -66,8 +68,10 @@ def experiment_grid(
     controllers: Sequence[str],
     seeds: int,
     duration: float | None,
+    overrides: ScenarioOverrides | None = None,
 ) -> list[RunSpec]:
-    """Every scenario × controller × seed; the logs of seed 0 are kept for the figures."""
+    """Every scenario × controller × seed; the logs of seed 0 are kept for the figures;
+    ``overrides`` (``--scenario-text``, ``--set``) layered on every scenario."""
     specs = []
     for name in SCENARIOS:
         path = diagrams / f"{name}.yaml"
@@ -76,13 +80,13 @@ def experiment_grid(
                 f"{path}: scenario file not found (run from the project's folder, or pass "
                 "--diagrams DIR)"
             )
-        scenario = load_scenario(path)  # fail early, in the parent, on a bad file
-        for label, controller, overrides in resolve_controllers(controllers, list(CONTROLLERS)):
-            with_text(scenario, overrides, label)
+        scenario, layers = load_layered(path, overrides)  # fail early, in the parent
+        for label, controller, variant in resolve_controllers(controllers, list(CONTROLLERS)):
+            with_text(scenario, variant, label)
             for seed in range(seeds):
                 specs.append(RunSpec(str(path), controller, seed, duration,
-                                     PAPER_LOGS if seed == 0 else (), overrides=overrides,
-                                     label=label))
+                                     PAPER_LOGS if seed == 0 else (), overrides=variant,
+                                     label=label, layers=layers))
     return specs
 
 
@@ -138,9 +142,11 @@ def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> s
 
 
 def write_figures(
-    records: Sequence[RunRecord], controllers: Sequence[str], out: Path
+    records: Sequence[RunRecord], controllers: Sequence[str], out: Path,
+    overrides: ScenarioOverrides | None = None,
 ) -> list[Path]:
-    """fig7 (5.1 errors), fig8 (5.2 errors), fig9 (rules), fig10 (k_d), fig11 (5.3 errors)."""
+    """fig7 (5.1 errors), fig8 (5.2 errors), fig9 (rules), fig10 (k_d, with the thresholds of
+    the scenario as run: ``overrides`` layered), fig11 (5.3 errors)."""
     from sot2_drake.views.plots import plot_index, plot_rule_counts, plot_tracking_errors
 
     groups = group(records)
@@ -181,7 +187,8 @@ def write_figures(
     scenario = "paper_5_2_jitter_interference"
     record = seed0(scenario, "t2")
     if record and "index" in record.logs:
-        scenario_config = load_scenario(Path(groups[(scenario, "t2")][0].summary["source"]))
+        source = Path(groups[(scenario, "t2")][0].summary["source"])
+        scenario_config, _ = load_layered(source, overrides)
         fuzzy = scenario_config.fuzzy.resolved()
         written.append(
             plot_index(
@@ -205,10 +212,12 @@ def run_paper(
     scheduler: str | None = None,
     dashboard: bool = False,
     timeout: float = DEFAULT_TIMEOUT,
+    overrides: ScenarioOverrides | None = None,
 ) -> tuple[list[RunRecord], str]:
     """Runs the grid and writes ``table2.md``, ``results.json`` and the figures into ``out``:
     on the Dask scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker processes
-    (default one per core; 1: in this process)."""
+    (default one per core; 1: in this process). ``overrides`` (``--scenario-text``, ``--set``)
+    are layered on every scenario (``quick``'s duration wins over theirs)."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -219,7 +228,7 @@ def run_paper(
         seeds = min(seeds, 1)
     known = set(CONTROLLERS) | {k for k, (c, _) in VARIANTS.items() if c in CONTROLLERS}
     controllers = [c for c in PAPER_CONTROLLERS if c in known]
-    specs = experiment_grid(diagrams, controllers, seeds, duration)
+    specs = experiment_grid(diagrams, controllers, seeds, duration, overrides)
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
                        timeout=timeout)
@@ -234,6 +243,7 @@ def run_paper(
                 "jobs": jobs,
                 **({"scheduler": scheduler} if scheduler else {}),
                 "quick": quick,
+                **({"overrides": overrides.record()} if overrides else {}),
                 "wall_time_s": wall,
                 "paper_table2": TABLE2,
                 "runs": [
@@ -246,5 +256,5 @@ def run_paper(
         )
         + "\n"
     )
-    write_figures(records, controllers, out)
+    write_figures(records, controllers, out, overrides)
     return records, table

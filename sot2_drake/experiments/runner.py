@@ -25,7 +25,8 @@ from sot2_drake.experiments.engine import (
     warm_worker,
 )
 from sot2_drake.scenario.loggers import SUMMARY_LOGS
-from sot2_drake.scenario.schema import load_scenario, with_overrides, with_text
+from sot2_drake.scenario.overrides import ScenarioOverrides
+from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides, with_text
 from sot2_drake.scenario.wiring import simulate
 
 FIGURE_SAMPLE_STRIDE = 5
@@ -102,6 +103,10 @@ class RunSpec:
     """YAML layered on the scenario (:func:`~sot2_drake.scenario.schema.with_text`)."""
     label: str = ""
     """The name the record goes by (default: the controller's): a variant's name."""
+    layers: tuple[tuple[str, str], ...] = ()
+    """(label, YAML) layered on the file before ``overrides``: the command line's
+    ``--scenario-text`` and ``--set``
+    (:class:`~sot2_drake.scenario.overrides.ScenarioOverrides`)."""
 
 
 @dataclass
@@ -119,11 +124,29 @@ class RunRecord:
         return self.summary.get("status") == "diverged"
 
 
+def load_layered(
+    path: str | Path, overrides: ScenarioOverrides | None = None
+) -> tuple[Scenario, tuple[tuple[str, str], ...]]:
+    """The scenario file with ``overrides`` layered (checked here, in the parent, before any
+    run: a ScenarioError names the file and the key), and the layers a :class:`RunSpec` carries
+    to its worker."""
+    scenario = load_scenario(path)
+    if not overrides:
+        return scenario, ()
+    layers = tuple(overrides.layers(scenario))
+    for label, text in layers:
+        scenario = with_text(scenario, text, label)
+    return scenario, layers
+
+
 def run_one(spec: RunSpec) -> RunRecord:
     """Simulates one (scenario, controller, seed): the engine's task of a grid."""
     warm_worker()
+    scenario = load_scenario(spec.scenario_path)
+    for label, text in spec.layers:
+        scenario = with_text(scenario, text, label)
     scenario = with_overrides(
-        with_text(load_scenario(spec.scenario_path), spec.overrides, spec.label or "overrides"),
+        with_text(scenario, spec.overrides, spec.label or "overrides"),
         controller=spec.controller,
         seed=spec.seed,
         duration=spec.duration,

@@ -3,8 +3,9 @@
 A study is a YAML file loaded with Drake's ``yaml_load_typed`` into :class:`Study`; every key is
 checked first (an unknown key is an error naming its path), and every value before the first
 run: each parameter value is layered on each base scenario with the scenario's own override
-mechanism (:func:`~sot2_drake.scenario.schema.with_text`, the suite's ``--variant``), so a
-misspelt scenario key or a value of the wrong type fails here, naming the study key::
+mechanism (:mod:`sot2_drake.scenario.overrides`, the command line's ``--set``, over
+:func:`~sot2_drake.scenario.schema.with_text`, the suite's ``--variant``), so a misspelt
+scenario key or a value of the wrong type fails here, naming the study key::
 
     scenarios: [../../diagrams/suite/mass_under_30.yaml]   # paths or globs, from this file
     controllers: [smc, t2]             # registered controllers or runner.VARIANTS
@@ -23,7 +24,6 @@ misspelt scenario key or a value of the wrong type fails here, naming the study 
 A per-joint vector as one value is written as a YAML string: ``smc.surface_gain: ['[5, 5, 3]']``.
 """
 
-import dataclasses
 import glob
 import itertools
 import json
@@ -37,6 +37,7 @@ from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.experiments.runner import resolve_controllers
+from sot2_drake.scenario.overrides import coerce, dotted_yaml, finite_number, scenario_field
 from sot2_drake.scenario.schema import (
     Scenario,
     check_keys,
@@ -121,71 +122,12 @@ def _study_leaf(raw: typing.Any, schema: typing.Any, label: str, source: str) ->
             )
         return True
     if schema in (float, int):
-        if isinstance(raw, bool) or not _number(raw):
+        if isinstance(raw, bool) or not finite_number(raw):
             raise ScenarioError(f"{source}: {label}: expected a number, got {raw!r}")
         if schema is int and float(raw) != int(float(raw)):
             raise ScenarioError(f"{source}: {label}: expected an integer, got {raw!r}")
         return True
     return False
-
-
-def _number(raw: typing.Any) -> bool:
-    try:
-        return math.isfinite(float(raw))
-    except (TypeError, ValueError):
-        return False
-
-
-def scenario_field(scenario: Scenario, dotted: str) -> typing.Any:
-    """The type hint of the scenario field ``dotted`` names (walking the scenario's own blocks,
-    so a tagged block is its chosen type); ScenarioError naming the first unknown part."""
-    block: typing.Any = scenario
-    parts = dotted.split(".")
-    for depth, part in enumerate(parts):
-        fields = {f.name for f in dataclasses.fields(block) if f.metadata.get("yaml", True)}
-        where = ".".join(parts[: depth + 1])
-        if part not in fields:
-            raise ScenarioError(
-                f"{where}: unknown key; expected one of " + ", ".join(sorted(fields))
-            )
-        hint = typing.get_type_hints(type(block))[part]
-        value = getattr(block, part)
-        if depth == len(parts) - 1:
-            return hint
-        if not dataclasses.is_dataclass(value):
-            raise ScenarioError(f"{where}: is a value, not a block (nothing under it)")
-        block = value
-
-
-def _coerce(value: typing.Any, hint: typing.Any) -> typing.Any:
-    """``value`` as YAML data for a field of type ``hint``: a scalar for a list is ``[value]``,
-    a string for a list is parsed as YAML, a numeric string for a number is the number."""
-    args = [a for a in typing.get_args(hint) if a is not type(None)]
-    if typing.get_origin(hint) in (typing.Union, getattr(__import__("types"), "UnionType", None)):
-        hint = args[0] if len(args) == 1 else hint
-    if typing.get_origin(hint) is list:
-        if isinstance(value, str):
-            value = yaml_load_data(f"value: {value}")["value"]
-        (item,) = typing.get_args(hint) or (typing.Any,)
-        items = value if isinstance(value, list) else [value]
-        return [_coerce(v, item) for v in items]
-    if hint is float and not isinstance(value, bool) and _number(value):
-        return float(value)
-    if hint is int and not isinstance(value, bool) and _number(value):
-        return int(float(value)) if float(value) == int(float(value)) else value
-    return value
-
-
-def overrides_text(params: typing.Sequence[tuple[str, typing.Any]], scenario: Scenario) -> str:
-    """The YAML (JSON flow) layering ``params`` (dotted key, value) on ``scenario``."""
-    tree: dict[str, typing.Any] = {}
-    for dotted, value in params:
-        node = tree
-        *heads, last = dotted.split(".")
-        for head in heads:
-            node = node.setdefault(head, {})
-        node[last] = _coerce(value, scenario_field(scenario, dotted))
-    return json.dumps(tree) if tree else ""
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,7 +278,7 @@ def check_parameters(study: Study, scenario: Scenario, label: str) -> None:
                 raise ScenarioError(f"({where}): uniform and log_uniform draw numbers; "
                                     f"{dotted} is not a number field")
             for value in values:
-                with_text(scenario, overrides_text([(dotted, value)], scenario), where)
+                with_text(scenario, dotted_yaml([(dotted, value)], scenario), where)
         except ScenarioError as error:
             message = str(error)
             source = scenario.source
@@ -359,7 +301,7 @@ def points_for(study: Study, scenario: Scenario) -> list[Point]:
     """The parameter points as YAML layered on ``scenario``, each checked whole."""
     points = []
     for params in parameter_points(study):
-        text = overrides_text(params, scenario)
+        text = dotted_yaml(params, scenario)
         with_text(scenario, text, "parameters " + ", ".join(f"{k}={v}" for k, v in params))
         points.append(Point(tuple((k, _shown(v, scenario_field(scenario, k))) for k, v in params),
                             text))
@@ -369,7 +311,7 @@ def points_for(study: Study, scenario: Scenario) -> list[Point]:
 def _shown(value: typing.Any, hint: typing.Any) -> typing.Any:
     """A parameter value as the results table shows it: a number as a float, a per-joint list
     given as a string as its JSON text."""
-    coerced = _coerce(value, hint)
+    coerced = coerce(value, hint)
     if isinstance(coerced, list):
         return json.dumps(coerced) if isinstance(value, str) else coerced[0]
     return coerced

@@ -34,6 +34,7 @@ from sot2_drake.experiments.runner import (
     RunRecord,
     RunSpec,
     group,
+    load_layered,
     mean_std,
     ok_records,
     parse_variant,
@@ -41,7 +42,8 @@ from sot2_drake.experiments.runner import (
     run_grid,
     terminal_progress,
 )
-from sot2_drake.scenario.schema import load_scenario, with_text
+from sot2_drake.scenario.overrides import ScenarioOverrides
+from sot2_drake.scenario.schema import with_text
 from sot2_drake.systems.controllers import CONTROLLERS
 
 SUITE_CONTROLLERS: tuple[str, ...] = (
@@ -85,23 +87,24 @@ def check_controllers(
 
 
 def suite_grid(
-    paths: Sequence[Path], controllers: Sequence[tuple[str, str, str]], seeds: int, quick: bool
+    paths: Sequence[Path], controllers: Sequence[tuple[str, str, str]], seeds: int, quick: bool,
+    overrides: ScenarioOverrides | None = None,
 ) -> list[RunSpec]:
-    """Every scenario × controller × seed (each scenario loaded first: a bad file fails here,
-    before any run); seed 0 keeps its logs for the figures."""
+    """Every scenario × controller × seed (each scenario loaded first, ``overrides`` layered:
+    a bad file or key fails here, before any run); seed 0 keeps its logs for the figures."""
     specs = []
     for path in paths:
-        scenario = load_scenario(path)
+        scenario, layers = load_layered(path, overrides)
         duration = transient = None
         if quick:
             duration = min(QUICK_DURATION, scenario.duration)
             transient = min(scenario.metrics.transient, duration / 2)
-        for label, controller, overrides in controllers:
-            with_text(scenario, overrides, label)  # a bad variant fails here, before any run
+        for label, controller, variant in controllers:
+            with_text(scenario, variant, label)  # a bad variant fails here, before any run
             for seed in range(seeds):
                 logs = SUITE_LOGS if seed == 0 else ()
                 specs.append(RunSpec(str(path), controller, seed, duration, logs, transient,
-                                     overrides, label))
+                                     variant, label, layers))
     return specs
 
 
@@ -255,10 +258,12 @@ def run_suite(
     scheduler: str | None = None,
     dashboard: bool = False,
     timeout: float = DEFAULT_TIMEOUT,
+    overrides: ScenarioOverrides | None = None,
 ) -> tuple[list[RunRecord], str]:
     """Runs the suite and writes ``suite.md``, ``results.json`` and the figures into ``out``:
     on the Dask scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker processes
-    (default one per core; 1: in this process)."""
+    (default one per core; 1: in this process). ``overrides`` (``--scenario-text``, ``--set``)
+    are layered on every scenario (``quick``'s duration wins over theirs)."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -270,7 +275,7 @@ def run_suite(
     paths = suite_scenarios(pattern)
     if quick:
         seeds = 1
-    specs = suite_grid(paths, resolved, seeds, quick)
+    specs = suite_grid(paths, resolved, seeds, quick, overrides)
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
                        timeout=timeout)
@@ -280,7 +285,8 @@ def run_suite(
     (out / "suite.md").write_text(table)
     (out / "results.json").write_text(json.dumps({
         "seeds": seeds, "jobs": jobs, **({"scheduler": scheduler} if scheduler else {}),
-        "quick": quick, "wall_time_s": wall,
+        "quick": quick, **({"overrides": overrides.record()} if overrides else {}),
+        "wall_time_s": wall,
         "controllers": labels, "variants": {name: [c, o] for name, c, o in resolved if o},
         "scenarios": [str(p) for p in paths],
         "runs": [r.summary for r in records],
