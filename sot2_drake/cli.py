@@ -240,11 +240,17 @@ def command_sweep(args: argparse.Namespace) -> int:
     outcome = run_sweep(
         args.study, args.out, scheduler=args.scheduler, workers=args.workers,
         resume=args.resume, dashboard=args.dashboard, timeout=args.timeout,
+        keep_stale=args.keep_stale, retry_failed=args.retry_failed,
     )
-    records = [outcome.store.records[t.key] for t in outcome.tasks]
+    records = list(outcome.records.values())
     counts = {s: sum(r["status"] == s for r in records) for s in ("ok", "diverged", "failed")}
     print(outcome.written[-1].read_text())
-    print(f"{len(records)} runs ({outcome.executed} run now, {outcome.skipped} already stored): "
+    notes = [f"{outcome.executed} run now", f"{outcome.skipped} already stored"]
+    if outcome.stale:
+        notes[-1] += f" ({outcome.stale} of them kept stale: stored by other code)"
+    if outcome.retried:
+        notes.append(f"{outcome.retried} failed run again")
+    print(f"{len(records)} runs ({', '.join(notes)}): "
           f"{counts['ok']} ok, {counts['diverged']} diverged, {counts['failed']} failed; wrote "
           + ", ".join(str(p) for p in outcome.written))
     return EXIT_OK
@@ -351,7 +357,14 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", default=None,
                        help="output directory (default: out/sweeps/STUDY_NAME)")
     sweep.add_argument("--resume", action="store_true",
-                       help="run only the runs not stored in --out yet")
+                       help="run only the runs not stored in --out yet by this code (a run "
+                            "stored before a source edit runs again)")
+    sweep.add_argument("--keep-stale", action="store_true",
+                       help="with --resume: keep the records other code stored (an edited "
+                            "source, another Drake), reported as stale, instead of running "
+                            "them again (implies --resume)")
+    sweep.add_argument("--retry-failed", action="store_true",
+                       help="with --resume: run the failed records again (implies --resume)")
     sweep.set_defaults(handler=command_sweep)
 
     bench = commands.add_parser(

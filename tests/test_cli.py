@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shutil
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.scenario.schema import load_scenario, with_overrides
 from sot2_drake.scenario.wiring import build_diagram
 from sot2_drake.views.graphviz import graph_structure, stable_graphviz
 
@@ -201,3 +202,180 @@ def test_console_script_runs(tmp_path):
     bad = subprocess.run(command[:-1] + [str(tmp_path / "nope.yaml")], capture_output=True,
                          text=True, timeout=120)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# --set KEY=VALUE and --scenario-text: the same overrides on every command that reads a scenario
+
+SHORT = ("--set", "duration=2.5", "--set", "metrics.transient=0.5")
+"""The override of the issue: a 20 s scenario with a 5 s transient window run for 2.5 s (each
+alone would be refused: the transient must be shorter than the run)."""
+
+
+def long_scenario(tmp_path: Path) -> Path:
+    return write(tmp_path, "name: long\nduration: 20.0\nmetrics: {transient: 5.0}\n")
+
+
+def test_run_takes_set_and_scenario_text(tmp_path, capsys):
+    scenario = long_scenario(tmp_path)
+    code, out, err = run_cli(capsys, "run", scenario, *SHORT, "--set", "smc.surface_gain=[4,5,6]",
+                             "--scenario-text", "{controller: smc_i, seed: 4}",
+                             "--json", tmp_path / "r.json")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "r.json").read_text())
+    assert (summary["duration"], summary["transient"]) == (2.5, 0.5)
+    assert (summary["controller"], summary["seed"]) == ("smc_i", 4)
+    assert "t>=0.5s" in out
+    # the same run from a file that says it all: the same numbers
+    same = write(tmp_path, "name: long\nduration: 2.5\nmetrics: {transient: 0.5}\n"
+                 "controller: smc_i\nseed: 4\nsmc: {surface_gain: [4.0, 5.0, 6.0]}\n", "same.yaml")
+    code, _, err = run_cli(capsys, "run", same, "--json", tmp_path / "same.json")
+    assert code == 0, err
+    assert json.loads((tmp_path / "same.json").read_text())["rmse"] == summary["rmse"]
+    # --controller/--seed/--duration still win over both
+    code, _, err = run_cli(capsys, "run", scenario, *SHORT, "--duration", 1.0, "--seed", 2,
+                           "--json", tmp_path / "r2.json")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "r2.json").read_text())
+    assert (summary["duration"], summary["seed"]) == (1.0, 2)
+
+
+def test_the_overrides_layer_in_order_and_the_later_set_wins():
+    from sot2_drake.scenario.overrides import ScenarioOverrides
+
+    scenario = load_scenario(DIAGRAMS / "smc_sine.yaml")
+    overrides = ScenarioOverrides("{duration: 3.0, smc: {feedback_gain: [7.0]}}",
+                                  ("duration=2.5", "metrics.transient=0.5", "duration=4",
+                                   "metrics.divergence_bound=.inf", "name=1e-4"))
+    layered = overrides.apply(scenario)
+    assert layered.duration == 4.0 and layered.metrics.transient == 0.5
+    assert layered.smc.feedback_gain == [7.0]  # from the text, kept under the sets
+    assert layered.metrics.divergence_bound == float("inf")
+    assert layered.name == "1e-4"  # a string field keeps the text as typed
+    assert [label for label, _ in overrides.layers(scenario)] == ["--scenario-text", "--set"]
+    assert overrides.arguments() == ["--scenario-text", overrides.text,
+                                     *(x for item in overrides.sets for x in ("--set", item))]
+    assert not ScenarioOverrides() and ScenarioOverrides().apply(scenario) == scenario
+
+
+def test_set_reaches_into_a_tagged_block_of_its_own_type():
+    """A dotted key into `arm: !SerialChainConfig` is that block's key (the layer carries the
+    tag, so it merges into the scenario's own choice, the rest of the block kept) - for the
+    sweep's grid as for --set."""
+    from sot2_drake.scenario.overrides import ScenarioOverrides, dotted_yaml
+    from sot2_drake.scenario.schema import scenario_from_text
+
+    chain = scenario_from_text("arm: !SerialChainConfig {num_links: 4, mass: [3.0]}\n")
+    expected = '{"arm": !SerialChainConfig {"num_links": 5}}'
+    assert dotted_yaml([("arm.num_links", 5)], chain) == expected
+    layered = ScenarioOverrides(sets=("arm.num_links=5",)).apply(chain)
+    assert (layered.arm.num_links, layered.arm.mass) == (5, [3.0])
+    with pytest.raises(ValueError, match=r"--set arm.link_masses: unknown key; expected one of"):
+        ScenarioOverrides(sets=("arm.link_masses=[1]",)).apply(chain)
+
+
+def test_graph_takes_set(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "graph", DIAGRAMS / "smc_sine.yaml", "--out", tmp_path,
+                           *SHORT, "--set", "controller=t2")
+    assert code == 0, err
+    dot = (tmp_path / "smc_sine.dot").read_text()
+    assert "compensator.FuzzyCompensator" in dot  # t2: the SMC plus the fuzzy compensator
+    assert "FuzzyCompensator" not in (DIAGRAMS / "smc_sine.dot").read_text()
+
+
+def test_cosim_takes_set_and_passes_it_to_both_processes(tmp_path, capsys, monkeypatch):
+    from sot2_drake.deploy import cosim
+
+    paper_5_4 = DIAGRAMS / "paper_5_4_cosim.yaml"
+    sets = ("--set", "duration=0.4", "--set", "metrics.transient=0.2",
+            "--set", "disturbances.outage_until=0.1")
+    code, out, err = run_cli(capsys, "cosim", paper_5_4, "--lcm", "memq://", "--controller",
+                             "smc", *sets, "--json", tmp_path / "c.json")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "c.json").read_text())
+    assert (summary["duration"], summary["outage_until"]) == (0.4, 0.1)
+    # two processes: each child reloads the file and layers the same overrides again
+    overrides = cosim.ScenarioOverrides("{seed: 3}", tuple(sets[1::2]))
+    parent = with_overrides(overrides.apply(load_scenario(paper_5_4)), controller="smc")
+    seen = {}
+    monkeypatch.setattr(cosim, "run_arm", lambda scenario, args: seen.setdefault("arm", scenario)
+                        and 0)
+    monkeypatch.setattr(cosim, "run_controller",
+                        lambda scenario, args: seen.setdefault("controller", scenario) and 0)
+    options = cosim.CosimOptions(lcm_url="udpm://239.255.76.67:7667?ttl=0", overrides=overrides)
+    for role in ("arm", "controller"):
+        command = cosim._child_command(role, parent, options, tmp_path / f"{role}.json")
+        assert command[:3] == [sys.executable, "-m", "sot2_drake.deploy.cosim"]
+        assert cosim.main(command[3:]) == 0
+        child = seen[role]
+        assert dataclasses.replace(child, simulator=None) == dataclasses.replace(
+            parent, simulator=None)  # (SimulatorConfig has no ==)
+        assert (child.seed, child.duration, child.disturbances.outage_until) == (3, 0.4, 0.1)
+    bad = ["arm", str(paper_5_4), "--report", str(tmp_path / "a.json"), "--set", "smc.gian=1"]
+    assert cosim.main(bad) == 2
+    assert "--set smc.gian: unknown key" in capsys.readouterr().err
+
+
+def test_suite_and_paper_take_set_on_every_scenario(tmp_path, capsys, monkeypatch):
+    from sot2_drake.experiments import paper
+
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    for name in ("a", "b"):
+        long_scenario(folder).rename(folder / f"{name}.yaml")
+    code, out, err = run_cli(capsys, "suite", "--scenarios", f"{folder}/*.yaml", "--controllers",
+                             "smc", "--seeds", 1, "--workers", 1, "--out", tmp_path / "s",
+                             *SHORT)
+    assert code == 0, err
+    results = json.loads((tmp_path / "s" / "results.json").read_text())
+    assert [(r["duration"], r["transient"]) for r in results["runs"]] == [(2.5, 0.5)] * 2
+    assert results["overrides"] == {"set": list(SHORT[1::2])}
+    # paper: the three scenarios of Section 5, one controller (so the test stays short)
+    monkeypatch.setattr(paper, "PAPER_CONTROLLERS", ("smc",))
+    code, out, err = run_cli(capsys, "paper", "--seeds", 1, "--workers", 1, "--out",
+                             tmp_path / "p", "--set", "duration=0.6", "--set",
+                             "metrics.transient=0.3", "--diagrams", DIAGRAMS)
+    assert code == 0, err
+    runs = json.loads((tmp_path / "p" / "results.json").read_text())["runs"]
+    assert len(runs) == 3 and {(r["duration"], r["transient"]) for r in runs} == {(0.6, 0.3)}
+
+
+BAD_OVERRIDES = [
+    (("--set", "smc.feedbak_gain=60"), "--set smc.feedbak_gain: unknown key; expected one of"),
+    (("--set", "metrics.transiant=0.5"), "--set metrics.transiant: unknown key"),
+    (("--set", "duration.value=1"), "--set duration: is a value, not a block"),
+    (("--set", "duration"), "--set 'duration': expected KEY=VALUE"),
+    (("--set", "=2"), "expected KEY=VALUE"),
+    (("--set", "duration=abc"), "duration: expected a number, got 'abc'"),
+    (("--set", "duration=-1"), "duration must be finite and > 0"),
+    (("--set", "smc.surface_gain=[5, 5]"), "surface_gain (Λ) has 2 entries; expected 1 or 3"),
+    (("--set", "duration=[1, 2"), "not a valid YAML value"),
+    (("--set", "duration=2.5"), "metrics.transient (5.0 s) must be shorter than duration"),
+    (("--scenario-text", "{durration: 1}"), "(--scenario-text): durration: unknown key"),
+    (("--scenario-text", "[1, 2]"), "(--scenario-text): expected a mapping of scenario keys"),
+]
+
+
+@pytest.mark.parametrize("command", ["run", "graph", "cosim"])
+@pytest.mark.parametrize("argv, message", BAD_OVERRIDES)
+def test_a_bad_override_exits_2_with_one_line_naming_the_key(tmp_path, capsys, command, argv,
+                                                             message):
+    scenario = long_scenario(tmp_path)
+    extra = {"graph": ["--out", str(tmp_path / "g")], "cosim": ["--lcm", "memq://"]}
+    code, out, err = run_cli(capsys, command, scenario, *extra.get(command, []), *argv)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert message in lines[0], lines[0]
+    assert "RMSE" not in out and not (tmp_path / "g").exists()
+
+
+@pytest.mark.parametrize("command", ["paper", "suite"])
+def test_a_misspelt_key_on_a_grid_exits_2_before_any_run(tmp_path, capsys, command):
+    where = (["--diagrams", DIAGRAMS] if command == "paper"
+             else ["--scenarios", f"{DIAGRAMS}/suite/*.yaml"])
+    code, _, err = run_cli(capsys, command, "--workers", 1, "--out", tmp_path / "o", *where,
+                           "--set", "fuzzy.eta_wieght=3")
+    assert code == 2
+    assert "--set fuzzy.eta_wieght: unknown key" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()

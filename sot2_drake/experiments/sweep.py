@@ -9,12 +9,17 @@ own diagram, because Drake's MonteCarloSimulation runs Python systems serially
 The engine is :mod:`~sot2_drake.experiments.engine`, the one under ``paper`` and ``suite`` too.
 
 Every run's record is stored as soon as it finishes (:mod:`~sot2_drake.experiments.sweep_store`),
-so ``--resume`` after an interrupt runs only the keys not stored. A run that raises is stored
-with ``status: failed`` and the message, a run that diverges with ``status: diverged``; a
-worker killed mid-run has its task rerun elsewhere by Dask, and the store keeps each key once.
-Writes ``DIR/records.jsonl``, ``DIR/results.parquet`` and ``DIR/sweep.md``.
+so ``--resume`` after an interrupt runs only the keys not stored. A key holds the code too
+(:func:`code_fingerprint`: a hash of the package's source files and the versions of Drake and
+NumPy), so ``--resume`` after a code change runs everything again; ``keep_stale`` keeps the
+records another code stored instead (counted and reported as such). A run that raises is stored
+with ``status: failed`` and the message (``retry_failed`` runs it again), a run that diverges
+with ``status: diverged``; a worker killed mid-run has its task rerun elsewhere by Dask, and the
+store keeps each key once. Writes ``DIR/records.jsonl``, ``DIR/results.parquet`` and
+``DIR/sweep.md``.
 """
 
+import functools
 import hashlib
 import json
 import os
@@ -57,6 +62,44 @@ def package_version() -> str:
         return "unknown"
 
 
+SKIPPED_SUFFIXES = (".pyc", ".pyo", ".nbi", ".nbc")
+"""Caches, not sources: Python's bytecode and numba's compiled kernels."""
+
+
+@functools.lru_cache(maxsize=8)
+def source_hash(root: Path | None = None) -> str:
+    """A sha256 over every file of the package at ``root`` (default: the ``sot2_drake``
+    folder this process imports, installed or editable): the ``*.py`` and any package data, in
+    sorted order, each with its relative path; ``__pycache__``, hidden files and compiled
+    caches are left out. Computed once per process and root."""
+    if root is None:
+        import sot2_drake
+
+        root = Path(sot2_drake.__file__).parent
+    digest = hashlib.sha256()
+    files = sorted(
+        path for path in Path(root).rglob("*")
+        if path.is_file() and "__pycache__" not in path.parts
+        and not path.name.startswith(".") and path.suffix not in SKIPPED_SUFFIXES
+    )
+    for path in files:
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def code_fingerprint() -> str:
+    """What a record's numbers depend on besides its scenario: the package's
+    :func:`source_hash` and the versions of Drake and NumPy (16 hex digits)."""
+    parts = [source_hash(), package_version()]
+    for distribution in ("drake", "numpy"):
+        try:
+            parts.append(f"{distribution} {metadata.version(distribution)}")
+        except metadata.PackageNotFoundError:
+            parts.append(f"{distribution} unknown")
+    return hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:16]
+
+
 @dataclass(frozen=True)
 class Task:
     """One run of a study, self-contained (a worker needs no file of the study)."""
@@ -74,14 +117,28 @@ class Task:
     objective: str
     params: tuple[tuple[str, Any], ...] = field(default=())
     study: str = ""
+    run: str = ""
+    """The run's identity without the code (:func:`run_identity`): what a stale record of the
+    same run, stored by other code, shares with this one."""
+    code: str = ""
+    """The :func:`code_fingerprint` of the sweep that made the task (part of ``key``)."""
+
+
+def run_identity(scenario_text: str, layers: Sequence[tuple[str, str]], controller: str,
+                 label: str, seed: int, duration: float | None, transient: float | None) -> str:
+    """A run without the code: a hash of its scenario text after overrides, controller, seed."""
+    text = json.dumps([scenario_text, [t for _, t in layers], controller, label, seed, duration,
+                       transient])
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 def task_key(scenario_text: str, layers: Sequence[tuple[str, str]], controller: str, label: str,
-             seed: int, duration: float | None, transient: float | None) -> str:
-    """The store's key of a run: a hash of its scenario text after overrides, controller, seed
-    and the package version."""
-    text = json.dumps([scenario_text, [t for _, t in layers], controller, label, seed, duration,
-                       transient, package_version()])
+             seed: int, duration: float | None, transient: float | None,
+             code: str | None = None) -> str:
+    """The store's key of a run: its :func:`run_identity` and the code that runs it (``code``,
+    default this process's :func:`code_fingerprint`), so a code change gives new keys."""
+    identity = run_identity(scenario_text, layers, controller, label, seed, duration, transient)
+    text = json.dumps([identity, code_fingerprint() if code is None else code])
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -98,6 +155,7 @@ def study_tasks(study: Study) -> list[Task]:
     """Every base scenario × parameter point × controller × seed, each scenario built and
     checked here, before the first run (a ScenarioError names the problem)."""
     controllers = resolve_controllers(study.controllers, list(CONTROLLERS))
+    code = code_fingerprint()
     tasks = []
     for path, scenario in base_scenarios(study):
         text = path.read_text()
@@ -107,11 +165,12 @@ def study_tasks(study: Study) -> list[Task]:
                     (f"{study.source}: overrides", study.overrides), (label, variant),
                     ("parameters", point.overrides)) if yaml)
                 for seed in study.seeds:
-                    key = task_key(text, layers, controller, label, seed, study.duration,
-                                   study.transient)
-                    task = Task(key, str(path), text, layers, controller, label, seed,
-                                study.duration, study.transient, study.objective, point.params,
-                                study.name or Path(study.source).stem)
+                    run = (text, layers, controller, label, seed, study.duration,
+                           study.transient)
+                    task = Task(task_key(*run, code=code), str(path), text, layers, controller,
+                                label, seed, study.duration, study.transient, study.objective,
+                                point.params, study.name or Path(study.source).stem,
+                                run_identity(*run), code)
                     if seed == study.seeds[0]:  # the seed changes nothing checked
                         task_scenario(task)  # fails here, naming the file and the key
                     tasks.append(task)
@@ -129,6 +188,11 @@ def run_task(task: Task) -> dict[str, Any]:
     """Runs one task; always returns its record (a run that raises: ``status: failed``)."""
     warm_worker()
     record = task_record(task)
+    if task.code and task.code != code_fingerprint():
+        record.update(status="failed", message=(
+            f"this worker runs other code (fingerprint {code_fingerprint()}, the sweep's "
+            f"{task.code}): install the same sources on every worker"))
+        return record
     try:
         result = simulate(task_scenario(task), logs=SWEEP_LOGS)
     except Exception as error:  # the record says what happened; the sweep goes on
@@ -160,7 +224,8 @@ def task_record(task: Task, status: str = "running", message: str = "") -> dict[
         "source": task.scenario_path, "controller": task.label, "seed": task.seed,
         "params": dict(task.params), "status": status, "message": message,
         "duration": task.duration, "transient": task.transient, "objective": None,
-        "version": package_version(), "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "version": package_version(), "run": task.run, "code": task.code,
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
     }
 
 
@@ -180,6 +245,49 @@ class SweepOutcome:
     skipped: int
     wall_time_s: float
     written: list[Path]
+    records: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Each task's record by the task's key: stored by this code, or kept stale."""
+    stale: int = 0
+    """How many of ``records`` other code stored (kept with ``keep_stale``)."""
+    retried: int = 0
+    """How many failed records ran again (``retry_failed``)."""
+
+
+def plan(tasks: Sequence[Task], store: ResultStore, keep_stale: bool = False,
+         retry_failed: bool = False) -> tuple[list[Task], int]:
+    """The tasks to run: those with no record of this code, unless ``keep_stale`` finds one
+    of the same run that other code stored, and (``retry_failed``) those whose record failed;
+    and how many of them are failed ones run again."""
+    todo, retried = [], 0
+    for task in tasks:
+        record = task_result(task, store, keep_stale)
+        if record is None:
+            todo.append(task)
+        elif retry_failed and record["status"] == "failed":
+            todo.append(task)
+            retried += 1
+    return todo, retried
+
+
+def task_result(task: Task, store: ResultStore, keep_stale: bool = False) -> dict[str, Any] | None:
+    """The stored record of ``task``: by its key, else (``keep_stale``) the newest record of
+    the same run by other code; None if neither."""
+    record = store.records.get(task.key)
+    if record is None and keep_stale and task.run:
+        record = store.newest_of_run(task.run)
+    return record
+
+
+def task_results(tasks: Sequence[Task], store: ResultStore,
+                 keep_stale: bool = False) -> dict[str, dict[str, Any]]:
+    """Every task's :func:`task_result` that exists, by the task's key, in task order; a stale
+    record is marked ``stale: true``."""
+    results = {}
+    for task in tasks:
+        record = task_result(task, store, keep_stale)
+        if record is not None:
+            results[task.key] = {**record, "stale": record.get("code") != task.code}
+    return results
 
 
 def run_tasks(
@@ -187,17 +295,19 @@ def run_tasks(
     client: Any | None,
     store: ResultStore,
     progress: Callable[[int, int, dict[str, Any], float], None] | None = None,
+    replace: bool = False,
 ) -> int:
     """Runs ``tasks`` on ``client`` (None: in this process), storing each record as it
     completes; returns how many records were stored. A task Dask gives up on (a worker killed
-    too often) is stored failed."""
+    too often) is stored failed. ``replace``: a new record replaces a stored failed one of
+    its key (a retried run)."""
     start, stored = time.perf_counter(), 0
     keys = [f"sot2-run-{task.key}" for task in tasks]
     for index, record, error in completed(run_task, tasks, client, keys):
         if error is not None:
             record = task_record(tasks[index], "failed",
                                  f"{type(error).__name__}: {first_line(error)}")
-        stored += store.add(record)
+        stored += store.add(record, replace=replace)
         if progress:
             progress(stored, len(tasks), record, time.perf_counter() - start)
     return stored
@@ -212,36 +322,43 @@ def run_sweep(
     dashboard: bool = False,
     timeout: float = DEFAULT_TIMEOUT,
     progress: Callable[[int, int, dict[str, Any], float], None] | None = terminal_progress,
+    keep_stale: bool = False,
+    retry_failed: bool = False,
 ) -> SweepOutcome:
-    """Loads and checks the study, runs every task not stored yet, writes the outputs."""
+    """Loads and checks the study, runs every task not stored yet by this code, writes the
+    outputs. ``resume``: ``out`` may hold records already (else it is an error);
+    ``keep_stale``: a run stored by other code counts as stored (its record kept, marked
+    stale); ``retry_failed``: a run whose record failed runs again. Both imply ``resume``."""
     study = load_study(study_path)
     out = Path(out) if out else Path("out") / "sweeps" / Path(study_path).stem
     tasks = study_tasks(study)
     store = ResultStore(out)
-    if len(store) and not resume:
+    if len(store) and not (resume or keep_stale or retry_failed):
         raise ScenarioError(
             f"--out {out}: holds {len(store)} stored run(s); pass --resume to run only the "
             "missing ones, or another --out"
         )
-    todo = [task for task in tasks if task.key not in store]
+    todo, retried = plan(tasks, store, keep_stale, retry_failed)
     start = time.perf_counter()
     executed = 0
     try:
         if todo:
             with engine(scheduler, workers, dashboard, timeout) as client:
-                executed = run_tasks(todo, client, store, progress)
+                executed = run_tasks(todo, client, store, progress, replace=retry_failed)
     finally:
-        written = [p for p in (store.write_parquet(),) if p]
+        records = task_results(tasks, store, keep_stale)
+        written = [p for p in (store.write_parquet(records.values()),) if p]
     from sot2_drake.experiments.sweep_report import write_report
 
-    written.append(write_report(study, tasks, store, out))
+    stale = sum(record["stale"] for record in records.values())
+    written.append(write_report(study, tasks, records, out, stale))
     return SweepOutcome(store, tasks, executed, len(tasks) - len(todo),
-                        time.perf_counter() - start, written)
+                        time.perf_counter() - start, written, records, stale, retried)
 
 
 def study_records(outcome: SweepOutcome) -> list[dict[str, Any]]:
-    """The stored records of this study's tasks, in task order."""
-    return [outcome.store.records[t.key] for t in outcome.tasks if t.key in outcome.store]
+    """The records of this study's tasks (stale ones kept included), in task order."""
+    return [outcome.records[t.key] for t in outcome.tasks if t.key in outcome.records]
 
 
 __all__ = ["Task", "mean_objective", "run_sweep", "run_task", "study_tasks"]

@@ -10,16 +10,18 @@ configurations with a diverged or failed run drawn × at the top of their panel.
 """
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from sot2_drake.experiments.study import Study
-from sot2_drake.experiments.sweep_store import ResultStore, mean_objective
+from sot2_drake.experiments.sweep_store import mean_objective
 
 
-def configurations(tasks: Sequence[Any], store: ResultStore) -> list[dict[str, Any]]:
-    """One row per (scenario, controller, parameter point), with its stored records."""
+def configurations(tasks: Sequence[Any],
+                   records: Mapping[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (scenario, controller, parameter point), with its records (``records``:
+    by task key, e.g. :func:`~sot2_drake.experiments.sweep.task_results`)."""
     rows: dict[tuple, dict[str, Any]] = {}
     for task in tasks:
         ident = (task.scenario_path, task.label, task.params)
@@ -27,8 +29,8 @@ def configurations(tasks: Sequence[Any], store: ResultStore) -> list[dict[str, A
                                       "controller": task.label, "params": dict(task.params),
                                       "records": [], "seeds": 0})
         row["seeds"] += 1
-        if task.key in store:
-            row["records"].append(store.records[task.key])
+        if task.key in records:
+            row["records"].append(records[task.key])
     for row in rows.values():
         records = row["records"]
         row["objective"] = mean_objective(records)
@@ -42,8 +44,9 @@ def _value(value: Any) -> str:
     return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
-def format_report(study: Study, rows: Sequence[dict[str, Any]]) -> str:
-    """The markdown of ``sweep.md``: per scenario, configurations by objective, best first."""
+def format_report(study: Study, rows: Sequence[dict[str, Any]], stale: int = 0) -> str:
+    """The markdown of ``sweep.md``: per scenario, configurations by objective, best first;
+    ``stale``: how many of the records other code stored (kept with ``--keep-stale``)."""
     keys = list(study.grid) + sorted(study.random.parameters)
     lines = [f"# Sweep {study.name or Path(study.source).stem}: {study.objective} "
              "(mean over joints and finished seeds, rad; lower is better)", ""]
@@ -52,6 +55,10 @@ def format_report(study: Study, rows: Sequence[dict[str, Any]]) -> str:
     runs = sum(len(r["records"]) for r in rows)
     total = sum(r["seeds"] for r in rows)
     lines += [f"{runs}/{total} runs stored; produced by `sot2-drake sweep {study.source}`.", ""]
+    if stale:
+        lines += [f"**{stale} of them kept stale**: stored by other code (an edited source, "
+                  "another Drake or NumPy) and not run again (`--keep-stale`); a `--resume` "
+                  "without it runs them with this code.", ""]
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         mine = sorted((r for r in rows if r["scenario"] == scenario),
                       key=lambda r: (not math.isfinite(r["objective"]), r["objective"]))
@@ -170,13 +177,15 @@ def write_marginals(study: Study, rows: Sequence[dict[str, Any]], out: Path) -> 
     return written
 
 
-def write_report(study: Study, tasks: Sequence[Any], store: ResultStore, out: Path) -> Path:
+def write_report(study: Study, tasks: Sequence[Any], records: Mapping[str, dict[str, Any]],
+                 out: Path, stale: int = 0) -> Path:
     """Writes ``sweep.md`` (and the heatmaps of a 2-D grid, the marginal plots of a random
-    search); returns the markdown's path."""
+    search) from the tasks' ``records`` (by task key; ``stale`` of them kept from other code);
+    returns the markdown's path."""
     out.mkdir(parents=True, exist_ok=True)
-    rows = configurations(tasks, store)
+    rows = configurations(tasks, records)
     path = out / "sweep.md"
-    path.write_text(format_report(study, rows))
+    path.write_text(format_report(study, rows, stale))
     write_heatmaps(study, rows, out)
     write_marginals(study, rows, out)
     return path

@@ -3,13 +3,15 @@
 ``DIR/records.jsonl`` gets each record as its run finishes, as one ``write`` of one whole line
 on a file opened for appending (so a Ctrl-C or a killed scheduler loses no finished run); a line
 cut short by a killed process is dropped on the next open, so no half-written record is ever
-read. ``DIR/results.parquet`` is the same records as a table (pyarrow), rewritten atomically at
-the end of every sweep (also an interrupted one)::
+read. ``DIR/results.parquet`` is the sweep's records as a table (pyarrow), rewritten
+atomically at the end of every sweep (also an interrupted one)::
 
     import pandas as pd; df = pd.read_parquet("out/sweep/results.parquet")
 
 Records are keyed by ``key``, a hash of the run's scenario text after overrides, controller,
-seed and package version; the store keeps each key once.
+seed and the code (the package's sources, Drake's and NumPy's versions); ``run`` is the same
+hash without the code. The store keeps each key once, except that a retried run's record
+replaces a failed one (appended: on reading, the last line of a key wins).
 """
 
 import json
@@ -41,6 +43,8 @@ class ResultStore:
         self.out = Path(out)
         self.path = self.out / RECORDS
         self.records: dict[str, dict[str, Any]] = {}
+        self._runs: dict[str, str] = {}
+        """A run's identity → the key of its newest record (any code)."""
         if self.path.is_file():
             self._load()
 
@@ -55,7 +59,19 @@ class ResultStore:
                 record = json.loads(line)
             except json.JSONDecodeError:
                 continue
-            self.records.setdefault(record["key"], record)
+            self._keep(record)
+
+    def _keep(self, record: dict[str, Any]) -> None:
+        self.records.pop(record["key"], None)  # re-inserted: the newest last
+        self.records[record["key"]] = record
+        if record.get("run"):
+            self._runs[record["run"]] = record["key"]
+
+    def newest_of_run(self, run: str) -> dict[str, Any] | None:
+        """The newest record of the run ``run`` (its identity without the code), whatever code
+        stored it; None if there is none."""
+        key = self._runs.get(run)
+        return self.records.get(key) if key else None
 
     def __contains__(self, key: str) -> bool:
         return key in self.records
@@ -63,9 +79,11 @@ class ResultStore:
     def __len__(self) -> int:
         return len(self.records)
 
-    def add(self, record: dict[str, Any]) -> bool:
-        """Appends ``record`` (one whole line, flushed to disk); False if its key is stored."""
-        if record["key"] in self.records:
+    def add(self, record: dict[str, Any], replace: bool = False) -> bool:
+        """Appends ``record`` (one whole line, flushed to disk); False if its key is stored,
+        unless ``replace`` and the stored record failed (a retried run replaces it)."""
+        stored = self.records.get(record["key"])
+        if stored is not None and not (replace and stored.get("status") == "failed"):
             return False
         record = _clean(record)
         line = (json.dumps(record, sort_keys=True) + "\n").encode()
@@ -78,17 +96,18 @@ class ResultStore:
             os.fsync(fd)
         finally:
             os.close(fd)
-        self.records[record["key"]] = record
+        self._keep(record)
         return True
 
-    def write_parquet(self) -> Path | None:
-        """``results.parquet`` from every stored record (atomically replaced); None if empty."""
-        if not self.records:
+    def write_parquet(self, records: Iterable[dict[str, Any]] | None = None) -> Path | None:
+        """``results.parquet`` from ``records`` (default: every stored record), atomically
+        replaced; None if there are none."""
+        rows = [_table_row(r) for r in (self.records.values() if records is None else records)]
+        if not rows:
             return None
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        rows = [_table_row(r) for r in self.records.values()]
         columns = sorted({name for row in rows for name in row}, key=_column_order)
         table = pa.table({name: _column([row.get(name) for row in rows]) for name in columns})
         path = self.out / PARQUET
