@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 from pathlib import Path
 
@@ -218,3 +219,166 @@ def test_a_random_search_plots_each_configuration_against_each_parameter(tmp_pat
         ([1e-5, 1e-4], [0.01, 0.04], "o"), ([1e-3], [0.04 * 1.5], "x"),
         ([0, 1], [0.01, 0.04], "o"), ([0], [0.04 * 1.5], "x"),
     ]
+
+
+# --------------------------------------------------------------------------------------------
+# The command line's --resume: reused records, a source edit, failed runs, Ctrl-C
+
+TINY = """\
+controllers: [smc]
+seeds: [0, 1]
+duration: 0.3
+transient: 0.1
+grid:
+  smc.feedback_gain: [30.0, 50.0]
+"""
+"""4 runs of 0.3 s with the SMC: a sweep of a few seconds in this process."""
+
+
+def sweep_cli(capsys, path: Path, out: Path, *flags: str) -> tuple[int, str, str]:
+    code = main(["sweep", str(path), "--out", str(out), "--workers", "1", *flags])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def stored_lines(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / RECORDS).read_text().splitlines()]
+
+
+def test_source_hash_changes_with_a_source_edit_and_not_with_caches(tmp_path):
+    from sot2_drake.experiments.sweep import source_hash
+
+    tree = tmp_path / "sot2_drake"
+    shutil.copytree(ROOT / "sot2_drake", tree, ignore=shutil.ignore_patterns("__pycache__"))
+    before = source_hash(tree)
+    assert before == source_hash(tree) and len(before) == 64
+    (tree / "core" / "__pycache__").mkdir(exist_ok=True)
+    (tree / "core" / "__pycache__" / "metrics.cpython-311.nbi").write_bytes(b"cache")
+    (tree / "core" / ".metrics.py.swp").write_bytes(b"editor")
+    source_hash.cache_clear()
+    assert source_hash(tree) == before  # caches and hidden files are not sources
+    metrics = tree / "core" / "metrics.py"
+    metrics.write_text(metrics.read_text() + "\n# an edit\n")
+    assert source_hash(tree) == before  # computed once per process (and root)
+    source_hash.cache_clear()
+    edited = source_hash(tree)
+    assert edited != before
+    metrics.rename(tree / "core" / "metrics_renamed.py")  # the same bytes, another file
+    source_hash.cache_clear()
+    assert source_hash(tree) not in (before, edited)
+    assert source_hash() == before  # the package this process imports: the same files
+
+
+def test_the_key_holds_the_code_and_the_run_identity_does_not():
+    from sot2_drake.experiments.sweep import run_identity
+
+    run = ("text", [("p", "{a: 1}")], "t2", "t2", 0, 0.5, None)
+    assert task_key(*run, code="a") != task_key(*run, code="b")
+    assert task_key(*run, code="a") == task_key(*run, code="a")
+    assert run_identity(*run) == run_identity("text", [("q", "{a: 1}")], *run[2:])
+
+
+def test_resume_from_the_command_line_reuses_records_and_reruns_after_a_source_edit(
+    tmp_path, capsys, monkeypatch
+):
+    """The stale-record bug: before, the key held only the package version (always 0.1.0), so
+    a --resume after a code change reused every record. The source hash is pointed at a copy of
+    the package, which the test edits."""
+    from sot2_drake.experiments import sweep
+
+    tree = tmp_path / "sot2_drake"
+    shutil.copytree(ROOT / "sot2_drake", tree, ignore=shutil.ignore_patterns("__pycache__"))
+    real_hash = sweep.source_hash
+    monkeypatch.setattr(sweep, "source_hash", lambda root=None: real_hash(tree))
+    path, out = write_study(tmp_path, TINY), tmp_path / "out"
+    code, stdout, err = sweep_cli(capsys, path, out)
+    assert code == 0, err
+    assert "4 runs (4 run now, 0 already stored): 4 ok" in stdout
+    first = stored_lines(out)
+    assert len(first) == 4 and len({r["code"] for r in first}) == 1
+
+    code, stdout, _ = sweep_cli(capsys, path, out)  # no --resume: a non-empty --out is refused
+    assert code == 2
+    code, stdout, err = sweep_cli(capsys, path, out, "--resume")
+    assert code == 0, err
+    assert "4 runs (0 run now, 4 already stored): 4 ok" in stdout and len(stored_lines(out)) == 4
+
+    # a source edit: the same study, the same scenarios, other code
+    metrics = tree / "core" / "metrics.py"
+    metrics.write_text(metrics.read_text() + "\n# an edit\n")
+    real_hash.cache_clear()
+    code, stdout, err = sweep_cli(capsys, path, out, "--resume")
+    assert code == 0, err
+    assert "4 runs (4 run now, 0 already stored): 4 ok" in stdout
+    second = stored_lines(out)[4:]
+    assert len(second) == 4 and {r["code"] for r in second}.isdisjoint({r["code"] for r in first})
+    assert sorted(r["run"] for r in second) == sorted(r["run"] for r in first)
+    table = pd.read_parquet(out / "results.parquet")  # this code's records only, none stale
+    assert sorted(table["key"]) == sorted(r["key"] for r in second) and not table["stale"].any()
+
+    # one more edit, and --keep-stale: the old records are kept, and said to be stale
+    metrics.write_text(metrics.read_text() + "\n# another edit\n")
+    real_hash.cache_clear()
+    code, stdout, err = sweep_cli(capsys, path, out, "--keep-stale")
+    assert code == 0, err
+    assert ("4 runs (0 run now, 4 already stored (4 of them kept stale: stored by other code))"
+            in stdout)
+    assert "**4 of them kept stale**" in (out / "sweep.md").read_text()
+    assert len(stored_lines(out)) == 8
+    table = pd.read_parquet(out / "results.parquet")
+    assert table["stale"].all() and sorted(table["key"]) == sorted(r["key"] for r in second)
+
+
+def test_retry_failed_reruns_a_failed_record(tmp_path, capsys, monkeypatch):
+    from sot2_drake.experiments import sweep
+
+    real_simulate = sweep.simulate
+
+    def flaky(scenario, **kwargs):  # seed 1 fails the first time round
+        if scenario.seed == 1:
+            raise RuntimeError("a worker ran out of memory")
+        return real_simulate(scenario, **kwargs)
+
+    monkeypatch.setattr(sweep, "simulate", flaky)
+    path, out = write_study(tmp_path, TINY), tmp_path / "out"
+    code, stdout, err = sweep_cli(capsys, path, out)
+    assert code == 0, err
+    assert "2 ok, 0 diverged, 2 failed" in stdout
+    monkeypatch.setattr(sweep, "simulate", real_simulate)
+    code, stdout, err = sweep_cli(capsys, path, out, "--resume")
+    assert "0 run now" in stdout and "2 failed" in stdout  # --resume alone keeps them
+    code, stdout, err = sweep_cli(capsys, path, out, "--retry-failed")
+    assert code == 0, err
+    assert "4 runs (2 run now, 2 already stored, 2 failed run again): 4 ok" in stdout
+    lines = stored_lines(out)
+    assert [r["status"] for r in lines] == ["ok", "failed", "ok", "failed", "ok", "ok"]
+    assert len(ResultStore(out)) == 4  # the retried record replaces the failed one
+    assert {r["status"] for r in ResultStore(out).records.values()} == {"ok"}
+    assert set(pd.read_parquet(out / "results.parquet")["status"]) == {"ok"}
+
+
+def test_ctrl_c_mid_sweep_leaves_a_store_that_resume_completes(tmp_path, capsys, monkeypatch):
+    from sot2_drake.experiments import sweep
+
+    real_run_task = sweep.run_task
+    calls = []
+
+    def interrupted(task):  # Ctrl-C during the third run
+        calls.append(task.key)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_run_task(task)
+
+    monkeypatch.setattr(sweep, "run_task", interrupted)
+    path, out = write_study(tmp_path, TINY), tmp_path / "out"
+    code, _, err = sweep_cli(capsys, path, out)
+    assert code == 130 and "interrupted" in err
+    assert len(stored_lines(out)) == 2  # the two finished runs
+    assert len(pd.read_parquet(out / "results.parquet")) == 2  # written on the way out
+    monkeypatch.setattr(sweep, "run_task", real_run_task)
+    code, stdout, err = sweep_cli(capsys, path, out, "--resume")
+    assert code == 0, err
+    assert "4 runs (2 run now, 2 already stored): 4 ok" in stdout
+    assert sorted(r["key"] for r in stored_lines(out)) == sorted(set(calls[:2]) | {
+        t.key for t in study_tasks(load_study(path))})
+    assert len(pd.read_parquet(out / "results.parquet")) == 4
