@@ -62,6 +62,8 @@ def package_version() -> str:
         return "unknown"
 
 
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+"""The ``sot2_drake`` folder this process imports (installed or editable)."""
 SKIPPED_SUFFIXES = (".pyc", ".pyo", ".nbi", ".nbc")
 """Caches, not sources: Python's bytecode and numba's compiled kernels."""
 
@@ -73,9 +75,7 @@ def source_hash(root: Path | None = None) -> str:
     sorted order, each with its relative path; ``__pycache__``, hidden files and compiled
     caches are left out. Computed once per process and root."""
     if root is None:
-        import sot2_drake
-
-        root = Path(sot2_drake.__file__).parent
+        root = PACKAGE_ROOT
     digest = hashlib.sha256()
     files = sorted(
         path for path in Path(root).rglob("*")
