@@ -76,15 +76,16 @@ def _add_grid_arguments(parser: argparse.ArgumentParser, out: str, quick: str) -
 def _add_override_arguments(parser: argparse.ArgumentParser, grid: bool = False) -> None:
     """--scenario-text and --set (sot2_drake.scenario.overrides): the scenario's keys from the
     command line, the same for run, graph, cosim, paper and suite."""
-    every = " on every scenario of the grid" if grid else ""
+    files = "every scenario file of the grid" if grid else "the scenario file"
+    which = "of every scenario of the grid " if grid else ""
     parser.add_argument("--scenario-text", default="", metavar="YAML",
-                        help=f"YAML layered over the scenario file{every}, as Drake's "
-                             "hardware_sim does, e.g. '{fuzzy: {preset: paper}}'")
+                        help=f"YAML layered over {files}, as Drake's hardware_sim does, e.g. "
+                             "'{fuzzy: {preset: paper}}'")
     parser.add_argument("--set", dest="sets", action="append", default=[],
                         metavar="KEY=VALUE",
-                        help=f"set a scenario key{every} by its dotted name, the value as "
-                             "YAML, e.g. duration=2.5, smc.surface_gain=[5,5,3] (repeatable; "
-                             "after --scenario-text)")
+                        help=f"set a key {which}by its dotted name, the value as YAML, e.g. "
+                             "duration=2.5, smc.surface_gain=[5,5,3] (repeatable; after "
+                             "--scenario-text)")
 
 
 def _overrides(args: argparse.Namespace) -> ScenarioOverrides:
