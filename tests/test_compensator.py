@@ -153,7 +153,8 @@ def test_rules_grow_when_the_error_is_large_and_stay_bounded():
     "fuzzy, message",
     [
         ("{footprint_ratio: 1.0}", "footprint_ratio must be in [0, 1)"),
-        ("{alpha_grow: 0.8, alpha_prune: 0.5}", "alpha_grow (α1) must be < alpha_prune (α2)"),
+        ("{preset: paper, alpha_grow: 0.8, alpha_prune: 0.5}",
+         "alpha_grow (α1) must be < alpha_prune (α2)"),
         ("{eta_weight: -0.1}", "eta_weight"),
         ("{max_rules: 0}", "max_rules"),
         ("{q: 1.5}", "q must be in [0, 1]"),

@@ -5,7 +5,7 @@ Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the n
 period's sample (:func:`~sot2_drake.core.residual_sample_kernel.sample_step`) and its residual
 r̂ = τ_applied − model(q, q̇_mid, q̈) (:func:`~sot2_drake.core.inverse_dynamics_kernel.
 packed_inverse_dynamics`), then runs the self-evolving cycle
-(``fuzzy_evolving_loops._evolving_kernel_into``) — the same compiled functions the separate
+(``fuzzy_evolving_loops.evolving_kernel_into``) — the same compiled functions the separate
 calls run, so the results are those of the separate path to the last bit. One call instead of
 five saves their Python glue and the dispatch of each (docs/performance.md has the figures).
 The NumPy reference of every step stays where it is.
@@ -29,7 +29,7 @@ from sot2_drake.core import (
     residual_sample_kernel,
 )
 from sot2_drake.core.compensator_inputs import form_inputs
-from sot2_drake.core.fuzzy_evolving_loops import _evolving_kernel_into
+from sot2_drake.core.fuzzy_evolving_loops import evolving_kernel_into
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
 from sot2_drake.core.jit import numba
 from sot2_drake.core.residual_sample_kernel import sample_step
@@ -41,7 +41,7 @@ AVAILABLE: bool = numba is not None
 
 
 def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, new_learning,
-                    matrix, k_in, whole_arm, limits, cfg, cuts, size, shape, residual,
+                    matrix, k_in, whole_arm, limits, options, vectors, cuts, size, shape, residual,
                     period, alpha, filtered, rows, tree_ints, tree_floats):
     """One period; returns ``(status, change)`` and writes the next learning memory into
     ``new_learning`` (nothing when ``status`` is ``NON_FINITE``). The arguments from ``matrix``
@@ -49,13 +49,14 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.compensator_inputs.form_inputs` (``applied`` zeros when
-    ``has_applied`` is false). learning: the current memory (y of the last period in it). cfg: the
-    kernel's configuration; cuts (6,) int: its output's cuts (bank, activity, y, k_d,
-    num_rules, covariances), which the memory's first ``size`` entries follow (the sampler's
-    memory after them); shape (4,) int: B, d, m, P. residual: whether the fit runs; period,
-    alpha, filtered, rows: the sampler's (``ResidualSampler``); tree_ints, tree_floats: the
-    model's ``TreeArrays.packed()``. ``new_learning`` must hold the current memory on entry
-    (Drake's discrete-update buffer does): the cycle updates it in place of a copy.
+    ``has_applied`` is false). learning: the current memory (y of the last period in it).
+    options, vectors: the kernel's (``fuzzy_evolving_kernel.cycle_options``); cuts (6,) int: its
+    output's cuts (bank, activity, y, k_d, num_rules, covariances), which the memory's first
+    ``size`` entries follow (the sampler's memory after them); shape (4,) int: B, d, m, P.
+    residual: whether the fit runs; period, alpha, filtered, rows: the sampler's
+    (``ResidualSampler``); tree_ints, tree_floats: the model's ``TreeArrays.packed()``.
+    ``new_learning`` must hold the current memory on entry (Drake's discrete-update buffer
+    does): the cycle updates it in place of a copy.
     """
     b, d, m, p = shape[0], shape[1], shape[2], shape[3]
     n = a_d.size
@@ -90,9 +91,9 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
             target = tau.reshape(b, m)
             xs = stack[4 * n:4 * n + width].reshape(b, d)  # views of the stack
             xis = stack[4 * n + width:].reshape(b, p - 1)
-    change = _evolving_kernel_into(new_learning[:size], True, bank, activity, features, signal,
-                                   xi, frozen, cfg, covariance, fit, xs, xis, target,
-                                   has_target)
+    change = evolving_kernel_into(new_learning[:size], True, bank, activity, features, signal,
+                                  xi, frozen, options, vectors, covariance, fit, xs, xis, target,
+                                  has_target)
     return status, change
 
 
@@ -108,4 +109,4 @@ def warm_up() -> None:
     compensator_inputs.warm_up()
     residual_sample_kernel.warm_up()
     inverse_dynamics_kernel.warm_up()
-    fuzzy_evolving_kernel._ensure_compiled()
+    fuzzy_evolving_kernel.warm_up()

@@ -15,7 +15,7 @@ from sot2_drake.core.jit import jit as _jit
 
 
 @_jit
-def _dot2(a, b):
+def dot2(a, b):
     """``Σ a_i b_i`` as NumPy's ``einsum`` computes it on a contiguous pair (baseline SSE: two
     lanes, even and odd terms, each a multiply then an add, then lane 0 + lane 1; exact for
     fewer than 8 terms, an approximation of its unrolled loop beyond)."""
@@ -51,9 +51,9 @@ def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr):
             if not act[b, j] or not a >= 1e-6:
                 continue
             for p in range(np_):
-                pz[p] = _dot2(cov[b, j, p], z)
+                pz[p] = dot2(cov[b, j, p], z)
             lam = 1.0 - (1.0 - forgetting) * a
-            denom = lam + a * _dot2(z, pz)
+            denom = lam + a * dot2(z, pz)
             ratio = a / denom
             for p in range(np_):
                 gain[p] = ratio * pz[p]
@@ -94,7 +94,7 @@ def _slot_prediction(fit, b, j, v, xis, scale, nm):
 
 
 @_jit
-def _composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
+def composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
                    global_forgetting, used):
     """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
     ``(B, R+G, P, P)`` (``fuzzy_composite.composite_update``): ``order`` 0 the rules alone;

@@ -48,53 +48,19 @@ import numpy as np
 
 from sot2_drake.core.fuzzy_composite import fit_order
 from sot2_drake.core.fuzzy_evolving_loops import (
-    _E_A1,
-    _E_A2,
-    _E_B,
-    _E_BOUNDED,
-    _E_COMPOSITE,
-    _E_D,
-    _E_DEAD,
-    _E_EMOD,
-    _E_EPS,
-    _E_ES2,
-    _E_ETA_C,
-    _E_ETA_S,
-    _E_ETA_W,
-    _E_FORGET,
-    _E_FORGET0,
-    _E_GLOBAL,
-    _E_HEAD,
-    _E_LEAK,
-    _E_LITERAL,
-    _E_LOG_NOVELTY,
-    _E_M,
-    _E_NEW_W,
-    _E_NEWEST,
-    _E_NORMALIZED,
-    _E_NOVELTY,
-    _E_OVERLAP,
-    _E_P,
-    _E_P0,
-    _E_PRUNE,
-    _E_PRUNE_T,
-    _E_R,
-    _E_REDUCER,
-    _E_REPLACE,
-    _E_SHARE,
-    _E_TWO,
-    _E_WINDOW,
     NEW_WEIGHT_CODES,
+    OPTIONS,
     PRUNE_CODES,
-    _evolving_kernel,
-    _evolving_kernel_into,
+    evolving_kernel,
+    evolving_kernel_into,
 )
 from sot2_drake.core.fuzzy_kernel_loops import REDUCER_CODES
 from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank, kernel_unsupported_reason
 from sot2_drake.core.jit import numba
 from sot2_drake.core.jit import types as _types
 
-__all__ = ["AVAILABLE", "compiled_layout", "packed_step", "unsupported_reason", "warm_up"]
+__all__ = ["AVAILABLE", "compiled_layout", "cycle_options", "packed_step", "unsupported_reason",
+           "warm_up"]
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
@@ -120,13 +86,14 @@ def _ensure_compiled() -> None:
 
     t0 = time.perf_counter()
     out = _types.Array(_types.float64, 1, "C")
-    _evolving_kernel_into.compile((out, _types.boolean, ro(1), ro(1), ro(2), ro(2), ro(2),
-                                   _types.boolean, ro(1), ro(1), ro(1), ro(2), ro(2), ro(2),
-                                   _types.boolean))
-    _evolving_kernel_into.disable_compile()
-    _evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, ro(1),
-                              ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean))
-    _evolving_kernel.disable_compile()
+    options = _types.Array(numba.from_dtype(OPTIONS), 1, "C", readonly=True)
+    evolving_kernel_into.compile((out, _types.boolean, ro(1), ro(1), ro(2), ro(2), ro(2),
+                                  _types.boolean, options, ro(1), ro(1), ro(1), ro(2), ro(2),
+                                  ro(2), _types.boolean))
+    evolving_kernel_into.disable_compile()
+    evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, options,
+                             ro(1), ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean))
+    evolving_kernel.disable_compile()
     _compiled["evolving"] = time.perf_counter() - t0
 
 
@@ -146,51 +113,51 @@ def warm_up(params: Any = None) -> dict[str, float]:
     return {"evolving": 0.0 if ready else _compiled["evolving"]}
 
 
-def _config(params: Any) -> np.ndarray:
-    """The read-only configuration vector of ``params`` (see the loops module's layout)."""
+def cycle_options(params: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled cycle's options for ``params``: the named record
+    (:data:`~sot2_drake.core.fuzzy_evolving_loops.OPTIONS`, one element) and the vectors beside
+    it (:func:`~sot2_drake.core.fuzzy_evolving_loops.option_vectors`' order), both read-only;
+    the one place that writes them."""
     base = params.base
     cache = base._cache
     b, r, d = cache["shape"]
-    m, p = base.n_outputs, params.n_regressors
-    head = np.zeros(_E_HEAD)
-    head[_E_REDUCER] = REDUCER_CODES[base.type_reducer]
-    head[_E_LITERAL] = base.index == "literal"
-    head[_E_NOVELTY] = params.growth == "novelty"
-    head[_E_PRUNE] = PRUNE_CODES[params.pruning]
-    head[_E_NEW_W] = NEW_WEIGHT_CODES[params.new_rule_weight]
-    head[_E_REPLACE] = base.at_capacity == "replace_least_active"
-    head[_E_NEWEST] = base.new_rule_width == "newest"
-    head[_E_A1] = base.alpha_grow
-    head[_E_A2] = base.alpha_prune
-    head[_E_ETA_C] = base.eta_center
-    head[_E_ETA_S] = base.eta_width
-    head[_E_ETA_W] = base.eta_weight
-    head[_E_EPS] = base.epsilon
-    head[_E_ES2] = base.experience_scale ** 2  # Python's pow, as the reference divides by it
-    head[_E_LOG_NOVELTY] = math.log(params.novelty_threshold)
-    head[_E_WINDOW] = params.activity_window
-    head[_E_PRUNE_T] = params.prune_threshold
-    head[_E_LEAK] = params.leakage
-    head[_E_DEAD] = params.dead_zone
-    head[_E_BOUNDED] = bool(params._cache["bounded"])
-    head[_E_B], head[_E_R], head[_E_D], head[_E_M], head[_E_P] = b, r, d, m, p
-    head[_E_TWO] = 2.0
-    head[_E_EMOD] = {"sigma": 0.0, "e": 1.0, "e_per_output": 2.0}[params.leakage_modification]
-    head[_E_COMPOSITE] = params.residual_learning != "none"
-    head[_E_FORGET] = params.forgetting
-    head[_E_P0] = params.initial_covariance
-    head[_E_NORMALIZED] = params.weight_rate == "normalized"
-    head[_E_SHARE] = params.weight_sharing
-    head[_E_GLOBAL] = fit_order(params.residual_learning)
-    head[_E_FORGET0] = params.global_forgetting
-    head[_E_OVERLAP] = params.width_overlap
+    options = np.zeros(1, dtype=OPTIONS)
+    record = options[0]
+    for name, value in (
+        ("reducer", int(REDUCER_CODES[base.type_reducer])),
+        ("literal", base.index == "literal"), ("novelty", params.growth == "novelty"),
+        ("prune", PRUNE_CODES[params.pruning]),
+        ("new_weight", NEW_WEIGHT_CODES[params.new_rule_weight]),
+        ("replace", base.at_capacity == "replace_least_active"),
+        ("newest", base.new_rule_width == "newest"),
+        ("alpha_grow", base.alpha_grow), ("alpha_prune", base.alpha_prune),
+        ("eta_center", base.eta_center), ("eta_width", base.eta_width),
+        ("eta_weight", base.eta_weight), ("epsilon", base.epsilon),
+        ("experience_scale2", base.experience_scale ** 2),  # Python's pow, as the reference
+        ("log_novelty", math.log(params.novelty_threshold)),
+        ("window", params.activity_window), ("prune_threshold", params.prune_threshold),
+        ("leakage", params.leakage), ("dead_zone", params.dead_zone),
+        ("bounded", bool(params._cache["bounded"])), ("batch", b), ("rules", r),
+        ("inputs", d), ("outputs", base.n_outputs), ("regressors", params.n_regressors),
+        ("two", 2.0),
+        ("leakage_modification", {"sigma": 0, "e": 1, "e_per_output": 2}[
+            params.leakage_modification]),
+        ("composite", params.residual_learning != "none"), ("forgetting", params.forgetting),
+        ("initial_covariance", params.initial_covariance),
+        ("normalized", params.weight_rate == "normalized"),
+        ("fit_order", fit_order(params.residual_learning)),
+        ("global_forgetting", params.global_forgetting),
+        ("width_overlap", params.width_overlap), ("weight_sharing", params.weight_sharing),
+    ):
+        record[name] = value
     # ln K with NumPy's log, as `estimation_error` takes it (NaN at K = 0)
     log_k = np.concatenate(([math.nan], np.log(np.arange(1, r + 1, dtype=float))))
-    cfg = np.concatenate((head, cache["theta"], cache["footprint"], cache["floor"][0, 0], log_k,
-                          params._cache["limit"], params._cache["bound"],
-                          params._cache["scale_full"]))
-    cfg.flags.writeable = False
-    return cfg
+    vectors = np.concatenate((cache["theta"], cache["footprint"], cache["floor"][0, 0], log_k,
+                              params._cache["limit"], params._cache["bound"],
+                              params._cache["scale_full"]))
+    options.flags.writeable = False
+    vectors.flags.writeable = False
+    return options, vectors
 
 
 def _cached_layout(params: Any) -> tuple[Any, ...] | None:
@@ -222,7 +189,7 @@ def _layout(params: Any) -> tuple[Any, ...] | bool:
                     np.zeros((0, 0)))
             for array in none:
                 array.flags.writeable = False
-            layout = (_config(params), cuts, (b, m), empty if p == 1 else None, none,
+            layout = (cycle_options(params), cuts, (b, m), empty if p == 1 else None, none,
                       params.residual_learning != "none")
         elif base.kernel == "numba":
             raise ValueError(f"kernel='numba' cannot run the self-evolving cycle: {reason}")
@@ -230,15 +197,15 @@ def _layout(params: Any) -> tuple[Any, ...] | bool:
     return layout
 
 
-def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(cfg, cuts)``: the kernel's configuration vector and its output's cuts (bank,
-    activity, y, k_d, num_rules, covariances; int64), or None when the kernel does not apply
-    to ``params`` (the NumPy path). For callers that run the kernel inside their own compiled
-    call (:mod:`sot2_drake.core.compensator_period`)."""
+def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(options, vectors, cuts)``: the kernel's options (:func:`cycle_options`) and its
+    output's cuts (bank, activity, y, k_d, num_rules, covariances; int64), or None when the
+    kernel does not apply to ``params`` (the NumPy path). For callers that run the kernel
+    inside their own compiled call (:mod:`sot2_drake.core.compensator_period`)."""
     layout = _cached_layout(params)
     if layout is None:
         return None
-    return layout[0], np.asarray(layout[1], dtype=np.int64)
+    return (*layout[0], np.asarray(layout[1], dtype=np.int64))
 
 
 def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):
@@ -282,7 +249,8 @@ def packed_step(
     layout = _cached_layout(params)
     if layout is None:
         return None
-    cfg, (n, n_act, n_y, n_kd, n_rules, n_cov), shape_y, empty, none, fitted = layout
+    (options, vectors), (n, n_act, n_y, n_kd, n_rules, n_cov), shape_y, empty, none, fitted = (
+        layout)
     if empty is not None:  # P = 1: no regressors (xi is ignored, as in the reference)
         xi = empty
     extra = none
@@ -300,13 +268,13 @@ def packed_step(
                  np.ascontiguousarray(composite.fit, dtype=float).reshape(-1), xs, xis, target)
     has_target = bool(fitted and composite.target is not None)
     try:
-        out, change = _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, *extra,
-                                       has_target)
+        out, change = evolving_kernel(vector, activity, x, sigma, xi, frozen, options, vectors,
+                                      *extra, has_target)
     except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
         args = _converted(params, vector, activity, x, sigma, xi)
         if empty is not None:
             args.append(empty)
-        out, change = _evolving_kernel(*args, bool(frozen), cfg, *extra, has_target)
+        out, change = evolving_kernel(*args, bool(frozen), options, vectors, *extra, has_target)
     if not fitted:
         return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
                                     out[n_y:n_kd], change, out[n_kd:])

@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_evolving_fit import _composite_fit, _dot2
+from sot2_drake.core.fuzzy_evolving_fit import composite_fit as _composite_fit
+from sot2_drake.core.fuzzy_evolving_fit import dot2 as _dot2
 from sot2_drake.core.fuzzy_kernel_loops import KARNIK_MENDEL as _KM
 from sot2_drake.core.fuzzy_kernel_loops import forward_upto as _forward_upto
 from sot2_drake.core.jit import jit as _jit
@@ -23,22 +24,34 @@ from sot2_drake.core.type_reduction_kernel import km_size, km_views
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
 
-# Configuration vector (float64, read-only): 35 scalars (option codes, thresholds, rates,
-# shape, the exponent 2.0, the composite fit's λ and p0, its fit order and λ_0, the width
-# overlap κ, the weight sharing β), then θ_M (d), Δσ (d), the width floor
-# (d), ln K for K = 0..R (R+1, NaN at 0), the output limit L (m), the bound of every stored
-# weight (P·m) and the regressor scales with the constant's 1 (P).
-_E_REDUCER, _E_LITERAL, _E_NOVELTY, _E_PRUNE, _E_NEW_W, _E_REPLACE, _E_NEWEST = range(7)
-_E_A1, _E_A2, _E_ETA_C, _E_ETA_S, _E_ETA_W, _E_EPS, _E_ES2 = range(7, 14)
-_E_LOG_NOVELTY, _E_WINDOW, _E_PRUNE_T, _E_LEAK, _E_DEAD, _E_BOUNDED = range(14, 20)
-_E_B, _E_R, _E_D, _E_M, _E_P, _E_TWO, _E_EMOD = range(20, 27)
-_E_COMPOSITE, _E_FORGET, _E_P0, _E_NORMALIZED, _E_GLOBAL, _E_FORGET0, _E_OVERLAP = range(27, 34)
-_E_SHARE = 34
-_E_HEAD = 35
+OPTIONS = np.dtype([
+    ("reducer", np.int64), ("literal", np.bool_), ("novelty", np.bool_), ("prune", np.int64),
+    ("new_weight", np.int64), ("replace", np.bool_), ("newest", np.bool_),
+    ("alpha_grow", np.float64), ("alpha_prune", np.float64), ("eta_center", np.float64),
+    ("eta_width", np.float64), ("eta_weight", np.float64), ("epsilon", np.float64),
+    ("experience_scale2", np.float64), ("log_novelty", np.float64), ("window", np.float64),
+    ("prune_threshold", np.float64), ("leakage", np.float64), ("dead_zone", np.float64),
+    ("bounded", np.bool_), ("batch", np.int64), ("rules", np.int64), ("inputs", np.int64),
+    ("outputs", np.int64), ("regressors", np.int64), ("two", np.float64),
+    ("leakage_modification", np.int64), ("composite", np.bool_), ("forgetting", np.float64),
+    ("initial_covariance", np.float64), ("normalized", np.bool_), ("fit_order", np.int64),
+    ("global_forgetting", np.float64), ("width_overlap", np.float64),
+    ("weight_sharing", np.float64),
+], align=True)
+"""The cycle's scalar options as the compiled code reads them, by name (a one-element record
+array: one argument, and a field read compiles to a load): the option codes (the reducer, the
+index reading, growth, pruning, the new rule's weight, at capacity, its width), α1 and α2, the
+rates η_c, η_θ, η_ω, ε, e_s², ln of the novelty threshold, the activity window and the pruning
+threshold, the leakage and the dead zone, whether the weights are bounded, the shape B, R, d,
+m, P, the exponent 2.0 of ln²T_g (read at run time, so that ``pow`` is libm's as in Python),
+the leakage modification's code, the composite fit's switch, λ, p0, order and λ_0, the width
+overlap κ and the weight sharing β. Built from the parameters in one place,
+:func:`sot2_drake.core.fuzzy_evolving_kernel.cycle_options`; the per-input and per-output
+vectors beside it are :func:`option_vectors`'s."""
 
 # Codes of the string options (pruning, new_rule_weight).
-PRUNE_CODES = {"index": 0.0, "activity": 1.0, "none": 2.0}
-NEW_WEIGHT_CODES = {"error": 0.0, "output_plus_error": 1.0, "output": 2.0}
+PRUNE_CODES = {"index": 0, "activity": 1, "none": 2}
+NEW_WEIGHT_CODES = {"error": 0, "output_plus_error": 1, "output": 2}
 
 _NAN = math.nan
 _INF = math.inf
@@ -102,17 +115,29 @@ def _sum_fits(w, fit, ng, wt, used):
 
 
 @_jit
-def _index(act, sigma, cycle, cfg, kcount, kd):
+def option_vectors(o, vectors):
+    """Views of the vectors beside the options ``o``, in their order: θ_M, Δσ and the width
+    floor (d each), ln K for K = 0..R (R + 1, NaN at 0), the output limit L (m), the bound of
+    every stored weight (P·m) and the regressor scales with the constant's 1 (P)."""
+    nd, nr, nm, np_ = o.inputs, o.rules, o.outputs, o.regressors
+    cuts = np.cumsum(np.array([0, nd, nd, nd, nr + 1, nm, np_ * nm, np_]))
+    if vectors.shape[0] != cuts[-1]:
+        raise ValueError("fuzzy_evolving_kernel: the option vectors do not match the options")
+    return (vectors[cuts[0]:cuts[1]], vectors[cuts[1]:cuts[2]], vectors[cuts[2]:cuts[3]],
+            vectors[cuts[3]:cuts[4]], vectors[cuts[4]:cuts[5]], vectors[cuts[5]:cuts[6]],
+            vectors[cuts[6]:cuts[7]])
+
+
+@_jit
+def _index(act, sigma, cycle, o, log_k, kcount, kd):
     """(31)-(33) as ``rule_index`` computes them: ``k_d`` (NaN at K = 0) and K per network."""
     nb, nr = act.shape
-    literal = cfg[_E_LITERAL] != 0.0
-    eps = cfg[_E_EPS]
-    es2 = cfg[_E_ES2]
-    nd = int(cfg[_E_D])
-    log_k = cfg[_E_HEAD + 3 * nd : _E_HEAD + 3 * nd + nr + 1]
+    literal = o.literal
+    eps = o.epsilon
+    es2 = o.experience_scale2
     tg = float(cycle) if cycle > 2 else 2.0
-    # ln²T_g as Python's `math.log(tg) ** 2` (libm pow; the exponent from cfg, unfolded).
-    lt2 = math.pow(math.log(tg), cfg[_E_TWO])
+    # ln²T_g as Python's `math.log(tg) ** 2` (libm pow; the exponent read, not folded).
+    lt2 = math.pow(math.log(tg), o.two)
     for b in range(nb):
         kk = 0
         for j in range(nr):
@@ -130,44 +155,45 @@ def _index(act, sigma, cycle, cfg, kcount, kd):
 
 
 @_jit
-def _evolving_kernel(vector, activity, x, sigma, xi, frozen, cfg, cov_in, fit_in, xs, xis,
-                     target, has_target):
+def evolving_kernel(vector, activity, x, sigma, xi, frozen, options, vectors, cov_in, fit_in,
+                     xs, xis, target, has_target):
     """One self-evolving cycle on the packed bank. Returns ``(out, change)`` with
     ``out = [new vector | activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]`` and, with the
     composite fit, ``| covariances (B·R·P·P) | fitted consequents (B·R·P·m)]``; ``cov_in``,
     ``fit_in``, the sample ``xs``/``xis``/``target`` are read only then."""
-    out = np.empty(_output_size(cfg))
-    change = _evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen, cfg,
-                                   cov_in, fit_in, xs, xis, target, has_target)
+    out = np.empty(_output_size(options[0]))
+    change = evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen, options,
+                                   vectors, cov_in, fit_in, xs, xis, target, has_target)
     return out, change
 
 
 @_jit
-def _output_size(cfg):
-    """The length of :func:`_evolving_kernel`'s ``out`` for the configuration ``cfg``."""
-    nb, nr, nd = int(cfg[_E_B]), int(cfg[_E_R]), int(cfg[_E_D])
-    nm, np_ = int(cfg[_E_M]), int(cfg[_E_P])
+def _output_size(o):
+    """The length of :func:`evolving_kernel`'s ``out`` for the options ``o``."""
+    nb, nr, nd = o.batch, o.rules, o.inputs
+    nm, np_ = o.outputs, o.regressors
     nw = np_ * nm
     head = nb * nr * (2 * nd + nw + 1) + nb + 1 + nb * nr + nb * nm + 2 * nb
-    if cfg[_E_COMPOSITE] == 0.0:
+    if not o.composite:
         return head
-    slots = nb * (nr + (1 if int(cfg[_E_GLOBAL]) > 0 else 0))
+    slots = nb * (nr + (1 if o.fit_order > 0 else 0))
     return head + slots * (np_ * np_ + nw)
 
 
 @_jit
-def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen, cfg,
-                          cov_in, fit_in, xs, xis, target, has_target):
-    """:func:`_evolving_kernel` writing into ``out`` (its layout and length, apart from every
+def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen, options,
+                          vectors, cov_in, fit_in, xs, xis, target, has_target):
+    """:func:`evolving_kernel` writing into ``out`` (its layout and length, apart from every
     input) and returning ``change``. ``preloaded``: ``out`` already holds the inputs where the
     layouts share them (the bank, the activity, the covariances and fits, bit for bit: e.g. a
     Drake discrete-state buffer, which Drake initializes with the current state before every
     discrete update), so the cycle skips copying them in."""
-    nb = int(cfg[_E_B])
-    nr = int(cfg[_E_R])
-    nd = int(cfg[_E_D])
-    nm = int(cfg[_E_M])
-    np_ = int(cfg[_E_P])
+    o = options[0]
+    nb = o.batch
+    nr = o.rules
+    nd = o.inputs
+    nm = o.outputs
+    np_ = o.regressors
     nw = np_ * nm
     brd = nb * nr * nd
     tail = 2 * brd + nb * nr * nw
@@ -181,11 +207,10 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
         raise ValueError("fuzzy_evolving_kernel: x or sigma does not match the parameters")
     if np_ > 1 and (xi.shape[0] != nb or xi.shape[1] != np_ - 1):
         raise ValueError("fuzzy_evolving_kernel: xi does not match the parameters")
-    if cfg.shape[0] != _E_HEAD + 3 * nd + nr + 1 + nm + nw + np_:
-        raise ValueError("fuzzy_evolving_kernel: inconsistent configuration vector")
-    composite = cfg[_E_COMPOSITE] != 0.0
+    theta, dsig, floor, log_k, limit, bound, scale = option_vectors(o, vectors)
+    composite = o.composite
     npp = np_ * np_
-    order = int(cfg[_E_GLOBAL])  # fuzzy_composite.fit_order: 0, global or local first
+    order = o.fit_order  # fuzzy_composite.fit_order: 0, global or local first
     ng = 1 if order > 0 else 0  # the global fit's slot after the rules'
 
     brg = nb * (nr + ng)
@@ -196,31 +221,23 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                                      or (np_ > 1 and (xis.shape[0] != nb
                                                       or xis.shape[1] != np_ - 1))):
         raise ValueError("fuzzy_evolving_kernel: the composite sample does not match")
-    mode = int(cfg[_E_REDUCER])
+    mode = o.reducer
     km = mode == _KM
-    novelty = cfg[_E_NOVELTY] != 0.0
-    prune_mode = int(cfg[_E_PRUNE])
-    new_w = int(cfg[_E_NEW_W])
-    replace = cfg[_E_REPLACE] != 0.0
-    newest = cfg[_E_NEWEST] != 0.0
-    a1 = cfg[_E_A1]
-    a2 = cfg[_E_A2]
-    log_novelty = cfg[_E_LOG_NOVELTY]
-    window = cfg[_E_WINDOW]
-    prune_t = cfg[_E_PRUNE_T]
-    leak = cfg[_E_LEAK]
-    emod = cfg[_E_EMOD] == 1.0
-    emod_output = cfg[_E_EMOD] == 2.0  # e-modification per output: leak |σ_υ|
-    bounded = cfg[_E_BOUNDED] != 0.0
-    overlap = cfg[_E_OVERLAP]
-    o = _E_HEAD
-    theta = cfg[o : o + nd]
-    dsig = cfg[o + nd : o + 2 * nd]
-    floor = cfg[o + 2 * nd : o + 3 * nd]
-    o += 3 * nd + nr + 1
-    limit = cfg[o : o + nm]
-    bound = cfg[o + nm : o + nm + nw]
-    scale = cfg[o + nm + nw : o + nm + nw + np_]
+    novelty = o.novelty
+    prune_mode = o.prune
+    new_w = o.new_weight
+    replace = o.replace
+    newest = o.newest
+    a1 = o.alpha_grow
+    a2 = o.alpha_prune
+    log_novelty = o.log_novelty
+    window = o.window
+    prune_t = o.prune_threshold
+    leak = o.leakage
+    emod = o.leakage_modification == 1
+    emod_output = o.leakage_modification == 2  # e-modification per output: leak |σ_υ|
+    bounded = o.bounded
+    overlap = o.width_overlap
 
     head = n + br + nb * nm + 2 * nb
     if out.shape[0] != head + (brg * (npp + nw) if composite else 0):
@@ -261,7 +278,7 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
     kd = out[n + br + nb * nm : n + br + nb * nm + nb]
 
     kcount = np.empty(nb, dtype=np.int64)
-    _index(act, sigma, cycle, cfg, kcount, kd)
+    _index(act, sigma, cycle, o, log_k, kcount, kd)
     # no slot from `used` on is active in this cycle (the last active one, and one grown
     # after it): the loops that only compute stop there (Karnik-Mendel sees every slot)
     used = 1
@@ -292,8 +309,8 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
         if any_rule:
             _forward_upto(c, s, w if np_ == 1 else vals, act, q, xs, dsig, mode, logf, f,
                           coef, psi, y, kmb, used)
-            _composite_fit(fit, cov, act, psi, xis, target, scale, cfg[_E_FORGET],
-                           cfg[_E_P0] * np_, nr, order, cfg[_E_FORGET0], used)
+            _composite_fit(fit, cov, act, psi, xis, target, scale, o.forgetting,
+                           o.initial_covariance * np_, nr, order, o.global_forgetting, used)
     if composite:
         _sum_fits(w, fit, ng, wt, used)
 
@@ -404,7 +421,7 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                         fit[b, kk, k] = acc
                     for p in range(np_):
                         for qq in range(np_):
-                            cov[b, kk, p, qq] = cfg[_E_P0] if p == qq else 0.0
+                            cov[b, kk, p, qq] = o.initial_covariance if p == qq else 0.0
                 if new_w != 0 and local:
                     if np_ == 1:
                         for v in range(nm):
@@ -475,13 +492,13 @@ def _evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen
                     top = a
                 elif a > top:
                     top = a
-        learn = top >= cfg[_E_DEAD]
+        learn = top >= o.dead_zone
     if learn:
-        eta_c = cfg[_E_ETA_C]
-        eta_s = cfg[_E_ETA_S]
-        eta_w0 = cfg[_E_ETA_W]
-        normalized = cfg[_E_NORMALIZED] != 0.0
-        beta = cfg[_E_SHARE]  # ΔW_j ∝ β + (1 − β) φ_j on every active rule
+        eta_c = o.eta_center
+        eta_s = o.eta_width
+        eta_w0 = o.eta_weight
+        normalized = o.normalized
+        beta = o.weight_sharing  # ΔW_j ∝ β + (1 − β) φ_j on every active rule
         rate = np.empty(nm if km else 0)
         for b in range(nb):
             eta_w = eta_w0

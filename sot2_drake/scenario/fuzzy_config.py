@@ -224,10 +224,6 @@ class FuzzyConfig:
     def check(self) -> None:
         """ValueError naming the field, for what can be checked before the arm is built."""
         v = self.resolved()
-        for name, reason in IGNORED_UNLESS.items():
-            if getattr(self, name) is not None and not reason[0](v):
-                raise ValueError(f"{name} is set but this configuration ignores it: it applies "
-                                 f"only with {reason[1]}")
         check_kinds("inputs", v["inputs"])
         check_kinds("consequent_inputs", v["consequent_inputs"])
         if not v["inputs"]:
@@ -248,6 +244,10 @@ class FuzzyConfig:
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (
                 math.isfinite(tau) and tau >= 0.0):
             raise ValueError(f"residual_filter must be a finite number >= 0 (s), got {tau!r}")
+        for name, reason in IGNORED_UNLESS.items():
+            if getattr(self, name) is not None and not reason[0](v):
+                raise ValueError(f"{name} is set but this configuration ignores it: it applies "
+                                 f"only with {reason[1]}")
 
     def weight_limits(self, effort_limits: np.ndarray | None = None) -> float | np.ndarray:
         """The projection bound: ``weight_limit`` if set (by the YAML or the preset), else

@@ -251,7 +251,7 @@ class FuzzyCompensator(LeafSystem):
                                             or self._residual_model.tree is None)):
             return
         compensator_period.warm_up()
-        cfg, cuts = layout
+        options, vectors, cuts = layout
         size = self._parts["fit" if residual else "num_rules"].stop
         ours = [self._parts[k].stop for k in ("bank", "activity", "output", "index", "num_rules")]
         if ours != cuts[:5].tolist() or (residual and self._parts["covariance"].stop != cuts[5]):
@@ -266,8 +266,8 @@ class FuzzyCompensator(LeafSystem):
             filtering = (1.0, False, np.zeros((0, 5 * self._n)))
             tree = inverse_dynamics_kernel.tiny_tree()
         self._period_arguments = (self._input_matrix, self._k_in, self._whole_arm, self._limits,
-                                  cfg, cuts, size, shape, residual, self.period, *filtering,
-                                  *tree.packed())
+                                  options, vectors, cuts, size, shape, residual, self.period,
+                                  *filtering, *tree.packed())
         n, memory = self._n, self._initial_learning.copy()  # compile now, on a scratch copy
         self._run_period(np.zeros(2 * n), np.zeros(2 * n), np.zeros(n), None, memory,
                          memory.copy())
