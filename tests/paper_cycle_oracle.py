@@ -1,6 +1,6 @@
 """The paper's control cycle (31)-(38), Fig. 4, transcribed in NumPy: a test oracle only.
 
-The library runs one cycle (:func:`sot2_drake.core.fuzzy_evolving.evolving_step`); with the
+The library runs one cycle (:func:`sot2_drake.core.fuzzy.cycle.evolving_step`); with the
 paper's options (growth and pruning on the index, constant consequents, learning from e, no
 leakage) it must be this cycle. This file writes the paper's equations out a second time,
 independently of that code and vectorized differently (structure decisions by masks over the
@@ -26,9 +26,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sot2_drake.core.fuzzy import forward_pass
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed, rule_index
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.cycle import evolving_step_packed, rule_index
+from sot2_drake.core.fuzzy.inference import forward_pass
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.options import EvolvingParameters
 
 
 class OracleResult(NamedTuple):
@@ -115,7 +116,7 @@ def library_paper_step(bank: RuleBank, x: np.ndarray, e: np.ndarray,
                        params: FuzzyParameters) -> OracleResult:
     """The library's one cycle configured as the paper's (index growth and pruning, constant
     consequents, the paper's new-rule weight and bound), through
-    :func:`~sot2_drake.core.fuzzy_evolving.evolving_step_packed` so that ``params.kernel``
+    :func:`~sot2_drake.core.fuzzy.cycle.evolving_step_packed` so that ``params.kernel``
     picks the compiled kernel or the NumPy reference; ``bank`` is not modified."""
     cycle = EvolvingParameters(base=params, new_rule_weight=params.new_rule_weight,
                                weight_limit=params.weight_limit)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.core.fuzzy_types import numba_available
+from sot2_drake.core.fuzzy.network import numba_available
 from sot2_drake.experiments.bench import common, evolving, inference, report, scaling, updates
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.systems.controllers import CONTROLLERS

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
-from sot2_drake.core.fuzzy_types import RuleBank
+from sot2_drake.core.fuzzy.cycle import evolving_step
+from sot2_drake.core.fuzzy.network import RuleBank
+from sot2_drake.core.fuzzy.options import EvolvingParameters
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import build_diagram, simulate

@@ -10,22 +10,21 @@ import warnings
 import numpy as np
 import pytest
 
-from sot2_drake.core.fuzzy import (
-    activations,
-    karnik_mendel_interval,
-    memberships,
-    network_output,
-    rule_firing,
-    type_reduce,
-)
-from sot2_drake.core.fuzzy_evolving import (
-    EvolvingParameters,
+from sot2_drake.core.fuzzy.cycle import (
     estimation_error,
     evolving_step,
     experience_error,
     rule_index,
 )
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.inference import (
+    activations,
+    memberships,
+    network_output,
+    rule_firing,
+)
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.options import EvolvingParameters
+from sot2_drake.core.fuzzy.type_reduction import karnik_mendel_interval, type_reduce
 
 REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
 

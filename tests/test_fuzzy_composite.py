@@ -1,4 +1,4 @@
-"""Composite learning (sot2_drake.core.fuzzy_composite) and the normalised weight rate of the
+"""Composite learning (sot2_drake.core.fuzzy.composite) and the normalised weight rate of the
 self-evolving cycle: the per-rule fit against closed-form weighted ridge regression, the
 covariances following the structure, the normalised rate against the one-rule step, and the
 closed loop with the residual measured by the compensator, the residual sampler
@@ -13,16 +13,17 @@ import numpy as np
 import pytest
 from lockstep import step_in_lockstep
 
-from sot2_drake.core.fuzzy import forward_pass
-from sot2_drake.core.fuzzy_composite import (
+from sot2_drake.core.fuzzy.composite import (
     LOCAL_FIRST,
     CompositeSample,
-    ResidualSampler,
     composite_update,
     local_rls_update,
 )
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
-from sot2_drake.core.fuzzy_types import FuzzyParameters
+from sot2_drake.core.fuzzy.cycle import evolving_step
+from sot2_drake.core.fuzzy.inference import forward_pass
+from sot2_drake.core.fuzzy.network import FuzzyParameters
+from sot2_drake.core.fuzzy.options import EvolvingParameters
+from sot2_drake.core.fuzzy.sample import ResidualSampler
 
 
 def ridge(z: np.ndarray, y: np.ndarray, a: np.ndarray, w0: np.ndarray, p0: float) -> np.ndarray:
@@ -510,10 +511,10 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
     """The sampler's compiled period (residual_sample_kernel) against its NumPy reference,
     period for period from an empty memory, with periods without an applied torque: the same
     memory and the same samples (the realized regressors a sequential sum: to round-off)."""
-    from sot2_drake.core import residual_sample_kernel
+    from sot2_drake.core.fuzzy import sample_kernel
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 
-    if not residual_sample_kernel.AVAILABLE:
+    if not sample_kernel.AVAILABLE:
         pytest.skip("numba is not installed")
     system, arm = light_model_compensator(FuzzyConfig(
         structure=structure, inputs=["q", "q_dot"], initial_width=[0.5, 1.0],
@@ -574,14 +575,14 @@ def light_model_compensator(config):
     {"type_reducer": "nie_tan", "learning_signal": "error", "weight_sharing": 0.0},
 ])
 def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
-    """The fused period (core/compensator_period.py) against the adapter calling each step
+    """The fused period (core/period_kernel.py) against the adapter calling each step
     itself: the same learning memory, output, rule counts and k_d, bit for bit, through growth,
     a saturated torque and a cut-off one (frozen adaptation)."""
-    from sot2_drake.core import compensator_period
+    from sot2_drake.core.fuzzy import period_kernel
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
     from sot2_drake.systems.compensator import FuzzyCompensator
 
-    if not compensator_period.AVAILABLE:
+    if not period_kernel.AVAILABLE:
         pytest.skip("numba is not installed")
     fuzzy = FuzzyConfig(max_rules=config.pop("max_rules", 8), **config)
     arm = light_model_compensator(FuzzyConfig())[1]

@@ -1,4 +1,4 @@
-"""The self-evolving cycle (sot2_drake.core.fuzzy_evolving): the paper's cycle as a special
+"""The self-evolving cycle (sot2_drake.core.fuzzy.cycle): the paper's cycle as a special
 case, novelty growth, activity pruning, TSK consequents, bounded learning."""
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from paper_cycle_oracle import paper_step
 
-from sot2_drake.core.fuzzy import network_output
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.cycle import evolving_step
+from sot2_drake.core.fuzzy.inference import network_output
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.options import EvolvingParameters
 
 PAPER_OPTIONS = list(itertools.product(
     ("q_factor", "nie_tan", "karnik_mendel"), ("preset", "newest"),

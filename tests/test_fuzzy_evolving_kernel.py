@@ -1,4 +1,4 @@
-"""The compiled self-evolving cycle (sot2_drake.core.fuzzy_evolving_kernel) against its NumPy
+"""The compiled self-evolving cycle (sot2_drake.core.fuzzy.cycle_kernel) against its NumPy
 reference (evolving_step_packed with kernel="numpy")."""
 
 from __future__ import annotations
@@ -12,14 +12,15 @@ import textwrap
 import numpy as np
 import pytest
 
-from sot2_drake.core import fuzzy_evolving_kernel
-from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING
-from sot2_drake.core.fuzzy_evolving import WEIGHT_RATES, EvolvingParameters, evolving_step_packed
-from sot2_drake.core.fuzzy_types import FuzzyParameters, PackedEvolvingResult, RuleBank
+from sot2_drake.core.fuzzy import cycle, cycle_kernel
+from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
+from sot2_drake.core.fuzzy.cycle import evolving_step_packed
+from sot2_drake.core.fuzzy.network import FuzzyParameters, PackedEvolvingResult, RuleBank
+from sot2_drake.core.fuzzy.options import WEIGHT_RATES, EvolvingParameters
 
 TOL = 1e-12
 
-needs_numba = pytest.mark.skipif(not fuzzy_evolving_kernel.AVAILABLE,
+needs_numba = pytest.mark.skipif(not cycle_kernel.AVAILABLE,
                                  reason="numba is not installed")
 
 # Every option combination the kernel implements: reducer, growth, pruning, new rule's
@@ -317,15 +318,15 @@ def test_auto_uses_the_kernel_for_every_reducer():
     assert numpy._cache["kernel_packed"] is False
     km = EvolvingParameters(base=FuzzyParameters(type_reducer="karnik_mendel", **kw),
                             n_regressors=2)
-    assert fuzzy_evolving_kernel.unsupported_reason(km) is None
+    assert cycle.unsupported_reason(km) is None
     km_res = evolving_step_packed(*args, km)
     assert km._cache["kernel_packed"] is not False and km_res.num_rules.tolist() == [1.0]
     with pytest.raises(ValueError, match="kernel='numba' cannot be used: index"):
         FuzzyParameters(index=lambda k, tg, rho2: k * 0.0, kernel="numba", **kw)
-    assert set(fuzzy_evolving_kernel.warm_up()) == {"evolving"}
-    assert set(fuzzy_evolving_kernel.warm_up(auto)) == {"evolving"}
-    assert set(fuzzy_evolving_kernel.warm_up(km)) == {"evolving"}
-    assert fuzzy_evolving_kernel.warm_up(numpy) == {}
+    assert set(cycle.warm_up()) == {"evolving"}
+    assert set(cycle.warm_up(auto)) == {"evolving"}
+    assert set(cycle.warm_up(km)) == {"evolving"}
+    assert cycle.warm_up(numpy) == {}
 
 
 def test_everything_works_without_numba():
@@ -335,10 +336,11 @@ def test_everything_works_without_numba():
         import sys
         sys.modules["numba"] = None  # makes `import numba` raise ImportError
         import numpy as np
-        from sot2_drake.core import fuzzy_evolving_kernel
-        from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
-        from sot2_drake.core.fuzzy_types import FuzzyParameters
-        assert not fuzzy_evolving_kernel.AVAILABLE
+        from sot2_drake.core.fuzzy import cycle, cycle_kernel
+        from sot2_drake.core.fuzzy.cycle import evolving_step_packed
+        from sot2_drake.core.fuzzy.options import EvolvingParameters
+        from sot2_drake.core.fuzzy.network import FuzzyParameters
+        assert not cycle_kernel.AVAILABLE
         kw = dict(n_inputs=2, n_outputs=1, initial_width=1.0, footprint=0.1)
         for kernel in ("auto", "numpy"):
             p = EvolvingParameters(base=FuzzyParameters(kernel=kernel, **kw), n_regressors=2,
@@ -349,8 +351,8 @@ def test_everything_works_without_numba():
                                            np.ones((1, 1)), np.ones((1, 1)), p)
                 vector, activity = res.vector, res.activity
             assert p._cache["kernel_packed"] is False and res.num_rules.tolist() == [5.0]
-            assert fuzzy_evolving_kernel.warm_up(p) == {}
-        assert fuzzy_evolving_kernel.warm_up() == {}
+            assert cycle.warm_up(p) == {}
+        assert cycle.warm_up() == {}
         try:
             FuzzyParameters(kernel="numba", **kw)
         except ValueError as err:
@@ -371,7 +373,7 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
     fitted consequents through growth and pruning), weight_rate="normalized" and the widths of
     a new rule from its neighbours on the kernel: the same decisions and the same numbers as
     the NumPy reference to round-off, over random configurations."""
-    from sot2_drake.core.fuzzy_composite import CompositeSample
+    from sot2_drake.core.fuzzy.composite import CompositeSample
 
     rng = np.random.default_rng(11)
     worst = 0.0

@@ -1,6 +1,6 @@
-"""The compiled exact Karnik-Mendel type reducer (sot2_drake.core.type_reduction_kernel) against
-the NumPy oracle (sot2_drake.core.fuzzy.karnik_mendel_interval) and brute force, and the KM
-networks on the compiled kernels against the NumPy path."""
+"""The compiled exact Karnik-Mendel type reducer (sot2_drake.core.fuzzy.type_reduction_kernel)
+against the NumPy reference (sot2_drake.core.fuzzy.type_reduction.karnik_mendel_interval) and
+brute force, and the KM networks on the compiled kernels against the NumPy path."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from paper_cycle_oracle import library_paper_step
 
-from sot2_drake.core import fuzzy, type_reduction_kernel
-from sot2_drake.core.fuzzy import activations, karnik_mendel_interval, network_output
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy import inference, type_reduction_kernel
+from sot2_drake.core.fuzzy.cycle import evolving_step_packed
+from sot2_drake.core.fuzzy.inference import activations, network_output
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.options import EvolvingParameters
+from sot2_drake.core.fuzzy.type_reduction import karnik_mendel_interval
 
 needs_numba = pytest.mark.skipif(not type_reduction_kernel.AVAILABLE,
                                  reason="numba is not installed")
@@ -103,7 +105,7 @@ def test_ties_take_the_first_switch_point():
     bank.centers[0] = [[0.0, 0.0], [0.7, -0.4], [-0.5, 0.9]]
     bank.weights[0] = [[1.25, -0.5]] * 3
     x = np.array([[0.2, 0.1]])
-    fr = fuzzy.rule_firing(bank, x, p)
+    fr = inference.rule_firing(bank, x, p)
     want = 0.5 * (fr.lower / fr.lower.sum() + fr.upper / fr.upper.sum())
     np.testing.assert_allclose(activations(bank, x, p), want, rtol=1e-14, atol=0)
     np.testing.assert_allclose(network_output(bank, x, p), [[1.25, -0.5]], rtol=1e-15)
@@ -132,7 +134,7 @@ def test_subnormal_firing_gives_finite_activations():
                         type_reducer="karnik_mendel", kernel="numpy",
                         alpha_grow=1e-9, alpha_prune=0.999999)
     bank, x = subnormal_bank(p)
-    fr = fuzzy.rule_firing(bank, x, p)
+    fr = inference.rule_firing(bank, x, p)
     assert 0 < fr.upper[0, 1] < 1e-300 and not fr.lower.any()
     y_l, y_r = karnik_mendel_interval(fr.lower, fr.upper, bank.weights)
     np.testing.assert_allclose([y_l[0, 0], y_r[0, 0]], [-1.0, 0.5])

@@ -5,9 +5,9 @@ numba's cache (``cache=True``) keys each compiled function on its own source fil
 modification time and size only, so a kernel that calls into another file (the compiled cycle
 calls the forward pass, which calls the Karnik-Mendel reducer) would load a stale machine-code
 version after that other file changed. Importing this module registers a cache locator, first
-in numba's list, for the functions defined in ``sot2_drake/core/``: the same cache places as
+in numba's list, for the functions defined under ``sot2_drake/core/``: the same cache places as
 numba's own (``NUMBA_CACHE_DIR`` if set, else ``__pycache__`` next to the file), but a source
-stamp that is a digest of every ``.py`` file of the core, so any edit there recompiles every
+stamp that is a digest of every ``.py`` file under the core, so any edit there recompiles every
 core kernel on its next use. Functions elsewhere are left to numba's own locators.
 
 Without numba, :data:`numba` is None, :func:`jit` and :func:`inline` return the function
@@ -45,10 +45,11 @@ CORE = Path(__file__).resolve().parent
 
 @functools.cache
 def core_digest() -> str:
-    """SHA-256 over the names and contents of every ``.py`` file of the core (once a process)."""
+    """SHA-256 over the paths and contents of every ``.py`` file under the core (once a
+    process)."""
     digest = hashlib.sha256()
-    for path in sorted(CORE.glob("*.py")):
-        digest.update(path.name.encode())
+    for path in sorted(CORE.rglob("*.py")):
+        digest.update(path.relative_to(CORE).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 
@@ -89,7 +90,7 @@ if AVAILABLE:
 
         @classmethod
         def from_function(cls, py_func: Any, py_file: str) -> Any:
-            if Path(py_file).resolve().parent != CORE:
+            if not Path(py_file).resolve().is_relative_to(CORE):
                 return None
             return super().from_function(py_func, py_file)
 

@@ -4,7 +4,7 @@ With Λ the SMC's surface gain (diagonal): e = q_d − q, ė = q̇_d − q̇, s 
 q̇_r = q̇_d + Λe, q̈_r = q̈_d + Λė, and the plain q, q̇, q_d, q̇_d, q̈_d. Each is an (n, 5n)
 matrix of z, so a controller forms any set of them with one product: the compiled SMC
 (:class:`~sot2_drake.systems.smc.SlidingModeControllerDiagram`, one ``MatrixGain``) and the fuzzy
-compensator's inputs (:mod:`sot2_drake.core.compensator_inputs`).
+compensator's inputs (:mod:`sot2_drake.core.fuzzy.inputs_kernel`).
 """
 
 from __future__ import annotations

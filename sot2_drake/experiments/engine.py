@@ -23,8 +23,8 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from sot2_drake.core import fuzzy_evolving_kernel
 from sot2_drake.core.checks import ScenarioError
+from sot2_drake.core.fuzzy import cycle
 from sot2_drake.scenario.schema import first_line
 
 DEFAULT_TIMEOUT = 10.0
@@ -37,7 +37,7 @@ def warm_worker() -> bool:
     """Compiles (or loads from numba's cache) the fuzzy kernels, once per process."""
     global _WARM
     if not _WARM:
-        fuzzy_evolving_kernel.warm_up()
+        cycle.warm_up()
         _WARM = True
     return True
 

@@ -15,15 +15,16 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING, RESIDUAL_REGRESSORS
-from sot2_drake.core.fuzzy_evolving import (
+from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
+from sot2_drake.core.fuzzy.network import FuzzyParameters
+from sot2_drake.core.fuzzy.options import (
     GROWTH,
     LEAKAGE_MODIFICATIONS,
     PRUNING,
     WEIGHT_RATES,
     EvolvingParameters,
 )
-from sot2_drake.core.fuzzy_types import FuzzyParameters
+from sot2_drake.core.fuzzy.sample import RESIDUAL_REGRESSORS
 from sot2_drake.systems.compensator import (
     LEARNING_SIGNALS,
     PAPER_INPUTS,
@@ -185,7 +186,7 @@ class FuzzyConfig:
     residual_learning: str | None = None
     """"none", "local_rls": each rule's consequent also fitted, by firing-weighted
     recursive least squares, to the residual torque the controller's model misses, measured
-    each period (composite learning, ``sot2_drake.core.fuzzy_composite``), or
+    each period (composite learning, ``sot2_drake.core.fuzzy.composite``), or
     "global_local_rls": a global consequent F_0 shared by every rule fitted to that residual
     by RLS, and the rules' fits to what it leaves (a hierarchical global + local fit), or
     "local_global_rls": the rules fitted to the residual and the global F_0 to what they
@@ -197,7 +198,7 @@ class FuzzyConfig:
     residual_regressors: str | None = None
     """What the residual fit regresses r̂ on: "reference" (the regressors ξ the network saw,
     q̈_r, q̇_r, …) or "realized" (the same kinds on the measured motion that produced r̂: q̈ = Δq̇/h,
-    q̇; ``sot2_drake.core.fuzzy_composite.ResidualSampler``)."""
+    q̇; ``sot2_drake.core.fuzzy.sample.ResidualSampler``)."""
     residual_filter: float | None = None
     """τ (s) of the second-order low-pass applied to every quantity of the residual fit's
     samples alike (filtered regression: cuts Δq̇/h's noise); 0 = none."""

@@ -2,8 +2,8 @@
 
 A thin adapter over the core: each control period it forms the network's inputs from the arm's
 state and the reference, runs one cycle of the self-evolving network
-(:class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`,
-:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`) on the learning memory held in its
+(:class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`,
+:func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed`) on the learning memory held in its
 discrete state and holds the output u_c until the next period. The network sees any input kinds
 of :data:`INPUT_KINDS` in its antecedents and optional TSK regressors in its consequents, learns
 from e or s = Λe + ė, grows and prunes on the index (33)–(36) or by novelty and activity, and
@@ -23,16 +23,14 @@ from typing import Any, Literal
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.core import (
-    compensator_inputs,
-    compensator_period,
-    fuzzy_evolving_kernel,
-    inverse_dynamics_kernel,
-)
+from sot2_drake.core import inverse_dynamics_kernel
 from sot2_drake.core.checks import per_joint, positive_scalar
-from sot2_drake.core.fuzzy_composite import CompositeSample, ResidualSampler
-from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
-from sot2_drake.core.fuzzy_types import RuleBank
+from sot2_drake.core.fuzzy import cycle, inputs_kernel, period_kernel
+from sot2_drake.core.fuzzy.composite import CompositeSample
+from sot2_drake.core.fuzzy.cycle import evolving_step_packed
+from sot2_drake.core.fuzzy.network import RuleBank
+from sot2_drake.core.fuzzy.options import EvolvingParameters
+from sot2_drake.core.fuzzy.sample import ResidualSampler
 from sot2_drake.core.tracking_signals import signal_matrix
 from sot2_drake.systems.smc import ArmModel
 
@@ -100,7 +98,7 @@ class FuzzyCompensator(LeafSystem):
       the cycle that creates a network's first rule: k_d is undefined at K = 0).
 
     The period runs in one compiled call where it can
-    (:mod:`sot2_drake.core.compensator_period`: the inputs, the residual's sample and the model's
+    (:mod:`sot2_drake.core.fuzzy.period_kernel`: the inputs, the residual's sample and the model's
     inverse dynamics, the cycle), else step by step (``kernel: numpy``, numba missing, a model
     plant the compiled inverse dynamics cannot read); the results are the same.
 
@@ -204,7 +202,7 @@ class FuzzyCompensator(LeafSystem):
                                             params.residual_filter,
                                             realized_rows=self._regressor_rows(base))
         # group 0: the learning memory, laid out as the compiled cycle's output
-        # (core/compensator_period.py) and the sampler's
+        # (core/period_kernel.py) and the sampler's
         parts = {"bank": params.new_bank().pack(), "activity": np.zeros(batch * base.max_rules),
                  "output": np.zeros(n), "index": np.zeros(batch), "num_rules": np.zeros(batch)}
         if self._residual_model is not None:
@@ -224,33 +222,33 @@ class FuzzyCompensator(LeafSystem):
         self._single = batch == 1
         self._limits = self._effort if self._effort is not None else np.full(n, math.inf)
         # the inputs and the update's checks in one compiled call (NumPy with kernel: numpy)
-        self._compiled_inputs = compensator_inputs.AVAILABLE and base.kernel != "numpy"
+        self._compiled_inputs = inputs_kernel.AVAILABLE and base.kernel != "numpy"
         if self._compiled_inputs:
-            compensator_inputs.warm_up()
-            self._form_inputs = compensator_inputs.form_inputs
+            inputs_kernel.warm_up()
+            self._form_inputs = inputs_kernel.form_inputs
             self._input_matrix, self._k_in = self._map["matrix"], self._map["k_in"]
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
         # compile (or load) the kernel now, not in the first period
-        fuzzy_evolving_kernel.warm_up(params)
+        cycle.warm_up(params)
         self._period_arguments = None
         self._fuse_period(params)
 
     def _fuse_period(self, params: EvolvingParameters) -> None:
         """Sets the constant arguments of
-        :func:`~sot2_drake.core.compensator_period.evolving_period` (the whole period in one
+        :func:`~sot2_drake.core.fuzzy.period_kernel.evolving_period` (the whole period in one
         compiled call) and compiles it now; leaves them None where a step stays on NumPy or
         Drake (``kernel: numpy``, numba missing, a model plant the compiled inverse dynamics
         cannot read): then :meth:`_update` calls each step itself."""
-        layout = fuzzy_evolving_kernel.compiled_layout(params) if (
-            self._compiled_inputs and compensator_period.AVAILABLE) else None
+        layout = cycle.compiled_layout(params) if (
+            self._compiled_inputs and period_kernel.AVAILABLE) else None
         residual = self._residual_model is not None
         if layout is None or (residual and (not self._sampler.compiled
                                             or self._residual_model.tree is None)):
             return
-        compensator_period.warm_up()
+        period_kernel.warm_up()
         options, vectors, cuts = layout
         size = self._parts["fit" if residual else "num_rules"].stop
         ours = [self._parts[k].stop for k in ("bank", "activity", "output", "index", "num_rules")]
@@ -313,7 +311,7 @@ class FuzzyCompensator(LeafSystem):
     ) -> CompositeSample:
         """The residual measured over the last period, r̂ = τ_applied − model(q, q̇, q̈) with
         q̈ = Δq̇/h, and what the network saw then (or the realized motion's regressors, and
-        filtered: :class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`); writes this
+        filtered: :class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`); writes this
         period's state and network inputs for the next one into ``new_memory`` (the learning
         memory's next value). ``memory``: the current learning memory; ``applied``: the
         applied torque this period (None when not connected)."""
@@ -416,7 +414,7 @@ class FuzzyCompensator(LeafSystem):
         if self._period_arguments is not None:  # the whole period in one compiled call
             new_memory = discrete_state.get_mutable_value(self._bank_index)  # = memory now
             status, change = self._run_period(x, x_d, a_d, applied, memory, new_memory)
-            if status == compensator_inputs.NON_FINITE:
+            if status == inputs_kernel.NON_FINITE:
                 self._non_finite(context)
             output, rules, index = self._result_parts
             discrete_state.set_value(self._compensation_index, new_memory[output])
@@ -430,17 +428,17 @@ class FuzzyCompensator(LeafSystem):
                 x, x_d, a_d, self._input_matrix, self._k_in, self._whole_arm,
                 applied if check_applied else self._zeros, self._limits, check_applied)
         else:
-            status = compensator_inputs.NON_FINITE if not math.isfinite(x.sum()) else (
-                compensator_inputs.RUNNING)
-            if status == compensator_inputs.RUNNING:
+            status = inputs_kernel.NON_FINITE if not math.isfinite(x.sum()) else (
+                inputs_kernel.RUNNING)
+            if status == inputs_kernel.RUNNING:
                 features, signal, xi = self._inputs(x, x_d, a_d)
                 if check_applied and self._frozen(context):
-                    status = compensator_inputs.SATURATED
-        if status == compensator_inputs.NON_FINITE:
+                    status = inputs_kernel.SATURATED
+        if status == inputs_kernel.NON_FINITE:
             self._non_finite(context)
         parts = self._parts
-        frozen = status == compensator_inputs.SATURATED or (
-            status == compensator_inputs.CUT_OFF
+        frozen = status == inputs_kernel.SATURATED or (
+            status == inputs_kernel.CUT_OFF
             and bool(state.get_value(self._compensation_index).any()))
         new_memory = np.empty(memory.size)
         sample = (None if self._residual_model is None else self._composite_sample(
@@ -489,10 +487,10 @@ class FuzzyCompensator(LeafSystem):
     def _run_period(self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray,
                     applied: np.ndarray | None, memory: np.ndarray,
                     new_memory: np.ndarray) -> tuple[int, np.ndarray]:
-        """:func:`~sot2_drake.core.compensator_period.evolving_period` on this compensator's
+        """:func:`~sot2_drake.core.fuzzy.period_kernel.evolving_period` on this compensator's
         constants: ``(status, change)``, the next memory in ``new_memory`` (which holds
         ``memory`` on entry). ``applied``: None when the port has no value."""
-        return compensator_period.evolving_period(
+        return period_kernel.evolving_period(
             x, x_d, a_d, self._zeros if applied is None else applied, applied is not None,
             self._effort is not None and applied is not None, memory, new_memory,
             *self._period_arguments)

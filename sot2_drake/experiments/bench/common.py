@@ -13,8 +13,8 @@ import numpy as np
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import ConstantVectorSource
 
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
 from sot2_drake.core.fuzzy_learning import step
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 from sot2_drake.core.paper_model import PaperArmParameters
 from sot2_drake.scenario.plant_config import MetricsConfig, PaperArmConfig, SerialChainConfig
 from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.core.fuzzy_composite import CompositeSample
-from sot2_drake.core.fuzzy_evolving import evolving_step_packed
+from sot2_drake.core.fuzzy.composite import CompositeSample
+from sot2_drake.core.fuzzy.cycle import evolving_step_packed
 from sot2_drake.experiments.bench.common import (
     ARMS,
     BANK_CYCLE,

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy import network_output
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank, kernel_unsupported_reason
+from sot2_drake.core.fuzzy.inference import network_output
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank, kernel_unsupported_reason
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
     ARMS,

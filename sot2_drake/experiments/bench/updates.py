@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 from pydrake.systems.framework import Context, Diagram
 
-from sot2_drake.core import compensator_period
-from sot2_drake.core.fuzzy import network_output
+from sot2_drake.core.fuzzy import period_kernel
+from sot2_drake.core.fuzzy.inference import network_output
+from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
 from sot2_drake.core.fuzzy_learning import step
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 from sot2_drake.core.sliding_mode_kernel import sliding_mode_period
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
@@ -289,7 +289,7 @@ def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
 T2_PARTS: tuple[str, ...] = (
     "input Eval (2 ports)",
     "Drake's buffer (the bank now, the next bank written over it)",
-    "compensator_period.paper_period (compiled: the inputs, the checks, one cycle)",
+    "period_kernel.paper_period (compiled: the inputs, the checks, one cycle)",
     "set_value: y, num_rules, k_d",
 )
 SMC_PARTS: tuple[str, ...] = (
@@ -314,7 +314,7 @@ def _compensator_pass(
     if arguments is None:
         raise RuntimeError("bench: the paper cycle's compiled period is not available")
     bank_size, y_end, kd_end = comp._paper_cuts
-    period, zeros = compensator_period.paper_period, comp._zeros
+    period, zeros = period_kernel.paper_period, comp._zeros
     clock = time.perf_counter_ns
 
     current = context.get_discrete_state()

@@ -1,10 +1,40 @@
-"""The compiled loops of the self-evolving cycle (``numba.njit(cache=True)``): one loop nest
-behind :func:`sot2_drake.core.fuzzy_evolving_kernel.packed_step`, which documents what it
-computes and how its floating point follows the NumPy reference
-(:func:`sot2_drake.core.fuzzy_evolving.evolving_step`). The inference (27)-(30) is the compiled
-forward pass (:func:`sot2_drake.core.fuzzy_kernel_loops.forward_upto`), fed the rule
-consequents c_j = W_j ξ̃. Without numba the functions are plain Python (never called on the
-hot path: the kernel then reports itself unavailable).
+"""The self-evolving cycle compiled (numba): the twin of :mod:`sot2_drake.core.fuzzy.cycle`.
+
+:func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed` is what the compensator calls every
+control period (or, fused with the rest of the period,
+:func:`sot2_drake.core.fuzzy.period_kernel.evolving_period`); its NumPy reference
+(:func:`~sot2_drake.core.fuzzy.cycle.evolving_step` on an unpacked bank) costs ~100 NumPy calls
+per cycle. This module runs the same cycle as one compiled loop nest
+(:func:`evolving_kernel_into`), and ``evolving_step_packed`` dispatches to it
+(``cycle._packed_step``) when ``params.base.kernel`` is ``"auto"`` (numba importable and the
+configuration supported) or ``"numba"``. The options reach it by name (the record
+:data:`~.options.OPTIONS`, written by :func:`~.options.cycle_options`).
+``tests/test_fuzzy_evolving_kernel.py`` checks that both take the same structural decisions
+and give the same numbers to round-off over long random runs of every option.
+
+Supported: the type reducers ``"q_factor"``, ``"nie_tan"`` and the exact ``"karnik_mendel"``
+(not with the composite fit, which the parameters refuse for it), the indices ``"ratio"`` and
+``"literal"`` (not a callable), every ``growth``, ``pruning``, ``new_rule_weight``,
+``at_capacity`` and ``new_rule_width`` option, any P (TSK consequents), leakage (σ- and
+e-modification), weight limits, dead zone, frozen cycles, the normalised weight rate, the
+composite fit (:mod:`~sot2_drake.core.fuzzy.composite_kernel`), widths from the neighbours, any
+batch ``B``, type-1 (``Δσ = 0``) and type-2: whatever
+:func:`sot2_drake.core.fuzzy.network.kernel_unsupported_reason` accepts for ``params.base``.
+
+Floating point: no fast-math, the NumPy formulas operation by operation and in the same order
+of decisions: the inference is the compiled forward pass
+(:func:`sot2_drake.core.fuzzy.inference_kernel.forward_upto`, the batch-wide switch to the
+shifted normalisation included) fed the rule consequents ``c_j = W_j ξ̃`` (a sequential sum
+over p, as ``einsum`` does); ``σᵀσ`` and ``c_jᵀσ`` are summed in two lanes like NumPy's
+``einsum`` on contiguous operands; ``ln² T_g`` is libm ``pow`` like Python's
+``math.log(T_g) ** 2``; the local consequent of a new TSK rule (``φ @ W``, BLAS in NumPy) is a
+sequential sum, so it can differ in the last bits.
+
+Compilation: on first use (a few seconds) or from the on-disk cache; :func:`warm_up` does it
+ahead of time (call it in a parent process before starting workers). The cache is keyed on
+every source file of the core (:mod:`sot2_drake.core.jit`). This module does not import
+:mod:`~sot2_drake.core.fuzzy.cycle` (which imports it): it reads the parameters it is given by
+attribute.
 """
 
 from __future__ import annotations
@@ -13,45 +43,16 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_evolving_fit import composite_fit as _composite_fit
-from sot2_drake.core.fuzzy_evolving_fit import dot2 as _dot2
-from sot2_drake.core.fuzzy_kernel_loops import KARNIK_MENDEL as _KM
-from sot2_drake.core.fuzzy_kernel_loops import forward_upto as _forward_upto
+from sot2_drake.core.fuzzy.composite_kernel import composite_fit as _composite_fit
+from sot2_drake.core.fuzzy.composite_kernel import dot2 as _dot2
+from sot2_drake.core.fuzzy.inference_kernel import KARNIK_MENDEL as _KM
+from sot2_drake.core.fuzzy.inference_kernel import forward_upto as _forward_upto
+from sot2_drake.core.fuzzy.type_reduction_kernel import km_size, km_views
 from sot2_drake.core.jit import jit as _jit
 from sot2_drake.core.jit import numba
-from sot2_drake.core.type_reduction_kernel import km_size, km_views
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (the kernel can run at all)."""
-
-OPTIONS = np.dtype([
-    ("reducer", np.int64), ("literal", np.bool_), ("novelty", np.bool_), ("prune", np.int64),
-    ("new_weight", np.int64), ("replace", np.bool_), ("newest", np.bool_),
-    ("alpha_grow", np.float64), ("alpha_prune", np.float64), ("eta_center", np.float64),
-    ("eta_width", np.float64), ("eta_weight", np.float64), ("epsilon", np.float64),
-    ("experience_scale2", np.float64), ("log_novelty", np.float64), ("window", np.float64),
-    ("prune_threshold", np.float64), ("leakage", np.float64), ("dead_zone", np.float64),
-    ("bounded", np.bool_), ("batch", np.int64), ("rules", np.int64), ("inputs", np.int64),
-    ("outputs", np.int64), ("regressors", np.int64), ("two", np.float64),
-    ("leakage_modification", np.int64), ("composite", np.bool_), ("forgetting", np.float64),
-    ("initial_covariance", np.float64), ("normalized", np.bool_), ("fit_order", np.int64),
-    ("global_forgetting", np.float64), ("width_overlap", np.float64),
-    ("weight_sharing", np.float64),
-], align=True)
-"""The cycle's scalar options as the compiled code reads them, by name (a one-element record
-array: one argument, and a field read compiles to a load): the option codes (the reducer, the
-index reading, growth, pruning, the new rule's weight, at capacity, its width), α1 and α2, the
-rates η_c, η_θ, η_ω, ε, e_s², ln of the novelty threshold, the activity window and the pruning
-threshold, the leakage and the dead zone, whether the weights are bounded, the shape B, R, d,
-m, P, the exponent 2.0 of ln²T_g (read at run time, so that ``pow`` is libm's as in Python),
-the leakage modification's code, the composite fit's switch, λ, p0, order and λ_0, the width
-overlap κ and the weight sharing β. Built from the parameters in one place,
-:func:`sot2_drake.core.fuzzy_evolving_kernel.cycle_options`; the per-input and per-output
-vectors beside it are :func:`option_vectors`'s."""
-
-# Codes of the string options (pruning, new_rule_weight).
-PRUNE_CODES = {"index": 0, "activity": 1, "none": 2}
-NEW_WEIGHT_CODES = {"error": 0, "output_plus_error": 1, "output": 2}
 
 _NAN = math.nan
 _INF = math.inf

@@ -2,15 +2,15 @@
 
 The paper's cycle (Fig. 4) grows and prunes on the index k_d of (31)-(33) and learns from the
 tracking error e (38). This cycle keeps the paper's inference (27)-(30)
-(:func:`sot2_drake.core.fuzzy.forward_pass`) and generalises the rest, each part an option of
-:class:`EvolvingParameters` (the paper's own choice is the first of each):
+(:func:`sot2_drake.core.fuzzy.inference.forward_pass`) and generalises the rest, each part an
+option of :class:`EvolvingParameters` (the paper's own choice is the first of each):
 
 * **teaching signal** σ: whatever the caller passes — e as printed in (38), or the sliding
   variable s = Λe + ė of the Lyapunov-based adaptive fuzzy SMC laws (with V = ½sᵀHs +
   ½ tr(W̃ᵀW̃)/η the weight law Ẇ = η φ sᵀ cancels the cross term; Wang 1994, Lewis et al. 1996);
 * **consequents**: constant (the paper's ω_j) or linear in regressors ξ (TSK, Takagi–Sugeno):
   rule j's consequent is c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}; the bank stores W as
-  ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy_types.RuleBank` is unchanged;
+  ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy.network.RuleBank` is unchanged;
 * **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), or η/Σ_k φ_k² times it
   (``"normalized"``: the bank adapts along the current input as fast as one rule); with
   ``weight_sharing`` β every active rule takes η (β + (1 − β) φ_j) ξ̃ σᵀ instead: a W shared
@@ -43,39 +43,33 @@ width step is the paper form of (38) with the rule consequents c_j in place of �
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import time
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_evolving_kernel
-from sot2_drake.core.fuzzy import forward_pass
-from sot2_drake.core.fuzzy_composite import (
-    RESIDUAL_LEARNING,
-    RESIDUAL_REGRESSORS,
+from sot2_drake.core.fuzzy.composite import (
     CompositeSample,
     composite_update,
     fit_order,
-    global_slots,
     new_covariance,
 )
-from sot2_drake.core.fuzzy_types import (
+from sot2_drake.core.fuzzy.cycle_kernel import AVAILABLE, evolving_kernel, evolving_kernel_into
+from sot2_drake.core.fuzzy.inference import forward_pass
+from sot2_drake.core.fuzzy.network import (
     INDEX_READINGS,
-    FuzzyParameters,
     IndexFunction,
     PackedEvolvingResult,
     RuleBank,
+    kernel_unsupported_reason,
 )
+from sot2_drake.core.fuzzy.options import OPTIONS, EvolvingParameters, cycle_options
+from sot2_drake.core.jit import numba
+from sot2_drake.core.jit import types as _types
 
-__all__ = ["GROWTH", "PRUNING", "EVOLVING_NEW_RULE_WEIGHTS", "EvolvingParameters",
-           "EvolvingResult", "PackedEvolvingResult", "estimation_error", "evolving_step",
-           "evolving_step_packed", "experience_error", "rule_index"]
-
-GROWTH = ("index", "novelty")
-WEIGHT_RATES = ("firing", "normalized")
-LEAKAGE_MODIFICATIONS = ("sigma", "e", "e_per_output")
-PRUNING = ("index", "activity", "none")
-EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
+__all__ = ["AVAILABLE", "EvolvingResult", "PackedEvolvingResult", "compiled_layout",
+           "estimation_error", "evolving_step", "evolving_step_packed", "experience_error",
+           "rule_index", "unsupported_reason", "warm_up"]
 
 
 def _guard_cycles(cycles: float) -> float:
@@ -129,155 +123,6 @@ def rule_index(
             kd = (k - 1.0) ** 2 * math.log(tg) ** 2 / (2.0 * k * tg)
         return np.where(k > 0, kd, np.nan)
     raise ValueError(f"index must be one of {INDEX_READINGS} or a callable, got {index!r}")
-
-
-@dataclass(frozen=True, kw_only=True, eq=False)
-class EvolvingParameters:
-    """The self-evolving cycle's options on top of the inference settings in ``base``.
-
-    Attributes:
-        base: inference and the paper's options (widths, footprint, reducer, q, capacity,
-            α1/α2, rates η_c/η_θ/η_ω, ``at_capacity``, ``new_rule_width``, ``epsilon``,
-            ``experience_scale`` for the index). ``base.weight_limit`` is ignored here.
-        n_regressors: P, the consequent terms including the constant (1 = constant
-            consequents, the paper).
-        regressor_scale: ``(P-1,)`` typical magnitude of each regressor (scales its weight
-            bound); ones by default.
-        growth, pruning: see the module docstring.
-        novelty_threshold: grow when the best upper firing is below this, in (0, 1).
-        activity_window: W (cycles) of the activation average; ``prune_threshold``: prune below.
-        new_rule_weight: see the module docstring.
-        leakage: σ-modification per cycle, in [0, 1).
-        weight_limit: L, per output ``(m,)`` or scalar, > 0 (inf for none).
-        dead_zone: no adaptation while max|σ| < dead_zone (same unit as σ).
-        residual_learning, forgetting, initial_covariance: the composite fit
-            (:mod:`~sot2_drake.core.fuzzy_composite`), its λ and p0;
-            ``global_forgetting``: λ_0 of its global part (``"global_local_rls"``,
-            ``"local_global_rls"``).
-        width_overlap: κ of a new rule's widths from its nearest neighbour (0: θ_M).
-        weight_sharing: β in [0, 1]: every active rule's W takes η (β + (1 − β) φ_j) ξ̃ σ, i.e.
-            a W shared by all rules learning at β η (the one-rule net's W at β = 1) plus the
-            rules' own at (1 − β) η (new rules start from the local consequent, so the shared
-            part stays shared with new_rule_weight "output").
-        residual_regressors, residual_filter: how the controller forms the fit's samples
-            (:class:`~sot2_drake.core.fuzzy_composite.ResidualSampler`: ``"reference"`` or
-            ``"realized"`` regressors, the filter's τ in s); the cycle itself does not read them.
-    """
-
-    base: FuzzyParameters
-    n_regressors: int = 1
-    regressor_scale: Any = None
-    growth: str = "index"
-    pruning: str = "index"
-    novelty_threshold: float = 0.3
-    activity_window: int = 2000
-    prune_threshold: float = 1e-3
-    new_rule_weight: str = "error"
-    leakage: float = 0.0
-    weight_limit: Any = math.inf
-    dead_zone: float = 0.0
-    weight_rate: str = "firing"
-    weight_sharing: float = 0.0
-    leakage_modification: str = "sigma"
-    residual_learning: str = "none"
-    forgetting: float = 0.999
-    initial_covariance: float = 10.0
-    residual_regressors: str = "reference"
-    residual_filter: float = 0.0
-    global_forgetting: float = 0.999
-    width_overlap: float = 0.0
-    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        base = self.base
-        p = self.n_regressors
-        if isinstance(p, bool) or not isinstance(p, int) or p < 1:
-            raise ValueError(f"n_regressors must be an integer >= 1, got {p!r}")
-        scale = np.ones(p - 1) if self.regressor_scale is None else np.asarray(
-            self.regressor_scale, dtype=float).reshape(-1)
-        if scale.shape != (p - 1,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise ValueError(f"regressor_scale must be {p - 1} finite numbers > 0, got {scale}")
-        for name, options in (("growth", GROWTH), ("pruning", PRUNING),
-                              ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS),
-                              ("weight_rate", WEIGHT_RATES),
-                              ("leakage_modification", LEAKAGE_MODIFICATIONS),
-                              ("residual_learning", RESIDUAL_LEARNING),
-                              ("residual_regressors", RESIDUAL_REGRESSORS)):
-            if getattr(self, name) not in options:
-                raise ValueError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
-        if not (0.0 < self.novelty_threshold < 1.0):
-            raise ValueError(f"novelty_threshold must be in (0, 1), got {self.novelty_threshold}")
-        window = self.activity_window
-        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-            raise ValueError(f"activity_window must be an integer >= 1, got {window!r}")
-        if not (math.isfinite(self.prune_threshold) and 0.0 <= self.prune_threshold < 1.0):
-            raise ValueError(f"prune_threshold must be in [0, 1), got {self.prune_threshold}")
-        if not (math.isfinite(self.leakage) and 0.0 <= self.leakage < 1.0):
-            raise ValueError(f"leakage must be in [0, 1), got {self.leakage}")
-        if not (math.isfinite(self.dead_zone) and self.dead_zone >= 0.0):
-            raise ValueError(f"dead_zone must be finite and >= 0, got {self.dead_zone}")
-        if not (math.isfinite(self.forgetting) and 0.0 < self.forgetting <= 1.0):
-            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
-        if not (math.isfinite(self.global_forgetting) and 0.0 < self.global_forgetting <= 1.0):
-            raise ValueError(f"global_forgetting must be in (0, 1], got {self.global_forgetting}")
-        if not (math.isfinite(self.weight_sharing) and 0.0 <= self.weight_sharing <= 1.0):
-            raise ValueError(f"weight_sharing must be in [0, 1], got {self.weight_sharing}")
-        if not (math.isfinite(self.width_overlap) and self.width_overlap >= 0.0):
-            raise ValueError(f"width_overlap must be finite and >= 0, got {self.width_overlap}")
-        if self.width_overlap > 0.0 and base.new_rule_width != "preset":
-            raise ValueError("width_overlap sets a new rule's widths from its neighbours: it "
-                             "needs new_rule_width 'preset', not 'newest'")
-        if not (math.isfinite(self.initial_covariance) and self.initial_covariance > 0.0):
-            raise ValueError(f"initial_covariance must be finite and > 0, got "
-                             f"{self.initial_covariance}")
-        if not (math.isfinite(self.residual_filter) and self.residual_filter >= 0.0):
-            raise ValueError(f"residual_filter must be finite and >= 0 (s), got "
-                             f"{self.residual_filter}")
-        if self.residual_learning != "none" and base.type_reducer == "karnik_mendel":
-            raise ValueError("residual_learning needs one firing per rule: type_reducer "
-                             "'q_factor' or 'nie_tan', not 'karnik_mendel'")
-        m = base.n_outputs
-        limit = np.broadcast_to(np.asarray(self.weight_limit, dtype=float), (m,)).copy()
-        if np.any(np.isnan(limit)) or np.any(limit <= 0):
-            raise ValueError(f"weight_limit must be > 0 (inf for none), got {self.weight_limit}")
-        # bound of each stored weight (P·m,), P-major: L_υ for the constant, L_υ/scale_p else
-        bound = np.concatenate([limit] + [limit / s for s in scale])
-        self._cache.update(limit=limit, bound=bound, bounded=bool(np.isfinite(limit).any()),
-                           scale_full=np.concatenate(([1.0], scale)))
-
-    @property
-    def weight_width(self) -> int:
-        """P·m: the width of the stored consequent matrix of each rule."""
-        return self.n_regressors * self.base.n_outputs
-
-    def new_bank(self) -> RuleBank:
-        """An empty bank (inactive widths θ_M, weights (B, R, P·m) zero)."""
-        base = self.base
-        return RuleBank.empty(base.batch, base.max_rules, base.n_inputs, self.weight_width,
-                              base.q, base._cache["theta"])
-
-    def state_size(self) -> int:
-        base = self.base
-        return RuleBank.state_size(base.batch, base.max_rules, base.n_inputs, self.weight_width)
-
-    @property
-    def global_slots(self) -> int:
-        """G: 1 with a global fit (``global_local_rls``, ``local_global_rls``: its slot after
-        the R rules' in the covariances and fits), else 0."""
-        return global_slots(self.residual_learning)
-
-    def new_covariance(self) -> np.ndarray:
-        """The covariances of an empty bank for ``residual_learning``: ``(B, R+G, P, P)``,
-        each ``initial_covariance`` × I."""
-        base = self.base
-        one = new_covariance(self.n_regressors, self.initial_covariance)
-        slots = base.max_rules + self.global_slots
-        return np.broadcast_to(one, (base.batch, slots) + one.shape).copy()
-
-    def new_fit(self) -> np.ndarray:
-        """The fitted consequents of an empty bank: ``(B, R+G, P·m)`` zeros."""
-        base = self.base
-        return np.zeros((base.batch, base.max_rules + self.global_slots, self.weight_width))
 
 
 class EvolvingResult(NamedTuple):
@@ -348,7 +193,7 @@ def evolving_step(
         frozen: no adaptation and no structural change this cycle (the first rule is still
             created).
         composite: with ``residual_learning="local_rls"``, the rules' covariances and the
-            residual sample of :mod:`~sot2_drake.core.fuzzy_composite` (fitted first, on the
+            residual sample of :mod:`~sot2_drake.core.fuzzy.composite` (fitted first, on the
             bank as it is, unless frozen); the result holds the updated covariances.
     """
     base = params.base
@@ -530,14 +375,13 @@ def evolving_step_packed(
     :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified.
 
     With ``params.base.kernel`` ``"auto"`` (numba importable, a supported configuration) or
-    ``"numba"`` this runs the compiled cycle of :mod:`sot2_drake.core.fuzzy_evolving_kernel`
+    ``"numba"`` this runs the compiled cycle of :mod:`sot2_drake.core.fuzzy.cycle_kernel`
     (the same decisions, the same numbers to round-off; ``vector``, ``activity``, ``y``,
     ``k_d`` and ``num_rules`` are then views of one new buffer); otherwise ``RuleBank.unpack``,
     :func:`evolving_step` and :meth:`RuleBank.pack`. ``kernel="numba"`` with an option the
     kernel does not implement raises ``ValueError`` naming it.
     """
-    result = fuzzy_evolving_kernel.packed_step(vector, activity, x, sigma, xi, params, frozen,
-                                               composite)
+    result = _packed_step(vector, activity, x, sigma, xi, params, frozen, composite)
     if result is not None:
         return result
     base = params.base
@@ -551,3 +395,179 @@ def evolving_step_packed(
                                 None if result.covariance is None
                                 else result.covariance.reshape(-1),
                                 None if result.fit is None else result.fit.reshape(-1))
+
+
+# --------------------------------------------------------------------------------------------
+# The compiled cycle's Python side: compilation, its layout, the call
+# --------------------------------------------------------------------------------------------
+
+
+_compiled: dict[str, float] = {}
+
+
+def unsupported_reason(params: Any) -> str | None:
+    """``None`` if the kernel can run the self-evolving ``params``, else why not (numba
+    missing, or an inference option of ``params.base`` it does not implement)."""
+    return kernel_unsupported_reason(params.base)
+
+
+def _ensure_compiled() -> None:
+    """Compiles the kernel for read-only C arrays (which also accept writable ones)."""
+    if "evolving" in _compiled:
+        return
+    if not AVAILABLE:
+        raise RuntimeError("fuzzy_evolving_kernel: numba is not installed")
+
+    def ro(ndim: int) -> Any:
+        return _types.Array(_types.float64, ndim, "C", readonly=True)
+
+    t0 = time.perf_counter()
+    out = _types.Array(_types.float64, 1, "C")
+    options = _types.Array(numba.from_dtype(OPTIONS), 1, "C", readonly=True)
+    evolving_kernel_into.compile((out, _types.boolean, ro(1), ro(1), ro(2), ro(2), ro(2),
+                                  _types.boolean, options, ro(1), ro(1), ro(1), ro(2), ro(2),
+                                  ro(2), _types.boolean))
+    evolving_kernel_into.disable_compile()
+    evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, options,
+                             ro(1), ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean))
+    evolving_kernel.disable_compile()
+    _compiled["evolving"] = time.perf_counter() - t0
+
+
+def warm_up(params: Any = None) -> dict[str, float]:
+    """Compiles (or loads from the on-disk cache) the kernel now instead of on first use.
+
+    With ``params`` (:class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`), only if the
+    kernel will run them (``{}`` otherwise: ``kernel="numpy"``, numba missing, an unsupported
+    option). Returns the seconds it took under ``"evolving"`` (0.0 if it was ready already).
+    """
+    if params is not None and (params.base.kernel == "numpy" or unsupported_reason(params)):
+        return {}
+    if not AVAILABLE:
+        return {}
+    ready = "evolving" in _compiled
+    _ensure_compiled()
+    return {"evolving": 0.0 if ready else _compiled["evolving"]}
+
+
+def _cached_layout(params: Any) -> tuple[Any, ...] | None:
+    """:func:`_layout`, computed once per ``params`` (cached on it); None for the NumPy path."""
+    layout = params._cache.get("kernel_packed")
+    if layout is None:
+        layout = _layout(params)
+    return None if layout is False else layout
+
+
+def _layout(params: Any) -> tuple[Any, ...] | bool:
+    """``False`` (the NumPy path) or the kernel's config and output slicing, cached on
+    ``params``. ``kernel="numba"`` with an unsupported configuration raises ``ValueError``."""
+    base = params.base
+    layout: tuple[Any, ...] | bool = False
+    if base.kernel != "numpy":
+        reason = unsupported_reason(params)
+        if reason is None:
+            _ensure_compiled()
+            b, r, d = base._cache["shape"]
+            m = base.n_outputs
+            n = RuleBank.state_size(b, r, d, params.weight_width)
+            p = params.n_regressors
+            slots = r + params.global_slots
+            cuts = np.cumsum([n, b * r, b * m, b, b, b * slots * p * p]).tolist()
+            empty = np.zeros((b, 0))
+            empty.flags.writeable = False
+            none = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)),
+                    np.zeros((0, 0)))
+            for array in none:
+                array.flags.writeable = False
+            layout = (cycle_options(params), cuts, (b, m), empty if p == 1 else None, none,
+                      params.residual_learning != "none")
+        elif base.kernel == "numba":
+            raise ValueError(f"kernel='numba' cannot run the self-evolving cycle: {reason}")
+    params._cache["kernel_packed"] = layout
+    return layout
+
+
+def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(options, vectors, cuts)``: the kernel's options (:func:`~.options.cycle_options`) and its
+    output's cuts (bank, activity, y, k_d, num_rules, covariances; int64), or None when the
+    kernel does not apply to ``params`` (the NumPy path). For callers that run the kernel
+    inside their own compiled call (:mod:`sot2_drake.core.fuzzy.period_kernel`)."""
+    layout = _cached_layout(params)
+    if layout is None:
+        return None
+    return (*layout[0], np.asarray(layout[1], dtype=np.int64))
+
+
+def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):
+    """The arguments as float64 C arrays of the kernel's dimensions (``reshape`` semantics,
+    as the NumPy reference), or ``ValueError`` naming the one that does not fit."""
+    base = params.base
+    b, r, d = base._cache["shape"]
+    m, p = base.n_outputs, params.n_regressors
+    out = []
+    wanted = [("vector", vector, (-1,)), ("activity", activity, (b * r,)), ("x", x, (b, d)),
+              ("sigma", sigma, (b, m))]
+    if p > 1:
+        wanted.append(("xi", xi, (b, p - 1)))
+    for name, value, shape in wanted:
+        arr = np.ascontiguousarray(value, dtype=float)
+        try:
+            out.append(arr.reshape(shape))
+        except ValueError:
+            raise ValueError(f"{name} must have {math.prod(shape)} entries (shape {shape}), "
+                             f"got shape {arr.shape}") from None
+    return out
+
+
+def _packed_step(
+    vector: np.ndarray,
+    activity: np.ndarray,
+    x: np.ndarray,
+    sigma: np.ndarray,
+    xi: np.ndarray,
+    params: Any,
+    frozen: bool = False,
+    composite: Any = None,
+) -> PackedEvolvingResult | None:
+    """The compiled self-evolving cycle, or ``None`` when the kernel does not apply to
+    ``params`` (``kernel="numpy"``, numba missing, an unsupported option): the dispatching
+    entry point is :func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed`, whose
+    arguments and result these are. ``vector``, ``activity``, ``y``, ``k_d`` and ``num_rules``
+    of the result are views of one new buffer (nothing is shared with the inputs); with
+    ``residual_learning`` so are its ``covariance`` and ``fit``, from ``composite`` (a
+    :class:`~sot2_drake.core.fuzzy.composite.CompositeSample`)."""
+    layout = _cached_layout(params)
+    if layout is None:
+        return None
+    (options, vectors), (n, n_act, n_y, n_kd, n_rules, n_cov), shape_y, empty, none, fitted = (
+        layout)
+    if empty is not None:  # P = 1: no regressors (xi is ignored, as in the reference)
+        xi = empty
+    extra = none
+    if fitted:
+        if composite is None:
+            raise ValueError("residual_learning needs the composite sample (covariances)")
+        b, m = shape_y
+        xs, xis, target = none[2:]
+        if composite.target is not None:
+            xs = np.ascontiguousarray(composite.x, dtype=float).reshape(b, -1)
+            xis = (empty if empty is not None
+                   else np.ascontiguousarray(composite.xi, dtype=float).reshape(b, -1))
+            target = np.ascontiguousarray(composite.target, dtype=float).reshape(b, m)
+        extra = (np.ascontiguousarray(composite.covariance, dtype=float).reshape(-1),
+                 np.ascontiguousarray(composite.fit, dtype=float).reshape(-1), xs, xis, target)
+    has_target = bool(fitted and composite.target is not None)
+    try:
+        out, change = evolving_kernel(vector, activity, x, sigma, xi, frozen, options, vectors,
+                                      *extra, has_target)
+    except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
+        args = _converted(params, vector, activity, x, sigma, xi)
+        if empty is not None:
+            args.append(empty)
+        out, change = evolving_kernel(*args, bool(frozen), options, vectors, *extra, has_target)
+    if not fitted:
+        return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
+                                    out[n_y:n_kd], change, out[n_kd:])
+    return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
+                                out[n_y:n_kd], change, out[n_kd:n_rules],
+                                out[n_rules:n_cov], out[n_cov:])

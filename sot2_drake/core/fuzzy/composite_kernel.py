@@ -1,7 +1,7 @@
 """The compiled composite fit of the self-evolving cycle (``numba.njit(cache=True)``).
 
-Called by :mod:`sot2_drake.core.fuzzy_evolving_loops` (the cycle's loop nest); the NumPy
-reference is :func:`sot2_drake.core.fuzzy_composite.composite_update` (and
+Called by :mod:`sot2_drake.core.fuzzy.cycle_kernel` (the cycle's loop nest); the NumPy
+reference is :func:`sot2_drake.core.fuzzy.composite.composite_update` (and
 ``local_rls_update``), which these follow operation for operation. Also holds ``_dot2``, the
 two-lane dot product the loops use wherever NumPy's ``einsum`` sums a contiguous pair. Without
 numba the functions are plain Python (never called on the hot path).

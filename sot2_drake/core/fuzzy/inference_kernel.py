@@ -1,6 +1,6 @@
 """The compiled inference (27)-(30) (``numba.njit(cache=True)``): the forward pass the compiled
-cycle (:mod:`sot2_drake.core.fuzzy_evolving_loops`) runs, and the network output alone
-(:func:`output_kernel`, what :func:`sot2_drake.core.fuzzy.network_output` calls). Floating
+cycle (:mod:`sot2_drake.core.fuzzy.cycle_kernel`) runs, and the network output alone
+(:func:`output_kernel`, what :func:`sot2_drake.core.fuzzy.inference.network_output` calls). Floating
 point: no fast-math, the NumPy reference's formulas operation by operation, with one fused
 multiply-add per membership term. Without numba the functions are plain Python (never called
 on the hot path: the kernel then reports itself unavailable).
@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_types import TINY_SUM as _TINY_SUM
+from sot2_drake.core.fuzzy.network import TINY_SUM as _TINY_SUM
+from sot2_drake.core.fuzzy.type_reduction_kernel import km_network, km_size, km_views, mean_last
 from sot2_drake.core.jit import AVAILABLE  # noqa: F401 (whether the kernels can run)
 from sot2_drake.core.jit import fma as _fma
 from sot2_drake.core.jit import jit as _jit
-from sot2_drake.core.type_reduction_kernel import km_network, km_size, km_views, mean_last
 
 _NAN = math.nan
 _INF = math.inf

@@ -13,9 +13,9 @@ Equation-to-code map
 =========  ===========================================================================
 (27)       :func:`memberships` (and the log-space form inside :func:`rule_firing`)
 (28)       :func:`rule_firing` (product t-norm in log space, max-shifted normalisation)
-(29)-(30)  :func:`type_reduce`, :func:`network_output` (q-factor; Nie-Tan and exact
-           Karnik-Mendel options, :func:`karnik_mendel_interval`)
-(31)-(38)  the cycle: :mod:`sot2_drake.core.fuzzy_evolving`
+(29)-(30)  :func:`network_output` (q-factor; Nie-Tan and exact Karnik-Mendel options, the
+           type reducers of :mod:`sot2_drake.core.fuzzy.type_reduction`)
+(31)-(38)  the cycle: :mod:`sot2_drake.core.fuzzy.cycle`
 =========  ===========================================================================
 
 Choices this module makes (the paper leaves them open; ``docs/equations.md``)
@@ -48,26 +48,23 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sot2_drake.core import fuzzy_kernel_loops
-from sot2_drake.core.fuzzy_types import (
-    KM_TIE,
+from sot2_drake.core.fuzzy import inference_kernel
+from sot2_drake.core.fuzzy.network import (
     TINY_SUM,
-    TYPE_REDUCERS,
     FuzzyParameters,
     RuleBank,
     kernel_unsupported_reason,
 )
+from sot2_drake.core.fuzzy.type_reduction import km_core
 
 __all__ = [
     "ForwardPass",
     "RuleFiring",
     "activations",
-    "karnik_mendel_interval",
     "memberships",
     "forward_pass",
     "network_output",
     "rule_firing",
-    "type_reduce",
 ]
 
 
@@ -158,90 +155,6 @@ def rule_firing(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> RuleF
     )
 
 
-def _km_core(
-    fl: np.ndarray, fu: np.ndarray, w: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Exact KM by enumerating the R+1 switch points of each output.
-
-    ``fl, fu``: ``(..., R)``; ``w``: ``(..., R, m)``. Returns ``y_l, y_r`` ``(..., m)``, the
-    per-rule "upper firing chosen" masks ``up_l, up_r`` ``(..., R, m)`` and the denominators
-    ``den_l, den_r`` ``(..., m)`` of the active switch points.
-    """
-    r = w.shape[-2]
-    order = np.argsort(w, axis=-2, kind="stable")
-    ws = np.take_along_axis(w, order, axis=-2)
-    fls = np.take_along_axis(np.broadcast_to(fl[..., None], w.shape), order, axis=-2)
-    fus = np.take_along_axis(np.broadcast_to(fu[..., None], w.shape), order, axis=-2)
-    zero = np.zeros(w.shape[:-2] + (1, w.shape[-1]))
-
-    def prefix(a: np.ndarray) -> np.ndarray:  # [k] = Σ_{j<k} a_j, k = 0..R
-        return np.concatenate((zero, np.cumsum(a, axis=-2)), axis=-2)
-
-    def suffix(a: np.ndarray) -> np.ndarray:  # [k] = Σ_{j>=k} a_j, k = 0..R
-        return np.concatenate((np.cumsum(a[..., ::-1, :], axis=-2)[..., ::-1, :], zero), axis=-2)
-
-    fuw, flw = fus * ws, fls * ws
-    # y_l: the k smallest consequents take the upper firing, the rest the lower one.
-    num_l, den_l = prefix(fuw) + suffix(flw), prefix(fus) + suffix(fls)
-    # y_r: the k smallest consequents take the lower firing, the rest the upper one.
-    num_r, den_r = prefix(flw) + suffix(fuw), prefix(fls) + suffix(fus)
-    ok_l, ok_r = den_l > 0, den_r > 0
-    cand_l = np.where(ok_l, num_l / np.where(ok_l, den_l, 1.0), np.inf)
-    cand_r = np.where(ok_r, num_r / np.where(ok_r, den_r, 1.0), -np.inf)
-    kl = np.argmin(cand_l, axis=-2)[..., None, :]
-    kr = np.argmax(cand_r, axis=-2)[..., None, :]
-    y_l = np.take_along_axis(cand_l, kl, axis=-2)
-    y_r = np.take_along_axis(cand_r, kr, axis=-2)
-    # Ties (equal consequents at the optimum: the centroid is the same whichever firing they
-    # take): the first switch point within KM_TIE·max|ω| of the optimum, not the one round-off
-    # favours, so that the activations ψ below do not hang on the last bits of the firing.
-    tol = KM_TIE * np.abs(w).max(axis=-2, keepdims=True)
-    kl = np.where(np.isnan(y_l), kl, np.argmax(cand_l <= y_l + tol, axis=-2)[..., None, :])
-    kr = np.where(np.isnan(y_r), kr, np.argmax(cand_r >= y_r - tol, axis=-2)[..., None, :])
-    y_l, y_r = y_l[..., 0, :], y_r[..., 0, :]
-    dl = np.take_along_axis(den_l, kl, axis=-2)[..., 0, :]
-    dr = np.take_along_axis(den_r, kr, axis=-2)[..., 0, :]
-    empty = dl <= 0
-    y_l = np.where(empty, np.nan, y_l)
-    y_r = np.where(empty, np.nan, y_r)
-    pos = np.arange(r)[:, None]
-    up_l = np.empty(w.shape, dtype=bool)
-    up_r = np.empty(w.shape, dtype=bool)
-    np.put_along_axis(up_l, order, pos < kl, axis=-2)
-    np.put_along_axis(up_r, order, pos >= kr, axis=-2)
-    return y_l, y_r, up_l, up_r, dl, dr
-
-
-def karnik_mendel_interval(
-    f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact Karnik-Mendel centroid interval ``[y_l, y_r]`` (the type reducer option of (29)).
-
-    ``y_l = min`` and ``y_r = max`` of ``Σ_j θ_j ω_j / Σ_j θ_j`` over ``θ_j ∈ [f_j, f̄_j]``,
-    found by sorting the consequents and enumerating all ``R+1`` switch points (exact).
-
-    Args:
-        f_lower: ``(..., R)`` lower firing levels ``f_j >= 0`` (unnormalised).
-        f_upper: ``(..., R)`` upper firing levels ``f̄_j >= f_j``.
-        consequents: ``(..., R, m)`` rule consequents, or ``(..., R)`` for a single output.
-
-    Returns:
-        ``(y_l, y_r)``, each ``(..., m)`` (or ``(...)`` for single-output consequents); NaN
-        where every firing level is zero.
-    """
-    fl = np.asarray(f_lower, dtype=float)
-    fu = np.asarray(f_upper, dtype=float)
-    w = np.asarray(consequents, dtype=float)
-    single = w.ndim == fl.ndim
-    if single:
-        w = w[..., None]
-    fl, fu = np.broadcast_arrays(fl, fu)
-    y_l, y_r, _, _, _, _ = _km_core(fl, fu, w)
-    if single:
-        return y_l[..., 0], y_r[..., 0]
-    return y_l, y_r
-
-
 class ForwardPass(NamedTuple):
     """One forward pass (27)-(30): what the cycle's output, pruning and gradient step read."""
 
@@ -326,7 +239,7 @@ def forward_pass(
         psi = fs * inv_s[:, None]
         y = np.vecmat(psi, w)
         return ForwardPass(logf, diff, d2, sb, f, psi, y, inv_s, None)
-    y_l, y_r, up_l, up_r, dl, dr = _km_core(f[:, 1], f[:, 0], w)
+    y_l, y_r, up_l, up_r, dl, dr = km_core(f[:, 1], f[:, 0], w)
     fu, fl = f[:, 0, :, None], f[:, 1, :, None]
     # θ_j/Σθ at the active switch points (<= 1; θ·(1/Σθ) could overflow at subnormal Σθ)
     ql = _safe_ratio(np.where(up_l, fu, fl), dl[:, None, :])
@@ -336,47 +249,18 @@ def forward_pass(
     return ForwardPass(logf, diff, d2, sb, f, psi, y, None, (y_l, y_r, up_l, up_r, ql, qr))
 
 
-def type_reduce(
-    f_lower: np.ndarray,
-    f_upper: np.ndarray,
-    weights: np.ndarray,
-    q: float | np.ndarray = 0.5,
-    reducer: str = "q_factor",
-) -> np.ndarray:
-    """Eqs. (29)-(30): type-reduced output ``(B, m)`` from unnormalised firing ``(B, R)``.
-
-    ``"q_factor"``: ``y = (1-q) Σ ω φ̄ + q Σ ω φ``; ``"nie_tan"``:
-    ``y = Σ ω (f̄+f) / Σ (f̄+f)``; ``"karnik_mendel"``: ``(y_l + y_r)/2``.
-    """
-    fl = np.asarray(f_lower, dtype=float)
-    fu = np.asarray(f_upper, dtype=float)
-    w = np.asarray(weights, dtype=float)
-    if reducer == "q_factor":
-        qv = np.broadcast_to(np.asarray(q, dtype=float), fl.shape[:-1])[..., None]
-        y_up = np.vecmat(fu / fu.sum(axis=-1, keepdims=True), w)
-        y_lo = np.vecmat(fl / fl.sum(axis=-1, keepdims=True), w)
-        return (1.0 - qv) * y_up + qv * y_lo
-    if reducer == "nie_tan":
-        fs = fu + fl
-        return np.vecmat(fs / fs.sum(axis=-1, keepdims=True), w)
-    if reducer == "karnik_mendel":
-        y_l, y_r = karnik_mendel_interval(fl, fu, w)
-        return 0.5 * (y_l + y_r)
-    raise ValueError(f"reducer must be one of {TYPE_REDUCERS}, got {reducer!r}")
-
-
 def network_output(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.ndarray:
     """Eqs. (27)-(30): the network output ``y(t)``, ``(B, m)``, for the bank as it is."""
     x = np.asarray(x, dtype=float)
     _check_shapes(bank, x, params)
     if params.kernel != "numpy" and kernel_unsupported_reason(params) is None:
-        # the compiled forward pass (fuzzy_kernel_loops.output_kernel), the same arithmetic
+        # the compiled forward pass (inference_kernel.output_kernel), the same arithmetic
         args = [np.ascontiguousarray(a, dtype=float) for a in (
             bank.centers, bank.widths, bank.weights)]
-        return fuzzy_kernel_loops.output_kernel(
+        return inference_kernel.output_kernel(
             *args, np.ascontiguousarray(bank.active, dtype=bool),
             np.ascontiguousarray(bank.q, dtype=float), np.ascontiguousarray(x),
-            params._cache["footprint"], int(fuzzy_kernel_loops.REDUCER_CODES[
+            params._cache["footprint"], int(inference_kernel.REDUCER_CODES[
                 params.type_reducer]))
     return forward_pass(
         bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params

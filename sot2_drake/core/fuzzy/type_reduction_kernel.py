@@ -1,8 +1,8 @@
 """Exact Karnik–Mendel type reduction, compiled (``numba.njit(cache=True)``).
 
-The same algorithm and the same floating point as the NumPy oracle
-:func:`sot2_drake.core.fuzzy.karnik_mendel_interval` (``fuzzy._km_core``): per output υ the
-consequents ω_jυ are sorted (stable, NaN last, as ``np.argsort(kind="stable")``), and all
+The same algorithm and the same floating point as the NumPy reference
+:func:`sot2_drake.core.fuzzy.type_reduction.karnik_mendel_interval` (``km_core``): per output υ
+the consequents ω_jυ are sorted (stable, NaN last, as ``np.argsort(kind="stable")``), and all
 ``R+1`` switch points are enumerated,
 
     y_l = min_k (Σ_{i<k} f̄_(i) ω_(i) + Σ_{i≥k} f_(i) ω_(i)) / (Σ_{i<k} f̄_(i) + Σ_{i≥k} f_(i)),
@@ -20,8 +20,8 @@ count and keeps ties — equal consequents, equal lower and upper firing, one ru
 oracle's). Cost per output: an insertion sort (``O(R²)`` worst case, nothing allocated) and
 ``2(R+1)`` divisions.
 
-:func:`km_network` is what the compiled cycles (:mod:`sot2_drake.core.fuzzy_kernel_loops`,
-:mod:`sot2_drake.core.fuzzy_evolving_loops`) call for the ``"karnik_mendel"`` reducer: the
+:func:`km_network` is what the compiled cycles (:mod:`sot2_drake.core.fuzzy.inference_kernel`,
+:mod:`sot2_drake.core.fuzzy.cycle_kernel`) call for the ``"karnik_mendel"`` reducer: the
 output ``(y_l + y_r)/2`` of one network, the per-output activations
 ``ψ_jυ = ½(θˡ_jυ/Σθˡ + θʳ_jυ/Σθʳ)`` that the learning step uses, and the switch-point data of
 the exact gradient, into caller-owned scratch (:func:`km_views` of one buffer of
@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from sot2_drake.core.fuzzy_types import KM_TIE as _KM_TIE
+from sot2_drake.core.fuzzy.network import KM_TIE as _KM_TIE
 from sot2_drake.core.jit import AVAILABLE
 from sot2_drake.core.jit import inline as _inline
 from sot2_drake.core.jit import jit as _jit
@@ -247,7 +247,7 @@ def _intervals(fl, fu, w, y_l, y_r, buf):
 def karnik_mendel_interval(
     f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The compiled :func:`sot2_drake.core.fuzzy.karnik_mendel_interval`: same arguments
+    """The compiled :func:`sot2_drake.core.fuzzy.inference.karnik_mendel_interval`: same arguments
     (``(..., R)`` firing levels, ``(..., R, m)`` or ``(..., R)`` consequents), same result
     (``(y_l, y_r)``, NaN where every firing level is zero), the same numbers."""
     if not AVAILABLE:

@@ -1,6 +1,6 @@
 """The residual sampler's period, compiled: the sample's motion and its filter in one call.
 
-:meth:`sot2_drake.core.fuzzy_composite.ResidualSampler.step` (the NumPy reference) forms, each
+:meth:`sot2_drake.core.fuzzy.sample.ResidualSampler.step` (the NumPy reference) forms, each
 period, the previous period's motion (q of its start, q̇_mid, Δq̇/h), stacks it with the torque
 applied over it and what the network saw then, and passes the stack through the two stages of
 the residual filter. In NumPy that is ~20 small array operations (~14 µs per period at 3 DOF,
@@ -28,11 +28,11 @@ def sample_step(memory: np.ndarray, x: np.ndarray, inputs2: np.ndarray, xi2: np.
     """Writes the sampler's new memory into ``new`` and, when there is a sample, its stack
     ``[q, q̇_mid, Δq̇/h, τ_applied, inputs, ξ]`` (filtered when ``filtered``) into ``stack``;
     returns whether there is one. The memory layout and every operation are those of
-    :meth:`~sot2_drake.core.fuzzy_composite.ResidualSampler.step`; ``inputs2``/``xi2`` the
+    :meth:`~sot2_drake.core.fuzzy.sample.ResidualSampler.step`; ``inputs2``/``xi2`` the
     networks' (B, ·) arrays, C order. With ``realized`` (rows, 5n) non-empty, the stack's ξ is
     the realized motion's, ``realized`` @ [q, q̇_mid, q, q̇_mid, Δq̇/h] of the stack's (filtered)
     motion: the rows of ξ in the compensator's input matrix, in ξ's flat order (a sequential
-    sum, as :func:`~sot2_drake.core.compensator_inputs.form_inputs` computes them)."""
+    sum, as :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` computes them)."""
     inputs, xi = inputs2.ravel(), xi2.ravel()
     width, regressors = inputs.size, xi.size
     velocity, position = 1 + n, 1 + 2 * n

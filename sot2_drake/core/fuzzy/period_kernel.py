@@ -1,8 +1,8 @@
 """The compensator's whole period in one compiled call.
 
 Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the networks' inputs
-(:func:`~sot2_drake.core.compensator_inputs.form_inputs`), with the residual fit the last
-period's sample (:func:`~sot2_drake.core.residual_sample_kernel.sample_step`) and its residual
+(:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs`), with the residual fit the last
+period's sample (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`) and its residual
 r̂ = τ_applied − model(q, q̇_mid, q̈) (:func:`~sot2_drake.core.inverse_dynamics_kernel.
 packed_inverse_dynamics`), then runs the self-evolving cycle
 (``fuzzy_evolving_loops.evolving_kernel_into``) — the same compiled functions the separate
@@ -22,17 +22,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from sot2_drake.core import (
-    compensator_inputs,
-    fuzzy_evolving_kernel,
-    inverse_dynamics_kernel,
-    residual_sample_kernel,
-)
-from sot2_drake.core.compensator_inputs import form_inputs
-from sot2_drake.core.fuzzy_evolving_loops import evolving_kernel_into
+from sot2_drake.core import inverse_dynamics_kernel
+from sot2_drake.core.fuzzy import cycle, inputs_kernel, sample_kernel
+from sot2_drake.core.fuzzy.cycle_kernel import evolving_kernel_into
+from sot2_drake.core.fuzzy.inputs_kernel import form_inputs
+from sot2_drake.core.fuzzy.sample_kernel import sample_step
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
 from sot2_drake.core.jit import numba
-from sot2_drake.core.residual_sample_kernel import sample_step
 
 __all__ = ["AVAILABLE", "evolving_period", "warm_up"]
 
@@ -48,9 +44,9 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     on are the compensator's constants.
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
-    :func:`~sot2_drake.core.compensator_inputs.form_inputs` (``applied`` zeros when
+    :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
     ``has_applied`` is false). learning: the current memory (y of the last period in it).
-    options, vectors: the kernel's (``fuzzy_evolving_kernel.cycle_options``); cuts (6,) int: its
+    options, vectors: the kernel's (``options.cycle_options``); cuts (6,) int: its
     output's cuts (bank, activity, y, k_d, num_rules, covariances), which the memory's first
     ``size`` entries follow (the sampler's memory after them); shape (4,) int: B, d, m, P.
     residual: whether the fit runs; period, alpha, filtered, rows: the sampler's
@@ -62,10 +58,10 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     n = a_d.size
     features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
                                                limits, check_applied)
-    if status == compensator_inputs.NON_FINITE:
+    if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
-    frozen = status == compensator_inputs.SATURATED
-    if status == compensator_inputs.CUT_OFF:  # frozen while this compensator outputs something
+    frozen = status == inputs_kernel.SATURATED
+    if status == inputs_kernel.CUT_OFF:  # frozen while this compensator outputs something
         for value in learning[cuts[1]:cuts[2]]:
             if value != 0.0:
                 frozen = True
@@ -106,7 +102,7 @@ def warm_up() -> None:
     first call (its argument types are the compensator's)."""
     if not AVAILABLE:
         return
-    compensator_inputs.warm_up()
-    residual_sample_kernel.warm_up()
+    inputs_kernel.warm_up()
+    sample_kernel.warm_up()
     inverse_dynamics_kernel.warm_up()
-    fuzzy_evolving_kernel.warm_up()
+    cycle.warm_up()

@@ -1,9 +1,9 @@
 """The fuzzy network's shared types: the rule bank, the inference parameters, the cycle's result.
 
-Used alike by the NumPy references (:mod:`sot2_drake.core.fuzzy`,
-:mod:`sot2_drake.core.fuzzy_evolving`) and the compiled kernels, which therefore never import
+Used alike by the NumPy references (:mod:`sot2_drake.core.fuzzy.inference`,
+:mod:`sot2_drake.core.fuzzy.cycle`) and the compiled kernels, which therefore never import
 each other's types. The conventions (compacted rules, the batch axis, the width floor) are
-described in :mod:`sot2_drake.core.fuzzy`.
+described in :mod:`sot2_drake.core.fuzzy.inference`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ TINY_SUM = 1e-250
 
 KM_TIE = 2.0**-40
 """Karnik-Mendel switch points whose centroid is within ``KM_TIE·max_j|ω_jυ|`` (≈ 9e-13) of
-the optimum count as ties: the first of them is taken (see :mod:`sot2_drake.core.fuzzy`)."""
+the optimum count as ties: the first of them is taken
+(see :mod:`sot2_drake.core.fuzzy.type_reduction`)."""
 
 IndexFunction = Callable[[np.ndarray, float, np.ndarray], Any]
 
@@ -195,7 +196,7 @@ def _check_int(value: Any, name: str, minimum: int) -> None:
 class FuzzyParameters:
     """The inference settings and the paper's options of the self-organizing IT2 fuzzy network
     (eqs. (27)-(38); the cycle's own options are
-    :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters`).
+    :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`).
 
     None of the numerical defaults below are printed in the paper; they are placeholders (the
     scenario's ``fuzzy:`` presets set every one).
@@ -382,7 +383,7 @@ class FuzzyParameters:
 
 
 class PackedEvolvingResult(NamedTuple):
-    """:func:`sot2_drake.core.fuzzy_evolving.evolving_step_packed`'s result: the bank in
+    """:func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed`'s result: the bank in
     :meth:`RuleBank.pack` layout, the activity ``(B·R,)``, the output ``(B, m)``, the index,
     the change (int8) and the rule counts (floats)."""
 
