@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import shutil
 import subprocess
@@ -14,7 +15,9 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
-from sot2_drake.scenario.schema import load_scenario
+from sot2_drake.core.checks import ScenarioError
+from sot2_drake.experiments.study import load_study
+from sot2_drake.scenario.schema import load_scenario, scenario_floats, scenario_from_text, with_text
 from sot2_drake.scenario.wiring import build_diagram
 from sot2_drake.views.graphviz import graph_structure, stable_graphviz
 
@@ -136,9 +139,9 @@ BAD_INPUTS = [
     ("control_period: -0.001\n", "control_period must be finite and > 0"),
     ("duration: 0\n", "duration must be finite and > 0"),
     ("duration: .nan\n", "duration must be finite and > 0"),
-    ("smc: {surface_gain: [.inf]}\n", "smc: surface_gain (Λ) must be finite"),
-    ("smc: {feedback_gain: [-50.0]}\n", "smc: feedback_gain (P) must be > 0"),
-    ("smc: {surface_gain: [0.0]}\n", "smc: surface_gain (Λ) must be > 0"),
+    ("smc: {surface_gain: [.inf]}\n", "smc.surface_gain[0] must be finite, got inf"),
+    ("smc: {feedback_gain: [-50.0]}\n", "smc.feedback_gain[0] must be > 0, got -50.0"),
+    ("smc: {surface_gain: [0.0]}\n", "smc.surface_gain[0] must be > 0, got 0.0"),
     ("smc: {surface_gain: [5.0, 5.0]}\n", "smc: surface_gain (Λ) has 2 entries; expected 1 or 3"),
     ("smc: {surface_gain: 5.0}\n", "smc.surface_gain: expected a list"),
     ("reference: {amplitude: [1, 2, 3, 4]}\n", "reference: reference amplitude has 4 entries"),
@@ -147,12 +150,40 @@ BAD_INPUTS = [
     ("arm: !ArmFileConfig {path: nowhere.urdf}\n", "nowhere.urdf: arm file not found"),
     ("initial_state: {on_reference: false, positions: [1, 2]}\n",
      "initial_state.positions has 2 entries"),
+    # the divergence bound: NaN, 0 and -1 made every run "diverged" at the first sample
+    ("metrics: {transient: 0.0, divergence_bound: .nan}\n",
+     "metrics.divergence_bound must be finite or .inf (disables the divergence check), got nan"),
+    ("metrics: {transient: 0.0, divergence_bound: 0}\n",
+     "metrics.divergence_bound must be > 0, got 0.0"),
+    ("metrics: {transient: 0.0, divergence_bound: -1}\n",
+     "metrics.divergence_bound must be > 0, got -1.0"),
+    ("metrics: {transient: 0.0, divergence_bound: -.inf}\n",
+     "metrics.divergence_bound must be finite or .inf"),
+    # a key twice: YAML forbids it, the loaders kept the last one (dropping the first block)
+    ("metrics: {transient: 0.0}\nmetrics: {divergence_bound: 1.0}\n",
+     "line 2: duplicate key metrics (first at line 1)"),
+    ("fuzzy:\n  eta_weight: 1.0\n  max_rules: 3\n  eta_weight: 2.0\n",
+     "line 4: duplicate key fuzzy.eta_weight (first at line 2)"),
+    # the blocks the chosen controller (smc) does not read are checked all the same
+    ("pid: {kp: [1.0, .nan, 1.0]}\n", "pid.kp[1] must be finite, got nan"),
+    ("idc: {kd: [0.0]}\n", "idc.kd[0] must be > 0, got 0.0"),
+    ("fuzzy: {eta_weight: .nan}\n", "fuzzy.eta_weight must be finite, got nan"),
+    ("fuzzy: {weight_limit: .nan}\n", "fuzzy.weight_limit must be finite or .inf"),
+    ("smc_i: {limit: -.inf}\n", "smc_i.limit must be finite or .inf"),
+    ("smc_i: {gain: [-1.0]}\n", "smc_i.gain[0] must be >= 0, got -1.0"),
+    ("adaptive: {mass_fraction: 1.5}\n", "adaptive.mass_fraction must be in [0, 1], got 1.5"),
+    ("controller_model: {viscous_friction: [.inf]}\n",
+     "controller_model.viscous_friction[0] must be finite, got inf"),
+    ("plant_uncertainty: {payload: {mass: .nan}}\n",
+     "plant_uncertainty.payload.mass must be finite, got nan"),
+    ("simulator: {max_step_size: .nan}\n", "simulator.max_step_size must be finite, got nan"),
 ]
 
 
 @pytest.mark.parametrize("text, message", BAD_INPUTS)
 def test_bad_input_gives_one_line_naming_file_and_field(tmp_path, capsys, text, message):
-    scenario = write(tmp_path, text + "metrics: {transient: 0.0}\n")
+    suffix = "" if text.startswith("metrics:") else "metrics: {transient: 0.0}\n"
+    scenario = write(tmp_path, text + suffix)
     code, out, err = run_cli(capsys, "run", scenario, "--duration", 0.01)
     assert code == 2
     assert "Traceback" not in err
@@ -161,6 +192,46 @@ def test_bad_input_gives_one_line_naming_file_and_field(tmp_path, capsys, text, 
     assert str(scenario) in lines[0] or "nowhere.urdf" in lines[0]
     assert message in lines[0], lines[0]
     assert "RMSE" not in out
+
+
+def test_inf_is_accepted_where_it_means_none(tmp_path):
+    """.inf disables the divergence check and bounds nothing; elsewhere it is refused."""
+    scenario = load_scenario(write(tmp_path, "metrics: {divergence_bound: .inf}\n"
+                                   "fuzzy: {weight_limit: .inf}\nsmc_i: {limit: .inf}\n"))
+    assert scenario.metrics.divergence_bound == math.inf
+    assert scenario.fuzzy.weight_limit == math.inf and scenario.smc_i.limit == math.inf
+    with pytest.raises(ScenarioError, match=r"pid\.ki\[0\] must be finite, got inf"):
+        load_scenario(write(tmp_path, "pid: {ki: [.inf]}\n"))
+
+
+def test_overrides_are_checked_like_files(tmp_path):
+    """Text layered on a scenario (a variant, a sweep's point): the same checks."""
+    base = load_scenario(write(tmp_path, "duration: 5.0\n"))
+    with pytest.raises(ScenarioError, match=r"metrics\.divergence_bound must be > 0"):
+        with_text(base, "metrics: {divergence_bound: 0.0}", "v")
+    with pytest.raises(ScenarioError, match=r"\(v\): line 1: duplicate key smc\.surface_gain"):
+        with_text(base, "smc: {surface_gain: [1.0], surface_gain: [2.0]}", "v")
+    with pytest.raises(ScenarioError, match=r"adaptive\.gain_floor must be >= 0"):
+        with_text(base, "adaptive: {gain_floor: -0.5}", "v")
+
+
+def test_every_checked_in_yaml_loads():
+    """The new checks (duplicates, floats, ranges) refuse none of the checked-in scenarios."""
+    paths = sorted(DIAGRAMS.rglob("*.yaml")) + sorted((ROOT / "examples").glob("*.yaml"))
+    assert len(paths) >= 10
+    for path in paths:
+        text = path.read_text().replace("controller: my_pd", "controller: smc")  # an example's
+        scenario = scenario_from_text(text, str(path))
+        assert dict(scenario_floats(scenario)), path
+        assert math.isfinite(scenario.duration), path
+    for path in sorted((ROOT / "examples" / "studies").glob("*.yaml")):
+        load_study(path)
+
+
+def test_a_study_with_a_key_twice_is_refused(tmp_path):
+    study = write(tmp_path, "name: a\nseeds: 1\nname: b\n", "study.yaml")
+    with pytest.raises(ScenarioError, match=r"study\.yaml: line 3: duplicate key name"):
+        load_study(study)
 
 
 def test_missing_scenario_file(capsys, tmp_path):

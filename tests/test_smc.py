@@ -248,9 +248,10 @@ def test_a_non_finite_state_is_named_at_the_update():
 
 def test_closed_loop_with_the_compiled_controller_is_the_reference_loop(monkeypatch):
     """Scenario 5.2 (t2 over the SMC, jitter and interference), 3 s: the same trajectory."""
-    scenario = scenario_from_text(
-        (DIAGRAMS / "paper_5_2_jitter_interference.yaml").read_text()
-        + "\nduration: 3.0\nmetrics: {transient: 1.0}\n")
+    from sot2_drake.scenario.schema import with_text  # a key twice is refused
+
+    scenario = with_text(load_scenario(DIAGRAMS / "paper_5_2_jitter_interference.yaml"),
+                         "{duration: 3.0, metrics: {transient: 1.0}}")
     compiled = simulate(scenario)
     assert type(compiled_smc(scenario)) is SlidingModeController
     monkeypatch.setattr(controllers, "make_sliding_mode_controller",
@@ -276,9 +277,11 @@ def test_closed_loop_with_the_drake_systems_controller_is_the_compiled_loop(
 ):
     """Scenario 5.2, 2 s (and the discrete plant, whose first step reads the holds' latched
     initial value): the Diagram of Drake systems gives the compiled LeafSystem's trajectory."""
-    scenario = scenario_from_text(
-        (DIAGRAMS / "paper_5_2_jitter_interference.yaml").read_text()
-        + f"\nduration: 2.0\nplant_time_step: {plant_time_step}\nmetrics: {{transient: 1.0}}\n")
+    from sot2_drake.scenario.schema import with_text  # a key twice is refused
+
+    scenario = with_text(load_scenario(DIAGRAMS / "paper_5_2_jitter_interference.yaml"),
+                         f"{{duration: 2.0, plant_time_step: {plant_time_step}, "
+                         "metrics: {transient: 1.0}}")
     compiled = simulate(scenario)
     monkeypatch.setattr(controllers, "make_sliding_mode_controller",
                         SlidingModeControllerDiagram)

@@ -39,6 +39,7 @@ from sot2_drake.core.checks import ScenarioError
 from sot2_drake.experiments.runner import resolve_controllers
 from sot2_drake.scenario.schema import (
     Scenario,
+    check_duplicate_keys,
     check_keys,
     first_line,
     load_scenario,
@@ -202,6 +203,7 @@ def load_study(path: str | Path) -> Study:
         raw = yaml_load_data(text) or {}
     except Exception as error:
         raise ScenarioError(f"{path}: not valid YAML: {first_line(error)}") from None
+    check_duplicate_keys(text, str(path))
     check_keys(raw, Study, "", str(path), leaf=_study_leaf)
     try:
         study = yaml_load_typed(schema=Study, data=text) if raw else Study()

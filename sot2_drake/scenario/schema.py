@@ -7,11 +7,15 @@ so a misspelt key is an error that names its path, and :func:`validate_scenario`
 """
 
 import dataclasses
+import math
+import re
 import typing
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
@@ -133,6 +137,7 @@ def scenario_from_text(text: str, source: str = "") -> Scenario:
         raw = {}
     if not isinstance(raw, dict):
         raise ScenarioError(f"{label}: expected a mapping of scenario keys at the top level")
+    check_duplicate_keys(text, label)
     check_keys(raw, Scenario, "", label)
     try:
         scenario = yaml_load_typed(schema=Scenario, data=text) if raw else Scenario()
@@ -141,6 +146,39 @@ def scenario_from_text(text: str, source: str = "") -> Scenario:
     scenario.source = source
     validate_scenario(scenario)
     return scenario
+
+
+def check_duplicate_keys(text: str, source: str) -> None:
+    """Raises :class:`ScenarioError` naming the key and both lines when a mapping of the YAML
+    ``text`` has the same key twice (YAML forbids it; the loaders keep the last one silently).
+    Text that does not parse is left to the loader's own error."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return
+    pending: list[tuple[yaml.Node | None, str]] = [(root, "")]
+    seen: set[int] = set()  # an alias is the node it names: visit it once
+    while pending:
+        node, where = pending.pop()
+        if node is None or id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            pending += [(item, f"{where}[{i}]") for i, item in enumerate(node.value)]
+        elif isinstance(node, yaml.MappingNode):
+            first: dict[str, int] = {}
+            for key, value in node.value:
+                if key.tag == "tag:yaml.org,2002:merge" or not isinstance(key, yaml.ScalarNode):
+                    pending.append((value, where))
+                    continue
+                line = key.start_mark.line + 1
+                if key.value in first:
+                    raise ScenarioError(
+                        f"{source}: line {line}: duplicate key {_join(where, key.value)} "
+                        f"(first at line {first[key.value]}); each key may appear once"
+                    )
+                first[key.value] = line
+                pending.append((value, _join(where, key.value)))
 
 
 def first_line(error: BaseException) -> str:
@@ -277,6 +315,7 @@ def validate_scenario(scenario: Scenario) -> None:
             nonnegative_scalar(name, value)
     except ValueError as error:
         raise ScenarioError(f"{source}: {error}") from None
+    check_floats(scenario, source)
     ratio = scenario.logging.period / scenario.control_period  # see scenario.loggers
     if ratio and (round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio):
         raise ScenarioError(f"{source}: logging.period must be a whole number of control periods "
@@ -315,6 +354,88 @@ def validate_scenario(scenario: Scenario) -> None:
         )
 
 
+MAY_BE_INFINITE: dict[str, str] = {
+    "metrics.divergence_bound": "disables the divergence check",
+    "fuzzy.weight_limit": "no bound on the weights",
+    "smc_i.limit": "no bound on the integral",
+}
+"""The floats for which ``.inf`` means "none" (what it means); every other float of a scenario
+must be finite, and NaN is never a value."""
+
+RANGES: dict[str, str] = {
+    "metrics.divergence_bound": "positive",
+    "smc.surface_gain": "positive",
+    "smc.feedback_gain": "positive",
+    "smc_i.gain": "nonnegative",
+    "smc_i.limit": "positive",
+    "idc.kp": "positive",
+    "idc.ki": "nonnegative",
+    "idc.kd": "positive",
+    "pid.kp": "positive",
+    "pid.ki": "nonnegative",
+    "pid.kd": "positive",
+    "adaptive.adaptation_gain": "nonnegative",
+    "adaptive.gain_floor": "nonnegative",
+    "adaptive.mass_fraction": "fraction",
+    "controller_model.body_mass_scales": "positive",
+    "controller_model.coulomb_friction": "nonnegative",
+    "controller_model.viscous_friction": "nonnegative",
+    "simulator.max_step_size": "positive",
+    "simulator.accuracy": "positive",
+    "simulator.target_realtime_rate": "nonnegative",
+}
+"""The range of each float (a list's every entry) that the controller blocks' own systems
+would check only when built: checked on load, whichever controller the scenario runs."""
+
+_RANGE_TESTS = {
+    "positive": (lambda v: v > 0.0, "> 0"),
+    "nonnegative": (lambda v: v >= 0.0, ">= 0"),
+    "fraction": (lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
+}
+
+
+def scenario_floats(value: typing.Any, where: str = "") -> Iterator[tuple[str, float]]:
+    """Every float of a loaded scenario (or of one block) with its dotted key, a list's entries
+    as ``key[i]``: through nested dataclasses, Drake's bound structs (``SimulatorConfig``),
+    lists, tuples, dicts and NumPy arrays."""
+    if isinstance(value, bool):
+        return
+    if isinstance(value, float | np.floating):
+        yield where, float(value)
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        for item in dataclasses.fields(value):
+            if item.metadata.get("yaml", True):
+                yield from scenario_floats(getattr(value, item.name), _join(where, item.name))
+    elif isinstance(getattr(value, "__fields__", None), tuple):  # DefAttributesUsingSerialize
+        for item in value.__fields__:
+            yield from scenario_floats(getattr(value, item.name), _join(where, item.name))
+    elif isinstance(value, list | tuple):
+        for index, item in enumerate(value):
+            yield from scenario_floats(item, f"{where}[{index}]")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield from scenario_floats(item, _join(where, str(key)))
+    elif isinstance(value, np.ndarray) and value.dtype.kind == "f":
+        for index, item in enumerate(value.ravel().tolist()):
+            yield f"{where}[{index}]", item
+
+
+def check_floats(scenario: Scenario, source: str) -> None:
+    """Every float of every block finite (``.inf`` only where :data:`MAY_BE_INFINITE` says it
+    means "none") and in its :data:`RANGES`, whether or not the scenario's controller reads
+    the block; a :class:`ScenarioError` naming the dotted key."""
+    for key, value in scenario_floats(scenario):
+        name = re.sub(r"(\[\d+\])+$", "", key)
+        meaning = MAY_BE_INFINITE.get(name)
+        if not math.isfinite(value) and not (meaning and value == math.inf):
+            also = f" or .inf ({meaning})" if meaning else ""
+            raise ScenarioError(f"{source}: {key} must be finite{also}, got {value}")
+        if name in RANGES:
+            test, text = _RANGE_TESTS[RANGES[name]]
+            if not test(value):
+                raise ScenarioError(f"{source}: {key} must be {text}, got {value}")
+
+
 def with_text(scenario: Scenario, text: str, label: str = "overrides") -> Scenario:
     """``scenario`` with YAML ``text`` layered on top (Drake's ``yaml_load_typed`` with
     ``defaults``, as hardware_sim's ``--scenario_text``): nested blocks merge, every key is
@@ -328,6 +449,7 @@ def with_text(scenario: Scenario, text: str, label: str = "overrides") -> Scenar
         return scenario
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: expected a mapping of scenario keys, got {raw!r}")
+    check_duplicate_keys(text, where)
     check_keys(raw, Scenario, "", where)
     try:
         updated = yaml_load_typed(schema=Scenario, data=text, defaults=scenario)
