@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sot2_drake.core.checks import ScenarioError
+from sot2_drake.core.checks import ReportError, ScenarioError
 from sot2_drake.scenario.schema import load_scenario, with_overrides
 from sot2_drake.scenario.wiring import RunResult, SimulationError, build_diagram, simulate
 from sot2_drake.systems.arm import ArmError
@@ -373,6 +373,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except SimulationError as error:
         print(f"sot2-drake: simulation failed: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    except ReportError as error:
+        print(f"sot2-drake: report failed: {error}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("sot2-drake: interrupted", file=sys.stderr)

@@ -138,6 +138,56 @@ def test_suite_table_numbers_come_from_the_runs():
     assert "t2 diverged in 1 of 2 runs (at 3.50 s)" in table
 
 
+def test_suite_cells_say_how_many_runs_diverged():
+    """smc (the reference) diverges in every seed of a, t2 (a later controller) in every seed
+    of b and in one of two of c: "diverged" cells, no ratio to a reference that has none, and
+    "k of n diverged" beside a mean over the finished runs."""
+    records = [
+        record("a", "smc", 0, None, "diverged"), record("a", "smc", 1, None, "diverged"),
+        record("a", "t2", 0, [0.1, 0.2]), record("a", "t2", 1, [0.3, 0.2]),
+        record("b", "smc", 0, [1.0, 2.0]), record("b", "smc", 1, [1.0, 2.0]),
+        record("b", "t2", 0, None, "diverged"), record("b", "t2", 1, None, "diverged"),
+        record("c", "smc", 0, [1.0, 1.0]), record("c", "smc", 1, [1.0, 1.0]),
+        record("c", "t2", 0, [0.5, 0.25]), record("c", "t2", 1, None, "diverged"),
+        record("d", "smc", 0, None, "diverged"), record("d", "t2", 0, None, "diverged"),
+    ]
+    ratios = ratios_to_reference(records, ["smc", "t2"])
+    assert np.isnan(ratios["t2"]["a"]).all() and ratios["t2"]["a"].shape == (2,)
+    assert np.isnan(ratios["t2"]["b"]).all() and ratios["t2"]["b"].shape == (2,)
+    table = format_suite(records, ["smc", "t2"])
+    assert "(7 of 14 runs diverged" in table
+    assert "| 1 | diverged (2 of 2) | 0.2 ± 0.14 |" in table  # a: no ratio to smc
+    assert "| 2 | diverged (2 of 2) | 0.2 ± 0 |" in table
+    assert "| 1 | 1 ± 0 | diverged (2 of 2) |" in table  # b
+    assert "| 1 | 1 ± 0 | 0.5 ± 0 (1 of 2 diverged) (×0.50) |" in table  # c
+    assert "| all | diverged | diverged |" in table  # d: every run of every controller
+    assert "| t2 | 0.354 | 4 of 6 | 4 of 7 |" in table  # gm of c's 0.5, 0.25; NaN is worse
+
+
+def test_suite_writes_every_run_before_the_table(tmp_path, monkeypatch, capsys):
+    """A table that cannot be formatted: exit 1, one line, results.json already written."""
+    from sot2_drake.experiments import suite
+
+    def grid(specs, *args, **kwargs):
+        return [record(Path(s.scenario_path).stem, s.label, s.seed, None, "diverged")
+                for s in specs]
+
+    def broken(records, controllers):
+        raise ValueError("operands could not be broadcast together")
+
+    monkeypatch.setattr(suite, "run_grid", grid)
+    monkeypatch.setattr(suite, "format_suite", broken)
+    out = tmp_path / "suite"
+    code = main(["suite", "--seeds", "2", "--workers", "1", "--out", str(out), "--controllers",
+                 "smc,t2", "--scenarios", str(DIAGRAMS / "suite" / "mass_*.yaml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1
+    assert "report failed: suite.md could not be formatted (ValueError" in err[0], err
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    assert len(runs) == 2 * 2 * 2 and all(run["status"] == "diverged" for run in runs)
+    assert not (out / "suite.md").exists()
+
+
 def test_suite_quick_end_to_end(tmp_path, capsys):
     """On a running 2-worker Dask cluster by its address (``--scheduler``): the same numbers as
     the same runs one after another in this process."""

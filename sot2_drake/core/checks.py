@@ -14,6 +14,11 @@ class ScenarioError(ValueError):
     """A scenario that cannot be loaded or built; the message names the file and the field."""
 
 
+class ReportError(RuntimeError):
+    """A table that could not be formatted from runs already saved (``results.json``); the
+    message names the table and where the runs are."""
+
+
 Bound = Literal["any", "positive", "nonnegative"]
 
 

@@ -9,7 +9,7 @@ Drake's MonteCarloSimulation runs Python systems serially), and writes ``table2.
 
 from __future__ import annotations
 
-import json
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -23,10 +23,15 @@ from sot2_drake.experiments.runner import (
     VARIANTS,
     RunRecord,
     RunSpec,
+    cell,
+    format_saved,
     group,
     mean_std,
+    num_joints,
+    ok_records,
     resolve_controllers,
     run_grid,
+    save_runs,
     terminal_progress,
 )
 from sot2_drake.scenario.schema import load_scenario, with_text
@@ -87,22 +92,28 @@ def experiment_grid(
 
 
 def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> str:
-    """``table2.md``: per scenario and window, mean ± std over seeds, the paper's beside 5.2."""
+    """``table2.md``: per scenario and window, mean ± std over the finished runs of each
+    controller, ``(k of n diverged)`` in a cell when some of its runs diverged and
+    ``diverged`` when all did (see :func:`~sot2_drake.experiments.runner.cell`); the paper's
+    numbers beside 5.2."""
     groups = group(records)
-    seeds = max(len(v) for v in groups.values())
-    any_record = records[0].summary
+    seeds = max((len(v) for v in groups.values()), default=0)
+    diverged = sum(record.diverged for record in records)
+    duration = records[0].summary["duration"] if records else math.nan
     lines = [
         "# RMSE per joint (rad): the paper's Table 2 and ours",
         "",
-        f"Ours: mean ± std over {seeds} seed(s), {any_record['duration']:g} s runs, q_d = sin t, "
-        "starting on the reference; the paper's numbers are Table 2 (scenario 5.2 only, "
-        "window not stated). Produced by `sot2-drake paper`.",
+        f"Ours: mean ± std over the finished runs of {seeds} seed(s) ({diverged} of "
+        f"{len(records)} runs diverged; a cell says how many of its own did), {duration:g} s "
+        "runs, q_d = sin t, starting on the reference; the paper's numbers are Table 2 "
+        "(scenario 5.2 only, window not stated). Produced by `sot2-drake paper`.",
     ]
     for scenario in SCENARIOS:
         present = [c for c in controllers if (scenario, c) in groups]
         if not present:
             continue
         transient = groups[(scenario, present[0])][0].summary["transient"]
+        joints = num_joints(groups, scenario)
         for key, window in (
             ("rmse", "whole run"),
             ("rmse_after_transient", f"after the transient, t ≥ {transient:g} s"),
@@ -116,24 +127,25 @@ def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> s
             lines.append("| " + " | ".join(header) + " |")
             lines.append("|" + "---|" * len(header))
             stats = {c: mean_std(groups[(scenario, c)], key) for c in present}
-            num_joints = len(next(iter(stats.values()))[0])
-            for joint in range(num_joints):
-                row = [str(joint + 1)]
+            for joint in range(max(joints, 1)):
+                row = [str(joint + 1) if joints else "all"]
                 for controller in present:
                     if scenario == "paper_5_2_jitter_interference" and controller in TABLE2:
-                        row.append(f"{TABLE2[controller][joint]:.6f}")
-                    mean, std = stats[controller]
-                    row.append(f"{mean[joint]:.6f} ± {std[joint]:.6f}")
+                        paper = TABLE2[controller]
+                        row.append(f"{paper[joint]:.6f}" if joints else "–")
+                    row.append(cell(groups[(scenario, controller)], *stats[controller], joint))
                 lines.append("| " + " | ".join(row) + " |")
-        rules = [
-            f"{LABELS[c]}: final "
-            f"{np.mean([r.summary['final_rules'] for r in groups[(scenario, c)]]):.1f}, "
-            f"max {max(r.summary['max_rules_seen'] for r in groups[(scenario, c)])}"
-            for c in present
-            if "final_rules" in groups[(scenario, c)][0].summary
-        ]
+        rules = []
+        for controller in present:
+            finished = [r for r in ok_records(groups[(scenario, controller)])
+                        if "final_rules" in r.summary]
+            if finished:
+                rules.append(f"{LABELS[controller]}: final "
+                             f"{np.mean([r.summary['final_rules'] for r in finished]):.1f}, "
+                             f"max {max(r.summary['max_rules_seen'] for r in finished)}")
         if rules:
-            lines += ["", "Rule counts (mean final, max over seeds): " + "; ".join(rules)]
+            lines += ["", "Rule counts (mean final, max over the finished seeds): "
+                      + "; ".join(rules)]
     return "\n".join(lines) + "\n"
 
 
@@ -206,9 +218,10 @@ def run_paper(
     dashboard: bool = False,
     timeout: float = DEFAULT_TIMEOUT,
 ) -> tuple[list[RunRecord], str]:
-    """Runs the grid and writes ``table2.md``, ``results.json`` and the figures into ``out``:
-    on the Dask scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker processes
-    (default one per core; 1: in this process)."""
+    """Runs the grid and writes ``results.json`` and the logs (first, :func:`save_runs`), then
+    ``table2.md`` and the figures into ``out``: on the Dask scheduler at ``scheduler``, else on
+    a LocalCluster of ``jobs`` worker processes (default one per core; 1: in this process). A
+    failure in formatting the table is a ReportError; the runs are saved by then."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -224,27 +237,14 @@ def run_paper(
     records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
                        timeout=timeout)
     wall = time.perf_counter() - start
-    out.mkdir(parents=True, exist_ok=True)
-    table = format_tables(records, controllers)
-    (out / "table2.md").write_text(table)
-    (out / "results.json").write_text(
-        json.dumps(
-            {
-                "seeds": seeds,
-                "jobs": jobs,
-                **({"scheduler": scheduler} if scheduler else {}),
-                "quick": quick,
-                "wall_time_s": wall,
-                "paper_table2": TABLE2,
-                "runs": [
-                    {**r.summary, "final_rules": r.summary.get("final_rules"),
-                     "max_rules_seen": r.summary.get("max_rules_seen")}
-                    for r in records
-                ],
-            },
-            indent=2,
-        )
-        + "\n"
-    )
+    results = save_runs(out, {
+        "seeds": seeds,
+        "jobs": jobs,
+        **({"scheduler": scheduler} if scheduler else {}),
+        "quick": quick,
+        "wall_time_s": wall,
+        "paper_table2": TABLE2,
+    }, records)
+    table = format_saved(format_tables, out / "table2.md", results, records, controllers)
     write_figures(records, controllers, out)
     return records, table

@@ -4,11 +4,15 @@ Each run is a task of :mod:`~sot2_drake.experiments.engine` (a Dask LocalCluster
 processes by default, any Dask scheduler by address, or this process for one worker), each
 building its own diagram. A run that diverges is a record with ``status: diverged`` and no
 metrics, and the grid goes on; :func:`ok_records` and :func:`mean_std` summarise only the runs
-that finished.
+that finished, and :func:`cell` says in every table cell how many did not. :func:`save_runs`
+writes every run (``results.json``, the logs) before a table is formatted, and
+:func:`format_saved` turns a failure in formatting into a :class:`ReportError` that says where
+the runs are.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from sot2_drake.core.checks import ReportError
 from sot2_drake.experiments.engine import (
     DEFAULT_TIMEOUT,
     completed,
@@ -210,3 +215,59 @@ def mean_std(records: Sequence[RunRecord], key: str) -> tuple[np.ndarray, np.nda
         return np.full(width, np.nan), np.full(width, np.nan)
     std = values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros(values.shape[1])
     return values.mean(axis=0), std
+
+
+def cell(records: Sequence[RunRecord], mean: np.ndarray, std: np.ndarray, joint: int,
+         digits: tuple[str, str] = (".6f", ".6f")) -> str:
+    """One table cell of a (scenario, controller) group at ``joint``: ``mean ± std`` over the
+    finished runs (:func:`mean_std`, formatted with ``digits``), then ``(k of n diverged)``
+    when k > 0 of its n runs diverged; ``diverged`` (``diverged (n of n)`` for n > 1) when
+    every run did, so no statistic of no run is printed."""
+    total, diverged = len(records), sum(record.diverged for record in records)
+    if diverged == total:
+        return "diverged" if total == 1 else f"diverged ({total} of {total})"
+    text = f"{mean[joint]:{digits[0]}} ± {std[joint]:{digits[1]}}"
+    return text + (f" ({diverged} of {total} diverged)" if diverged else "")
+
+
+def num_joints(groups: dict[tuple[str, str], list[RunRecord]], scenario: str) -> int:
+    """The number of joints of ``scenario`` from any finished run's RMSE (0 if every run of
+    every controller diverged: then the tables have one row, ``all``)."""
+    return max((len(r.summary["rmse"]) for (name, _), runs in groups.items() if name == scenario
+                for r in ok_records(runs)), default=0)
+
+
+def save_runs(out: Path, header: dict[str, object], records: Sequence[RunRecord]) -> Path:
+    """Writes ``out/results.json`` (``header`` and every run's summary, diverged ones included)
+    and, for every record with logs, ``out/logs/SCENARIO_CONTROLLER_seedN_logs.npz`` (keys
+    ``LOG/times``, ``LOG/data``, as ``run --out``): called before any table is formatted, so
+    a failure there loses no run. Returns the path of ``results.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    results = out / "results.json"
+    runs = [{**r.summary, "final_rules": r.summary.get("final_rules"),
+             "max_rules_seen": r.summary.get("max_rules_seen")} for r in records]
+    results.write_text(json.dumps({**header, "runs": runs}, indent=2) + "\n")
+    logged = [r for r in records if r.logs]
+    if logged:
+        (out / "logs").mkdir(exist_ok=True)
+    for record in logged:
+        arrays = {}
+        for name, (times, data) in record.logs.items():
+            arrays[f"{name}/times"], arrays[f"{name}/data"] = times, data
+        np.savez_compressed(
+            out / "logs" / f"{record.scenario}_{record.controller}_seed{record.seed}_logs.npz",
+            **arrays)
+    return results
+
+
+def format_saved(format_table: Callable[..., str], path: Path, results: Path,
+                 *args: object) -> str:
+    """``format_table(*args)`` written to ``path``; any exception in it becomes a
+    :class:`ReportError` naming the table and ``results`` (where the runs already are)."""
+    try:
+        table = format_table(*args)
+    except Exception as error:
+        raise ReportError(f"{path.name} could not be formatted ({type(error).__name__}: "
+                          f"{error}); every run is saved in {results}") from error
+    path.write_text(table)
+    return table

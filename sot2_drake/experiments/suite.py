@@ -10,7 +10,8 @@ the control) × every controller (``smc``, ``smc_i``, ``t1``, ``t2``, ``idc``, `
   the seeds, and each controller's ratio to ``smc``; per controller a summary row: the geometric
   mean of its ratio to ``smc`` over every (scenario, joint) pair, the number of pairs where it is
   worse than ``smc``, its diverged runs, and for fuzzy controllers the rule counts;
-- ``results.json``: every run's summary;
+- ``results.json``: every run's summary, and ``logs/`` the thinned logs of seed 0 (both written
+  before the table);
 - per scenario ``NAME_errors.png`` (seed 0, every controller) and ``NAME_compensation.png``
   (the compensators' output over the logged ``model_residual``, with the rule counts).
 """
@@ -18,7 +19,6 @@ the control) × every controller (``smc``, ``smc_i``, ``t1``, ``t2``, ``idc``, `
 from __future__ import annotations
 
 import glob
-import json
 import math
 import os
 import time
@@ -33,12 +33,16 @@ from sot2_drake.experiments.runner import (
     VARIANTS,
     RunRecord,
     RunSpec,
+    cell,
+    format_saved,
     group,
     mean_std,
+    num_joints,
     ok_records,
     parse_variant,
     resolve_controllers,
     run_grid,
+    save_runs,
     terminal_progress,
 )
 from sot2_drake.scenario.schema import load_scenario, with_text
@@ -126,26 +130,27 @@ def ratios_to_reference(
                 continue
             mine, _ = mean_std(groups[(scenario, controller)], "rmse_after_transient")
             ref, _ = mean_std(groups[(scenario, reference)], "rmse_after_transient")
-            out[controller][scenario] = mine / ref
+            if mine.size and ref.size:
+                out[controller][scenario] = mine / ref
+            else:  # every run of one of them diverged: no ratio, per joint
+                out[controller][scenario] = np.full(max(mine.size, ref.size), np.nan)
     return out
-
-
-def _cell(mean: float, std: float) -> str:
-    return "diverged" if not math.isfinite(mean) else f"{mean:.4g} ± {std:.2g}"
 
 
 def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> str:
     """``suite.md``: per-scenario tables and the per-controller summary (see module doc)."""
     groups = group(records)
     scenarios = sorted({r.scenario for r in records})
-    seeds = max(len(v) for v in groups.values())
+    seeds = max((len(v) for v in groups.values()), default=0)
     reference = controllers[0]
     ratios = ratios_to_reference(records, controllers, reference)
     lines = [
         "# Robustness suite: RMSE per joint after each scenario's transient (rad)",
         "",
-        f"Mean ± std over {seeds} seed(s); `×{reference}` is the ratio of the means to "
-        f"{reference}'s. Produced by `sot2-drake suite`.",
+        f"Mean ± std over the finished runs of {seeds} seed(s) ({sum(r.diverged for r in records)}"
+        f" of {len(records)} runs diverged; a cell says how many of its own did, `diverged` "
+        f"when all did); `×{reference}` is the ratio of the means to {reference}'s. Produced by "
+        "`sot2-drake suite`.",
         "",
         "## Summary",
         "",
@@ -179,17 +184,18 @@ def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> st
             "|---|" + "---|" * len(present),
         ]
         stats = {c: mean_std(groups[(scenario, c)], "rmse_after_transient") for c in present}
-        width = max(len(s[0]) for s in stats.values())
-        for joint in range(width):
+        joints = num_joints(groups, scenario)
+        for joint in range(max(joints, 1)):  # one row, "all", when every run diverged
             cells = []
             for controller in present:
-                mean, std = stats[controller]
-                cell = _cell(mean[joint], std[joint])
+                text = cell(groups[(scenario, controller)], *stats[controller], joint,
+                            (".4g", ".2g"))
                 ratio = ratios[controller].get(scenario)
-                if controller != reference and ratio is not None and math.isfinite(ratio[joint]):
-                    cell += f" (×{ratio[joint]:.2f})"
-                cells.append(cell)
-            lines.append(f"| {joint + 1} | " + " | ".join(cells) + " |")
+                if (controller != reference and ratio is not None and joint < ratio.size
+                        and math.isfinite(ratio[joint])):
+                    text += f" (×{ratio[joint]:.2f})"
+                cells.append(text)
+            lines.append(f"| {joint + 1 if joints else 'all'} | " + " | ".join(cells) + " |")
         notes = []
         for controller in present:
             runs = groups[(scenario, controller)]
@@ -256,9 +262,10 @@ def run_suite(
     dashboard: bool = False,
     timeout: float = DEFAULT_TIMEOUT,
 ) -> tuple[list[RunRecord], str]:
-    """Runs the suite and writes ``suite.md``, ``results.json`` and the figures into ``out``:
-    on the Dask scheduler at ``scheduler``, else on a LocalCluster of ``jobs`` worker processes
-    (default one per core; 1: in this process)."""
+    """Runs the suite and writes ``results.json`` and the logs (first: runner.save_runs), then
+    ``suite.md`` and the figures into ``out``: on the Dask scheduler at ``scheduler``, else on
+    a LocalCluster of ``jobs`` worker processes (default one per core; 1: in this process). A
+    failure in formatting the table is a ReportError; the runs are saved by then."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -275,15 +282,12 @@ def run_suite(
     records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
                        timeout=timeout)
     wall = time.perf_counter() - start
-    out.mkdir(parents=True, exist_ok=True)
-    table = format_suite(records, labels)
-    (out / "suite.md").write_text(table)
-    (out / "results.json").write_text(json.dumps({
+    results = save_runs(out, {
         "seeds": seeds, "jobs": jobs, **({"scheduler": scheduler} if scheduler else {}),
         "quick": quick, "wall_time_s": wall,
         "controllers": labels, "variants": {name: [c, o] for name, c, o in resolved if o},
         "scenarios": [str(p) for p in paths],
-        "runs": [r.summary for r in records],
-    }, indent=2) + "\n")
+    }, records)
+    table = format_saved(format_suite, out / "suite.md", results, records, labels)
     write_suite_figures(records, out)
     return records, table
