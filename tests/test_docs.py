@@ -119,9 +119,12 @@ def test_api_page_documents_every_public_name_and_draws_its_ports(site: Path) ->
                      "desired_acceleration"]
 
 
-def test_tutorial_notebook_runs_headless(tmp_path: Path) -> None:
+def test_tutorial_notebook_runs_headless(tmp_path: Path, monkeypatch) -> None:
+    """Executed headless with MPLBACKEND=Agg in the kernel's environment (as on CI): the
+    notebook chooses its own inline backend, so its figure is still drawn."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
+    monkeypatch.setenv("MPLBACKEND", "Agg")  # the kernel inherits it
     notebook = nbformat.read(ROOT / "examples" / "tutorial.ipynb", as_version=4)
     client = nbclient.NotebookClient(
         notebook, timeout=300, kernel_name="python3",
