@@ -17,7 +17,8 @@ from sot2_drake.core.fuzzy_composite import RESIDUAL_LEARNING
 from sot2_drake.core.fuzzy_evolving import WEIGHT_RATES, EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, PackedEvolvingResult, RuleBank
 
-TOL = 1e-12
+# Tolerances: tests/roundoff.py (round-off of the cycle's sums times its operands' scale, times
+# the cycles each side fed back); the structure (changes, counts, active slots) is exact.
 
 needs_numba = pytest.mark.skipif(not fuzzy_evolving_kernel.AVAILABLE,
                                  reason="numba is not installed")
@@ -99,17 +100,22 @@ def random_input(params: EvolvingParameters, rng: np.random.Generator, far: bool
     return x, sigma, xi
 
 
-def assert_close(got, want, name: str) -> None:
-    got, want = np.asarray(got), np.asarray(want)
-    assert got.shape == want.shape, name
-    ok = np.abs(got - want) <= TOL + TOL * np.abs(want)
-    if not ok.all():  # fast path above; the detailed report only on failure
-        np.testing.assert_allclose(got, want, rtol=TOL, atol=TOL, err_msg=name)
+def bounds(params: EvolvingParameters, vectors, x, sigma, xi, cycles: int = 1):
+    """roundoff.cycle_bounds of the banks in ``vectors`` (packed): (bank, y)."""
+    from roundoff import cycle_bounds
+
+    base = params.base
+    banks = [RuleBank.unpack(v, base.batch, base.max_rules, base.n_inputs, params.weight_width)
+             for v in vectors]
+    return cycle_bounds(banks, x, sigma, xi, cycles)
 
 
 def assert_same(ref: PackedEvolvingResult, got: PackedEvolvingResult,
-                params: EvolvingParameters) -> None:
-    """Same structure exactly, same numbers to TOL (relative and absolute)."""
+                params: EvolvingParameters, bound: tuple[float, float]) -> None:
+    """Same structure exactly, same numbers to round-off: ``bound`` = (bank, activity and
+    index; y) from :func:`bounds`."""
+    from roundoff import within
+
     assert isinstance(got, PackedEvolvingResult)
     base = params.base
     b, r = base.batch, base.max_rules
@@ -120,11 +126,10 @@ def assert_same(ref: PackedEvolvingResult, got: PackedEvolvingResult,
     active = slice(2 * b * r * base.n_inputs + b * r * params.weight_width, None)
     np.testing.assert_array_equal(got.vector[active][: b * r], ref.vector[active][: b * r])
     np.testing.assert_array_equal(got.vector[-1], ref.vector[-1])  # the cycle
-    np.testing.assert_array_equal(np.isnan(got.k_d), np.isnan(ref.k_d))
-    assert_close(np.nan_to_num(got.k_d), np.nan_to_num(ref.k_d), "k_d")
-    assert_close(got.vector, ref.vector, "vector")
-    assert_close(got.activity, ref.activity, "activity")
-    assert_close(got.y, ref.y, "y")
+    within(got.k_d, ref.k_d, bound[0], "k_d")
+    within(got.vector, ref.vector, bound[0], "vector")
+    within(got.activity, ref.activity, bound[0], "activity")
+    within(got.y, ref.y, bound[1], "y")
 
 
 def run_pair(ref_p, ker_p, vector, activity, x, sigma, xi, frozen):
@@ -138,7 +143,7 @@ def run_pair(ref_p, ker_p, vector, activity, x, sigma, xi, frozen):
         np.testing.assert_array_equal(a, c)
     for out in (got.vector, got.activity, got.y, got.k_d, got.num_rules):
         assert not any(np.shares_memory(out, a) for a in inputs)
-    assert_same(ref, got, ref_p)
+    assert_same(ref, got, ref_p, bounds(ref_p, (vector, ref.vector), x, sigma, xi))
     return ref, got
 
 
@@ -155,12 +160,15 @@ def test_long_random_runs_match_numpy(batch):
     rng = np.random.default_rng(500 + batch)
     events = dict.fromkeys(("grow", "prune", "replace", "full_skip", "first", "frozen", "far",
                             "dead", "leak", "bounded", "clipped"), 0)
+    flips = cycles = 0  # self-fed cycles whose decision flipped on round-off, all cycles
     for options, p in itertools.product(OPTIONS, (1, 3)):
         ref_p, ker_p = random_config(rng, batch, options, p)
         vec_ref, act_ref = random_state(ref_p, rng)
         vec_ker, act_ker = vec_ref.copy(), act_ref.copy()
         r = ref_p.base.max_rules
+        fed = 0  # cycles each side has fed its own output back since they last agreed
         for t in range(40):
+            cycles += 1
             far = rng.random() < 0.05
             frozen = bool(rng.random() < 0.15)
             x, sigma, xi = random_input(ref_p, rng, far)
@@ -169,7 +177,14 @@ def test_long_random_runs_match_numpy(batch):
             try:
                 ref = evolving_step_packed(vec_ref, act_ref, x, sigma, xi, ref_p, frozen)
                 got = evolving_step_packed(vec_ker, act_ker, x, sigma, xi, ker_p, frozen)
-                assert_same(ref, got, ref_p)
+                try:  # each side from its own state: t + 1 cycles of round-off
+                    assert_same(ref, got, ref_p, bounds(ref_p, (vec_ref, ref.vector), x, sigma,
+                                                        xi, cycles=fed + 1))
+                    fed += 1
+                except AssertionError:
+                    if np.array_equal(got.change, ref.change):
+                        raise
+                    flips, fed = flips + 1, 0  # a decision at its threshold: resynchronise
                 # the kernel from the reference's own state (no accumulated round-off)
                 run_pair(ref_p, ker_p, vec_ref, act_ref, x, sigma, xi, frozen)
             except AssertionError as err:
@@ -191,8 +206,10 @@ def test_long_random_runs_match_numpy(batch):
                 w = RuleBank.unpack(ref.vector, batch, r, ref_p.base.n_inputs,
                                     ref_p.weight_width).weights
                 events["clipped"] += int(np.any(np.abs(w) == bound))
-            vec_ref, act_ref, vec_ker, act_ker = ref.vector, ref.activity, got.vector, got.activity
+            vec_ref, act_ref = ref.vector, ref.activity
+            vec_ker, act_ker = (got.vector, got.activity) if fed else (vec_ref, act_ref)
     assert min(events.values()) >= 10, events
+    assert flips <= cycles // 500, (flips, cycles)  # observed 0 of 8640 (each batch)
 
 
 @needs_numba
@@ -288,7 +305,8 @@ def test_read_only_lists_flat_and_integer_inputs():
                  (vector.tolist(), activity.tolist(), np.asfortranarray(np.ones((1, 3))),
                   np.array([[1, 2]]), np.array([0.3]))):
         ref = evolving_step_packed(*args, ref_p)
-        assert_same(ref, evolving_step_packed(*args, ker_p), ref_p)
+        assert_same(ref, evolving_step_packed(*args, ker_p), ref_p,
+                    bounds(ref_p, (args[0], ref.vector), *args[2:]))
     with pytest.raises(ValueError, match="x must have 3 entries"):
         evolving_step_packed(vector, activity, np.zeros(4), np.zeros(2), np.zeros(1), ker_p)
     with pytest.raises(ValueError, match="packed vector"):
@@ -374,7 +392,9 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
     from sot2_drake.core.fuzzy_composite import CompositeSample
 
     rng = np.random.default_rng(11)
-    worst = 0.0
+    from roundoff import within
+
+    used = 0.0  # the largest fraction of a round-off bound used
     for _ in range(24):
         d, m, b = (int(v) for v in rng.integers(1, [4, 3, 3]))
         p, r = int(rng.integers(1, 4)), int(rng.integers(1, 6))
@@ -403,12 +423,12 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
                            reference.new_fit().reshape(-1))}
         state["numba"] = state["numpy"]
         before = None
-        for _ in range(60):
+        for cycle in range(60):
             x, sigma = rng.normal(size=(b, d)), rng.normal(size=(b, m))
             xi = rng.normal(size=(b, p - 1))
             frozen = bool(rng.random() < 0.1)
             target = rng.normal(size=(b, m))
-            results = {}
+            results, (start, _, start_covariance, start_fit) = {}, state["numpy"]
             for name, params in (("numpy", reference), ("numba", compiled)):
                 vector, activity, covariance, fit = state[name]
                 sample = (CompositeSample(covariance, fit) if before is None
@@ -418,10 +438,17 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
                 res = results[name]
                 state[name] = (res.vector, res.activity, res.covariance, res.fit)
             np.testing.assert_array_equal(results["numba"].change, results["numpy"].change)
-            for field in ("vector", "activity", "y", "covariance", "fit"):
+            # each side fed its own state back for cycle + 1 cycles; the RLS fit's P×P
+            # products scale with the covariance and the fitted consequents, which also
+            # enter y
+            bank, y = bounds(reference, (start, results["numpy"].vector), x, sigma, xi,
+                             cycles=cycle + 1)
+            fitted = max(1.0, *(float(np.abs(a).max(initial=0.0)) for a in (
+                start_covariance, start_fit, results["numpy"].covariance, results["numpy"].fit)))
+            for field, bound in (("vector", bank), ("activity", bank),
+                                 ("y", y + bank * fitted * p),
+                                 ("covariance", bank * fitted * p), ("fit", bank * fitted * p)):
                 mine, oracle = getattr(results["numba"], field), getattr(results["numpy"], field)
-                np.testing.assert_allclose(mine, oracle, rtol=1e-12, atol=1e-12, err_msg=field)
-                if oracle.size:
-                    worst = max(worst, float(np.max(np.abs(mine - oracle))))
+                used = max(used, within(mine, oracle, bound, field))
             before = (x, xi)
-    assert worst < 1e-12  # observed ≤ 3.6e-15 (fits of a few units)
+    assert 0.0 < used < 1.0  # they differ, within the bounds (observed: 0.0077 of a bound)
