@@ -83,7 +83,11 @@ def test_compiled_interval_against_brute_force_and_shapes():
         y = theta @ w / theta.sum(axis=1)
         y_l, y_r = compiled_interval(fl, fu, w)  # (R,) consequents: scalar outputs
         assert np.shape(y_l) == () and np.shape(y_r) == ()
-        assert abs(y_l - y.min()) <= 1e-12 and abs(y_r - y.max()) <= 1e-12  # observed ≤ 4e-16
+        # Σθω/Σθ: two sums of R terms and a division, on consequents of size max|ω|
+        from roundoff import EPS, within
+
+        bound = (2 * r + 4) * EPS * np.abs(w).max()
+        within([y_l, y_r], [y.min(), y.max()], bound, "interval")  # observed ≤ 4e-16
     fl, fu, w = rng.uniform(size=(2, 3, 5)), np.ones((2, 3, 5)), rng.normal(size=(2, 3, 5, 4))
     y_l, y_r = compiled_interval(fl, fu, w)
     assert y_l.shape == (2, 3, 4)
@@ -143,7 +147,10 @@ def test_subnormal_firing_gives_finite_activations(gradient):
     assert res.change.tolist() == [0] and np.isfinite(res.bank.pack()).all()
     if type_reduction_kernel.AVAILABLE:
         got = step(bank, x, np.full((1, 1), 0.3), dataclasses.replace(p, kernel="numba"))
-        np.testing.assert_allclose(got.bank.pack(), res.bank.pack(), rtol=1e-12, atol=1e-12)
+        from roundoff import cycle_bounds, within
+
+        within(got.bank.pack(), res.bank.pack(),
+               cycle_bounds([bank, res.bank], x, np.full((1, 1), 0.3))[0], "bank")
 
 
 @needs_numba
@@ -157,17 +164,24 @@ def test_clipped_weights_step_for_step(gradient):
                           eta_weight=0.5, eta_center=0.02, eta_width=0.02, weight_limit=0.3,
                           kernel="numpy")
     ker = dataclasses.replace(ref, kernel="numba")
+    from roundoff import cycle_bounds, within
+
     bank_ref = bank_ker = ref.new_bank()
-    clipped = 0
+    clipped = fed = flips = 0  # fed: cycles each side fed its own bank back (tests/roundoff.py)
     for _ in range(300):
         x, e = rng.normal(size=(2, 3)), rng.normal(scale=0.5, size=(2, 2))
         a, b = step(bank_ref, x, e, ref), step(bank_ker, x, e, ker)
-        np.testing.assert_array_equal(b.change, a.change)
-        np.testing.assert_allclose(b.bank.pack(), a.bank.pack(), rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-12)
-        bank_ref, bank_ker = a.bank, b.bank
+        if np.array_equal(b.change, a.change):
+            bank, y = cycle_bounds([bank_ref, a.bank], x, e, cycles=fed + 1)
+            within(b.bank.pack(), a.bank.pack(), bank, "bank")
+            within(b.y, a.y, y, "y")
+            fed += 1
+        else:  # a decision at its threshold after accumulated round-off: resynchronise
+            flips, fed = flips + 1, 0
+        bank_ref, bank_ker = a.bank, (b.bank if fed else a.bank)
         clipped += int((np.abs(a.bank.weights[a.bank.active]) == 0.3).all(axis=-1).sum())
     assert clipped >= 50  # rules whose every consequent sits at the limit (observed 127)
+    assert flips <= 1  # observed 0
 
 
 @needs_numba
@@ -186,18 +200,26 @@ def test_evolving_karnik_mendel_with_the_normalised_rate(p):
     kw["at_capacity"] = options.pop("at_capacity")
     ref = EvolvingParameters(base=FuzzyParameters(kernel="numpy", **kw), **options)
     ker = EvolvingParameters(base=FuzzyParameters(kernel="numba", **kw), **options)
+    from roundoff import cycle_bounds, within
+
     vec_ref = vec_ker = ref.new_bank().pack()
     act_ref = act_ker = np.zeros(6)
-    changes = []
+    changes, fed, flips = [], 0, 0  # fed: self-fed cycles (tests/roundoff.py)
     for _ in range(200):
         x, sigma = rng.normal(scale=1.5, size=(1, 2)), rng.normal(scale=0.3, size=(1, 3))
         xi = rng.normal(size=(1, p - 1))
         a = evolving_step_packed(vec_ref, act_ref, x, sigma, xi, ref)
         b = evolving_step_packed(vec_ker, act_ker, x, sigma, xi, ker)
-        np.testing.assert_array_equal(b.change, a.change)
-        for name in ("vector", "activity", "y", "k_d"):
-            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12,
-                                       atol=1e-12, err_msg=name)
-        vec_ref, act_ref, vec_ker, act_ker = a.vector, a.activity, b.vector, b.activity
+        if np.array_equal(b.change, a.change):
+            banks = [RuleBank.unpack(v, 1, 6, 2, ref.weight_width) for v in (vec_ref, a.vector)]
+            bank, y = cycle_bounds(banks, x, sigma, xi, cycles=fed + 1)
+            for name, bound in (("vector", bank), ("activity", bank), ("y", y), ("k_d", bank)):
+                within(getattr(b, name), getattr(a, name), bound, name)
+            fed += 1
+        else:  # a decision at its threshold after accumulated round-off: resynchronise
+            flips, fed = flips + 1, 0
+        vec_ref, act_ref = a.vector, a.activity
+        vec_ker, act_ker = (b.vector, b.activity) if fed else (a.vector, a.activity)
         changes.append(int(a.change[0]))
+    assert flips <= 1  # observed 0
     assert changes.count(1) >= 5 and changes.count(-1) >= 1, changes
