@@ -27,20 +27,38 @@ from sot2_drake.experiments.bench.common import bench_model  # noqa: E402
 from sot2_drake.systems.model_tree import tree_arrays, unsupported  # noqa: E402
 from sot2_drake.systems.smc import ArmModel  # noqa: E402
 
-TOLERANCE = 1e-12
+TOLERANCE = 1.0
+"""_worst_relative_gap is a fraction of the round-off bound (tests/roundoff.py): at most 1."""
 
 
 def _worst_relative_gap(model: ArmModel, seed: int, samples: int = 40) -> float:
+    """The largest |compiled − Drake| over random states, as a fraction of the round-off
+    bound n·eps·scale: n = 32 rounded operations per body of the chain (its spatial velocity,
+    acceleration and force, each a few 3-term sums of products, and the joint's projection,
+    outward and back), the scale the magnitude of the terms summed into τ: |M|·|a|, the
+    velocity products max|M|·‖v‖², |g| and the friction (not |τ|, which they may cancel)."""
     rng = np.random.default_rng(seed)
     n, worst = model.num_joints, 0.0
     for _ in range(samples):
         q, v, a = rng.normal(0.0, 2.0, (3, n))
         v[rng.random(n) < 0.2] = 0.0  # sgn(0) = 0 on some joints
-        reference = model.drake_inverse_dynamics(q, v, a)
-        compiled = model.inverse_dynamics(q, v, a)
-        worst = max(worst, float(np.max(np.abs(compiled - reference))
-                                 / (1.0 + np.max(np.abs(reference)))))
+        worst = max(worst, _relative_gap(model, q, v, a))
     return worst
+
+
+def _relative_gap(model: ArmModel, q, v, a) -> float:
+    """One state's |compiled − Drake| as a fraction of the bound (see _worst_relative_gap)."""
+    from roundoff import EPS
+
+    plant, context = model.plant, model.context.Clone()
+    plant.SetPositions(context, q)
+    inertia = np.abs(plant.CalcMassMatrix(context))
+    damping = model.tree.damping if model.tree is not None else 0.0
+    scale = (inertia @ np.abs(a) + inertia.max() * np.sum(v**2)
+             + np.abs(plant.CalcGravityGeneralizedForces(context))
+             + model.coulomb_friction + (model.viscous_friction + damping) * np.abs(v))
+    gap = np.abs(model.inverse_dynamics(q, v, a) - model.drake_inverse_dynamics(q, v, a))
+    return float(np.max(gap / (32 * plant.num_bodies() * EPS * scale)))
 
 
 @pytest.mark.parametrize("arm", ["paper_3dof", "chain_7dof"])
@@ -155,7 +173,10 @@ def test_tree_inverse_dynamics_of_one_pendulum_is_the_closed_form():
     for q, v, a in [(0.3, 1.0, -2.0), (-1.2, 0.0, 0.5), (2.5, -3.0, 0.0)]:
         tau = tree_inverse_dynamics(tree, np.array([q]), np.array([v]), np.array([a]))
         expected = mass * length**2 * a + mass * 9.81 * length * np.sin(q)
-        assert tau[0] == pytest.approx(expected, rel=1e-13, abs=1e-13)
+        from roundoff import EPS  # two bodies' chain on terms up to m l² |a| + m g l
+
+        bound = 64 * EPS * (mass * length**2 * abs(a) + mass * 9.81 * length)
+        assert tau[0] == pytest.approx(expected, rel=0, abs=bound)
 
 
 def test_refresh_tree_follows_a_changed_context():
@@ -169,5 +190,4 @@ def test_refresh_tree_follows_a_changed_context():
     assert not np.allclose(model.inverse_dynamics(q, v, a),
                            model.drake_inverse_dynamics(q, v, a), rtol=1e-6)
     model.refresh_tree()
-    np.testing.assert_allclose(model.inverse_dynamics(q, v, a),
-                               model.drake_inverse_dynamics(q, v, a), rtol=1e-12, atol=1e-12)
+    assert _relative_gap(model, q, v, a) < TOLERANCE
