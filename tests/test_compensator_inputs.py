@@ -51,11 +51,18 @@ def test_the_compiled_inputs_are_the_numpy_inputs(structure, inputs, regressors)
         *got, status = ci.form_inputs(x, x_d, a_d, system._map["matrix"], system._map["k_in"],
                                       structure == "whole_arm", np.zeros(3), EFFORT, False)
         assert status == ci.RUNNING
-        for name, mine, reference in zip(("features", "signal", "xi"), got, expected,
-                                         strict=True):
+        # a sequential sum of the 5n terms M_ij z_j against BLAS's order: within
+        # 5n·eps·Σ_j |M_ij z_j| (tests/roundoff.py); the same map on |M|, |z| lays the scales
+        # out as the inputs are (observed ≤ 4.4e-16 relative)
+        from roundoff import EPS, within
+
+        *scales, _ = ci.form_inputs(np.abs(x), np.abs(x_d), np.abs(a_d),
+                                    np.abs(system._map["matrix"]), system._map["k_in"],
+                                    structure == "whole_arm", np.zeros(3), EFFORT, False)
+        for name, mine, reference, scale in zip(("features", "signal", "xi"), got, expected,
+                                                scales, strict=True):
             assert mine.shape == reference.shape, name
-            # a sequential sum against BLAS: the last bit (observed ≤ 4.4e-16 relative)
-            np.testing.assert_allclose(mine, reference, rtol=4e-15, atol=1e-14, err_msg=name)
+            within(mine, reference, 5 * 3 * EPS * scale, name)
 
 
 def test_the_papers_inputs_are_exact():
@@ -126,8 +133,10 @@ def test_the_tracking_signals_are_their_definitions():
     expected = {"e": e, "e_dot": e_dot, "q": q, "q_dot": v, "q_d": q_d, "q_dot_d": v_d,
                 "q_ddot_d": a_d, "q_dot_r": v_d + LAMBDA * e, "q_ddot_r": a_d + LAMBDA * e_dot,
                 "s": LAMBDA * e + e_dot}
-    for kind in SIGNALS:
-        np.testing.assert_allclose(signal_matrix(kind, LAMBDA) @ z, expected[kind], rtol=1e-14,
-                                   atol=1e-14, err_msg=kind)
+    from roundoff import EPS, within
+
+    for kind in SIGNALS:  # 15 products summed (BLAS) against ≤ 3 roundings of the definition
+        matrix = signal_matrix(kind, LAMBDA)
+        within(matrix @ z, expected[kind], (15 + 3) * EPS * (np.abs(matrix) @ np.abs(z)), kind)
     with pytest.raises(ValueError, match="unknown signal 'x'"):
         signal_matrix("x", LAMBDA)
