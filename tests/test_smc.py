@@ -46,6 +46,30 @@ def closed_form_torque(x, x_d, a_d, lam, P, params=pm.DEFAULT_PARAMETERS):
     return H @ a_r + C @ v_r + pm.gravity_vector(q, params) + pm.friction_torque(v, params) + P * s
 
 
+def law_bound(model: ArmModel, x, x_d, a_d, lam, P) -> tuple[np.ndarray, np.ndarray]:
+    """Round-off bounds (tests/roundoff.py) of τ = H q̈_r + C q̇_r + G + F + P s and of s
+    evaluated two ways: τ's n = 32 per body of the chain (recursive Newton-Euler, as in
+    tests/test_inverse_dynamics_kernel.py) + 32 (a closed form's or the law's own sums), on
+    the scale of the terms summed, |H|·|q̈_r| + max|H|·‖q̇‖·‖q̇_r‖ + |G| + |F| + P|s|; s on
+    Λ(|q_d| + |q|) + |q̇_d| + |q̇|: as a row of products Λq_d − Λq + q̇_d − q̇ at most 7
+    roundings, as Λe + ė 4, 11 units u = eps/2 in all, within 8 eps."""
+    from roundoff import EPS
+
+    n = model.num_joints
+    q, v, q_d, v_d = x[:n], x[n:], x_d[:n], x_d[n:]
+    e, e_dot = q_d - q, v_d - v
+    s_scale = lam * (np.abs(q_d) + np.abs(q)) + np.abs(v_d) + np.abs(v)
+    context = model.context.Clone()
+    model.plant.SetPositions(context, q)
+    inertia = np.abs(model.plant.CalcMassMatrix(context))
+    terms = (inertia @ (np.abs(a_d) + lam * (np.abs(v_d) + np.abs(v)))
+             + inertia.max() * np.linalg.norm(v) * np.linalg.norm(v_d + lam * e)
+             + np.abs(model.plant.CalcGravityGeneralizedForces(context))
+             + np.abs(model.coulomb_friction) + np.abs(model.viscous_friction * v)
+             + P * np.abs(lam * e + e_dot))
+    return (32 * model.plant.num_bodies() + 32) * EPS * terms, 8 * EPS * s_scale
+
+
 def test_torque_law_matches_the_closed_form_with_the_christoffel_term():
     smc = make_smc()
     rng = np.random.default_rng(7)
@@ -56,10 +80,12 @@ def test_torque_law_matches_the_closed_form_with_the_christoffel_term():
         a_d = rng.uniform(-3, 3, 3)
         expected = closed_form_torque(x, x_d, a_d, lam, P)
         # the law on arrays (Drake's terms) and the compiled controller's update
+        from roundoff import within
+
+        bound, s_bound = law_bound(smc.model, x, x_d, a_d, lam, P)
         for torque, s in (smc.compute(x, x_d, a_d), sampled(smc, x, x_d, a_d)):
-            np.testing.assert_allclose(torque, expected, rtol=1e-10, atol=1e-9)
-            np.testing.assert_allclose(s, lam * (x_d[:3] - x[:3]) + x_d[3:] - x[3:],
-                                       atol=1e-12)
+            within(torque, expected, bound, "torque")
+            within(s, lam * (x_d[:3] - x[:3]) + x_d[3:] - x[3:], s_bound, "s")
 
 
 def test_the_models_inverse_dynamics_is_the_closed_form():
@@ -72,13 +98,15 @@ def test_the_models_inverse_dynamics_is_the_closed_form():
             q, v, a = rng.uniform(-np.pi, np.pi, 3), rng.uniform(-3, 3, 3), rng.uniform(-5, 5, 3)
             H, Cv, G = model.terms(q, v, v)
             expected = H @ a + Cv + G + model.friction(v)
-            np.testing.assert_allclose(model.inverse_dynamics(q, v, a), expected, rtol=1e-12,
-                                       atol=1e-9)
+            from roundoff import within  # q̈_r = a, q̇_r = q̇: the law's terms with P s = 0
+
+            bound, _ = law_bound(model, np.concatenate([q, v]), np.concatenate([q, v]), a, 0.0,
+                                 0.0)
+            within(model.inverse_dynamics(q, v, a), expected, bound, "terms")
             if scale == 1.0:
                 closed = (pm.mass_matrix(q) @ a + pm.coriolis_matrix(q, v) @ v
                           + pm.gravity_vector(q) + pm.friction_torque(v))
-                np.testing.assert_allclose(model.inverse_dynamics(q, v, a), closed, rtol=1e-9,
-                                           atol=1e-8)
+                within(model.inverse_dynamics(q, v, a), closed, bound, "closed form")
 
 
 def test_the_christoffel_term_is_not_the_plain_coriolis_product():
@@ -95,9 +123,11 @@ def test_model_mass_scale_scales_the_model():
     x_d = np.array([0.35, 0.1, -0.3, 0.4, 0.0, 0.2])
     a_d = np.array([0.2, -0.1, 0.3])
     torque, _ = heavy.compute(x, x_d, a_d)
-    expected = closed_form_torque(x, x_d, a_d, np.array([4.0, 5, 6]), np.array([40.0, 50, 60]),
-                                  params)
-    np.testing.assert_allclose(torque, expected, rtol=1e-10, atol=1e-9)
+    lam, P = np.array([4.0, 5, 6]), np.array([40.0, 50, 60])
+    expected = closed_form_torque(x, x_d, a_d, lam, P, params)
+    from roundoff import within
+
+    within(torque, expected, law_bound(heavy.model, x, x_d, a_d, lam, P)[0], "torque")
 
 
 @pytest.mark.parametrize(
@@ -177,10 +207,13 @@ def test_the_compiled_controller_samples_the_reference_law(arm, kind, tmp_path):
         a_d = rng.uniform(-3, 3, n)
         torque, s = sampled(compiled, x, x_d, a_d)
         expected_torque, expected_s = sampled(reference, x, x_d, a_d)
-        scale = max(1.0, np.abs(expected_torque).max())
         # observed ≤ 1.4e-14 relative (the paper arm, torques up to ~700 N·m)
-        np.testing.assert_allclose(torque, expected_torque, rtol=0, atol=1e-13 * scale)
-        np.testing.assert_allclose(s, expected_s, rtol=0, atol=1e-13)
+        from roundoff import within
+
+        bound, s_bound = law_bound(model, x, x_d, a_d, gains["surface_gain"],
+                                   gains["feedback_gain"])
+        within(torque, expected_torque, bound, "torque")
+        within(s, expected_s, s_bound, "s")
 
 
 def leaf_systems(diagram) -> list:
@@ -234,8 +267,11 @@ def test_without_the_compiled_tree_the_drake_systems_controller_is_wired():
     model.tree = None
     fallback = make_sliding_mode_controller(model, 5.0, 50.0, 0.001)
     assert type(fallback) is SlidingModeControllerDiagram
-    for got, want in zip(sampled(fallback, x, x_d, a_d), expected, strict=True):
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    from roundoff import within
+
+    bounds = law_bound(model, x, x_d, a_d, 5.0, 50.0)
+    for got, want, bound in zip(sampled(fallback, x, x_d, a_d), expected, bounds, strict=True):
+        within(got, want, bound)
     with pytest.raises(ValueError, match="compiled law cannot model this arm.*Diagram"):
         SlidingModeController(model, 5.0, 50.0, 0.001)
 
@@ -257,12 +293,29 @@ def test_closed_loop_with_the_compiled_controller_is_the_reference_loop(monkeypa
     monkeypatch.setattr(controllers, "make_sliding_mode_controller",
                         SlidingModeControllerReference)
     reference = simulate(scenario)
-    for name in ("state", "tracking_error", "compensation", "smc_torque", "sliding_surface"):
-        # observed max |Δ| 1e-15 rad, rad/s; 8e-13 N·m of torques up to ~560 N·m
-        np.testing.assert_allclose(compiled.logs[name][1], reference.logs[name][1], rtol=0,
-                                   atol=1e-10, err_msg=name)
+    # observed max |Δ| 1e-15 rad, rad/s; 8e-13 N·m of torques up to ~560 N·m
+    assert_same_loop(compiled.logs, reference.logs, ("state", "tracking_error", "compensation",
+                                                     "smc_torque", "sliding_surface"),
+                     scenario.control_period)
     # the logged sample at t = 0 (before the first update) is τ(x(0)) too: the initialization
     assert np.abs(compiled.logs["smc_torque"][1][:, 0]).max() > 1.0
+
+
+def assert_same_loop(got, want, names, period: float) -> float:
+    """The logs of two closed loops whose controllers agree to round-off (law_bound): each
+    loop feeds its own state back, its error dynamics are stable (no growth beyond the sum of
+    the periods' gaps), so after k control periods every log is within k times one period's
+    bound, 32·4 + 32 operations times eps times the log's largest magnitude (tests/roundoff.py);
+    returns the largest fraction of the bound used."""
+    from roundoff import EPS, within
+
+    used = 0.0
+    for name in names:
+        times, values = want[name]
+        periods = np.round(times / period) + 1
+        scale = np.abs(values).max(axis=1, keepdims=True)
+        used = max(used, within(got[name][1], values, 160 * EPS * periods * scale, name))
+    return used
 
 
 def compiled_smc(scenario):
@@ -287,9 +340,9 @@ def test_closed_loop_with_the_drake_systems_controller_is_the_compiled_loop(
                         SlidingModeControllerDiagram)
     assert type(compiled_smc(scenario)) is SlidingModeControllerDiagram
     diagram = simulate(scenario)
-    for name in ("state", "tracking_error", "compensation", "smc_torque"):
-        np.testing.assert_allclose(compiled.logs[name][1], diagram.logs[name][1], rtol=0,
-                                   atol=1e-10, err_msg=name)
+    assert_same_loop(compiled.logs, diagram.logs,
+                     ("state", "tracking_error", "compensation", "smc_torque"),
+                     scenario.control_period)
 
 
 def test_a_discrete_plant_gets_the_first_command_in_its_first_step(monkeypatch):
@@ -302,8 +355,8 @@ def test_a_discrete_plant_gets_the_first_command_in_its_first_step(monkeypatch):
     monkeypatch.setattr(controllers, "make_sliding_mode_controller",
                         SlidingModeControllerReference)
     reference = simulate(scenario)
-    np.testing.assert_allclose(compiled.logs["state"][1], reference.logs["state"][1], rtol=0,
-                               atol=1e-12)  # observed 0 to 1e-16
+    assert_same_loop(compiled.logs, reference.logs, ("state",),
+                     scenario.control_period)  # observed 0 to 1e-16
 
 
 @pytest.fixture(scope="module")
@@ -334,7 +387,11 @@ def test_the_plant_receives_the_controller_torque(on_reference_run):
     # controller forms s in a MatrixGain: observed 1.3e-15; |s| ≲ 2e-3 here, so a tolerance
     # like 5e-2 would pass an all-zero log).
     surface = 5.0 * error[:3] + error[3:]
-    np.testing.assert_allclose(s[:, 1:], surface[:, :-1], rtol=0.0, atol=1e-13)
+    from roundoff import EPS, within  # s's round-off: law_bound's, on Λ(|q_d| + |q|) + …
+
+    x, x_d = on_reference_run.logs["state"][1], on_reference_run.logs["desired_state"][1]
+    scale = 5.0 * (np.abs(x[:3]) + np.abs(x_d[:3])) + np.abs(x[3:]) + np.abs(x_d[3:])
+    within(s[:, 1:], surface[:, :-1], 8 * EPS * scale[:, :-1], "s")
     assert np.all(s[:, 0] == 0.0) and np.abs(s).max() > 1e-4
 
 
