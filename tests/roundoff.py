@@ -95,3 +95,14 @@ def cycle_bounds(banks: Sequence, x, sigma, xi=None, cycles: int = 1) -> tuple[f
     regressors = 1.0 + float(np.abs(xi).sum(axis=-1).max(initial=0.0))
     factor = n * max(cycles, 1) * EPS
     return factor * max(magnitudes), factor * (1.0 + exponent) * weight * regressors
+
+
+def block_bound(values, operations: int, cycles: int = 1) -> float:
+    """operations · cycles · eps · the largest magnitude in ``values`` (an array, or a list of
+    arrays and numbers: the operands): the bound of a block of state compared as a whole (its
+    entries combine with one another, so the block's largest magnitude is the scale of each),
+    after ``cycles`` self-fed cycles."""
+    parts = values if isinstance(values, list | tuple) else [values]
+    scale = max((float(np.abs(np.asarray(part, dtype=float)).max(initial=0.0))
+                 for part in parts), default=0.0)
+    return operations * max(cycles, 1) * EPS * scale

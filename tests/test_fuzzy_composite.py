@@ -460,7 +460,7 @@ def test_the_compensator_fits_the_residual_it_measures():
     bank, activity, covariance = params.new_bank(), np.zeros((1, 5)), params.new_covariance()
     fit = np.zeros_like(bank.weights)
     before = None
-    for _ in range(30):
+    for cycle in range(30):
         x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
         tau = rng.normal(scale=20.0, size=3)
         for name, value in (("estimated_state", x), ("desired_state", x_d),
@@ -478,13 +478,19 @@ def test_the_compensator_fits_the_residual_it_measures():
         features, signal = system.network_input(x, x_d, a_d)
         expected = evolving_step(bank, activity, features, signal,
                                  system.regressor_input(x, x_d, a_d), params, composite=sample)
+        # each side fed its own state back for cycle + 1 periods (tests/roundoff.py); the
+        # fitted consequents enter y beside the bank's, on their own scale
+        from roundoff import cycle_bounds, within
+
+        xi = system.regressor_input(x, x_d, a_d)
+        banks, ys = cycle_bounds([bank, expected.bank], features, signal, xi, cycle + 1)
+        fitted = max(1.0, float(np.abs(fit).max()), float(np.abs(expected.fit).max()))
         bank, activity = expected.bank, expected.activity
         covariance, fit = expected.covariance, expected.fit
         before = (x, x_d, a_d)
-        np.testing.assert_allclose(system.rule_bank(context).weights, bank.weights,
-                                   rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(system.GetOutputPort("compensation").Eval(context),
-                                   expected.y[0], rtol=1e-10, atol=1e-10)
+        within(system.rule_bank(context).weights, bank.weights, banks, "weights")
+        within(system.GetOutputPort("compensation").Eval(context), expected.y[0],
+               ys + banks * fitted * (1.0 + np.abs(xi).sum()), "y")
     assert bank.num_rules[0] > 1
     assert not np.allclose(covariance, params.new_covariance())  # the fit ran
     assert np.abs(fit).max() > 0
@@ -524,7 +530,7 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
     reference = ResidualSampler(3, compiled.width, compiled.regressors, 0.001, mode, tau)
     rng = np.random.default_rng(21)
     memory = {"compiled": compiled.initial(), "numpy": reference.initial()}
-    samples = 0
+    samples, previous = 0, reference.initial()
     for k in range(40):
         x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
         features, _ = system.network_input(x, x_d, a_d)
@@ -535,13 +541,22 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
             memory[name], out[name] = sampler.step(memory[name], x, features, xi, applied,
                                                    arm.inverse_dynamics,
                                                    system._realized_regressors)
-        np.testing.assert_allclose(memory["compiled"], memory["numpy"], rtol=1e-15, atol=0.0)
+        # the memory: copies and a first-order filter (3 roundings of the entries it blends);
+        # the samples: the model's torque (recursive Newton-Euler, 32 per body + 32, as in
+        # tests/test_inverse_dynamics_kernel.py) and the realized regressors' sums, each on its
+        # block's scale (tests/roundoff.py)
+        from roundoff import EPS, block_bound, within
+
+        within(memory["compiled"], memory["numpy"],
+               4 * EPS * (np.abs(memory["numpy"]) + np.abs(previous)), "memory")
         assert (out["compiled"] is None) == (out["numpy"] is None)
         if out["numpy"] is not None:
             samples += 1
             for mine, oracle in zip(out["compiled"], out["numpy"], strict=True):
-                np.testing.assert_allclose(np.reshape(mine, -1), np.reshape(oracle, -1),
-                                           rtol=1e-13, atol=1e-12)
+                within(np.reshape(mine, -1), np.reshape(oracle, -1),
+                       block_bound([oracle, 1.0, *(applied if applied is not None else [])],
+                                   160), "sample")
+        previous = memory["numpy"]
     assert samples >= 35
 
 
@@ -637,14 +652,18 @@ def test_a_model_the_compiled_dynamics_cannot_read_runs_step_by_step():
         assert drake_side._period_arguments is None
         contexts = [system.CreateDefaultContext() for system in (fused, drake_side)]
         rng = np.random.default_rng(4)
-        for _ in range(30):
+        from roundoff import block_bound, within
+
+        for period in range(30):
             x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
             tau = rng.normal(scale=20.0, size=3)
             (memory, *_), (drake_memory, *_) = step_in_lockstep(
                 (fused, drake_side), contexts, {
                     "estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
                     "applied_torque": tau})
-            np.testing.assert_allclose(memory, drake_memory, rtol=1e-9, atol=1e-9)
+            # the two models' torques (32 per body + 32 operations, tests/roundoff.py) enter
+            # the fit each side feeds back: period + 1 periods of round-off on the block
+            within(memory, drake_memory, block_bound(drake_memory, 160, period + 1), "memory")
     finally:
         arm.tree = tree
 
