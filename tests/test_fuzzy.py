@@ -251,14 +251,17 @@ def test_exact_gradient_step_is_eta_times_jacobian_transpose_error(reducer):
     grads = output_gradients(bank, x, p)
     res = step(bank, x, e, p)
     assert np.all(res.change == 0)
-    np.testing.assert_allclose(res.y, network_output(bank, x, p), rtol=1e-12)
+    from roundoff import cycle_bounds, within  # the cycle (compiled) against NumPy's einsum
+
+    banks, ys = cycle_bounds([bank, res.bank], x, e)
+    within(res.y, network_output(bank, x, p), ys, "y")
     dc = 0.03 * np.einsum("bvrd,bv->brd", grads.centers, e)
     ds = 0.02 * np.einsum("bvrd,bv->brd", grads.widths, e)
     dw = 0.05 * np.einsum("bvrk,bv->brk", grads.weights, e)
-    np.testing.assert_allclose(res.bank.centers, bank.centers + dc, rtol=1e-12, atol=1e-14)
+    within(res.bank.centers, bank.centers + dc, banks, "centers")
     expect_s = np.maximum(bank.widths + ds, p.width_floor)
-    np.testing.assert_allclose(res.bank.widths, expect_s, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(res.bank.weights, bank.weights + dw, rtol=1e-12, atol=1e-14)
+    within(res.bank.widths, expect_s, banks, "widths")
+    within(res.bank.weights, bank.weights + dw, banks, "weights")
 
 
 def test_paper_gradient_step_matches_equation_38():
@@ -332,21 +335,24 @@ def test_zero_footprint_equals_type1_network(gradient, reducer):
         (bank.centers[b, :k].copy(), bank.widths[b, :k].copy(), bank.weights[b, :k].copy())
         for b, k in enumerate([5, 3])
     ]
-    for _ in range(40):
+    from roundoff import cycle_bounds, within  # each side fed back for 40 cycles
+
+    for cycle in range(40):
         x = rng.normal(size=(2, 4))
         e = rng.normal(scale=0.5, size=(2, 2))
         res = step(bank, x, e, p)
+        banks, ys = cycle_bounds([bank, res.bank], x, e, cycles=cycle + 1)
         for b in range(2):
             c2, s2, w2, y = type1_reference_step(
                 *ref[b], x[b], e[b], 0.05, 0.05, 0.1, p.width_floor, gradient == "exact"
             )
             ref[b] = (c2, s2, w2)
-            np.testing.assert_allclose(res.y[b], y, rtol=1e-10, atol=1e-12)
+            within(res.y[b], y, ys, "y")
         bank = res.bank
     for b, k in enumerate([5, 3]):
-        np.testing.assert_allclose(bank.centers[b, :k], ref[b][0], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(bank.widths[b, :k], ref[b][1], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(bank.weights[b, :k], ref[b][2], rtol=1e-10, atol=1e-12)
+        within(bank.centers[b, :k], ref[b][0], banks, "centers")
+        within(bank.widths[b, :k], ref[b][1], banks, "widths")
+        within(bank.weights[b, :k], ref[b][2], banks, "weights")
 
 
 # ------------------------------------------------------------------------------------------

@@ -50,17 +50,19 @@ def test_with_the_paper_options_it_is_the_paper_cycle(options):
                                       weight_limit=base.weight_limit)
         bank_a = bank_b = base.new_bank()
         activity = np.zeros((base.batch, base.max_rules))
-        for _ in range(60):
+        from roundoff import cycle_bounds, within  # both NumPy: the formulas' order differs
+
+        for cycle in range(60):
             x = rng.normal(scale=1.5, size=(base.batch, base.n_inputs))
             e = rng.normal(scale=0.3, size=(base.batch, base.n_outputs))
             paper = step(bank_a, x, e, base)
             mine = evolving_step(bank_b, activity, x, e, np.zeros((base.batch, 0)), evolving)
             np.testing.assert_array_equal(mine.change, paper.change)
             np.testing.assert_array_equal(mine.bank.active, paper.bank.active)
-            np.testing.assert_allclose(mine.y, paper.y, rtol=1e-11, atol=1e-12)
+            banks, ys = cycle_bounds([bank_a, paper.bank], x, e, cycles=cycle + 1)  # self-fed
+            within(mine.y, paper.y, ys, "y")
             for name in ("centers", "widths", "weights"):
-                np.testing.assert_allclose(getattr(mine.bank, name), getattr(paper.bank, name),
-                                           rtol=1e-11, atol=1e-12, err_msg=name)
+                within(getattr(mine.bank, name), getattr(paper.bank, name), banks, name)
             bank_a, bank_b, activity = paper.bank, mine.bank, mine.activity
 
 
@@ -231,8 +233,10 @@ def test_the_output_is_the_inference_of_the_post_structure_bank():
         new = result.bank
         structured = RuleBank(new.centers, new.widths, bank.weights, new.active, bank.q, 0)
         if not result.change[0]:  # unchanged structure: y is the pre-learning output
-            np.testing.assert_allclose(result.y, network_output(structured, x, params.base),
-                                       rtol=1e-12, atol=1e-12)
+            from roundoff import cycle_bounds, within
+
+            bound = cycle_bounds([bank, new], x, np.zeros((1, 2)))[1]
+            within(result.y, network_output(structured, x, params.base), bound, "y")
         bank, activity = result.bank, result.activity
 
 
