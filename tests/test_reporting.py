@@ -186,6 +186,7 @@ def test_paper_writes_every_run_before_the_tables(tmp_path, monkeypatch, capsys)
         records = fabricated(specs, {"t2": {0, 1}})
         times = np.linspace(0.0, 1.0, 5)
         records[0].logs = {"tracking_error": (times, np.ones((6, 5)))}
+        records[0].summary["max_abs_error"] = np.array([0.5, 0.25, 0.125])  # NumPy in JSON
         return records
 
     monkeypatch.setattr(paper, "run_grid", grid)
@@ -197,6 +198,7 @@ def test_paper_writes_every_run_before_the_tables(tmp_path, monkeypatch, capsys)
     runs = json.loads((out / "results.json").read_text())["runs"]
     assert len(runs) == 3 * len(paper.PAPER_CONTROLLERS) * 2
     assert sum(run["status"] == "diverged" for run in runs) == 3 * 2
+    assert runs[0]["max_abs_error"] == [0.5, 0.25, 0.125]
     table = (out / "table2.md").read_text()
     assert table in printed
     for row in rows_of(table, "(Table 2): whole run"):

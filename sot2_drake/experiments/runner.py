@@ -246,7 +246,7 @@ def save_runs(out: Path, header: dict[str, object], records: Sequence[RunRecord]
     results = out / "results.json"
     runs = [{**r.summary, "final_rules": r.summary.get("final_rules"),
              "max_rules_seen": r.summary.get("max_rules_seen")} for r in records]
-    results.write_text(json.dumps({**header, "runs": runs}, indent=2) + "\n")
+    results.write_text(json.dumps({**header, "runs": runs}, indent=2, default=_plain) + "\n")
     logged = [r for r in records if r.logs]
     if logged:
         (out / "logs").mkdir(exist_ok=True)
@@ -258,6 +258,12 @@ def save_runs(out: Path, header: dict[str, object], records: Sequence[RunRecord]
             out / "logs" / f"{record.scenario}_{record.controller}_seed{record.seed}_logs.npz",
             **arrays)
     return results
+
+
+def _plain(value: object) -> object:
+    """JSON for what a summary may hold besides plain types: NumPy scalars and arrays as
+    numbers and lists, anything else as its text (results.json is never lost to a type)."""
+    return value.tolist() if hasattr(value, "tolist") else str(value)
 
 
 def format_saved(format_table: Callable[..., str], path: Path, results: Path,
