@@ -302,20 +302,23 @@ def test_zero_footprint_equals_type1_network(reducer):
         (bank.centers[b, :k].copy(), bank.widths[b, :k].copy(), bank.weights[b, :k].copy())
         for b, k in enumerate([5, 3])
     ]
-    for _ in range(40):
+    from roundoff import cycle_bounds, within  # each side fed back for 40 cycles
+
+    for cycle in range(40):
         x = rng.normal(size=(2, 4))
         e = rng.normal(scale=0.5, size=(2, 2))
         res = step(bank, x, e, p)
+        banks, ys = cycle_bounds([bank, res.bank], x, e, cycles=cycle + 1)
         for b in range(2):
             c2, s2, w2, y = type1_reference_step(
                 *ref[b], x[b], e[b], 0.05, 0.05, 0.1, p.width_floor)
             ref[b] = (c2, s2, w2)
-            np.testing.assert_allclose(res.y[b], y, rtol=1e-10, atol=1e-12)
+            within(res.y[b], y, ys, "y")
         bank = res.bank
     for b, k in enumerate([5, 3]):
-        np.testing.assert_allclose(bank.centers[b, :k], ref[b][0], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(bank.widths[b, :k], ref[b][1], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(bank.weights[b, :k], ref[b][2], rtol=1e-10, atol=1e-12)
+        within(bank.centers[b, :k], ref[b][0], banks, "centers")
+        within(bank.widths[b, :k], ref[b][1], banks, "widths")
+        within(bank.weights[b, :k], ref[b][2], banks, "weights")
 
 
 # ------------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ def dot2(a, b):
 @_jit
 def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr):
     """In place: one firing-weighted RLS step of the first ``nr`` rules' fitted consequents
-    towards ``target`` (``fuzzy_composite.local_rls_update``, operation for operation)."""
+    towards ``target`` (``composite.local_rls_update``, operation for operation)."""
     nb = fit.shape[0]
     nw = fit.shape[2]
     np_ = scale.shape[0]
@@ -97,7 +97,7 @@ def _slot_prediction(fit, b, j, v, xis, scale, nm):
 def composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
                    global_forgetting, used):
     """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
-    ``(B, R+G, P, P)`` (``fuzzy_composite.composite_update``): ``order`` 0 the rules alone;
+    ``(B, R+G, P, P)`` (``composite.composite_update``): ``order`` 0 the rules alone;
     1 (global first) the global slot R a plain RLS step (activation 1, λ_0), then the rules
     towards what it leaves; 2 (local first) the rules towards ``target``, then the global slot
     towards what their firing-weighted prediction leaves. No rule from slot ``used`` on is

@@ -416,7 +416,7 @@ def _ensure_compiled() -> None:
     if "evolving" in _compiled:
         return
     if not AVAILABLE:
-        raise RuntimeError("fuzzy_evolving_kernel: numba is not installed")
+        raise RuntimeError("cycle: numba is not installed")
 
     def ro(ndim: int) -> Any:
         return _types.Array(_types.float64, ndim, "C", readonly=True)

@@ -123,7 +123,7 @@ def option_vectors(o, vectors):
     nd, nr, nm, np_ = o.inputs, o.rules, o.outputs, o.regressors
     cuts = np.cumsum(np.array([0, nd, nd, nd, nr + 1, nm, np_ * nm, np_]))
     if vectors.shape[0] != cuts[-1]:
-        raise ValueError("fuzzy_evolving_kernel: the option vectors do not match the options")
+        raise ValueError("cycle_kernel: the option vectors do not match the options")
     return (vectors[cuts[0]:cuts[1]], vectors[cuts[1]:cuts[2]], vectors[cuts[2]:cuts[3]],
             vectors[cuts[3]:cuts[4]], vectors[cuts[4]:cuts[5]], vectors[cuts[5]:cuts[6]],
             vectors[cuts[6]:cuts[7]])
@@ -201,27 +201,27 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
     br = nb * nr
     n = tail + br + nb + 1
     if vector.shape[0] != n:
-        raise ValueError("fuzzy_evolving_kernel: the packed vector does not match the parameters")
+        raise ValueError("cycle_kernel: the packed vector does not match the parameters")
     if activity.shape[0] != br:
-        raise ValueError("fuzzy_evolving_kernel: activity must have B·R entries")
+        raise ValueError("cycle_kernel: activity must have B·R entries")
     if x.shape[0] != nb or x.shape[1] != nd or sigma.shape[0] != nb or sigma.shape[1] != nm:
-        raise ValueError("fuzzy_evolving_kernel: x or sigma does not match the parameters")
+        raise ValueError("cycle_kernel: x or sigma does not match the parameters")
     if np_ > 1 and (xi.shape[0] != nb or xi.shape[1] != np_ - 1):
-        raise ValueError("fuzzy_evolving_kernel: xi does not match the parameters")
+        raise ValueError("cycle_kernel: xi does not match the parameters")
     theta, dsig, floor, log_k, limit, bound, scale = option_vectors(o, vectors)
     composite = o.composite
     npp = np_ * np_
-    order = o.fit_order  # fuzzy_composite.fit_order: 0, global or local first
+    order = o.fit_order  # composite.fit_order: 0, global or local first
     ng = 1 if order > 0 else 0  # the global fit's slot after the rules'
 
     brg = nb * (nr + ng)
     if composite and (cov_in.shape[0] != brg * npp or fit_in.shape[0] != brg * nw):
-        raise ValueError("fuzzy_evolving_kernel: covariances or fits do not match the bank")
+        raise ValueError("cycle_kernel: covariances or fits do not match the bank")
     if composite and has_target and (xs.shape[0] != nb or xs.shape[1] != nd
                                      or target.shape[0] != nb or target.shape[1] != nm
                                      or (np_ > 1 and (xis.shape[0] != nb
                                                       or xis.shape[1] != np_ - 1))):
-        raise ValueError("fuzzy_evolving_kernel: the composite sample does not match")
+        raise ValueError("cycle_kernel: the composite sample does not match")
     mode = o.reducer
     km = mode == _KM
     novelty = o.novelty
@@ -242,7 +242,7 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
 
     head = n + br + nb * nm + 2 * nb
     if out.shape[0] != head + (brg * (npp + nw) if composite else 0):
-        raise ValueError("fuzzy_evolving_kernel: out does not match the parameters")
+        raise ValueError("cycle_kernel: out does not match the parameters")
     if composite:
         cov = out[head : head + brg * npp].reshape((nb, nr + ng, np_, np_))
         fit = out[head + brg * npp :].reshape((nb, nr + ng, nw))
@@ -301,7 +301,7 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
     wt = np.empty((nb, nr, nw)) if composite else w
     vals = wt if np_ == 1 else np.zeros((nb, nr, nm))
 
-    # The composite fit first, on the bank as it came (fuzzy_evolving.evolving_step).
+    # The composite fit first, on the bank as it came (cycle.evolving_step).
     if composite and has_target and not frozen:
         any_rule = False
         for b in range(nb):

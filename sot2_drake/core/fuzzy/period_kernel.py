@@ -5,7 +5,7 @@ Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the n
 period's sample (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`) and its residual
 r̂ = τ_applied − model(q, q̇_mid, q̈) (:func:`~sot2_drake.core.inverse_dynamics_kernel.
 packed_inverse_dynamics`), then runs the self-evolving cycle
-(``fuzzy_evolving_loops.evolving_kernel_into``) — the same compiled functions the separate
+(``cycle_kernel.evolving_kernel_into``) — the same compiled functions the separate
 calls run, so the results are those of the separate path to the last bit. One call instead of
 five saves their Python glue and the dispatch of each (docs/performance.md has the figures).
 The NumPy reference of every step stays where it is.
@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from sot2_drake.core import inverse_dynamics_kernel
-from sot2_drake.core.fuzzy import cycle, inputs_kernel, sample_kernel
 from sot2_drake.core.fuzzy.cycle_kernel import evolving_kernel_into
+from sot2_drake.core.fuzzy.inference import cycle, inputs_kernel, sample_kernel
 from sot2_drake.core.fuzzy.inputs_kernel import form_inputs
 from sot2_drake.core.fuzzy.sample_kernel import sample_step
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics

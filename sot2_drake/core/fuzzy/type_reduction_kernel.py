@@ -13,7 +13,7 @@ largest down, exactly as NumPy's ``cumsum`` does, the first minimum (maximum) ta
 ``np.argmin`` (``np.argmax``) takes it (a NaN candidate wins), a switch point whose
 denominator is not > 0 excluded, and ``y_l = y_r = NaN`` where every firing level is zero;
 the switch point whose firing levels make the activations is the first one within
-``fuzzy_types.KM_TIE·max|ω|`` of the optimum (ties, as the oracle breaks them). So
+``network.KM_TIE·max|ω|`` of the optimum (ties, as the oracle breaks them). So
 the interval equals the oracle's bit for bit on the same firing levels (the Karnik–Mendel
 iterations and EIASC converge to this same interval; enumerating is exact, needs no iteration
 count and keeps ties — equal consequents, equal lower and upper firing, one rule — the

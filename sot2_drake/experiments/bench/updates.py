@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 from pydrake.systems.framework import Context, Diagram
 
-from sot2_drake.core.fuzzy import period_kernel
-from sot2_drake.core.fuzzy.inference import network_output
+from sot2_drake.core.fuzzy.inference import network_output, period_kernel
 from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
 from sot2_drake.core.fuzzy_learning import step
 from sot2_drake.core.sliding_mode_kernel import sliding_mode_period
