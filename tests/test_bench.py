@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sot2_drake.cli import main
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters
 from sot2_drake.core.fuzzy_types import numba_available
 from sot2_drake.experiments.bench import common, evolving, inference, report, scaling, updates
 from sot2_drake.scenario.schema import load_scenario
@@ -77,9 +78,20 @@ def test_quick_bench_update_costs(quick):
             assert r["max_rules"] >= r["active_rules"]
     for row in results["update_ratios"]:
         assert all(positive(v) for k, v in row.items() if k not in ("arm", "active_rules"))
-    for name in ("t2", "smc"):
-        part = results["breakdown"][name]
-        assert positive(part["whole_median_us"]) and positive(part["direct_call_median_us"])
+    # the paper preset's compiled period alone, beside its whole update and its core cycle
+    for arm in common.ARMS:
+        for controller in ("t2", "t1"):
+            assert all((controller, arm, k, "period") in seen for k in common.ACTIVE_RULES)
+        assert not any(("t2_numpy", arm, k, "period") in seen for k in common.ACTIVE_RULES)
+    t2 = results["breakdown"]["t2"]
+    assert positive(t2["whole_median_us"]) and positive(t2["period_median_us"])
+    assert positive(t2["forward_pass_alone_us"])
+    assert [p["part"] for p in t2["parts"]] == [*updates.T2_PARTS, updates.T2_REST]
+    rest = t2["parts"][-1]["median_us"]
+    assert rest == pytest.approx(max(t2["whole_median_us"] - t2["period_median_us"], 0.0))
+    smc = results["breakdown"]["smc"]
+    assert positive(smc["whole_median_us"]) and positive(smc["direct_call_median_us"])
+    for part in (t2, smc):
         assert all(p["median_us"] >= 0 and math.isfinite(p["share"]) for p in part["parts"])
     assert positive(results["breakdown"]["smc"]["compiled_whole_median_us"])
     assert positive(results["breakdown"]["smc"]["drake_systems_whole_median_us"])
@@ -124,9 +136,10 @@ def test_quick_bench_closed_loop(quick):
         stats = longest[name]
         assert stats["updates"] >= loop["duration_s"] / 0.001 - 1
         assert positive(stats["max_us"]) and stats["max_us"] >= stats["median_us"] > 0
-    # the SMC also samples at initialization: one more update, summed into the first period's
-    assert longest["smc"]["updates"] == longest["compensator"]["updates"] + 1
-    assert longest["smc_plus_compensator"]["updates"] == longest["compensator"]["updates"]
+    # the run stepped one period at a time, each controller's update evaluated before each
+    periods = round(loop["duration_s"] / 0.001)
+    for name in ("compensator", "smc", "smc_plus_compensator", "whole_period"):
+        assert longest[name]["updates"] == periods
     # a period's two updates together take longer than either; a whole period holds both
     # (and the plant's integration)
     assert longest["smc_plus_compensator"]["median_us"] > longest["compensator"]["median_us"]
@@ -209,12 +222,30 @@ def test_without_pyit2fls_the_comparison_is_skipped_with_one_line(monkeypatch):
 
 
 def test_benchmark_banks_keep_their_structure():
+    """The paper preset's case: the one cycle's parameters, a bank of exactly K rules set into
+    the compensator, thresholds around its index, so no path changes the structure."""
     scenario = load_scenario(DIAGRAMS / common.SCENARIO_FILE)
+    assert scenario.fuzzy.preset == "paper"
     for type2 in (True, False):
         case = updates.compensator_case(scenario, 3, type2, 10, 20, seed=0)
-        assert int(case.bank.num_rules[0]) == 10
+        assert isinstance(case.params, EvolvingParameters)
+        assert (case.params.growth, case.params.pruning) == ("index", "index")
+        assert int(case.bank.num_rules[0]) == 10 and case.params.base.max_rules == 20
+        assert case.bank.weights.shape == (1, 20, case.params.weight_width)
+        held = case.compensator.rule_bank(case.compensator.GetMyContextFromRoot(case.context))
+        np.testing.assert_array_equal(held.pack(), case.bank.pack())
         case.check_structure()
-        assert case.params.alpha_grow < case.core_update().k_d[0] < case.params.alpha_prune
+        result = case.core_update()
+        base = case.params.base
+        assert base.alpha_grow < result.k_d[0] < base.alpha_prune
+        assert np.all(np.isfinite(result.y)) and np.any(result.y != 0)
+        if numba_available():
+            # the compiled period alone gives what the Drake-dispatched update gives
+            memory = case.period()
+            values = case.simulator_update()
+            output = memory[case.compensator.learning_slice("output")]
+            np.testing.assert_allclose(output, values.get_vector(1).value(), rtol=0, atol=0)
+            np.testing.assert_allclose(output, result.y.reshape(-1), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.skipif(not HAVE_ROBOTS, reason="example-robot-data is not installed")
@@ -280,3 +311,24 @@ def test_targets_on_hand_made_results():
     assert targets["IT2 inference speed-up over pyit2fls"]["met"] is None
     longest = [t for name, t in targets.items() if name.startswith("longest")]
     assert longest and all(t["met"] is None for t in longest)
+
+
+def test_the_bench_reads_no_private_names_of_other_objects():
+    """The bench times public calls only: no ``obj._name`` but on ``self`` (its own systems),
+    nothing assigned over another object's attribute of that kind, no import of a removed or
+    test-only module."""
+    import ast
+
+    package = ROOT / "sot2_drake" / "experiments" / "bench"
+    found = []
+    for path in sorted(package.glob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                    and not node.attr.startswith("__")
+                    and not (isinstance(node.value, ast.Name) and node.value.id == "self")):
+                found.append(f"{path.name}:{node.lineno}: .{node.attr}")
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert not node.module.endswith(("fuzzy_learning", "fuzzy_kernel",
+                                                 "paper_cycle_oracle")), (path.name, node.module)
+    assert found == []

@@ -17,25 +17,34 @@ machine hit all cases alike, and ratios are taken between cases of the same run)
      Simulator (Diagram → LeafSystem → the Python callback, its input-port ``Eval`` s through the
      diagram and its ``DiscreteValues`` writes). The update is computed, not applied, so the
      context, and with it the rule bank, is the same at every repetition.
-   * ``core``: the step alone, ``fuzzy.step`` on arrays (``SlidingModeController.compute``
-     for the SMC). ``t1``/``t2`` use the compiled kernel (``kernel: auto``); ``t2_numpy`` is
+   * ``core``: the cycle alone on arrays, ``evolving_step_packed`` on the packed bank (the
+     SMC's law for the SMC). ``t1``/``t2`` run scenario 5.2's ``preset: paper`` (the one
+     self-evolving cycle with the paper's options: growth and pruning on the index, learning
+     from e, constant consequents) on the compiled kernel (``kernel: auto``); ``t2_numpy`` is
      the same T2 network on the NumPy reference path (``kernel: numpy``), measured in the same
      run: the before/after of the kernel.
+   * ``period``: the compensator's compiled period alone
+     (``FuzzyCompensator.period_call``: the inputs, the checks, one cycle, on the memory the
+     context holds); simulator − period is Drake's dispatch and the adapter around it.
 
    Banks hold exactly K active rules (filled directly: centres near the input, widths near
-   θ_M, random consequents, ``cycle`` = 5000) in a capacity R = max(K, the scenario's
-   ``max_rules``). The growth/pruning thresholds are set to α1 = k_d/2 and α2 = (1 + k_d)/2
-   around the index k_d of that bank and input, so no timed update changes the structure; this
-   is checked after timing (``change == 0`` and ``num_rules == K``).
-   A decomposition of the 3-DOF, 10-rule T2 update (and of the 3-DOF SMC update) into its parts
-   says where the time goes.
+   θ_M, random consequents, ``cycle`` = 5000; ``params.new_bank()`` set into the compensator
+   with ``set_rule_bank``) in a capacity R = max(K, the scenario's ``max_rules``). The
+   growth/pruning thresholds are set to α1 = k_d/2 and α2 = (1 + k_d)/2 around the index k_d of
+   that bank and input, so no timed update changes the structure; this is checked after timing
+   (``change == 0`` and ``num_rules == K``, every path).
+   A breakdown of the 3-DOF, 10-rule T2 update (its input ports' ``Eval``, the compiled period
+   alone, the rest: Drake's dispatch and the adapter) and of the 3-DOF Python SMC update says
+   where the time goes. Every timed call is public: no private attribute of a system is read
+   and nothing is patched.
 2. **Closed loop** of scenario 5.2 (``diagrams/paper_5_2_jitter_interference.yaml``): the
    real-time factor of ``smc``, ``t2`` and ``idc`` over rounds of (smc, t2, idc) (the order
    rotates each round; medians reported) and t2's wall time over idc's per round. One more t2
-   run wraps ``FuzzyCompensator._update`` (patched for the systems of that run only) to record
-   every update's wall and thread-CPU time, and each whole period (one compensator update's
-   start to the next): the longest, against the paper's 2 ms, with the garbage collections
-   that fell inside it. ``idc`` (Drake's InverseDynamicsController, no Python system in its
+   run is stepped one control period at a time: each whole period (``Simulator.AdvanceTo``)
+   and, before it, the compensator's and the SMC's update evaluated at the state the period's
+   own update sees (``EvalUniquePeriodicDiscreteUpdate`` on the live context), wall and
+   thread-CPU time: the longest, against the paper's 2 ms, with the garbage collections that
+   fell inside it. ``idc`` (Drake's InverseDynamicsController, no Python system in its
    diagram) is the floor every row is divided by.
 3. **IT2 inference against pyit2fls** (optional: ``pip install 'sot2-drake[bench]'``): the same
    rule base as a pyit2fls ``IT2TSK`` (``IT2FS_Gaussian_UncertStd`` memberships with standard

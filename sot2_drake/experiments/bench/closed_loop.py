@@ -4,6 +4,7 @@ the longest updates, garbage-collector pauses), interleaved rounds."""
 from __future__ import annotations
 
 import gc
+import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -11,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 import sot2_drake.systems.controllers as controllers
 from sot2_drake.experiments.bench.common import (
@@ -19,44 +22,89 @@ from sot2_drake.experiments.bench.common import (
     BenchSettings,
     closed_loop_scenario,
 )
+from sot2_drake.scenario.divergence import divergence_monitor
 from sot2_drake.scenario.loggers import SUMMARY_LOGS
-from sot2_drake.scenario.wiring import build_diagram, simulate
+from sot2_drake.scenario.plant_side import run_segments
+from sot2_drake.scenario.schema import Scenario
+from sot2_drake.scenario.wiring import BuiltDiagram, build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.controllers import CONTROLLERS
-from sot2_drake.systems.smc import SlidingModeController, SlidingModeControllerDiagram
+from sot2_drake.systems.smc import (
+    SlidingModeController,
+    SlidingModeControllerDiagram,
+    latch_initial_samples,
+)
+
+Record = tuple[float, int, int, int, int]
+"""(simulated time, duration ns, start ns, thread CPU ns, thread CPU clock at the start)."""
 
 
-@contextmanager
-def timed_updates() -> Iterator[dict[str, list[tuple[float, int, int, int, int]]]]:
-    """Patches the compensator's and the compiled SMC's update callbacks (for systems built
-    inside the ``with``: a LeafSystem binds its callback when constructed) to record
-    (simulated time, duration ns, start ns, thread CPU ns, thread CPU clock at the start) of
-    every call; restores the classes after. A wall time well above the CPU time is time the
-    thread was not running (preempted)."""
-    records: dict[str, list[tuple[float, int, int, int, int]]] = {"compensator": [], "smc": []}
-    clock, cpu = time.perf_counter_ns, time.thread_time_ns
-    patched = ((FuzzyCompensator, records["compensator"]),
-               (SlidingModeController, records["smc"]))
-    originals = [cls._update for cls, _ in patched]
+def timed_run(scenario: Scenario, built: BuiltDiagram) -> tuple[dict[str, list[Record]], float]:
+    """Simulates ``built`` as :func:`~sot2_drake.scenario.wiring.simulate` does (the
+    simulator configuration, the seed, the initial state and samples, the divergence monitor,
+    the diagram frozen out of the collector) but one control period at a time, with public
+    calls only, recording:
 
-    def timed(original, log):
-        def update(self, context, discrete_state):
-            c0 = cpu()
-            t0 = clock()
-            original(self, context, discrete_state)
-            elapsed = clock() - t0
-            used = cpu() - c0
-            log.append((context.get_time(), elapsed, t0, used, c0))
+    - ``whole_period``: each ``Simulator.AdvanceTo`` over one period (the plant's
+      integration, the controllers' updates, the loggers: everything a period costs);
+    - ``compensator`` and ``smc``: before each period, the controller's update evaluated once
+      more, at the state the period's own update then sees (its
+      ``EvalUniquePeriodicDiscreteUpdate`` on the live context: Drake's dispatch into the
+      update, computed, not applied; the port values it reads stay cached for the period's
+      own update). The compiled SMC only: a Diagram of Drake systems has no one update.
 
-        return update
-
-    for (cls, log), original in zip(patched, originals, strict=True):
-        cls._update = timed(original, log)
+    Returns the records and the wall time of the loop (s). A wall time well above the CPU
+    time is time the thread was not running (preempted)."""
+    diagram, plant = built.diagram, built.plant
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    context = simulator.get_mutable_context()
+    diagram.SetRandomContext(context, RandomGenerator(scenario.seed))
+    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context),
+                                    built.initial_state())
+    latch_initial_samples(diagram, context)
+    diverged: list[tuple[float, str]] = []
+    if built.tracking_error is not None and scenario.metrics.divergence_bound != math.inf:
+        simulator.set_monitor(divergence_monitor(context, diagram, plant, built.tracking_error,
+                                                 scenario.metrics.divergence_bound, diverged))
+    probes = {}
+    for system in diagram.GetSystems():
+        if isinstance(system, FuzzyCompensator):
+            probes["compensator"] = system
+        elif isinstance(system, SlidingModeController):
+            probes["smc"] = system
+    updates = [(probe.EvalUniquePeriodicDiscreteUpdate, probe.GetMyContextFromRoot(context))
+               for probe in probes.values()]
+    records: dict[str, list[Record]] = {name: [] for name in probes}
+    records["whole_period"] = []
+    logs = [records[name] for name in probes]
+    periods, clock, cpu = records["whole_period"], time.perf_counter_ns, time.thread_time_ns
+    period = scenario.control_period
+    gc.collect()
+    gc.freeze()
+    start = time.perf_counter()
     try:
-        yield records
+        simulator.Initialize()
+        steps = int(round(scenario.duration / period))
+        segments = iter(run_segments(built.switches, scenario.duration))
+        until, action = next(segments)
+        for k in range(steps):
+            now = context.get_time()
+            for (evaluate, local), log in zip(updates, logs, strict=True):
+                c0, t0 = cpu(), clock()
+                evaluate(local)
+                log.append((now, clock() - t0, t0, cpu() - c0, c0))
+            c0, t0 = cpu(), clock()
+            simulator.AdvanceTo(min((k + 1) * period, until))
+            periods.append((now, clock() - t0, t0, cpu() - c0, c0))
+            if diverged:
+                break
+            if context.get_time() >= until and action is not None:
+                action(context)
+                until, action = next(segments)
     finally:
-        for (cls, _), original in zip(patched, originals, strict=True):
-            cls._update = original
+        gc.unfreeze()
+    return records, time.perf_counter() - start
 
 
 def _per_period_sum(*logs: list[tuple]) -> list[tuple]:
@@ -151,16 +199,6 @@ def _update_stats(log: list[tuple], period: float) -> dict[str, Any]:
     }
 
 
-def _periods(log: list[tuple]) -> list[tuple]:
-    """Each control period's whole wall and thread CPU time, from one compensator update's
-    start to the next (the plant's integration, the compiled SMC, the loggers and the
-    compensator: everything a period costs), as (time, ns, start, CPU ns) rows for
-    :func:`_update_stats`."""
-    return [(t, later - start, start, cpu_later - cpu_start)
-            for (t, _, start, _, cpu_start), (_, _, later, _, cpu_later)
-            in zip(log, log[1:], strict=False)]
-
-
 REFERENCE_SUFFIX = " (Drake-systems SMC)"
 """Closed-loop rows run with :func:`drake_systems_smc`: the SMC before it was one compiled
 LeafSystem."""
@@ -225,29 +263,26 @@ def bench_closed_loop(
         out["t2_over_smc"] = {"per_round": ratios, "median": float(np.median(ratios))}
     if "t2" in CONTROLLERS:
         scenario = closed_loop_scenario(path, "t2", duration)
-        with timed_updates() as records:
-            built = build_diagram(scenario, SUMMARY_LOGS)
+        built = build_diagram(scenario, SUMMARY_LOGS)
         with gc_pauses() as pauses:
-            result = simulate(scenario, built)
+            records, wall = timed_run(scenario, built)
         period = scenario.control_period
-        if not records["smc"]:  # an SMC that is a Diagram of Drake systems: nothing to wrap
-            del records["smc"]
-        records["smc_plus_compensator"] = _per_period_sum(*records.values())
+        whole = records.pop("whole_period")
+        records["smc_plus_compensator"] = _per_period_sum(
+            *(records[name] for name in ("compensator", "smc") if name in records))
         longest = {name: _update_stats(log_, period) for name, log_ in records.items()}
-        updates = records["compensator"]
-        longest["whole_period"] = _update_stats(_periods(updates), period)
-        loop = (updates[0][2], updates[-1][2] + updates[-1][1])  # the first and last update
-        for name in records:
-            longest[name]["share_of_wall"] = longest[name]["total_s"] / result.wall_time_s
-        longest["whole_period"]["share_of_wall"] = (
-            longest["whole_period"]["total_s"] / result.wall_time_s)
+        longest["whole_period"] = _update_stats(whole, period)
+        loop = (whole[0][2], whole[-1][2] + whole[-1][1])  # first start, last end
+        for name in longest:
+            longest[name]["share_of_wall"] = longest[name]["total_s"] / wall
+        records["whole_period"] = whole
         out["longest_update"] = {
-            "wall_s": result.wall_time_s,
-            "realtime_factor": result.realtime_factor,
+            "wall_s": wall,
+            "realtime_factor": duration / wall,
             "paper_budget_us": PAPER_UPDATE_BUDGET_US,
             **longest,
             "gc": _gc_stats(pauses, loop),
-            "gc_whole_simulate": _gc_stats(pauses),
+            "gc_whole_run": _gc_stats(pauses),
             "longest_updates": {name: _longest(log_, pauses) for name, log_ in records.items()},
         }
         log(f"bench: instrumented t2 run: longest compensator update "

@@ -13,7 +13,7 @@ import numpy as np
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import ConstantVectorSource
 
-from sot2_drake.core.fuzzy_learning import step
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
 from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
 from sot2_drake.core.paper_model import PaperArmParameters
 from sot2_drake.scenario.plant_config import MetricsConfig, PaperArmConfig, SerialChainConfig
@@ -137,18 +137,26 @@ def reference_state(n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
 
 
 def fill_bank(
-    params: FuzzyParameters, features: np.ndarray, active: int, rng: np.random.Generator
+    params: EvolvingParameters | FuzzyParameters, features: np.ndarray, active: int,
+    rng: np.random.Generator,
 ) -> RuleBank:
     """A bank with exactly ``active`` rules in its first slots: centres within ~θ_M of
-    ``features``, widths θ_M·U[0.8, 1.2], consequents N(0, 0.5²), ``cycle`` = BANK_CYCLE."""
-    if not 1 <= active <= params.max_rules:
-        raise ValueError(f"active rules must be in [1, {params.max_rules}], got {active}")
+    ``features``, widths θ_M·U[0.8, 1.2], consequents N(0, 0.5²), ``cycle`` = BANK_CYCLE.
+
+    With :class:`~sot2_drake.core.fuzzy_evolving.EvolvingParameters` (what a compensator
+    runs) the bank is ``params.new_bank()``, weights ``(B, R, P·m)``; with the inference
+    settings alone (:class:`~sot2_drake.core.fuzzy_types.FuzzyParameters`, for
+    ``network_output``) weights ``(B, R, m)``. With constant consequents (P = 1) both draw
+    the same bank from the same ``rng``."""
+    base = params.base if isinstance(params, EvolvingParameters) else params
+    if not 1 <= active <= base.max_rules:
+        raise ValueError(f"active rules must be in [1, {base.max_rules}], got {active}")
     bank = params.new_bank()
-    b, k, d, m = params.batch, active, params.n_inputs, params.n_outputs
-    theta = params.initial_width_vector
+    b, k, d, width = base.batch, active, base.n_inputs, bank.weights.shape[-1]
+    theta = base.initial_width_vector
     bank.centers[:, :k] = features[:, None, :] + rng.normal(0.0, 0.7, (b, k, d)) * theta
     bank.widths[:, :k] = theta * rng.uniform(0.8, 1.2, (b, k, d))
-    bank.weights[:, :k] = rng.normal(0.0, 0.5, (b, k, m))
+    bank.weights[:, :k] = rng.normal(0.0, 0.5, (b, k, width))
     bank.active[:, :k] = True
     bank.cycle = BANK_CYCLE
     return bank
@@ -166,17 +174,25 @@ def bench_model(arm: str) -> ControllerModel:
 
 
 def steady_parameters(
-    params: FuzzyParameters, bank: RuleBank, features: np.ndarray, error: np.ndarray
-) -> FuzzyParameters:
-    """``params`` with α1 = k_d/2 and α2 = (1 + k_d)/2 around the index k_d that ``step``
-    computes for this bank and input (k_d does not depend on the thresholds), so the step
-    changes no structure."""
-    kd = step(bank, features, error, params).k_d
+    params: EvolvingParameters, bank: RuleBank, features: np.ndarray, error: np.ndarray,
+    regressors: np.ndarray | None = None,
+) -> EvolvingParameters:
+    """``params`` with α1 = k_d/2 and α2 = (1 + k_d)/2 around the index k_d that one cycle
+    (:func:`~sot2_drake.core.fuzzy_evolving.evolving_step_packed`, a zero activity) computes
+    for this bank and input (k_d does not depend on the thresholds), so with growth and
+    pruning on the index (the paper preset) the cycle changes no structure.
+    ``regressors``: ξ, ``(B, P − 1)`` (none with constant consequents)."""
+    base = params.base
+    if regressors is None:
+        regressors = np.zeros((base.batch, params.n_regressors - 1))
+    activity = np.zeros(base.batch * base.max_rules)
+    kd = evolving_step_packed(bank.pack(), activity, features, error, regressors, params).k_d
     low, high = float(np.min(kd)), float(np.max(kd))
     alpha_grow, alpha_prune = 0.5 * low, 0.5 * (1.0 + high)
     if not (0.0 < alpha_grow < alpha_prune < 1.0):
         raise RuntimeError(f"bench: rule index {kd} leaves no room for the thresholds")
-    return dataclasses.replace(params, alpha_grow=alpha_grow, alpha_prune=alpha_prune)
+    steady = dataclasses.replace(base, alpha_grow=alpha_grow, alpha_prune=alpha_prune)
+    return dataclasses.replace(params, base=steady)
 
 
 def in_diagram(system: System, inputs: dict[str, np.ndarray]) -> tuple[Diagram, Context]:

@@ -98,7 +98,8 @@ def bench_pyit2fls(scenario: Scenario, settings: BenchSettings) -> dict[str, Any
     rng = np.random.default_rng(3)
     for arm, n, k in sizes:
         fuzzy = dataclasses.replace(scenario.fuzzy, max_rules=k)  # R = K: the same rule base
-        ours = {r: dataclasses.replace(fuzzy, type_reducer=r).parameters(n, True)[0]
+        # the inference settings of each reducer (what network_output reads)
+        ours = {r: dataclasses.replace(fuzzy, type_reducer=r).parameters(n, True)[0].base
                 for r in reducers}
         p = ours["karnik_mendel"]
         x0, x_d, _ = reference_state(n, rng)

@@ -136,20 +136,25 @@ def format_table(results: dict[str, Any]) -> str:
         "## 1. One controller update (µs)",
         "",
         "simulator: Drake-dispatched periodic update (EvalUniquePeriodicDiscreteUpdate in a "
-        "diagram with constant inputs); core: `fuzzy.step` / the SMC's law on arrays (smc: the "
+        "diagram with constant inputs); core: the cycle on arrays, `evolving_step_packed` "
+        "(t1/t2: the paper preset, i.e. the self-evolving cycle with the paper's options) / the "
+        "SMC's law on arrays (smc: the "
         "compiled `sliding_mode_period`; smc_diagram, smc_reference: `sliding_mode_law`). smc: the "
         "compiled SMC (one LeafSystem, one compiled call per update: what the scenarios wire); "
         "smc_diagram: the Diagram of Drake systems it replaced (and the fallback for arms the "
         "compiled dynamics cannot model); smc_reference: the Python LeafSystem before that, "
         "side by side. "
         "R = capacity, K = active rules; thresholds around k_d, no structural change (checked). "
-        "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after). "
+        "t1/t2: the compiled kernel; t2_numpy: the same T2 on the NumPy path (before/after); "
+        "compiled period: `FuzzyCompensator.period_call`, the compensator's one compiled call "
+        "of the period alone (simulator − it: Drake's dispatch and the adapter). "
         "panda_7dof: the real Panda's SMC (diagrams/robots/panda.yaml: its model, its P from "
         "smc.feedback_bandwidth) beside the 7-link chain; its T2 (the defaults, as its "
         "scenario runs it) is in the t2_default table.",
         "",
-        "| controller | arm | K | R | simulator median | simulator p99 | core median | core p99 |",
-        "|---|---|--:|--:|--:|--:|--:|--:|",
+        "| controller | arm | K | R | simulator median | simulator p99 | core median | core p99 "
+        "| compiled period median |",
+        "|---|---|--:|--:|--:|--:|--:|--:|--:|",
     ]
     updates = results["updates"]
     arms = list(ARMS) + [a for a in results["meta"].get("robot_arms", []) if a not in ARMS]
@@ -162,10 +167,13 @@ def format_table(results: dict[str, Any]) -> str:
                              path="core")
                 if sim is None or core is None:  # a real arm has smc and t2 rows only
                     continue
+                period = _find(updates, controller=controller, arm=arm, active_rules=k,
+                               path="period")
                 lines.append(
                     f"| {controller} | {arm} | {_f(k, 0) if k else '–'} | "
                     f"{_f(sim['max_rules'], 0) if k else '–'} | {_f(sim['median_us'])} | "
-                    f"{_f(sim['p99_us'])} | {_f(core['median_us'])} | {_f(core['p99_us'])} |"
+                    f"{_f(sim['p99_us'])} | {_f(core['median_us'])} | {_f(core['p99_us'])} | "
+                    f"{_f(period['median_us']) if period else '–'} |"
                 )
     defaults = [r for r in updates if r["controller"] == "t2_default"]
     if defaults:
@@ -199,24 +207,25 @@ def format_table(results: dict[str, Any]) -> str:
                      f"{_f(row['t2_simulator_over_core'], 2)} |")
     bd = results["breakdown"]
     lines += ["", f"### Where one update goes (T2: {bd['t2']['dof']} DOF, "
-              f"K = {bd['t2']['active_rules']}, R = {bd['t2']['max_rules']}; SMC: "
-              f"{bd['smc']['dof']} DOF): the callback's statements timed in sequence", "",
+              f"K = {bd['t2']['active_rules']}, R = {bd['t2']['max_rules']}, the paper preset: "
+              f"public calls timed interleaved with the whole update; SMC: {bd['smc']['dof']} "
+              f"DOF, the Python reference's statements timed in sequence)", "",
               "| update | part | median µs | share |", "|---|---|--:|--:|"]
     for name in ("t2", "smc"):
-        lines.append(f"| {name} | **whole update (simulator path)** | "
-                     f"{_f(bd[name]['whole_median_us'])} | 100% |")
-        lines.append(f"| {name} | direct call of the callback | "
-                     f"{_f(bd[name]['direct_call_median_us'])} | "
-                     f"{100 * bd[name]['direct_call_median_us'] / bd[name]['whole_median_us']:.0f}"
-                     f"% |")
+        whole = bd[name]["whole_median_us"]
+        lines.append(f"| {name} | **whole update (simulator path)** | {_f(whole)} | 100% |")
+        if "direct_call_median_us" in bd[name]:
+            direct = bd[name]["direct_call_median_us"]
+            lines.append(f"| {name} | direct call of the callback | {_f(direct)} | "
+                         f"{100 * direct / whole:.0f}% |")
         for part in bd[name]["parts"]:
             lines.append(f"| {name} | {part['part']} | {_f(part['median_us'])} | "
                          f"{100 * part['share']:.0f}% |")
     lines.append(f"\nThe smc rows are the Python reference's statements; interleaved with "
                  f"them, the compiled SMC's whole update "
                  f"{_f(bd['smc'].get('compiled_whole_median_us'))} µs and the Drake-systems "
-                 f"SMC's {_f(bd['smc'].get('drake_systems_whole_median_us'))} µs. For "
-                 f"reference, the T2 "
+                 f"SMC's {_f(bd['smc'].get('drake_systems_whole_median_us'))} µs. The T2 rows "
+                 f"overlap: the port reads are part of the adapter. For reference, the T2 "
                  f"forward pass alone (`network_output`, warm loop): "
                  f"{_f(bd['t2']['forward_pass_alone_us'])} µs.")
 
@@ -248,13 +257,15 @@ def format_table(results: dict[str, Any]) -> str:
             lines.append(f"\n{label} wall time: median {loop[key]['median']:.2f} (rounds: {per})")
     if "longest_update" in loop:
         lu = loop["longest_update"]
-        lines += ["", "Every compensator and SMC update of one more t2 run, timed by wrapping "
-                  f"their callbacks, their sum per period, and every whole period (one "
-                  f"compensator update's start to the next: the plant's integration, the "
-                  f"loggers, the updates) "
-                  f"({lu['realtime_factor']:.1f}x real time with the wrappers; µs, wall clock "
-                  f"unless CPU; 'its CPU time' is the thread CPU time of the longest update); "
-                  f"paper: {lu['paper_budget_us'] / 1000:g} ms.", "",
+        lines += ["", "One more t2 run, stepped one control period at a time (public calls "
+                  "only): every whole period (`Simulator.AdvanceTo` over it: the plant's "
+                  "integration, the loggers, the updates) and, before each, the compensator's "
+                  "and the compiled SMC's update evaluated once more at the state the period's "
+                  "own update then sees (`EvalUniquePeriodicDiscreteUpdate` on the live "
+                  "context), their sum per period "
+                  f"({lu['realtime_factor']:.1f}x real time with the extra evaluations; µs, wall "
+                  f"clock unless CPU; 'its CPU time' is the thread CPU time of the longest "
+                  f"update); paper: {lu['paper_budget_us'] / 1000:g} ms.", "",
                   "| system | updates | median | p99 | p99.9 | max | max at t (s) | "
                   "max after t=0 | its CPU time | max CPU time | share of wall |",
                   "|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|"]
@@ -266,12 +277,12 @@ def format_table(results: dict[str, Any]) -> str:
                          f"| {_f(s['p999_us'])} | {_f(s['max_us'])} | {s['max_at_s']:.3f} | "
                          f"{_f(s['max_after_first_period_us'])} | {_f(s['cpu_of_longest_us'])} | "
                          f"{_f(s['max_cpu_us'])} | {100 * s['share_of_wall']:.0f}% |")
-        g, w = lu["gc"], lu.get("gc_whole_simulate", lu["gc"])
+        g, w = lu["gc"], lu.get("gc_whole_run", lu["gc"])
         lines.append(
-            f"\nGarbage collections during the loop, first to last update (gen 0/1/2): "
+            f"\nGarbage collections during the loop, first to last period (gen 0/1/2): "
             f"{g['collections']['0']}/{g['collections']['1']}/{g['collections']['2']}, "
             f"{g['total_ms']:.1f} ms in all, longest {g['longest_pause_us']:.0f} µs (the whole "
-            f"`simulate()`, logs copied out after the loop included: "
+            f"run, its setup included: "
             f"{w['collections']['0']}/{w['collections']['1']}/{w['collections']['2']}, "
             f"longest {w['longest_pause_us']:.0f} µs). The longest updates (t s: wall/CPU/GC µs):"
         )

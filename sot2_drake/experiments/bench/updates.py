@@ -1,23 +1,23 @@
 """Part 1 of the bench: the cost of one controller update (SMC, T1, T2), inside the Simulator
-and as the core step alone, and the breakdown of the T2 update."""
+and as the core step alone, and the breakdown of the T2 and the SMC update. Every timed call
+is public: Drake's dispatch, the systems' ports and methods, the core's functions."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydrake.systems.framework import Context, Diagram
 
-from sot2_drake.core import compensator_period
 from sot2_drake.core.fuzzy import network_output
-from sot2_drake.core.fuzzy_learning import step
-from sot2_drake.core.fuzzy_types import FuzzyParameters, RuleBank
-from sot2_drake.core.sliding_mode_kernel import sliding_mode_period
+from sot2_drake.core.fuzzy_evolving import EvolvingParameters, evolving_step_packed
+from sot2_drake.core.fuzzy_types import PackedEvolvingResult, RuleBank
+from sot2_drake.core.sliding_mode_kernel import law_constants, sliding_mode_period
 from sot2_drake.experiments.bench.common import (
     ACTIVE_RULES,
     ARMS,
@@ -49,57 +49,80 @@ from sot2_drake.systems.smc import (
 
 @dataclasses.dataclass
 class CompensatorCase:
-    """A compensator with a fixed bank: its simulator-path and core-path update."""
+    """A compensator with a fixed bank: its simulator-path and core-path update, and its
+    compiled period alone."""
 
     n: int
     active: int
-    params: FuzzyParameters
+    params: EvolvingParameters
     compensator: FuzzyCompensator
     diagram: Diagram
     context: Context
     bank: RuleBank
     features: np.ndarray
     error: np.ndarray
+    regressors: np.ndarray
     x: np.ndarray
     x_d: np.ndarray
+    vector: np.ndarray
+    """The bank packed as the compensator's discrete state holds it."""
+    activity: np.ndarray
+    period: Callable[[], np.ndarray] | None
+    """:meth:`FuzzyCompensator.period_call`: the compiled period alone (None on the NumPy
+    path)."""
 
     @property
     def simulator_update(self) -> Callable[[], object]:
         return periodic_update(self.diagram, self.context)
 
-    def core_update(self) -> object:
-        return step(self.bank, self.features, self.error, self.params)
+    def core_update(self) -> PackedEvolvingResult:
+        """One cycle on arrays: :func:`~sot2_drake.core.fuzzy_evolving.evolving_step_packed`
+        on the packed bank (the compiled cycle, or the NumPy reference with ``kernel:
+        numpy``)."""
+        return evolving_step_packed(self.vector, self.activity, self.features, self.error,
+                                    self.regressors, self.params)
 
     def check_structure(self) -> None:
-        """The timed updates changed no structure (both paths)."""
+        """The timed updates changed no structure (every path)."""
         result = self.core_update()
         k = self.active
-        if np.any(result.change != 0) or np.any(result.bank.num_rules != k):
-            raise RuntimeError(f"bench: fuzzy.step changed the structure of a {k}-rule bank")
+        if np.any(result.change != 0) or np.any(result.num_rules != k):
+            raise RuntimeError(f"bench: the cycle changed the structure of a {k}-rule bank")
         values = self.simulator_update()
         rules = np.asarray(values.get_vector(2).value())  # group 2: num_rules
         if np.any(rules != k):
             raise RuntimeError(f"bench: the compensator update changed {k} rules to {rules}")
+        if self.period is not None:
+            memory = self.period()
+            rules = memory[self.compensator.learning_slice("num_rules")]
+            if np.any(rules != k):
+                raise RuntimeError(f"bench: the compiled period changed {k} rules to {rules}")
 
 
 def compensator_case(
     scenario: Scenario, n: int, type2: bool, active: int, max_rules: int, seed: int, **overrides
 ) -> CompensatorCase:
-    """A compensator of the scenario's fuzzy configuration (capacity ``max_rules``) in a small
-    diagram, holding a bank of exactly ``active`` rules whose structure its update keeps."""
+    """A compensator of the scenario's fuzzy configuration (capacity ``max_rules``; the paper
+    preset in scenario 5.2) in a small diagram, holding a bank of exactly ``active`` rules
+    whose structure its update keeps (:func:`~sot2_drake.experiments.bench.common.
+    steady_parameters`: the thresholds around the bank's index)."""
     rng = np.random.default_rng(seed)
     x, x_d, _ = reference_state(n, rng)
     fuzzy = dataclasses.replace(scenario.fuzzy, max_rules=max_rules, **overrides)
     params, structure = fuzzy.parameters(n, type2)
     probe = FuzzyCompensator(n, params, scenario.control_period, structure)
     features, error = probe.network_input(x, x_d)
+    regressors = probe.regressor_input(x, x_d)
     bank = fill_bank(params, features, active, rng)
-    params = steady_parameters(params, bank, features, error)
+    params = steady_parameters(params, bank, features, error, regressors)
     compensator = FuzzyCompensator(n, params, scenario.control_period, structure)
     diagram, context = in_diagram(compensator, {"estimated_state": x, "desired_state": x_d})
-    compensator.set_rule_bank(compensator.GetMyMutableContextFromRoot(context), bank)
+    local = compensator.GetMyMutableContextFromRoot(context)
+    compensator.set_rule_bank(local, bank)
+    activity = compensator.learning_part(local, "activity")
     return CompensatorCase(
-        n, active, params, compensator, diagram, context, bank, features, error, x, x_d
+        n, active, params, compensator, diagram, context, bank, features, error, regressors,
+        x, x_d, bank.pack(), activity, compensator.period_call(local),
     )
 
 
@@ -140,10 +163,13 @@ class SmcCase:
 
     def compiled_law(self) -> Callable[[], object]:
         """The compiled SMC's law alone (:func:`~sot2_drake.core.sliding_mode_kernel.
-        sliding_mode_period` on arrays), or the law on arrays when the SMC is the Diagram."""
+        sliding_mode_period` on arrays, its constants from the model's tree and the SMC's
+        gains as the controller forms them), or the law on arrays when the SMC is the
+        Diagram."""
         if not isinstance(self.smc, SlidingModeController):
             return self.core_update
-        constants, x, x_d, a_d = self.smc._constants, self.x, self.x_d, self.a_d
+        constants = law_constants(self.model.tree, self.smc.surface_gain, self.smc.feedback_gain)
+        x, x_d, a_d = self.x, self.x_d, self.a_d
         torque, surface, law = np.empty(self.n), np.empty(self.n), sliding_mode_period
 
         def run() -> object:
@@ -255,7 +281,10 @@ def bench_updates(
                     scenario, n, type2, k, capacity, seed=100 + k + arm_index, **options
                 )
                 fuzzy_cases.append(case)
-                for path, fn in (("simulator", case.simulator_update), ("core", case.core_update)):
+                paths = {"simulator": case.simulator_update, "core": case.core_update}
+                if case.period is not None:  # the compiled period alone (not on NumPy)
+                    paths["period"] = case.period
+                for path, fn in paths.items():
                     key = f"{controller}/{arm}/{k}/{path}"
                     cases[key] = fn
                     labels[key] = (controller, arm, n, k, capacity, path)
@@ -266,9 +295,9 @@ def bench_updates(
         if np.any(case["core"]().num_rules != case["active"]):
             raise RuntimeError(f"bench: the {case['active']}-rule default bank changed")
     records = [_record(*labels[key], times[key]) for key in cases]
-    t2 = next(
-        c for c in fuzzy_cases if c.n == 3 and c.active == 10 and c.params.footprint_vector.any()
-    )
+    t2 = next(c for c in fuzzy_cases
+              if c.n == 3 and c.active == 10 and c.params.base.footprint_vector.any()
+              and c.period is not None)
     breakdown = bench_breakdown(t2, smcs["paper_3dof"], settings)
     return records, breakdown
 
@@ -287,11 +316,11 @@ def _smc_paths(smc: SmcCase) -> dict[tuple[str, str], Callable[[], object]]:
 
 
 T2_PARTS: tuple[str, ...] = (
-    "input Eval (2 ports)",
-    "Drake's buffer (the bank now, the next bank written over it)",
-    "compensator_period.paper_period (compiled: the inputs, the checks, one cycle)",
-    "set_value: y, num_rules, k_d",
+    "input Eval (2 ports: estimated_state, desired_state)",
+    "the compiled period (FuzzyCompensator.period_call: the inputs, the checks, one cycle)",
 )
+T2_REST = ("Drake's dispatch and the adapter (whole − compiled period: the dispatch into "
+           "Python, the port reads, Drake's buffer, the state writes)")
 SMC_PARTS: tuple[str, ...] = (
     "input Eval (3 ports)",
     "finite check of the state",
@@ -302,40 +331,16 @@ SMC_PARTS: tuple[str, ...] = (
 )
 
 
-def _compensator_pass(
-    case: CompensatorCase, values: Any, log: list
-) -> Callable[[], None]:
-    """The statements of ``FuzzyCompensator._update`` on the paper's cycle (as written: its
-    period in one compiled call), a timestamp after each."""
+def _compensator_inputs(case: CompensatorCase) -> Callable[[], object]:
+    """The compensator's two input ports evaluated in its context, as its update reads them
+    (the ports' public ``Eval``; the sources' outputs are recomputed after each ``SetTime``
+    of the whole-update case, cached in between)."""
     comp = case.compensator
     context = comp.GetMyContextFromRoot(case.context)
     est, des = comp.GetInputPort("estimated_state"), comp.GetInputPort("desired_state")
-    arguments = comp._paper_arguments
-    if arguments is None:
-        raise RuntimeError("bench: the paper cycle's compiled period is not available")
-    bank_size, y_end, kd_end = comp._paper_cuts
-    period, zeros = compensator_period.paper_period, comp._zeros
-    clock = time.perf_counter_ns
 
-    current = context.get_discrete_state()
-
-    def run() -> None:
-        values.SetFrom(current)  # what Drake's dispatch does before the callback (untimed)
-        t0 = clock()
-        x, x_d = est.Eval(context), des.Eval(context)
-        t1 = clock()
-        bank = values.get_mutable_value(0)
-        t2 = clock()
-        status, out, change = period(x, x_d, zeros, bank, *arguments)
-        if status < 0:
-            raise RuntimeError("non-finite state")
-        t3 = clock()
-        values.set_value(1, out[bank_size:y_end])
-        if change[0]:
-            values.set_value(2, out[kd_end:])
-        values.set_value(3, out[y_end:kd_end])
-        t4 = clock()
-        log.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3))
+    def run() -> object:
+        return est.Eval(context), des.Eval(context)
 
     return run
 
@@ -376,18 +381,24 @@ def _smc_pass(case: SmcCase, values: Any, log: list) -> Callable[[], None]:
 
 
 def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings) -> dict:
-    """Where the time of one T2 and one Python SMC update goes. The statements of the update
-    callbacks (``FuzzyCompensator._update``, ``SlidingModeControllerReference._update`` and
-    the law, mirrored
-    here as written) run in sequence with a timestamp after each, interleaved with the whole
-    Drake-dispatched update; the whole minus the direct call is Drake's event dispatch into
-    Python. (Parts timed alone, in a tight loop, come out faster: warm caches.)"""
-    t2_log: list = []
+    """Where the time of one T2 and one Python SMC update goes.
+
+    T2 (public calls only): the whole Drake-dispatched update, the compiled period alone
+    (:meth:`~sot2_drake.systems.compensator.FuzzyCompensator.period_call`), the two input
+    ports' ``Eval`` and the forward pass alone (``network_output``), interleaved; whole −
+    period is Drake's dispatch and the adapter around the period (the port reads included).
+    SMC: the statements of ``SlidingModeControllerReference``'s update and of the law (public
+    calls, in sequence, a timestamp after each) beside the whole update; whole − direct call
+    is Drake's event dispatch into Python. (Parts timed alone, in a tight loop, come out
+    faster: warm caches.)"""
+    if case.period is None:
+        raise RuntimeError("bench: the breakdown needs the compensator's compiled period")
     smc_log: list = []
     cases = {
         "t2 whole": case.simulator_update,
-        "t2 direct": _compensator_pass(case, case.compensator.AllocateDiscreteVariables(), t2_log),
-        "t2 forward": lambda: network_output(case.bank, case.features, case.params),
+        "t2 period": case.period,
+        "t2 inputs": _compensator_inputs(case),
+        "t2 forward": lambda: network_output(case.bank, case.features, case.params.base),
         "smc whole": smc.reference_update,
         "smc direct": _smc_pass(smc, smc.reference.AllocateDiscreteVariables(), smc_log),
         "smc compiled": smc.simulator_update,
@@ -396,24 +407,26 @@ def bench_breakdown(case: CompensatorCase, smc: SmcCase, settings: BenchSettings
     times = interleaved(cases, settings.update_samples, settings.block, seed=2)
     med = {k: float(np.median(t)) for k, t in times.items()}
 
-    def table(name: str, parts: Sequence[str], log: list) -> dict[str, Any]:
-        whole = med[f"{name} whole"]
-        parts_us = np.median(np.array(log, dtype=float), axis=0) / 1000.0
-        rows = [{"part": p, "median_us": float(u), "share": float(u) / whole}
-                for p, u in zip(parts, parts_us, strict=True)]
-        direct = med[f"{name} direct"]
-        rest = max(whole - direct, 0.0)
-        rows.append({"part": "Drake event dispatch into Python (whole − direct call)",
-                     "median_us": rest, "share": rest / whole})
-        return {"whole_median_us": whole, "direct_call_median_us": direct, "parts": rows}
+    def row(part: str, us: float, whole: float) -> dict[str, Any]:
+        return {"part": part, "median_us": us, "share": us / whole}
 
-    t2 = table("t2", T2_PARTS, t2_log)
-    t2["forward_pass_alone_us"] = med["t2 forward"]
+    whole = med["t2 whole"]
+    rest = max(whole - med["t2 period"], 0.0)
+    t2 = {"whole_median_us": whole, "period_median_us": med["t2 period"],
+          "parts": [row(T2_PARTS[0], med["t2 inputs"], whole),
+                    row(T2_PARTS[1], med["t2 period"], whole), row(T2_REST, rest, whole)],
+          "forward_pass_alone_us": med["t2 forward"]}
+    smc_whole = med["smc whole"]
+    parts_us = np.median(np.array(smc_log, dtype=float), axis=0) / 1000.0
+    smc_rows = [row(p, float(u), smc_whole) for p, u in zip(SMC_PARTS, parts_us, strict=True)]
+    direct = med["smc direct"]
+    smc_rows.append(row("Drake event dispatch into Python (whole − direct call)",
+                        max(smc_whole - direct, 0.0), smc_whole))
     return {
-        "t2": {"dof": case.n, "active_rules": case.active, "max_rules": case.params.max_rules,
-               **t2},
-        "smc": {"dof": smc.n, **table("smc", SMC_PARTS, smc_log),
-                "compiled_whole_median_us": med["smc compiled"],
+        "t2": {"dof": case.n, "active_rules": case.active,
+               "max_rules": case.params.base.max_rules, **t2},
+        "smc": {"dof": smc.n, "whole_median_us": smc_whole, "direct_call_median_us": direct,
+                "parts": smc_rows, "compiled_whole_median_us": med["smc compiled"],
                 "drake_systems_whole_median_us": med["smc drake systems"]},
     }
 
