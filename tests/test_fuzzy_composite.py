@@ -514,7 +514,7 @@ def test_residual_learning_needs_the_model():
 @pytest.mark.parametrize("mode, tau", [("reference", 0.0), ("realized", 0.0),
                                        ("reference", 0.01), ("realized", 0.01)])
 def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
-    """The sampler's compiled period (residual_sample_kernel) against its NumPy reference,
+    """The sampler's compiled period (sample_kernel) against its NumPy reference,
     period for period from an empty memory, with periods without an applied torque: the same
     memory and the same samples (the realized regressors a sequential sum: to round-off)."""
     from sot2_drake.core.fuzzy.inference import sample_kernel
