@@ -9,7 +9,7 @@ import itertools
 import numpy as np
 import pytest
 
-from sot2_drake.core.fuzzy.inference import inputs_kernel as ci
+from sot2_drake.core.fuzzy import inputs_kernel as ci
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.systems.compensator import INPUT_KINDS, FuzzyCompensator
 

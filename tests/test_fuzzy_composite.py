@@ -517,7 +517,7 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
     """The sampler's compiled period (sample_kernel) against its NumPy reference,
     period for period from an empty memory, with periods without an applied torque: the same
     memory and the same samples (the realized regressors a sequential sum: to round-off)."""
-    from sot2_drake.core.fuzzy.inference import sample_kernel
+    from sot2_drake.core.fuzzy import sample_kernel
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 
     if not sample_kernel.AVAILABLE:
@@ -593,7 +593,7 @@ def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
     """The fused period (core/period_kernel.py) against the adapter calling each step
     itself: the same learning memory, output, rule counts and k_d, bit for bit, through growth,
     a saturated torque and a cut-off one (frozen adaptation)."""
-    from sot2_drake.core.fuzzy.inference import period_kernel
+    from sot2_drake.core.fuzzy import period_kernel
     from sot2_drake.scenario.fuzzy_config import FuzzyConfig
     from sot2_drake.systems.compensator import FuzzyCompensator
 

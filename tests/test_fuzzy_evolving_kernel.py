@@ -12,9 +12,9 @@ import textwrap
 import numpy as np
 import pytest
 
+from sot2_drake.core.fuzzy import cycle, cycle_kernel
 from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
 from sot2_drake.core.fuzzy.cycle import evolving_step_packed
-from sot2_drake.core.fuzzy.inference import cycle, cycle_kernel
 from sot2_drake.core.fuzzy.network import FuzzyParameters, PackedEvolvingResult, RuleBank
 from sot2_drake.core.fuzzy.options import WEIGHT_RATES, EvolvingParameters
 
@@ -354,7 +354,7 @@ def test_everything_works_without_numba():
         import sys
         sys.modules["numba"] = None  # makes `import numba` raise ImportError
         import numpy as np
-        from sot2_drake.core.fuzzy.inference import cycle, cycle_kernel
+        from sot2_drake.core.fuzzy import cycle, cycle_kernel
         from sot2_drake.core.fuzzy.cycle import evolving_step_packed
         from sot2_drake.core.fuzzy.options import EvolvingParameters
         from sot2_drake.core.fuzzy.network import FuzzyParameters

@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 from paper_cycle_oracle import library_paper_step
 
+from sot2_drake.core.fuzzy import inference, type_reduction_kernel
 from sot2_drake.core.fuzzy.cycle import evolving_step_packed
-from sot2_drake.core.fuzzy.inference import (
-    activations,
-    inference,
-    network_output,
-    type_reduction_kernel,
-)
+from sot2_drake.core.fuzzy.inference import activations, network_output
 from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
 from sot2_drake.core.fuzzy.options import EvolvingParameters
 from sot2_drake.core.fuzzy.type_reduction import karnik_mendel_interval

@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.core.fuzzy.inference import cycle
+from sot2_drake.core.fuzzy import cycle
 from sot2_drake.scenario.schema import first_line
 
 DEFAULT_TIMEOUT = 10.0

@@ -25,9 +25,9 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from sot2_drake.core import inverse_dynamics_kernel
 from sot2_drake.core.checks import per_joint, positive_scalar
+from sot2_drake.core.fuzzy import cycle, inputs_kernel, period_kernel
 from sot2_drake.core.fuzzy.composite import CompositeSample
 from sot2_drake.core.fuzzy.cycle import evolving_step_packed
-from sot2_drake.core.fuzzy.inference import cycle, inputs_kernel, period_kernel
 from sot2_drake.core.fuzzy.network import RuleBank
 from sot2_drake.core.fuzzy.options import EvolvingParameters
 from sot2_drake.core.fuzzy.sample import ResidualSampler

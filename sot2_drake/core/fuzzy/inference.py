@@ -48,7 +48,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sot2_drake.core.fuzzy.inference import inference_kernel
+from sot2_drake.core.fuzzy import inference_kernel
 from sot2_drake.core.fuzzy.network import (
     TINY_SUM,
     FuzzyParameters,

@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from sot2_drake.core import inverse_dynamics_kernel
+from sot2_drake.core.fuzzy import cycle, inputs_kernel, sample_kernel
 from sot2_drake.core.fuzzy.cycle_kernel import evolving_kernel_into
-from sot2_drake.core.fuzzy.inference import cycle, inputs_kernel, sample_kernel
 from sot2_drake.core.fuzzy.inputs_kernel import form_inputs
 from sot2_drake.core.fuzzy.sample_kernel import sample_step
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy.inference import sample_kernel
+from sot2_drake.core.fuzzy import sample_kernel
 
 __all__ = ["RESIDUAL_REGRESSORS", "ResidualSampler"]
 
