@@ -224,13 +224,31 @@ def test_overrides_are_checked_like_files(tmp_path):
 
 def test_every_checked_in_yaml_loads():
     """The new checks (duplicates, floats, ranges) refuse none of the checked-in scenarios."""
-    paths = sorted(DIAGRAMS.rglob("*.yaml")) + sorted((ROOT / "examples").glob("*.yaml"))
-    assert len(paths) >= 10
-    for path in paths:
-        text = path.read_text().replace("controller: my_pd", "controller: smc")  # an example's
-        scenario = scenario_from_text(text, str(path))
-        assert dict(scenario_floats(scenario)), path
-        assert math.isfinite(scenario.duration), path
+    import importlib.util
+
+    from sot2_drake.systems.controllers import CONTROLLERS, register_controller
+    from sot2_drake.systems.registry import CONTROLLER_CONFIGS
+
+    # examples/custom_controller.yaml carries the block of the example's own controller
+    spec = importlib.util.spec_from_file_location(
+        "custom_controller", ROOT / "examples" / "custom_controller.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    saved = dict(CONTROLLERS), dict(CONTROLLER_CONFIGS)
+    register_controller(example.NAME, example.build_my_pd, config=example.MyPdConfig,
+                        replace=True)
+    try:
+        paths = sorted(DIAGRAMS.rglob("*.yaml")) + sorted((ROOT / "examples").glob("*.yaml"))
+        assert len(paths) >= 10
+        for path in paths:
+            scenario = scenario_from_text(path.read_text(), str(path))
+            assert dict(scenario_floats(scenario)), path
+            assert math.isfinite(scenario.duration), path
+    finally:
+        CONTROLLERS.clear()
+        CONTROLLERS.update(saved[0])
+        CONTROLLER_CONFIGS.clear()
+        CONTROLLER_CONFIGS.update(saved[1])
     for path in sorted((ROOT / "examples" / "studies").glob("*.yaml")):
         load_study(path)
 

@@ -425,7 +425,7 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
                            reference.new_fit().reshape(-1))}
         state["numba"] = state["numpy"]
         before = None
-        for _ in range(60):
+        for cycle_index in range(60):
             x, sigma = rng.normal(size=(b, d)), rng.normal(size=(b, m))
             xi = rng.normal(size=(b, p - 1))
             frozen = bool(rng.random() < 0.1)
@@ -444,7 +444,7 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
             # products scale with the covariance and the fitted consequents, which also
             # enter y
             bank, y = bounds(reference, (start, results["numpy"].vector), x, sigma, xi,
-                             cycles=cycle + 1)
+                             cycles=cycle_index + 1)
             fitted = max(1.0, *(float(np.abs(a).max(initial=0.0)) for a in (
                 start_covariance, start_fit, results["numpy"].covariance, results["numpy"].fit)))
             for field, bound in (("vector", bank), ("activity", bank),
