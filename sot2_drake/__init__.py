@@ -44,7 +44,7 @@ _PUBLIC = {
     "make_sliding_mode_controller": "sot2_drake.systems.smc",
     "FuzzyCompensator": "sot2_drake.systems.compensator",
     "FuzzyParameters": "sot2_drake.core.fuzzy.network",
-    "EvolvingParameters": "sot2_drake.core.fuzzy.cycle",
+    "EvolvingParameters": "sot2_drake.core.fuzzy.options",
     "FuzzyConfig": "sot2_drake.scenario.fuzzy_config",
     "register_controller": "sot2_drake.systems.controllers",
     "Wiring": "sot2_drake.systems.registry",

@@ -9,12 +9,13 @@ import pytest
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy.cycle import evolving_step
+from sot2_drake.core.fuzzy.inputs import network_shape
 from sot2_drake.core.fuzzy.network import RuleBank
 from sot2_drake.core.fuzzy.options import EvolvingParameters
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_overrides
 from sot2_drake.scenario.wiring import build_diagram, simulate
-from sot2_drake.systems.compensator import FuzzyCompensator, network_shape
+from sot2_drake.systems.compensator import FuzzyCompensator
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 

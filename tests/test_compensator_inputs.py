@@ -1,6 +1,6 @@
 """The compiled input formation of the compensator's update against its NumPy reference: the
-inputs, signal and regressors of every network (FuzzyCompensator._inputs), the freeze check
-(FuzzyCompensator._frozen) and the non-finite state."""
+inputs, signal and regressors of every network (core.fuzzy.inputs.InputMap), the freeze check
+(core.fuzzy.inputs.form_inputs, the NumPy reference) and the non-finite state."""
 
 from __future__ import annotations
 
@@ -9,9 +9,11 @@ import itertools
 import numpy as np
 import pytest
 
+from sot2_drake.core.fuzzy import inputs as numpy_inputs
 from sot2_drake.core.fuzzy import inputs_kernel as ci
+from sot2_drake.core.fuzzy.inputs import INPUT_KINDS
 from sot2_drake.scenario.fuzzy_config import FuzzyConfig
-from sot2_drake.systems.compensator import INPUT_KINDS, FuzzyCompensator
+from sot2_drake.systems.compensator import FuzzyCompensator
 
 pytestmark = pytest.mark.skipif(not ci.AVAILABLE, reason="numba is not installed")
 LAMBDA = np.array([5.0, 4.0, 3.0])
@@ -47,8 +49,8 @@ def test_the_compiled_inputs_are_the_numpy_inputs(structure, inputs, regressors)
     for _ in range(200):
         x, x_d = rng.uniform(-3, 3, 6), rng.uniform(-3, 3, 6)
         a_d = rng.uniform(-5, 5, 3)
-        expected = system._inputs(x, x_d, a_d)
-        *got, status = ci.form_inputs(x, x_d, a_d, system._map["matrix"], system._map["k_in"],
+        expected = system.input_map.evaluate(x, x_d, a_d)
+        *got, status = ci.form_inputs(x, x_d, a_d, system.input_map.matrix, system.input_map.k_in,
                                       structure == "whole_arm", np.zeros(3), EFFORT, False)
         assert status == ci.RUNNING
         # a sequential sum of the 5n terms M_ij z_j against BLAS's order: within
@@ -57,7 +59,7 @@ def test_the_compiled_inputs_are_the_numpy_inputs(structure, inputs, regressors)
         from roundoff import EPS, within
 
         *scales, _ = ci.form_inputs(np.abs(x), np.abs(x_d), np.abs(a_d),
-                                    np.abs(system._map["matrix"]), system._map["k_in"],
+                                    np.abs(system.input_map.matrix), system.input_map.k_in,
                                     structure == "whole_arm", np.zeros(3), EFFORT, False)
         for name, mine, reference, scale in zip(("features", "signal", "xi"), got, expected,
                                                 scales, strict=True):
@@ -70,8 +72,8 @@ def test_the_papers_inputs_are_exact():
     rng = np.random.default_rng(4)
     for _ in range(100):
         x, x_d = rng.normal(size=6) * 10.0 ** rng.integers(-8, 3), rng.normal(size=6)
-        features, signal, _, _ = ci.form_inputs(x, x_d, np.zeros(3), system._map["matrix"],
-                                                system._map["k_in"], True, np.zeros(3), EFFORT,
+        features, signal, _, _ = ci.form_inputs(x, x_d, np.zeros(3), system.input_map.matrix,
+                                                system.input_map.k_in, True, np.zeros(3), EFFORT,
                                                 False)
         error = x_d - x
         np.testing.assert_array_equal(features[0], np.concatenate([error, x]))
@@ -80,7 +82,7 @@ def test_the_papers_inputs_are_exact():
 
 def test_the_freeze_check_is_the_numpy_check():
     """Saturated on any joint (|τ| ≥ limit, either sign), cut off (exactly zero everywhere),
-    or running: the compiled status against FuzzyCompensator._frozen on every pattern."""
+    or running: the compiled status against the NumPy reference's on every pattern."""
     system = compensator("whole_arm", ["q"], [])
     context = system.CreateDefaultContext()
     port = system.GetInputPort("applied_torque")
@@ -92,10 +94,12 @@ def test_the_freeze_check_is_the_numpy_check():
         for torque in itertools.product(values, repeat=3):
             torque = np.array(torque)
             port.FixValue(context, torque)
-            *_, status = ci.form_inputs(x, x_d, a_d, system._map["matrix"],
-                                        system._map["k_in"], True, torque, EFFORT, True)
-            frozen = status == ci.SATURATED or (status == ci.CUT_OFF and compensating)
-            assert frozen == system._frozen(context), (torque, compensating, status)
+            *_, status = ci.form_inputs(x, x_d, a_d, system.input_map.matrix,
+                                        system.input_map.k_in, True, torque, EFFORT, True)
+            *_, expected = numpy_inputs.form_inputs(
+                x, x_d, a_d, system.input_map.matrix, system.input_map.k_in, True, torque,
+                EFFORT, True)
+            assert status == expected, (torque, compensating, status)
             assert (status == ci.SATURATED) == bool(np.any(np.abs(torque) >= EFFORT))
 
 
@@ -104,8 +108,8 @@ def test_a_non_finite_state_is_flagged_and_the_update_names_it(bad):
     system = compensator("whole_arm", ["q"], ["q_dot_r"])
     x = np.zeros(6)
     x[4] = bad
-    *_, status = ci.form_inputs(x, np.zeros(6), np.zeros(3), system._map["matrix"],
-                                system._map["k_in"], True, np.zeros(3), EFFORT, True)
+    *_, status = ci.form_inputs(x, np.zeros(6), np.zeros(3), system.input_map.matrix,
+                                system.input_map.k_in, True, np.zeros(3), EFFORT, True)
     assert status == ci.NON_FINITE
     context = system.CreateDefaultContext()
     for name, value in (("estimated_state", x), ("desired_state", np.zeros(6)),

@@ -429,7 +429,7 @@ def test_the_compensator_regresses_on_the_realized_motion():
         residual_learning="local_rls", residual_regressors="realized", residual_filter=0.005))
     rng = np.random.default_rng(5)
     q, qd, a = rng.normal(size=(3, 3))
-    np.testing.assert_allclose(system._realized_regressors(q, qd, a)[0], np.concatenate((a, qd)),
+    np.testing.assert_allclose(system.input_map.realized(q, qd, a)[0], np.concatenate((a, qd)),
                                rtol=1e-15, atol=1e-15)
     context = system.CreateDefaultContext()
     assert system._sampler.filter_time == 0.005
@@ -541,7 +541,7 @@ def test_the_compiled_sampler_is_the_numpy_sampler(structure, mode, tau):
         for name, sampler in (("compiled", compiled), ("numpy", reference)):
             memory[name], out[name] = sampler.step(memory[name], x, features, xi, applied,
                                                    arm.inverse_dynamics,
-                                                   system._realized_regressors)
+                                                   system.input_map.realized)
         # the memory: copies and a first-order filter (3 roundings of the entries it blends);
         # the samples: the model's torque (recursive Newton-Euler, 32 per body + 32, as in
         # tests/test_inverse_dynamics_kernel.py) and the realized regressors' sums, each on its
@@ -614,8 +614,8 @@ def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
                                 else None)
 
     fused, stepwise = compensator(), compensator()
-    assert fused._period_arguments is not None
-    stepwise._period_arguments = None  # each step called by the adapter itself
+    assert fused._compiled
+    stepwise._period = stepwise._step_period()  # each step called by the adapter itself
     contexts = [system.CreateDefaultContext() for system in (fused, stepwise)]
     rng = np.random.default_rng(11)
     for period in range(60):
@@ -650,7 +650,7 @@ def test_a_model_the_compiled_dynamics_cannot_read_runs_step_by_step():
                                       regressors=v["consequent_inputs"],
                                       learning_signal=v["learning_signal"],
                                       surface_gain=np.array([5.0, 4.0, 3.0]), residual_model=arm)
-        assert drake_side._period_arguments is None
+        assert not drake_side._compiled
         contexts = [system.CreateDefaultContext() for system in (fused, drake_side)]
         rng = np.random.default_rng(4)
         from roundoff import block_bound, within

@@ -16,6 +16,13 @@ from typing import Any
 import numpy as np
 
 from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
+from sot2_drake.core.fuzzy.inputs import (
+    LEARNING_SIGNALS,
+    PAPER_INPUTS,
+    STRUCTURES,
+    check_kinds,
+    network_shape,
+)
 from sot2_drake.core.fuzzy.network import FuzzyParameters
 from sot2_drake.core.fuzzy.options import (
     GROWTH,
@@ -25,14 +32,7 @@ from sot2_drake.core.fuzzy.options import (
     EvolvingParameters,
 )
 from sot2_drake.core.fuzzy.sample import RESIDUAL_REGRESSORS
-from sot2_drake.systems.compensator import (
-    LEARNING_SIGNALS,
-    PAPER_INPUTS,
-    STRUCTURES,
-    FuzzyCompensator,
-    check_kinds,
-    network_shape,
-)
+from sot2_drake.systems.compensator import FuzzyCompensator
 from sot2_drake.systems.smc import ArmModel
 
 INPUT_WIDTHS: dict[str, float] = {

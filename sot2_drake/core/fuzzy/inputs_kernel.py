@@ -1,8 +1,8 @@
 """What the compensator does every period before the network's cycle, compiled in one call.
 
 From the arm's state x = [q, q̇], the reference x_d = [q_d, q̇_d] and q̈_d, every input kind
-the networks see is linear in z = [x, x_d, q̈_d]; the compensator stacks their rows into one
-matrix (:meth:`sot2_drake.systems.compensator.FuzzyCompensator._inputs`, the NumPy
+the networks see is linear in z = [x, x_d, q̈_d]; their rows stack into one matrix
+(:class:`~sot2_drake.core.fuzzy.inputs.InputMap`; its module's ``form_inputs`` is the NumPy
 reference). :func:`form_inputs` computes that product and cuts it into the antecedent inputs,
 the teaching signal and the TSK regressors of every network, and, in the same compiled loop,
 the update's two checks: is the state finite, and is the torque reaching the arm saturated
@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from sot2_drake.core.fuzzy.inputs import CUT_OFF, NON_FINITE, RUNNING, SATURATED
 from sot2_drake.core.jit import numba
 
 __all__ = ["AVAILABLE", "RUNNING", "SATURATED", "CUT_OFF", "NON_FINITE", "form_inputs",
@@ -28,9 +29,6 @@ __all__ = ["AVAILABLE", "RUNNING", "SATURATED", "CUT_OFF", "NON_FINITE", "form_i
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the compensator keeps its NumPy path)."""
 
-RUNNING, SATURATED, CUT_OFF, NON_FINITE = 0, 1, 2, -1
-"""The status :func:`form_inputs` returns: the torque is neither saturated nor cut off (or not
-checked); saturated on a joint; exactly zero on every joint; the state is not finite."""
 
 
 def form_inputs(

@@ -30,7 +30,7 @@ from sot2_drake.core.fuzzy.sample_kernel import sample_step
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
 from sot2_drake.core.jit import numba
 
-__all__ = ["AVAILABLE", "evolving_period", "warm_up"]
+__all__ = ["AVAILABLE", "evolving_period", "plain_period", "warm_up"]
 
 AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the compensator calls each step itself)."""
@@ -93,8 +93,35 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     return status, change
 
 
+def plain_period(x, x_d, a_d, applied, check_applied, memory, matrix, k_in, whole_arm, limits,
+                 options, vectors, cuts):
+    """:func:`evolving_period` without the residual fit, in place: ``memory`` (Drake's update
+    buffer, which holds the current memory on entry) becomes the next one. The cycle reads the
+    bank's mask, q and cycle count before it writes any of them, and nothing else of the
+    current memory after it starts writing, so no copy is needed; fewer arguments than
+    :func:`evolving_period`, for the period's call cost (the paper preset's case)."""
+    features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
+                                               limits, check_applied)
+    if status == inputs_kernel.NON_FINITE:
+        return status, np.zeros(0, dtype=np.int8)
+    frozen = status == inputs_kernel.SATURATED
+    if status == inputs_kernel.CUT_OFF:  # frozen while this compensator outputs something
+        for value in memory[cuts[1]:cuts[2]]:
+            if value != 0.0:
+                frozen = True
+    if xi.shape[1] == 0:
+        xi = np.zeros((xi.shape[0], 0))
+    none = np.zeros(0)
+    empty = np.zeros((0, 0))
+    change = evolving_kernel_into(memory[:cuts[4]], True, memory[:cuts[0]],
+                                  memory[cuts[0]:cuts[1]], features, signal, xi, frozen, options,
+                                  vectors, none, none, empty, empty, empty, False)
+    return status, change
+
+
 if AVAILABLE:
     evolving_period = numba.njit(cache=True)(evolving_period)
+    plain_period = numba.njit(cache=True)(plain_period)
 
 
 def warm_up() -> None:
