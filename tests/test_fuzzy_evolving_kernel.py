@@ -16,7 +16,7 @@ from sot2_drake.core.fuzzy import cycle, cycle_kernel
 from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
 from sot2_drake.core.fuzzy.cycle import evolving_step_packed
 from sot2_drake.core.fuzzy.network import FuzzyParameters, PackedEvolvingResult, RuleBank
-from sot2_drake.core.fuzzy.options import WEIGHT_RATES, EvolvingParameters
+from sot2_drake.core.fuzzy.options import LEAKAGE_MODIFICATIONS, WEIGHT_RATES, EvolvingParameters
 
 # Tolerances: tests/roundoff.py (round-off of the cycle's sums times its operands' scale, times
 # the cycles each side fed back); the structure (changes, counts, active slots) is exact.
@@ -64,7 +64,7 @@ def random_config(rng: np.random.Generator, batch: int, options, p: int):
         novelty_threshold=float(rng.uniform(0.1, 0.6)),
         activity_window=int(rng.integers(1, 30)), prune_threshold=float(rng.uniform(0.01, 0.3)),
         leakage=float(rng.choice([0.0, 10 ** rng.uniform(-4, -1)])),
-        leakage_modification=str(rng.choice(["sigma", "e", "e_per_output"])),
+        leakage_modification=str(rng.choice(LEAKAGE_MODIFICATIONS)),
         weight_limit=limit if rng.random() < 0.6 else np.inf,
         dead_zone=float(rng.choice([0.0, 0.0, 0.05])),
     )
@@ -417,7 +417,7 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
             weight_rate=str(rng.choice(WEIGHT_RATES)),
             weight_sharing=float(rng.choice([0.0, 0.4, 1.0])),
             leakage=float(rng.choice([0.0, 1e-3, 0.9])),
-            leakage_modification=str(rng.choice(["sigma", "e", "e_per_output"])))
+            leakage_modification=str(rng.choice(LEAKAGE_MODIFICATIONS)))
         reference = EvolvingParameters(base=FuzzyParameters(**base, kernel="numpy"), **options)
         compiled = EvolvingParameters(base=FuzzyParameters(**base, kernel="numba"), **options)
         state = {"numpy": (reference.new_bank().pack(), np.zeros(b * r),
