@@ -138,6 +138,7 @@ class FuzzyCompensator(LeafSystem):
             params.residual_regressors, params.residual_filter,
             realized_rows=None if base.kernel == "numpy" else self.input_map.regressor_matrix)
         self._layout = MemoryLayout(params, n, self._sampler)
+        self._results = tuple(self._layout[k] for k in ("output", "num_rules", "index"))
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
         self._desired_acceleration = (self.DeclareVectorInputPort("desired_acceleration", n)
@@ -290,11 +291,11 @@ class FuzzyCompensator(LeafSystem):
         if status == NON_FINITE:
             raise RuntimeError(
                 f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}")
-        layout = self._layout
-        discrete_state.set_value(self._compensation_index, new_memory[layout["output"]])
+        output, rules, index = self._results
+        discrete_state.set_value(self._compensation_index, new_memory[output])
         if (change[0] if self._single else change.any()):  # K changes only with the structure
-            discrete_state.set_value(self._rules_index, new_memory[layout["num_rules"]])
-        discrete_state.set_value(self._kd_index, new_memory[layout["index"]])
+            discrete_state.set_value(self._rules_index, new_memory[rules])
+        discrete_state.set_value(self._kd_index, new_memory[index])
 
     def period_call(self, context: Context) -> Callable[[], np.ndarray] | None:
         """The compiled period alone on the inputs and the learning memory ``context`` holds
