@@ -3,6 +3,7 @@ from, its adapter ≡ the core cycle, freezing during an outage, presets and the
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy.cycle import evolving_step
 from sot2_drake.core.fuzzy.network import RuleBank
 from sot2_drake.core.fuzzy.options import EvolvingParameters
-from sot2_drake.scenario.fuzzy_config import PRESETS, FuzzyConfig
+from sot2_drake.scenario.fuzzy_config import OPTIONAL_IN_PRESETS, PRESETS, FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_text
 from sot2_drake.scenario.wiring import build_diagram, simulate
 from sot2_drake.systems.compensator import FuzzyCompensator
@@ -44,7 +45,15 @@ def test_every_preset_is_the_self_evolving_cycle():
     assert (paper.growth, paper.pruning, paper.new_rule_weight) == ("index", "index", "error")
     np.testing.assert_array_equal(paper._cache["limit"], 30.0)
     assert paper.leakage == 0.0 and paper.residual_learning == "none"
-    assert set(PRESETS["paper"]) == set(PRESETS["default"])
+    for name, preset in PRESETS.items():  # typed and complete: every field written
+        assert isinstance(preset, FuzzyConfig) and preset.preset == name
+        unset = [f.name for f in dataclasses.fields(preset) if getattr(preset, f.name) is None]
+        assert set(unset) <= set(OPTIONAL_IN_PRESETS), (name, unset)
+        assert preset.weight_limit is None or preset.weight_limit_of_effort is None
+        FuzzyConfig(preset=name).check()
+    resolved = FuzzyConfig(preset="paper").resolved()  # a copy: the preset is not changed
+    resolved["inputs"].append("s")
+    assert PRESETS["paper"].inputs == ["e", "e_dot", "q", "q_dot"]
 
 
 @pytest.mark.parametrize("structure", ["whole_arm", "per_joint"])

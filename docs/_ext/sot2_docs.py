@@ -183,7 +183,9 @@ def presets_of(schema: type) -> dict[str, dict[str, typing.Any]]:
     """The ``fuzzy:`` presets, whose values an unset (null) field takes."""
     import sys
 
-    return getattr(sys.modules[schema.__module__], "PRESETS", {}) or {}
+    presets = getattr(sys.modules[schema.__module__], "PRESETS", {}) or {}
+    return {label: (dataclasses.asdict(preset) if dataclasses.is_dataclass(preset) else preset)
+            for label, preset in presets.items()}
 
 
 def default_text(schema: type, name: str, default: typing.Any) -> str:

@@ -8,6 +8,7 @@ Both are configurations of the one self-evolving cycle. A field given in the YAM
 preset's value; one the configuration then ignores is an error (:data:`IGNORED_UNLESS`).
 """
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -41,36 +42,6 @@ INPUT_WIDTHS: dict[str, float] = {
 }
 """The preset width θ_M of each input kind (its unit), used where ``initial_width`` is empty;
 also the scale of a TSK regressor's weight bound."""
-
-PRESETS: dict[str, dict[str, Any]] = {
-    "paper": dict(
-        structure="whole_arm", max_rules=20, inputs=list(PAPER_INPUTS), initial_width=[],
-        footprint_ratio=0.2, q=0.5, type_reducer="q_factor", index="ratio", alpha_grow=0.25,
-        alpha_prune=0.75, eta_center=1e-3, eta_width=1e-3, eta_weight=0.5,
-        new_rule_width="preset", at_capacity="skip", min_width_margin=1e-3,
-        new_rule_weight="error", experience_scale=0.1, weight_limit=30.0,
-        weight_limit_of_effort=None, kernel="auto",
-        learning_signal="error", consequent_inputs=[], growth="index", pruning="index",
-        novelty_threshold=0.3, activity_window=2000, prune_threshold=1e-3, leakage=0.0,
-        dead_zone=0.0, freeze_when_saturated=False, weight_rate="firing",
-        leakage_modification="sigma",
-        residual_learning="none", forgetting=0.999, initial_covariance=10.0,
-        residual_regressors="reference", residual_filter=0.0, global_forgetting=0.999,
-        width_overlap=0.0, weight_sharing=0.0,
-    ),
-}
-PRESETS["default"] = dict(
-    PRESETS["paper"],
-    max_rules=40, inputs=["q"], initial_width=[0.5], eta_center=0.0, eta_width=0.0,
-    eta_weight=10.0, leakage=3e-3, new_rule_weight="output", weight_limit=None,
-    weight_limit_of_effort=0.5,
-    learning_signal="sliding_surface", consequent_inputs=["q_ddot_r", "q_dot_r"],
-    growth="novelty", pruning="activity", freeze_when_saturated=True,
-    residual_learning="local_global_rls", residual_regressors="realized", residual_filter=0.01,
-    global_forgetting=0.995, weight_sharing=0.4,
-)
-"""The general defaults (see README for the sweep they come from)."""
-
 
 IGNORED_UNLESS: dict[str, tuple[Any, str]] = {
     "novelty_threshold": (lambda v: v["growth"] == "novelty", "growth: novelty"),
@@ -215,11 +186,13 @@ class FuzzyConfig:
         """Every field's value: the YAML's where set, else the preset's."""
         if self.preset not in PRESETS:
             raise ValueError(f"preset must be one of {list(PRESETS)}, got {self.preset!r}")
-        values = dict(PRESETS[self.preset])
+        preset = PRESETS[self.preset]
+        values = {}
         for item in dataclasses.fields(self):
-            value = getattr(self, item.name)
-            if item.name != "preset" and value is not None:
-                values[item.name] = value
+            if item.name != "preset":
+                value = getattr(self, item.name)
+                values[item.name] = copy.deepcopy(getattr(preset, item.name) if value is None
+                                                  else value)
         return values
 
     def check(self) -> None:
@@ -362,3 +335,38 @@ class FuzzyConfig:
             effort_limits=effort_limits if v["freeze_when_saturated"] else None,
             residual_model=None if v["residual_learning"] == "none" else model,
         )
+
+
+PAPER = FuzzyConfig(
+    preset="paper", structure="whole_arm", max_rules=20, inputs=list(PAPER_INPUTS),
+    initial_width=[], footprint_ratio=0.2, q=0.5, type_reducer="q_factor", index="ratio",
+    alpha_grow=0.25, alpha_prune=0.75, eta_center=1e-3, eta_width=1e-3, eta_weight=0.5,
+    new_rule_width="preset", at_capacity="skip", min_width_margin=1e-3,
+    new_rule_weight="error", experience_scale=0.1, weight_limit=30.0,
+    weight_limit_of_effort=None, kernel="auto", learning_signal="error", consequent_inputs=[],
+    growth="index", pruning="index", novelty_threshold=0.3, activity_window=2000,
+    prune_threshold=1e-3, leakage=0.0, dead_zone=0.0, freeze_when_saturated=False,
+    weight_rate="firing", leakage_modification="sigma", residual_learning="none",
+    forgetting=0.999, initial_covariance=10.0, residual_regressors="reference",
+    residual_filter=0.0, global_forgetting=0.999, width_overlap=0.0, weight_sharing=0.0,
+)
+"""``preset: paper``: the paper's pipeline, every field written out (the one place)."""
+
+DEFAULT = dataclasses.replace(
+    PAPER, preset="default", max_rules=40, inputs=["q"], initial_width=[0.5], eta_center=0.0,
+    eta_width=0.0, eta_weight=10.0, leakage=3e-3, new_rule_weight="output", weight_limit=None,
+    weight_limit_of_effort=0.5, learning_signal="sliding_surface",
+    consequent_inputs=["q_ddot_r", "q_dot_r"], growth="novelty", pruning="activity",
+    freeze_when_saturated=True, residual_learning="local_global_rls",
+    residual_regressors="realized", residual_filter=0.01, global_forgetting=0.995,
+    weight_sharing=0.4,
+)
+"""``preset: default``: the general defaults (docs/fuzzy.md for the sweeps they come from),
+written as what they change of the paper's."""
+
+PRESETS: dict[str, FuzzyConfig] = {"paper": PAPER, "default": DEFAULT}
+"""The presets by name: typed (each a complete :class:`FuzzyConfig`), every default written
+once; an unset (null) field of a scenario's block takes its preset's value."""
+
+OPTIONAL_IN_PRESETS = ("weight_limit", "weight_limit_of_effort")
+"""The only fields a preset may leave unset (one of the two bounds the weights)."""
