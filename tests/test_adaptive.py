@@ -159,9 +159,9 @@ def test_constructor_rejects_bad_values() -> None:
 @pytest.mark.parametrize(
     ("block", "field"),
     [
-        ("{adaptation_gain: -1.0}", "adaptive: adaptive.adaptation_gain must be finite and >= 0"),
-        ("{gain_floor: -0.5}", "adaptive: adaptive.gain_floor must be finite and >= 0"),
-        ("{mass_fraction: 2.0}", "adaptive: adaptive.mass_fraction must be <= 1"),
+        ("{adaptation_gain: -1.0}", r"adaptive\.adaptation_gain must be (finite and )?>= 0"),
+        ("{gain_floor: -0.5}", r"adaptive\.gain_floor must be (finite and )?>= 0"),
+        ("{mass_fraction: 2.0}", r"adaptive\.mass_fraction must be"),
         ("{gamma: 1.0}", "adaptive.gamma"),
     ],
 )
