@@ -103,9 +103,10 @@ def fit(path: str, rules: tuple[int, ...] = (1, 9, 27, 81), seed: int = 0) -> li
 
 def global_probe(path: str, text: str, at: list[float], window: list[float]) -> list[str]:
     """What the global part of ``global_local_rls`` holds in the loop vs offline."""
+    import sot2_drake.core.fuzzy.period as period
     import sot2_drake.systems.compensator as compensator
 
-    record, original, seen = [], compensator.evolving_step_packed, {}
+    record, original, seen = [], period.evolving_step_packed, {}
 
     def recording(vector, activity, x, sigma, xi, params, frozen=False, sample=None):
         result = original(vector, activity, x, sigma, xi, params, frozen, sample)
@@ -119,16 +120,16 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
         return result
 
     # the step-by-step period (bit for bit the fused one's) calls evolving_step_packed
-    fused = compensator.FuzzyCompensator._fuse_period
-    compensator.FuzzyCompensator._fuse_period = lambda self, params: None
-    compensator.evolving_step_packed = recording
+    fused = compensator.FuzzyCompensator._make_period
+    compensator.FuzzyCompensator._make_period = compensator.FuzzyCompensator._step_period
+    period.evolving_step_packed = recording
     try:
         scenario = with_text(with_overrides(load_scenario(path), controller="t2"), text,
                              label="global")
         result = simulate(scenario)
     finally:
-        compensator.evolving_step_packed = original
-        compensator.FuzzyCompensator._fuse_period = fused
+        period.evolving_step_packed = original
+        compensator.FuzzyCompensator._make_period = fused
     forgetting = seen["forgetting"]
     record = np.array(record)
     t, residual = result.logs["model_residual"]

@@ -143,13 +143,13 @@ def test_gravity_compensation_holds_the_arm_still():
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("controller: idc\nidc: {kp: [-1.0]}", "idc: kp must be > 0"),
+        ("controller: idc\nidc: {kp: [-1.0]}", "idc.kp[0] must be > 0"),
         ("controller: idc\nidc: {kd: [1.0, 2.0]}", "idc: kd has 2 entries; expected 1 or 3"),
-        ("controller: idc\nidc: {ki: [-0.5]}", "idc: ki must be >= 0"),
-        ("controller: pid\npid: {kd: [0.0]}", "pid: kd must be > 0"),
+        ("controller: idc\nidc: {ki: [-0.5]}", "idc.ki[0] must be >= 0"),
+        ("controller: pid\npid: {kd: [0.0]}", "pid.kd[0] must be > 0"),
         ("controller: pid\npid: {ki: [1.0, 2.0, 3.0, 4.0]}",
          "pid: ki has 4 entries; expected 1 or 3"),
-        ("controller: pid\npid: {kp: [-250.0]}", "pid: kp must be > 0"),
+        ("controller: pid\npid: {kp: [-250.0]}", "pid.kp[0] must be > 0"),
     ],
 )
 def test_bad_gains_name_the_section_and_field(text, message):

@@ -159,9 +159,12 @@ class FuzzyCompensator(LeafSystem):
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
-        memory = self._layout.initial.copy()  # compile (or load) now, not in the first period
-        self._period(self._zeros.repeat(2), self._zeros.repeat(2), self._zeros, None, memory,
-                     memory if self._in_place else memory.copy())
+        if self._compiled:  # compile (or load) the fused period now, not in the first
+            # period, for the arrays Drake passes (the state read-only, its buffer writable)
+            current, buffer = self._layout.initial.copy(), self._layout.initial.copy()
+            current.flags.writeable = False
+            self._period(self._zeros.repeat(2), self._zeros.repeat(2), self._zeros, None,
+                         buffer if self._in_place else current, buffer)
 
     def _step_period(self) -> Period:
         """The NumPy reference of the period, step by step (each step compiled where numba is
@@ -312,6 +315,7 @@ class FuzzyCompensator(LeafSystem):
         a_d = self._zeros if a_d is None else a_d
         memory = np.array(context.get_discrete_state(self._memory_index).get_value())
         scratch = memory.copy()
+        memory.flags.writeable = False  # as Drake passes the current state
 
         def call() -> np.ndarray:
             scratch[:] = memory

@@ -36,6 +36,23 @@ AVAILABLE: bool = numba is not None
 """Whether numba could be imported (else the compensator calls each step itself)."""
 
 
+def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, memory,
+            cuts):
+    """:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` and whether the learning
+    freezes: saturated, or cut off while the last output (``memory``'s y) was not zero; ξ a
+    fresh ``(B, 0)`` array without regressors."""
+    features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
+                                               limits, check_applied)
+    frozen = status == inputs_kernel.SATURATED
+    if status == inputs_kernel.CUT_OFF:
+        for value in memory[cuts[1]:cuts[2]]:
+            if value != 0.0:
+                frozen = True
+    if xi.shape[1] == 0:
+        xi = np.zeros((features.shape[0], 0))
+    return features, signal, xi, status, frozen
+
+
 def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, new_learning,
                     matrix, k_in, whole_arm, limits, options, vectors, cuts, size, shape, residual,
                     period, alpha, filtered, rows, tree_ints, tree_floats):
@@ -56,17 +73,11 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     """
     b, d, m, p = shape[0], shape[1], shape[2], shape[3]
     n = a_d.size
-    features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
-                                               limits, check_applied)
+    features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
+                                                   applied, limits, check_applied, learning,
+                                                   cuts)
     if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
-    frozen = status == inputs_kernel.SATURATED
-    if status == inputs_kernel.CUT_OFF:  # frozen while this compensator outputs something
-        for value in learning[cuts[1]:cuts[2]]:
-            if value != 0.0:
-                frozen = True
-    if p == 1:
-        xi = np.zeros((b, 0))
     bank = learning[:cuts[0]]
     activity = learning[cuts[0]:cuts[1]]
     covariance = learning[cuts[4]:cuts[5]]
@@ -100,17 +111,10 @@ def plain_period(x, x_d, a_d, applied, check_applied, memory, matrix, k_in, whol
     bank's mask, q and cycle count before it writes any of them, and nothing else of the
     current memory after it starts writing, so no copy is needed; fewer arguments than
     :func:`evolving_period`, for the period's call cost (the paper preset's case)."""
-    features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
-                                               limits, check_applied)
+    features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
+                                                   applied, limits, check_applied, memory, cuts)
     if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
-    frozen = status == inputs_kernel.SATURATED
-    if status == inputs_kernel.CUT_OFF:  # frozen while this compensator outputs something
-        for value in memory[cuts[1]:cuts[2]]:
-            if value != 0.0:
-                frozen = True
-    if xi.shape[1] == 0:
-        xi = np.zeros((xi.shape[0], 0))
     none = np.zeros(0)
     empty = np.zeros((0, 0))
     change = evolving_kernel_into(memory[:cuts[4]], True, memory[:cuts[0]],
@@ -120,6 +124,7 @@ def plain_period(x, x_d, a_d, applied, check_applied, memory, matrix, k_in, whol
 
 
 if AVAILABLE:
+    _inputs = numba.njit(cache=True, inline="always")(_inputs)
     evolving_period = numba.njit(cache=True)(evolving_period)
     plain_period = numba.njit(cache=True)(plain_period)
 
