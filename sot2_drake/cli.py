@@ -138,10 +138,12 @@ def command_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED
+    compiling = (f"; not counting {result.compile_time_s:.1f} s compiling kernels (once)"
+                 if result.compile_time_s > 0.0 else "")
     print(
         f"{summary['scenario']}: controller {scenario.controller}, seed {scenario.seed}, "
         f"{scenario.duration:g} s simulated in {result.wall_time_s:.2f} s "
-        f"({result.realtime_factor:.1f}x real time)"
+        f"({result.realtime_factor:.1f}x real time{compiling})"
     )
     print(format_rmse_table(result))
     saturated = result.saturated_fraction
@@ -168,6 +170,10 @@ def command_run(args: argparse.Namespace) -> int:
             transient=scenario.metrics.transient,
         )
         print(f"wrote {out / (stem + '_logs.npz')} and {out / (stem + '_error.png')}")
+        if result.streamed:
+            print(f"note: the logs keep one sample every {result.log_period:g} s (logging.mode "
+                  f"{scenario.logging.mode}: the metrics were kept as running sums over every "
+                  "sample; --set logging.mode=full keeps every sample)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
@@ -282,6 +288,7 @@ def command_cosim(args: argparse.Namespace) -> int:
     from sot2_drake.deploy.messages import check_lcm_url
 
     scenario = _load(args)
+    build_diagram(scenario)  # compiles (or loads) the controller's kernels before the processes
     options = CosimOptions(
         lcm_url=check_lcm_url(args.lcm), command_timeout=args.command_timeout,
         meshcat=args.meshcat, rt_priority=args.rt_priority, pin_cpus=args.pin_cpus,
@@ -297,6 +304,24 @@ def command_cosim(args: argparse.Namespace) -> int:
         from sot2_drake.views.replay import write_state_replay
 
         print(f"wrote {write_state_replay(args.html, result.recipe, *result.logs['state'])}")
+    return EXIT_OK
+
+
+def command_warm_up(args: argparse.Namespace) -> int:
+    from sot2_drake.scenario.warmup import warm_up_kernels
+
+    print("compiling (or loading from numba's cache) every kernel a run may use:", flush=True)
+    report = warm_up_kernels(
+        starting=lambda label: print(f"  {label} …", end="", flush=True),
+        done=lambda label, status, seconds: print(f" {status} in {seconds:.2f} s", flush=True),
+    )
+    if not report.items:
+        print("numba is not installed: every kernel runs as Python (pip install numba)")
+    elif report.compiled:
+        print(f"ready in {report.seconds:.1f} s ({report.compiled} kernel functions compiled; "
+              "numba cached them, so runs load them from now on)")
+    else:
+        print(f"ready in {report.seconds:.1f} s (every kernel loaded from numba's cache)")
     return EXIT_OK
 
 
@@ -367,6 +392,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--retry-failed", action="store_true",
                        help="with --resume: run the failed records again (implies --resume)")
     sweep.set_defaults(handler=command_sweep)
+
+    warm = commands.add_parser(
+        "warm-up", help="compile (or load) every kernel a run may use, once, with their times")
+    warm.set_defaults(handler=command_warm_up)
 
     bench = commands.add_parser(
         "bench", help="timing: controller updates, scenario 5.2 real-time factor, pyit2fls, scaling"

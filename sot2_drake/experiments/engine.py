@@ -8,9 +8,10 @@ dashboard off unless asked); with ``scheduler`` they are submitted unchanged to 
 scheduler (``dask scheduler`` + ``dask worker``, dask-jobqueue on SLURM/PBS, Kubernetes). One
 worker without a scheduler runs the tasks in this process, in order, with no cluster at all.
 
-Each worker process compiles (or loads from numba's cache) the fuzzy kernels once
+Each worker process compiles (or loads from numba's cache) every kernel a run may use once
 (:func:`warm_worker`); a local cluster's cache is filled here first, so that the workers load
-it rather than each compile it. A worker killed mid-task has its task rerun elsewhere by Dask.
+it rather than each compile it (on a cold cache, the first run after an install, saying on
+stderr what it compiles). A worker killed mid-task has its task rerun elsewhere by Dask.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ from contextlib import contextmanager
 from typing import Any
 
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.core.fuzzy import cycle
 from sot2_drake.scenario.schema import first_line
+from sot2_drake.scenario.warmup import warm_up_kernels
 
 DEFAULT_TIMEOUT = 10.0
 """Seconds to wait for a ``--scheduler`` before giving up."""
@@ -34,10 +35,12 @@ _WARM = False
 
 
 def warm_worker() -> bool:
-    """Compiles (or loads from numba's cache) the fuzzy kernels, once per process."""
+    """Compiles (or loads from numba's cache) every kernel a run may use, once per process
+    (:func:`~sot2_drake.scenario.warmup.warm_up_kernels`, the same as ``sot2-drake
+    warm-up``); what it compiles on a cold cache it says on stderr, one line per module."""
     global _WARM
     if not _WARM:
-        cycle.warm_up()
+        warm_up_kernels(announce=True)
         _WARM = True
     return True
 

@@ -166,7 +166,7 @@ def run_one(spec: RunSpec) -> RunRecord:
         seed=spec.seed,
         summary=summary,
     )
-    logged = scenario.logging.period or scenario.control_period
+    logged = result.log_period  # decimated when the run kept its metrics as running sums
     stride = max(1, round(FIGURE_SAMPLE_STRIDE * scenario.control_period / logged))
     for name in spec.keep_logs:
         if name in result.logs:

@@ -16,14 +16,25 @@ trajectory then agrees to round-off (3e-15 rad), not bit for bit.
 The metrics are over the logged samples: with ``logging.period`` > h the RMSE, max |e|, the
 saturated fraction and the rule counts are those of the decimated log (the paper and the suite
 keep the scenario's period, one sample per control period by default).
+
+``logging.mode`` (``auto``: past ``logging.auto_threshold`` simulated seconds) can keep the
+metrics without the samples: :func:`add_metrics_sink` adds a
+:class:`~sot2_drake.systems.metrics_sink.MetricsSink` sampling at the logging period (the same
+samples the full log would hold), and the loggers then sample every
+:func:`decimated_period`, a power-of-two multiple of it that keeps each log within
+``logging.max_samples``: the memory of a run no longer grows with its length. A power of two
+times the period gives sample times that are exactly the period's own (no extra step).
 """
 
+import math
 from collections.abc import Collection, Mapping
 
+import numpy as np
 from pydrake.systems.framework import DiagramBuilder, OutputPort
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from sot2_drake.core.checks import ScenarioError
+from sot2_drake.systems.metrics_sink import MetricsSink
 
 LOG_SIGNALS: dict[str, str] = {
     "state": "the plant's state [q; q̇]",
@@ -91,3 +102,39 @@ def add_loggers(
         logger.set_name(f"log_{name}")
         loggers[name] = logger
     return loggers
+
+
+def decimated_period(period: float, duration: float, max_samples: int) -> float:
+    """``2^j · period`` for the smallest j >= 0 that keeps a log of ``duration`` s (samples at
+    0, p, 2p, … up to ``duration``) within ``max_samples`` samples."""
+    needed = duration / (period * (max_samples - 1))
+    factor = 1 if needed <= 1.0 else 2 ** math.ceil(math.log2(needed))
+    while math.floor(duration / (factor * period) + 1e-9) + 1 > max_samples:
+        factor *= 2
+    return factor * period
+
+
+def add_metrics_sink(
+    builder: DiagramBuilder,
+    signals: Mapping[str, OutputPort],
+    num_joints: int,
+    period: float,
+    transient: float,
+    effort_limits: np.ndarray,
+) -> MetricsSink:
+    """A :class:`~sot2_drake.systems.metrics_sink.MetricsSink` named ``metrics`` on
+    ``signals["tracking_error"]``, sampling every ``period`` from 0, and on ``actuation``
+    (against ``effort_limits``, actuator order) and ``num_rules`` when ``signals`` has them
+    (what the full logs' metrics would read)."""
+    actuation = signals.get("actuation")
+    rules = signals.get("num_rules")
+    sink = builder.AddNamedSystem("metrics", MetricsSink(
+        num_joints, period, transient,
+        effort_limits=None if actuation is None else effort_limits,
+        num_networks=0 if rules is None else rules.size()))
+    builder.Connect(signals["tracking_error"], sink.GetInputPort("tracking_error"))
+    if actuation is not None:
+        builder.Connect(actuation, sink.GetInputPort("actuation"))
+    if rules is not None:
+        builder.Connect(rules, sink.GetInputPort("num_rules"))
+    return sink

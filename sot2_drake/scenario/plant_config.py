@@ -328,6 +328,35 @@ class LoggingConfig:
     :class:`~sot2_drake.systems.model_residual.ModelResidual`) and ``acceleration`` (the
     plant's q̈, rad/s²). Exact for a continuous plant; with ``plant_time_step`` > 0 the q̈ is
     the step's (v_next − v)/h, and the residual only approximate."""
+    mode: str = "auto"
+    """``full``: the loggers keep every sample and the metrics are computed from them.
+    ``metrics``: the metrics are kept as running sums per window (a ``MetricsSink``: the same
+    numbers, to summation round-off) and the loggers are decimated to at most
+    ``max_samples`` samples each, so a run's memory does not grow with its length.
+    ``auto``: ``full`` up to ``auto_threshold`` simulated seconds, ``metrics`` beyond."""
+    auto_threshold: float = 60.0
+    """The longest run (simulated s) that ``mode: auto`` logs in full."""
+    max_samples: int = 20000
+    """With ``mode: metrics``, the most samples each logger keeps: its period is the
+    smallest whole number of logging periods that keeps the run within it."""
+
+    def check(self) -> None:
+        """ValueError naming a bad ``mode``, ``auto_threshold`` or ``max_samples``."""
+        if self.mode not in LOGGING_MODES:
+            raise ValueError(f"mode must be one of {list(LOGGING_MODES)}, got {self.mode!r}")
+        if not (self.auto_threshold >= 0.0):
+            raise ValueError(f"auto_threshold must be >= 0, got {self.auto_threshold}")
+        if isinstance(self.max_samples, bool) or self.max_samples < 2:
+            raise ValueError(f"max_samples must be an integer >= 2, got {self.max_samples}")
+
+    def streams(self, duration: float) -> bool:
+        """Whether a run of ``duration`` s keeps its metrics as running sums (mode
+        ``metrics``, or ``auto`` past ``auto_threshold``)."""
+        return self.mode == "metrics" or (self.mode == "auto" and duration > self.auto_threshold)
+
+
+LOGGING_MODES: tuple[str, ...] = ("auto", "full", "metrics")
+"""The values of ``logging.mode``."""
 
 
 def default_simulator_config() -> SimulatorConfig:

@@ -347,7 +347,7 @@ def validate_scenario(scenario: Scenario) -> None:
                 check_range(*np.broadcast_arrays(noise.low, noise.high))
     except ValueError as error:
         raise ScenarioError(f"{source}: {field_name}: {error}") from None
-    for name in ("reference", "plant_uncertainty", "fuzzy"):  # blocks that check themselves
+    for name in ("reference", "plant_uncertainty", "fuzzy", "logging"):  # check themselves
         try:
             getattr(scenario, name).check()
         except ValueError as error:
@@ -371,6 +371,7 @@ MAY_BE_INFINITE: dict[str, str] = {
     "metrics.divergence_bound": "disables the divergence check",
     "fuzzy.weight_limit": "no bound on the weights",
     "smc_i.limit": "no bound on the integral",
+    "logging.auto_threshold": "mode auto always logs in full",
 }
 """The floats for which ``.inf`` means "none" (what it means); every other float of a scenario
 must be finite, and NaN is never a value."""

@@ -26,7 +26,7 @@ from pydrake.common import RandomGenerator
 from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.primitives import Adder, Gain, MatrixGain, VectorLogSink
 
 from sot2_drake.core.checks import (
@@ -36,7 +36,12 @@ from sot2_drake.core.checks import (
 from sot2_drake.core.metrics import TrackingMetrics, saturated_fraction, tracking_metrics
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.divergence import divergence_monitor
-from sot2_drake.scenario.loggers import add_loggers, select_signals
+from sot2_drake.scenario.loggers import (
+    add_loggers,
+    add_metrics_sink,
+    decimated_period,
+    select_signals,
+)
 from sot2_drake.scenario.plant_config import UniformNoiseConfig
 from sot2_drake.scenario.plant_side import (
     Action,
@@ -55,6 +60,8 @@ from sot2_drake.systems.disturbances import (
     add_command_delay,
 )
 from sot2_drake.systems.friction import CoulombFriction
+from sot2_drake.systems.kernels import CompileWatch
+from sot2_drake.systems.metrics_sink import MetricsSink
 from sot2_drake.systems.reference import Reference
 from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
 from sot2_drake.systems.smc import latch_initial_samples
@@ -76,10 +83,23 @@ class BuiltDiagram:
     """[e; ė] = desired − measured plant state (what the divergence monitor watches)."""
     switches: list[tuple[float, Action]] = field(default_factory=list)
     """(time, action) on the root context between AdvanceTo calls (a payload's pick-up)."""
+    metrics_sink: MetricsSink | None = None
+    """The running sums of the metrics (``logging.mode`` metrics, or auto past its
+    threshold); None: the metrics are computed from the full logs."""
+    log_period: float = 0.0
+    """The loggers' sample period (s): the logging period, or the decimated one when
+    :attr:`metrics_sink` keeps the metrics."""
+    compile_seconds: float = 0.0
+    """Seconds numba spent compiling kernels while the diagram was built."""
 
     @property
     def num_joints(self) -> int:
         return self.plant.num_velocities()
+
+    @property
+    def streamed(self) -> bool:
+        """Whether the metrics come from :attr:`metrics_sink` (the logs are decimated)."""
+        return self.metrics_sink is not None
 
     def initial_state(self) -> np.ndarray:
         """[q(0), q̇(0)] as the scenario states it."""
@@ -92,8 +112,22 @@ def build_diagram(scenario: Scenario, logs: Collection[str] | None = None) -> Bu
     ``logs`` names the signals to log (:data:`~sot2_drake.scenario.loggers.LOG_SIGNALS`;
     ``tracking_error`` always is), in place of ``logging.signals``; None: the scenario's
     ``logging.signals``, and when that is empty every signal. See
-    :mod:`~sot2_drake.scenario.loggers`.
+    :mod:`~sot2_drake.scenario.loggers`. When ``logging.mode`` streams (``metrics``, or
+    ``auto`` past ``logging.auto_threshold``), a ``MetricsSink`` keeps the metrics and the
+    loggers are decimated (:func:`~sot2_drake.scenario.loggers.decimated_period`).
+
+    A kernel numba compiles here (a cold cache: the first run after an install) is announced
+    on stderr, one line per kernel module (:class:`~sot2_drake.systems.kernels.CompileWatch`).
     """
+    with CompileWatch() as watch:
+        built = _build_diagram(scenario, logs)
+    if watch.compiled:
+        watch.announce(watch.summary())
+    built.compile_seconds = watch.seconds
+    return built
+
+
+def _build_diagram(scenario: Scenario, logs: Collection[str] | None) -> BuiltDiagram:
     source = scenario.source or "<scenario>"
     builder = DiagramBuilder()
     recipe, plant, _ = _add_plant(builder, scenario)
@@ -132,12 +166,18 @@ def build_diagram(scenario: Scenario, logs: Collection[str] | None = None) -> Bu
         wanted, where = scenario.logging.signals or None, f"{source}: logging.signals"
     else:
         wanted, where = logs, f"{source}: logs"
-    loggers = add_loggers(builder, select_signals(signals, wanted, where),
-                          scenario.logging.period or scenario.control_period)
+    selected = select_signals(signals, wanted, where)
+    period = scenario.logging.period or scenario.control_period
+    sink, log_period = None, period
+    if scenario.logging.streams(scenario.duration):
+        sink = add_metrics_sink(builder, selected, n, period, scenario.metrics.transient,
+                                plant.GetEffortUpperLimits())
+        log_period = decimated_period(period, scenario.duration, scenario.logging.max_samples)
+    loggers = add_loggers(builder, selected, log_period)
     diagram = builder.Build()
     diagram.set_name(scenario.name or "sot2_drake")
     return BuiltDiagram(scenario, diagram, plant, reference, loggers, error.get_output_port(),
-                        plant_side.switches)
+                        plant_side.switches, sink, log_period)
 
 
 @dataclass
@@ -456,6 +496,15 @@ class RunResult:
     saturated_fraction: np.ndarray | None = None
     """Per joint, the fraction of logged samples whose actuation is at the effort limit (the
     plant clamps it there); None when the actuation was not logged."""
+    log_period: float = 0.0
+    """The logs' sample period (s); with :attr:`streamed`, decimated."""
+    streamed: bool = False
+    """Whether the metrics came from running sums (``logging.mode``), the logs decimated."""
+    rules: tuple[int, int] | None = None
+    """(final, largest) summed rule count from the running sums (streamed runs)."""
+    compile_time_s: float = 0.0
+    """Seconds numba spent compiling kernels for this run (building it, or inside it): never
+    part of :attr:`wall_time_s`."""
 
     @property
     def diverged(self) -> bool:
@@ -489,6 +538,8 @@ class RunResult:
 
     def rule_counts(self) -> dict[str, int]:
         """``final_rules`` and ``max_rules_seen`` (summed over networks), for fuzzy controllers."""
+        if self.rules is not None:
+            return {"final_rules": self.rules[0], "max_rules_seen": self.rules[1]}
         if "num_rules" not in self.logs:
             return {}
         rules = self.logs["num_rules"][1].sum(axis=0)
@@ -505,6 +556,12 @@ def simulate(
     metrics: a diverged run is a result, not a number. A failure inside Drake raises
     :class:`SimulationError`. ``logs``: the signals to log, as :func:`build_diagram` takes
     them (only when it builds; ``built`` has its loggers already).
+
+    The wall time (and so the real-time factor) is that of the simulation alone: it starts
+    after the diagram is built, the simulator initialized and every discrete update evaluated
+    once on a copy of the context (what a compiled kernel still compiles on its first call
+    compiles then), and any time numba still spends compiling inside the run is taken out
+    (:attr:`RunResult.compile_time_s` has it all).
     """
     if built is not None and logs is not None:
         raise ValueError("simulate: pass logs to build_diagram when passing built")
@@ -528,14 +585,19 @@ def simulate(
     # collection during a controller update then walks only what the run itself allocates.
     gc.collect()
     gc.freeze()
-    start = time.perf_counter()
+    watch = CompileWatch()
     try:
-        simulator.Initialize()
-        for until, action in run_segments(built.switches, scenario.duration):
-            simulator.AdvanceTo(until)  # cut at a payload's pick-up (a parameter change)
-            if diverged or action is None:
-                break
-            action(context)
+        with watch:
+            simulator.Initialize()
+            _first_updates(diagram, context)
+            start = time.perf_counter()
+            compiled_before = watch.seconds
+            for until, action in run_segments(built.switches, scenario.duration):
+                simulator.AdvanceTo(until)  # cut at a payload's pick-up (a parameter change)
+                if diverged or action is None:
+                    break
+                action(context)
+            wall = time.perf_counter() - start - (watch.seconds - compiled_before)
     except RuntimeError as error:
         raise SimulationError(
             f"{source}: simulation failed at t = {context.get_time():.4f} s: "
@@ -543,22 +605,68 @@ def simulate(
         ) from None
     finally:
         gc.unfreeze()
-    wall = time.perf_counter() - start
+    if watch.compiled:
+        watch.announce(watch.summary())
+    timing = {"log_period": built.log_period or scenario.logging.period
+              or scenario.control_period, "streamed": built.streamed,
+              "compile_time_s": built.compile_seconds + watch.seconds}
     logs = {}
     for name, logger in built.loggers.items():
         log = logger.FindLog(context)
         logs[name] = (log.sample_times().copy(), log.data().copy())
+    if built.metrics_sink is not None:
+        return _streamed_result(scenario, built, context, logs, wall, diverged, timing)
     saturated = _saturated_fraction(plant, logs)
     if diverged:
         when, reason = diverged[0]
-        return RunResult(scenario, logs, None, wall, "diverged", when, reason, saturated)
+        return RunResult(scenario, logs, None, wall, "diverged", when, reason, saturated,
+                         **timing)
     times, error = logs["tracking_error"]
     if not np.all(np.isfinite(error)):
         return RunResult(scenario, logs, None, wall, "diverged", float(times[-1]),
-                         "the logged error is not finite", saturated)
+                         "the logged error is not finite", saturated, **timing)
     n = built.num_joints
     metrics = tracking_metrics(times, error[:n], scenario.metrics.transient)
-    return RunResult(scenario, logs, metrics, wall, saturated_fraction=saturated)
+    return RunResult(scenario, logs, metrics, wall, saturated_fraction=saturated, **timing)
+
+
+def _first_updates(diagram: Diagram, context: Context) -> None:
+    """Evaluates the diagram's periodic discrete update once on a copy of ``context`` (the
+    run is not changed), so that a kernel compiled on its first call with the types Drake
+    passes it compiles here, before the run's clock starts. A diagram whose periodic discrete
+    updates do not share one period is left alone (its kernels compile in the run, and the
+    compile time is taken out of the wall time all the same)."""
+    try:
+        diagram.EvalUniquePeriodicDiscreteUpdate(context.Clone())
+    except RuntimeError:
+        pass
+
+
+def _streamed_result(
+    scenario: Scenario, built: BuiltDiagram, context: Context,
+    logs: dict[str, tuple[np.ndarray, np.ndarray]], wall: float,
+    diverged: list[tuple[float, str]], timing: dict[str, object],
+) -> RunResult:
+    """The :class:`RunResult` of a run whose metrics the :class:`MetricsSink` kept: the same
+    fields as from the full logs (the logs themselves decimated)."""
+    totals = built.metrics_sink.totals(context)
+    saturated = None
+    if totals.at_limit is not None and totals.count:
+        saturated = np.abs(built.plant.MakeActuationMatrix()) @ (totals.at_limit / totals.count)
+    rules = None if totals.final_rules is None else (totals.final_rules, totals.max_rules_seen)
+    extra = {**timing, "rules": rules}
+    if diverged:
+        when, reason = diverged[0]
+        return RunResult(scenario, logs, None, wall, "diverged", when, reason, saturated,
+                         **extra)
+    if totals.non_finite:
+        return RunResult(scenario, logs, None, wall, "diverged", totals.last_time,
+                         "the logged error is not finite", saturated, **extra)
+    metrics = TrackingMetrics(rmse=totals.rmse(),
+                              rmse_after_transient=totals.rmse_after_transient(),
+                              max_abs_error=totals.max_abs_error,
+                              transient=float(scenario.metrics.transient))
+    return RunResult(scenario, logs, metrics, wall, saturated_fraction=saturated, **extra)
 
 
 def _saturated_fraction(
