@@ -66,7 +66,7 @@ ALWAYS_LOGGED: tuple[str, ...] = ("tracking_error",)
 """Logged whatever is asked: the metrics and the divergence check of the log read it."""
 
 SUMMARY_LOGS: tuple[str, ...] = ("tracking_error", "actuation", "num_rules")
-"""What :meth:`~sot2_drake.scenario.wiring.RunResult.summary` reads (the metrics, the
+"""What :meth:`~sot2_drake.scenario.run_metrics.RunResult.summary` reads (the metrics, the
 saturated fraction, the rule counts): what a study that keeps only summaries asks for."""
 
 
@@ -107,8 +107,7 @@ def add_loggers(
 def decimated_period(period: float, duration: float, max_samples: int) -> float:
     """``2^j · period`` for the smallest j >= 0 that keeps a log of ``duration`` s (samples at
     0, p, 2p, … up to ``duration``) within ``max_samples`` samples."""
-    needed = duration / (period * (max_samples - 1))
-    factor = 1 if needed <= 1.0 else 2 ** math.ceil(math.log2(needed))
+    factor = 1
     while math.floor(duration / (factor * period) + 1e-9) + 1 > max_samples:
         factor *= 2
     return factor * period

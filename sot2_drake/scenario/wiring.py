@@ -19,7 +19,6 @@ import math
 import time
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -33,7 +32,6 @@ from sot2_drake.core.checks import (
     ScenarioError,
     per_joint,
 )
-from sot2_drake.core.metrics import TrackingMetrics, saturated_fraction, tracking_metrics
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.divergence import divergence_monitor
 from sot2_drake.scenario.loggers import (
@@ -49,6 +47,12 @@ from sot2_drake.scenario.plant_side import (
     add_viscous_friction,
     run_segments,
     simulated_recipe,
+)
+from sot2_drake.scenario.run_metrics import (  # RunResult, run_header: this module's, as before
+    RunResult,
+    from_logs,
+    from_sums,
+    run_header,  # noqa: F401
 )
 from sot2_drake.scenario.schema import Scenario, first_line
 from sot2_drake.systems.arm import ArmRecipe, add_arm, coulomb_friction_vector, make_arm_plant
@@ -468,84 +472,6 @@ class SimulationError(RuntimeError):
     """The simulation failed (diverged, non-finite state); the message says when."""
 
 
-def run_header(scenario: Scenario) -> dict[str, object]:
-    """What every JSON summary of a run starts with: which scenario, controller, seed, window."""
-    return {
-        "scenario": scenario.name or Path(scenario.source).stem,
-        "source": scenario.source,
-        "controller": scenario.controller,
-        "seed": scenario.seed,
-        "duration": scenario.duration,
-        "transient": scenario.metrics.transient,
-    }
-
-
-@dataclass
-class RunResult:
-    """What one simulated run produced: logs by name, metrics, timing."""
-
-    scenario: Scenario
-    logs: dict[str, tuple[np.ndarray, np.ndarray]]
-    metrics: TrackingMetrics | None
-    """None when the run diverged."""
-    wall_time_s: float
-    status: str = "ok"
-    """"ok" or "diverged" (stopped early: see ``diverged_at`` and ``message``)."""
-    diverged_at: float | None = None
-    message: str = ""
-    saturated_fraction: np.ndarray | None = None
-    """Per joint, the fraction of logged samples whose actuation is at the effort limit (the
-    plant clamps it there); None when the actuation was not logged."""
-    log_period: float = 0.0
-    """The logs' sample period (s); with :attr:`streamed`, decimated."""
-    streamed: bool = False
-    """Whether the metrics came from running sums (``logging.mode``), the logs decimated."""
-    rules: tuple[int, int] | None = None
-    """(final, largest) summed rule count from the running sums (streamed runs)."""
-    compile_time_s: float = 0.0
-    """Seconds numba spent compiling kernels for this run (building it, or inside it): never
-    part of :attr:`wall_time_s`."""
-
-    @property
-    def diverged(self) -> bool:
-        return self.status == "diverged"
-
-    @property
-    def realtime_factor(self) -> float:
-        return self.scenario.duration / self.wall_time_s if self.wall_time_s > 0 else math.inf
-
-    def summary(self) -> dict[str, object]:
-        """The JSON summary of the run (the ``--json`` output); a diverged run has
-        ``status: diverged``, ``diverged_at`` (s), ``message`` and null metrics."""
-        metrics = self.metrics
-        return {
-            **run_header(self.scenario),
-            "status": self.status,
-            **({"diverged_at": self.diverged_at, "message": self.message}
-               if self.diverged else {}),
-            "rmse": None if metrics is None else metrics.rmse.tolist(),
-            "rmse_after_transient": (
-                None if metrics is None else metrics.rmse_after_transient.tolist()
-            ),
-            "max_abs_error": None if metrics is None else metrics.max_abs_error.tolist(),
-            "wall_time_s": self.wall_time_s,
-            "realtime_factor": self.realtime_factor,
-            "saturated_fraction": (
-                None if self.saturated_fraction is None else self.saturated_fraction.tolist()
-            ),
-            **self.rule_counts(),
-        }
-
-    def rule_counts(self) -> dict[str, int]:
-        """``final_rules`` and ``max_rules_seen`` (summed over networks), for fuzzy controllers."""
-        if self.rules is not None:
-            return {"final_rules": self.rules[0], "max_rules_seen": self.rules[1]}
-        if "num_rules" not in self.logs:
-            return {}
-        rules = self.logs["num_rules"][1].sum(axis=0)
-        return {"final_rules": int(rules[-1]), "max_rules_seen": int(rules.max())}
-
-
 def simulate(
     scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None
 ) -> RunResult:
@@ -614,20 +540,19 @@ def simulate(
     for name, logger in built.loggers.items():
         log = logger.FindLog(context)
         logs[name] = (log.sample_times().copy(), log.data().copy())
-    if built.metrics_sink is not None:
-        return _streamed_result(scenario, built, context, logs, wall, diverged, timing)
-    saturated = _saturated_fraction(plant, logs)
+    transient, ended = scenario.metrics.transient, bool(diverged)
+    outcome = (from_sums(plant, built.metrics_sink, context, transient, ended)
+               if built.metrics_sink is not None else from_logs(plant, logs, transient, ended))
+    extra = {**timing, "rules": outcome.rules}
     if diverged:
         when, reason = diverged[0]
-        return RunResult(scenario, logs, None, wall, "diverged", when, reason, saturated,
-                         **timing)
-    times, error = logs["tracking_error"]
-    if not np.all(np.isfinite(error)):
-        return RunResult(scenario, logs, None, wall, "diverged", float(times[-1]),
-                         "the logged error is not finite", saturated, **timing)
-    n = built.num_joints
-    metrics = tracking_metrics(times, error[:n], scenario.metrics.transient)
-    return RunResult(scenario, logs, metrics, wall, saturated_fraction=saturated, **timing)
+        return RunResult(scenario, logs, None, wall, "diverged", when, reason,
+                         outcome.saturated, **extra)
+    if outcome.not_finite_at is not None:
+        return RunResult(scenario, logs, None, wall, "diverged", outcome.not_finite_at,
+                         "the logged error is not finite", outcome.saturated, **extra)
+    return RunResult(scenario, logs, outcome.metrics, wall, saturated_fraction=outcome.saturated,
+                     **extra)
 
 
 def _first_updates(diagram: Diagram, context: Context) -> None:
@@ -640,41 +565,3 @@ def _first_updates(diagram: Diagram, context: Context) -> None:
         diagram.EvalUniquePeriodicDiscreteUpdate(context.Clone())
     except RuntimeError:
         pass
-
-
-def _streamed_result(
-    scenario: Scenario, built: BuiltDiagram, context: Context,
-    logs: dict[str, tuple[np.ndarray, np.ndarray]], wall: float,
-    diverged: list[tuple[float, str]], timing: dict[str, object],
-) -> RunResult:
-    """The :class:`RunResult` of a run whose metrics the :class:`MetricsSink` kept: the same
-    fields as from the full logs (the logs themselves decimated)."""
-    totals = built.metrics_sink.totals(context)
-    saturated = None
-    if totals.at_limit is not None and totals.count:
-        saturated = np.abs(built.plant.MakeActuationMatrix()) @ (totals.at_limit / totals.count)
-    rules = None if totals.final_rules is None else (totals.final_rules, totals.max_rules_seen)
-    extra = {**timing, "rules": rules}
-    if diverged:
-        when, reason = diverged[0]
-        return RunResult(scenario, logs, None, wall, "diverged", when, reason, saturated,
-                         **extra)
-    if totals.non_finite:
-        return RunResult(scenario, logs, None, wall, "diverged", totals.last_time,
-                         "the logged error is not finite", saturated, **extra)
-    metrics = TrackingMetrics(rmse=totals.rmse(),
-                              rmse_after_transient=totals.rmse_after_transient(),
-                              max_abs_error=totals.max_abs_error,
-                              transient=float(scenario.metrics.transient))
-    return RunResult(scenario, logs, metrics, wall, saturated_fraction=saturated, **extra)
-
-
-def _saturated_fraction(
-    plant: MultibodyPlant, logs: dict[str, tuple[np.ndarray, np.ndarray]]
-) -> np.ndarray | None:
-    """Per joint (joint order), the fraction of logged ``actuation`` samples at the effort
-    limit (actuator order in the log, mapped through the actuation matrix)."""
-    if "actuation" not in logs:
-        return None
-    by_actuator = saturated_fraction(logs["actuation"][1], plant.GetEffortUpperLimits())
-    return np.abs(plant.MakeActuationMatrix()) @ by_actuator

@@ -85,6 +85,8 @@ class CompileWatch:
     announce: Callable[[str], None] | None = _to_stderr
     seconds: float = 0.0
     compiled: int = 0
+    kernels: int = 0
+    """Of :attr:`compiled`, the project's own functions (the rest are numba's helpers)."""
     by_module: dict[str, list[float]] = field(default_factory=dict)
     """module → [functions compiled, seconds]."""
     _stack: list[list[Any]] = field(default_factory=list)
@@ -122,6 +124,7 @@ class CompileWatch:
             self._stack[-1][2] += now - self._stack[-1][1]
         self._stack.append([module, now, 0.0, now])
         self.compiled += 1
+        self.kernels += module.startswith("sot2_drake.")
         entry = self.by_module.setdefault(module, [0, 0.0])
         entry[0] += 1
         if module in KERNEL_MODULES and module not in self._announced:
@@ -143,8 +146,9 @@ class CompileWatch:
         """One line: how many kernels compiled in how many seconds (empty if none)."""
         if not self.compiled:
             return ""
-        return (f"compiled {self.compiled} kernel functions in {self.seconds:.1f} s; numba "
-                "cached them, so the next runs load them")
+        helpers = self.compiled - self.kernels
+        return (f"compiled {self.kernels} kernels (and {helpers} of numba's helpers) in "
+                f"{self.seconds:.1f} s; numba cached them, so the next runs load them")
 
 
 def warm_up_modules(
