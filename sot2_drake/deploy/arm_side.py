@@ -197,7 +197,12 @@ class ArmSide:
                 f"arm: simulation failed at t = {self.time:.4f} s: {str(error).splitlines()[0]}"
             ) from None
         utime = round(self.k * self.period * 1e6)  # the sample's time t_k, as Drake's event
-        status = encode_status(utime, self._sample.Eval(self.context))
+        sample = self._sample.Eval(self.context)
+        if not np.isfinite(sample).all():
+            raise SimulationError(
+                f"arm: the state is not finite at t = {self.k * self.period:.4f} s "
+                f"(q, q̇, τ = {np.array2string(np.asarray(sample), precision=3)})")
+        status = encode_status(utime, sample)
         self.sent.setdefault(self.k, time.perf_counter())
         self.link.publish(self._status_channel, status)
         self.steps.append(time.perf_counter() - began)
@@ -233,6 +238,15 @@ class ArmSide:
             log = logger.FindLog(self.context)
             logs[name] = (log.sample_times().copy(), log.data().copy())
         return logs
+
+    def counts(self) -> dict[str, object]:
+        """How many statuses went out and commands came in, accepted and rejected (what
+        :meth:`report` says of the link, without the tracking)."""
+        link = self.receiver.link(self._receiver_context)
+        rejected = sum(int(getattr(link, f"rejected_{reason}")) for reason in REJECTION_REASONS)
+        return {"statuses_sent": len(self.sent), "commands_received": self.commands_received,
+                "commands_accepted": int(link.accepted), "commands_rejected": rejected,
+                "statuses_answered": len(self.arrived)}
 
     def report(self) -> dict[str, object]:
         """What the arm measured: tracking, link counts, losses, round trips, lost messages."""

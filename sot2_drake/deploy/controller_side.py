@@ -149,6 +149,11 @@ class ControllerSide:
                 f"the arm's status has {state.size // 2} joints; the scenario's arm has "
                 f"{self.num_joints}"
             )
+        if not np.isfinite(state).all():
+            origin = self._origin_utime if self._origin_utime is not None else utime
+            raise SimulationError(
+                f"controller: the arm's status of t = {(utime - origin) * 1e-6:.4f} s is not "
+                f"finite (q, q̇ = {np.array2string(state, precision=3)})")
         if self._origin_utime is None:
             self._origin_utime = utime
             self.time_origin = utime * 1e-6

@@ -88,6 +88,8 @@ import argparse
 import json
 import math
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -134,7 +136,16 @@ class CosimOptions:
     command_timeout: float = DEFAULT_COMMAND_TIMEOUT
     meshcat: bool = False
     startup_timeout: float = 60.0
-    """Seconds to wait for the controller process to be ready."""
+    """Seconds to wait for the controller process to be ready (and, in the controller, for
+    the arm's first status)."""
+    status_timeout: float = 1.0
+    """Seconds without a status after which the controller stops (the arm died)."""
+    first_command_timeout: float = 2.0
+    """Seconds after the outage's end by which the arm must have had a command, else it stops
+    (a controller alive but not answering)."""
+    stop_grace: float = 2.0
+    """Seconds a child gets to end on its own (after the controller's ``status_timeout``, once
+    the arm ended; after SIGTERM) before it is stopped (SIGTERM, then SIGKILL)."""
     rt_priority: int = 0
     """SCHED_FIFO priority of both processes (1–99; 0: normal scheduling), see
     :func:`~.realtime.realtime_priority`."""
@@ -250,13 +261,17 @@ def _child_command(role: str, scenario: Scenario, options: CosimOptions, report:
         "--duration", repr(scenario.duration), "--lcm", options.lcm_url,
         "--report", str(report), *options.overrides.arguments(),
     ]
+    if role == "controller":
+        command += ["--startup-timeout", repr(options.startup_timeout),
+                    "--idle-timeout", repr(options.status_timeout)]
     if options.rt_priority:
         command += ["--rt-priority", str(options.rt_priority)]
     cpus = cosim_cpus() if options.pin_cpus else None
     if cpus is not None:
         command += ["--cpu", str(cpus[0] if role == "arm" else cpus[1])]
     if role == "arm":
-        command += ["--command-timeout", repr(options.command_timeout)]
+        command += ["--command-timeout", repr(options.command_timeout),
+                    "--first-command-timeout", repr(options.first_command_timeout)]
         if logs is not None:
             command += ["--logs", str(logs)]
         if options.meshcat:
@@ -287,6 +302,8 @@ class CosimProcesses:
     arm_log: list[str]
     controller_log: list[str]
     threads: list[threading.Thread]
+    stopped: list[str] = field(default_factory=list)
+    """The children this side had to stop (SIGTERM, then SIGKILL), with why."""
 
     def kill(self) -> None:
         """Kills both processes (those still running) and reaps them."""
@@ -295,21 +312,109 @@ class CosimProcesses:
                 process.kill()
             process.wait()
 
-    def wait(self, timeout: float) -> dict[str, int | None]:
-        """Waits for both (the arm first); kills what is still running after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        codes: dict[str, int | None] = {}
-        for name in ("arm", "controller"):
-            process = getattr(self, name)
-            try:
-                codes[name] = process.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-                codes[name] = None
+    def _stop(self, name: str, why: str, grace: float) -> None:
+        process = getattr(self, name)
+        if process.poll() is not None:
+            return
+        process.terminate()  # the arm writes its logs on SIGTERM
+        try:
+            process.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        self.stopped.append(f"{name} stopped by cosim: {why}")
+
+    def wait(self, timeout: float, grace: float = 3.0) -> dict[str, int | None]:
+        """Waits for both to end, at most ``timeout`` s; once the arm has ended, the controller
+        gets ``grace`` s more to end on its own (it stops ``status_timeout`` after the last
+        status). What still runs then is stopped: SIGTERM, and SIGKILL 2 s later. (A failed
+        controller does not end the arm: it applies zero torque to the run's end, bounded
+        by the scenario's duration.) Returns the exit codes (negative: the signal)."""
+        now = time.monotonic()
+        deadline, controller_by = now + timeout, math.inf
+        while self.arm.poll() is None or self.controller.poll() is None:
+            now = time.monotonic()
+            if self.arm.poll() is not None and controller_by == math.inf:
+                controller_by = now + grace
+            if now >= deadline:
+                for name in ("arm", "controller"):
+                    self._stop(name, f"still running after {timeout:.0f} s", 2.0)
+                break
+            if now >= controller_by:
+                self._stop("controller", f"still running {grace:g} s after the arm ended",
+                           2.0)
+                break
+            time.sleep(0.02)
         for thread in self.threads:
             thread.join(timeout=5.0)
-        return codes
+        return {"arm": self.arm.wait(), "controller": self.controller.wait()}
+
+
+class CosimError(SimulationError):
+    """A two-process co-simulation that failed: one line saying which process ended how and
+    why; ``directory`` holds what the arm left (``arm.npz``, its logs up to its end, and
+    ``arm.json``), or is None when it left no logs; ``logs`` are those logs, loaded."""
+
+    def __init__(self, message: str, directory: Path | None,
+                 logs: dict[str, tuple[np.ndarray, np.ndarray]] | None,
+                 codes: dict[str, int | None]) -> None:
+        super().__init__(message)
+        self.directory, self.logs, self.codes = directory, logs, codes
+
+
+def _reason(role: str, lines: list[str]) -> str | None:
+    """The child's own last word on why it stopped (its last ``error:`` line), if any."""
+    prefix = f"[{role}] "
+    for line in reversed(lines):
+        if line.startswith(prefix + "error: "):
+            return line.removeprefix(prefix + "error: ")
+    for line in reversed(lines):
+        if line.startswith("Traceback") or not line.strip():
+            continue
+        return line.strip() if not line.startswith("[") else None
+    return None
+
+
+def _how(code: int | None) -> str:
+    if code is None:
+        return "did not end"
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited {code}"
+
+
+def _load_logs(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    with np.load(path) as data:
+        names = sorted({key.split("/")[0] for key in data.files})
+        return {name: (data[f"{name}/times"], data[f"{name}/data"]) for name in names}
+
+
+def failure(processes: CosimProcesses, codes: dict[str, int | None]) -> CosimError:
+    """The error of a run where a child failed: each failed child, how it ended and its own
+    reason; whether the arm's logs were kept, and where."""
+    logs = {"arm": processes.arm_log, "controller": processes.controller_log}
+    parts = []
+    for role in ("arm", "controller"):
+        if codes.get(role) == 0:
+            continue
+        reason = _reason(role, logs[role])
+        parts.append(f"the {role} process {_how(codes.get(role))}"
+                     + (f" ({reason})" if reason else ""))
+    parts.extend(processes.stopped)
+    npz = processes.directory / "arm.npz"
+    kept = None
+    if npz.is_file():
+        kept = _load_logs(npz)
+        last = max((float(times[-1]) for times, _ in kept.values() if times.size), default=0.0)
+        parts.append(f"the arm's logs up to t = {last:.3f} s are in {npz}")
+    else:
+        parts.append("the arm left no logs (it writes them at its end, on SIGTERM and when it "
+                     "stops on a fault)")
+    return CosimError("co-simulation failed: " + "; ".join(parts),
+                      processes.directory if kept is not None else None, kept, codes)
 
 
 def start_processes(scenario: Scenario, options: CosimOptions, directory: Path) -> CosimProcesses:
@@ -329,10 +434,16 @@ def start_processes(scenario: Scenario, options: CosimOptions, directory: Path) 
                                 args=(controller.stdout, controller_log, ready))]
     threads[0].start()
     if not ready.wait(options.startup_timeout) or controller.poll() is not None:
+        code = controller.poll()
         controller.kill()
         controller.wait()
-        detail = controller_log[-1] if controller_log else "no output"
-        raise SimulationError(f"the controller process did not start: {detail}")
+        threads[0].join(timeout=5.0)
+        detail = _reason("controller", controller_log) or "no output"
+        if code is None:
+            raise SimulationError(f"the controller process did not start within "
+                                  f"{options.startup_timeout:g} s ({detail}): stopped it")
+        raise SimulationError(f"the controller process failed to start ({_how(code)}): "
+                              f"{detail}")
     arm = subprocess.Popen(
         _child_command("arm", scenario, options, directory / "arm.json", directory / "arm.npz"),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=environment,
@@ -355,9 +466,7 @@ def collect(scenario: Scenario, processes: CosimProcesses,
     controller_report = directory / "controller.json"
     controller = (json.loads(controller_report.read_text()) if controller_report.is_file()
                   else None)
-    with np.load(directory / "arm.npz") as data:
-        names = sorted({key.split("/")[0] for key in data.files})
-        logs = {name: (data[f"{name}/times"], data[f"{name}/data"]) for name in names}
+    logs = _load_logs(directory / "arm.npz")
     mode = {"lcm_url": lcm_url, "processes": 2, "wall_time_s": arm.get("wall_time_s"),
             "realtime_factor": arm.get("realtime_factor"), "exit_codes": codes}
     summary = _summary(scenario, arm, controller, mode)
@@ -365,22 +474,36 @@ def collect(scenario: Scenario, processes: CosimProcesses,
     return CosimResult(summary, logs, recipe, processes.arm_log, processes.controller_log, codes)
 
 
+def finish(scenario: Scenario, processes: CosimProcesses, options: CosimOptions) -> CosimResult:
+    """Waits for the two processes (bounded: 3× the duration plus the start-up timeout, and
+    the controller at most ``status_timeout + stop_grace`` s after the arm ended) and collects
+    the run; raises :class:`CosimError` when either failed, the arm's logs kept."""
+    try:
+        codes = processes.wait(timeout=scenario.duration * 3.0 + options.startup_timeout,
+                               grace=options.status_timeout + options.stop_grace)
+    except BaseException:  # e.g. Ctrl-C: leave no child behind
+        processes.kill()
+        raise
+    if any(code != 0 for code in codes.values()):
+        raise failure(processes, codes)
+    return collect(scenario, processes, codes, options.lcm_url)
+
+
 def run_two_processes(scenario: Scenario, options: CosimOptions) -> CosimResult:
-    """The arm and the controller as two processes over ``options.lcm_url`` (UDP multicast)."""
-    with tempfile.TemporaryDirectory(prefix="sot2_cosim_") as name:
-        processes = start_processes(scenario, options, Path(name))
-        try:
-            codes = processes.wait(timeout=scenario.duration * 3.0 + options.startup_timeout)
-        except BaseException:  # e.g. Ctrl-C: leave no child behind
-            processes.kill()
-            raise
-        result = collect(scenario, processes, codes, options.lcm_url)
-    failed = {role: code for role, code in codes.items() if code != 0}
-    if failed:
-        raise SimulationError(
-            "co-simulation process failed: "
-            + ", ".join(f"{role} exit {code}" for role, code in failed.items())
-        )
+    """The arm and the controller as two processes over ``options.lcm_url`` (UDP multicast).
+    On a failure the run's directory (the arm's logs) is kept and named in the error."""
+    directory = Path(tempfile.mkdtemp(prefix="sot2_cosim_"))
+    try:
+        processes = start_processes(scenario, options, directory)
+        result = finish(scenario, processes, options)
+    except CosimError as error:
+        if error.directory is None:
+            shutil.rmtree(directory, ignore_errors=True)
+        raise
+    except BaseException:
+        shutil.rmtree(directory, ignore_errors=True)
+        raise
+    shutil.rmtree(directory, ignore_errors=True)
     return result
 
 
@@ -420,6 +543,16 @@ def format_summary(summary: dict[str, object]) -> str:
         f"{arm['commands_accepted']}, rejected {summary['commands_rejected']}; controller "
         f"losses: {len(arm['command_losses'])}"
     )
+    sides = {"arm": arm, "controller": summary["controller_side"]}
+    scheduling = {role: side["scheduling"] for role, side in sides.items()
+                  if "scheduling" in side}
+    if scheduling:
+        lines.append("scheduling: " + ", ".join(
+            f"{role} {state['policy']}"
+            + (f" {state['priority']}" if state["priority"] else "")
+            + f" on CPU {','.join(str(cpu) for cpu in state['cpus'])}"
+            + (f" ({len(state['refused'])} request refused)" if state["refused"] else "")
+            for role, state in scheduling.items()))
     garbage = (arm.get("commands_undecodable", 0),
                summary["controller_side"].get("statuses_undecodable", 0))
     if any(garbage):
@@ -449,14 +582,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--report", required=True, help="JSON file for this side's report")
     parser.add_argument("--logs", help="arm: .npz file for the logs")
     parser.add_argument("--command-timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT)
+    parser.add_argument("--first-command-timeout", type=float, default=math.inf,
+                        help="arm: stop when no command has come this many seconds after "
+                             "the outage's end (default: never)")
     parser.add_argument("--meshcat", action="store_true")
     parser.add_argument("--time-origin", choices=("zero", "first"), default="zero",
                         help="controller clock: status utime as is (zero), or from the first "
                              "status (first: a real driver)")
     parser.add_argument("--status-channel", default=STATUS_CHANNEL)
     parser.add_argument("--command-channel", default=COMMAND_CHANNEL)
-    parser.add_argument("--startup-timeout", type=float, default=60.0)
-    parser.add_argument("--idle-timeout", type=float, default=1.0)
+    parser.add_argument("--startup-timeout", type=float, default=60.0,
+                        help="controller: stop when no status came this many seconds after "
+                             "starting")
+    parser.add_argument("--idle-timeout", type=float, default=1.0,
+                        help="controller: stop when no status came for this many seconds "
+                             "once the arm was talking")
     parser.add_argument("--cpu", type=int, help="run on this CPU only")
     parser.add_argument("--rt-priority", type=int, default=0,
                         help="run under SCHED_FIFO at this priority (1-99; 0: normal)")

@@ -78,6 +78,52 @@ def realtime_priority(priority: int) -> bool:
     return True
 
 
+def scheduling() -> dict[str, object]:
+    """This process's scheduling as the kernel sees it: the policy's name, its real-time
+    priority (0 for the normal policies) and the CPUs it may run on."""
+    names = {getattr(os, name): name for name in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR",
+                                                   "SCHED_BATCH", "SCHED_IDLE")
+             if hasattr(os, name)}
+    try:
+        policy = os.sched_getscheduler(0)
+        priority = os.sched_getparam(0).sched_priority
+        cpus = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return {"policy": "unknown", "priority": 0, "cpus": []}
+    return {"policy": names.get(policy, str(policy)), "priority": priority, "cpus": cpus}
+
+
+def apply_scheduling(cpu: int | None, priority: int) -> tuple[dict[str, object], list[str]]:
+    """Pins this process to ``cpu`` (None: leave it) and puts it under ``SCHED_FIFO`` at
+    ``priority`` (0: leave it), before any thread is started. Never raises for what the
+    system refuses: returns the scheduling then in force (:func:`scheduling`) and one line
+    for each request that was refused, saying why and what runs instead."""
+    refused = []
+    if cpu is not None and not pin_to_cpu(cpu):
+        try:
+            allowed = sorted(os.sched_getaffinity(0))
+        except AttributeError:
+            allowed = []
+        refused.append(f"cannot pin to CPU {cpu} (allowed: {allowed or 'unknown'}): running "
+                       "on any")
+    if priority:
+        if not 1 <= priority <= 99:
+            refused.append(f"SCHED_FIFO priority {priority} is outside 1-99: running at "
+                           "normal priority")
+        elif not hasattr(os, "sched_setscheduler"):
+            refused.append("SCHED_FIFO is not available on this system: running at normal "
+                           "priority")
+        else:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError as error:
+                refused.append(
+                    f"SCHED_FIFO priority {priority} not permitted ({error.strerror or error}:"
+                    " it needs CAP_SYS_NICE or an rtprio limit, `ulimit -r`, of at least "
+                    f"{priority}): running at normal priority")
+    return scheduling(), refused
+
+
 def page_faults() -> tuple[int, int]:
     """(major, minor) page faults of this process so far."""
     usage = resource.getrusage(resource.RUSAGE_SELF)
