@@ -76,10 +76,11 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 
 def _arm_report(arm: ArmSide) -> dict[str, object]:
-    """The arm's report; after a fault that made its state non-finite, the counts only."""
+    """The arm's report; the counts only after a fault that made its state non-finite or
+    before its metrics' windows began."""
     try:
         return arm.report()
-    except SimulationError:
+    except (SimulationError, ValueError):  # a non-finite state; no sample in a window
         return {**arm.counts(), "tracking": None, "round_trip_ms": None, "messages_lost": None}
 
 
