@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.core.fuzzy.network import numba_available
@@ -173,7 +174,29 @@ def test_quick_bench_scaling_and_targets(quick):
 def test_quick_bench_writes_the_table_and_the_plot(quick):
     _, out, results = quick
     table = (out / "report" / "bench.md").read_text()
-    assert table.strip() == report.format_table(results).strip()
+    # Section 1 says what results.json says: one row per (controller, arm, K) timed on both
+    # paths, each median and p99 the JSON's to the printed one decimal (half a unit, plus
+    # round-off).
+    section = table.split("## 1.")[1].split("\n## ")[0]
+    rows = [[cell.strip() for cell in line.strip("| ").split(" | ")]
+            for line in section.splitlines()
+            if line.startswith("| ") and not line.startswith("| controller |")]
+    updates = results["updates"]
+    timed = {(r["controller"], r["arm"], r["active_rules"]) for r in updates
+             if r["path"] == "simulator" and r["controller"] in (
+                 "smc", "smc_diagram", "smc_reference", "t2", "t1", "t2_numpy")} & {
+        (r["controller"], r["arm"], r["active_rules"]) for r in updates if r["path"] == "core"}
+    assert len(rows) == len(timed) > 0
+    for controller, arm, k, _, sim_median, sim_p99, core_median, core_p99, _ in rows:
+        active = None if k == "–" else int(k)
+        assert (controller, arm, active) in timed
+        found = {r["path"]: r for r in updates if (r["controller"], r["arm"],
+                                                   r["active_rules"]) == (controller, arm, active)}
+        for text, value in ((sim_median, found["simulator"]["median_us"]),
+                            (sim_p99, found["simulator"]["p99_us"]),
+                            (core_median, found["core"]["median_us"]),
+                            (core_p99, found["core"]["p99_us"])):
+            assert float(text) == pytest.approx(value, abs=0.05 + 1e-9), (controller, arm, k)
     for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## Targets"):
         assert heading in table
     # the Targets rows say what results.json says: measured (1 decimal), threshold, met
@@ -191,8 +214,7 @@ def test_quick_bench_writes_the_table_and_the_plot(quick):
         assert float(row[2].split()[1]) == pytest.approx(target["threshold"], rel=1e-5)
         assert row[3].rstrip(" |") == {True: "met", False: "**missed**", None: "n/a"}[
             target["met"]]
-    png = (out / "report" / "bench_scaling.png").read_bytes()
-    assert png.startswith(b"\x89PNG") and len(png) > 10_000
+    assert_png_drawn(out / "report" / "bench_scaling.png")
 
 
 @pytest.mark.skipif(not HAVE_PYIT2FLS, reason="pyit2fls not installed (the bench extra)")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.core.checks import ScenarioError
@@ -61,7 +62,7 @@ def test_run_prints_the_table_and_writes_json_logs_and_plot(tmp_path, capsys):
     error = logs["tracking_error/data"]
     rmse = np.sqrt(np.mean(error[:3] ** 2, axis=1))
     np.testing.assert_allclose(rmse, summary["rmse"])
-    assert (tmp_path / "out" / "short_smc_seed3_error.png").stat().st_size > 10_000
+    assert_png_drawn(tmp_path / "out" / "short_smc_seed3_error.png")
 
 
 def test_duration_override(tmp_path, capsys):

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from images import assert_png_drawn
 
 import sot2_drake
 from sot2_drake.core.checks import ScenarioError
@@ -137,7 +138,8 @@ def test_tutorial_notebook_runs_headless(tmp_path: Path, monkeypatch) -> None:
     # 0.0070 / 0.0075 / 0.0027 rad measured (4 s, seed 0, drake 1.51.1); the notebook's bound
     assert np.all(np.isfinite(summary["rmse"])) and np.all(rmse_after < summary["rmse_bound"])
     assert summary["rmse_bound"] == 0.01
-    for name in ("errors_and_rules.png", "tutorial_t2.dot", "tutorial_replay.html"):
+    assert_png_drawn(out / "errors_and_rules.png")
+    for name in ("tutorial_t2.dot", "tutorial_replay.html"):
         assert (out / name).stat().st_size > 1000, name
     assert "t2_compensator" in (out / "tutorial_t2.dot").read_text()
     if shutil.which("dot"):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.experiments.paper import PAPER_LOGS, SCENARIOS, experiment_grid
@@ -42,7 +43,7 @@ def test_quick_paper_writes_tables_results_and_figures(quick_run):
         if run["controller"] in ("t1", "t2"):
             assert 1 <= run["final_rules"] <= run["max_rules_seen"]
     for number in (7, 8, 9, 10, 11):
-        assert (quick_run / f"fig{number}.png").stat().st_size > 20_000
+        assert_png_drawn(quick_run / f"fig{number}.png")
 
 
 def test_paper_on_two_workers_gives_the_numbers_of_in_process_serial_runs(quick_run):

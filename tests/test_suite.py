@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.core.checks import ScenarioError
@@ -214,8 +215,8 @@ def test_suite_quick_end_to_end(tmp_path, capsys):
             assert stored.get(key) == record.summary.get(key), (record.controller, key)
     assert (out / "suite.md").read_text() in printed
     for name in ("mass_over_30", "mass_under_30"):
-        assert (out / f"{name}_errors.png").stat().st_size > 10_000
-        assert (out / f"{name}_compensation.png").stat().st_size > 10_000
+        assert_png_drawn(out / f"{name}_errors.png")
+        assert_png_drawn(out / f"{name}_compensation.png")
     runs = {(r["scenario"], r["controller"]): r for r in results["runs"]}
     smc = runs[("mass_under_30", "smc")]["rmse_after_transient"]
     t2 = runs[("mass_under_30", "t2")]["rmse_after_transient"]

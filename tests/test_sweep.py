@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.experiments.study import load_study, parameter_points
@@ -214,7 +215,7 @@ def test_a_random_search_plots_each_configuration_against_each_parameter(tmp_pat
     monkeypatch.setattr(Axes, "scatter", record)
     written = write_marginals(study, rows, tmp_path)
     assert [p.name for p in written] == ["s_marginals.png"]
-    assert written[0].stat().st_size > 10_000
+    assert_png_drawn(written[0])
     assert drawn == [  # panels in sorted key order (leakage, learning_signal); choices by index
         ([1e-5, 1e-4], [0.01, 0.04], "o"), ([1e-3], [0.04 * 1.5], "x"),
         ([0, 1], [0.01, 0.04], "o"), ([0], [0.04 * 1.5], "x"),
