@@ -153,6 +153,39 @@ def format_tables(records: Sequence[RunRecord], controllers: Sequence[str]) -> s
     return "\n".join(lines) + "\n"
 
 
+SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (("smc", "SMC"), ("t1", "T1"), ("t2", "T2"),
+                                                ("idc", "IDC"), ("pid", "PID"))
+"""The controllers of the short Table 2 (README.md, docs/paper.md), with their labels."""
+
+
+def format_table2_summary(records: Sequence[RunRecord]) -> str:
+    """``table2_5_2.md``: the short Table 2 of README.md and docs/paper.md, scenario 5.2 over
+    the whole run, the paper's number beside ours for SMC, T1 and T2, ours as mean ± std over
+    the seeds to 4 decimals (see :func:`~sot2_drake.experiments.runner.cell`). Empty when the
+    records hold no run of 5.2."""
+    scenario = "paper_5_2_jitter_interference"
+    groups = group(records)
+    present = [(c, label) for c, label in SUMMARY_COLUMNS if (scenario, c) in groups]
+    if not present:
+        return ""
+    header = ["joint"]
+    for controller, label in present:
+        if controller in TABLE2:
+            header.append(f"{label} paper")
+        header.append(f"{label} ours")
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    stats = {c: mean_std(groups[(scenario, c)], "rmse") for c, _ in present}
+    for joint in range(max(num_joints(groups, scenario), 1)):
+        row = [str(joint + 1)]
+        for controller, _ in present:
+            if controller in TABLE2:
+                row.append(f"{TABLE2[controller][joint]:.6f}")
+            row.append(cell(groups[(scenario, controller)], *stats[controller], joint,
+                            (".4f", ".4f")))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_figures(
     records: Sequence[RunRecord], controllers: Sequence[str], out: Path,
     overrides: ScenarioOverrides | None = None,
@@ -227,7 +260,8 @@ def run_paper(
     overrides: ScenarioOverrides | None = None,
 ) -> tuple[list[RunRecord], str]:
     """Runs the grid and writes ``results.json`` and the logs (first, :func:`save_runs`), then
-    ``table2.md`` and the figures into ``out``: on the Dask scheduler at ``scheduler``, else on
+    ``table2.md``, ``table2_5_2.md`` (the short table of README.md and docs/paper.md) and the
+    figures into ``out``: on the Dask scheduler at ``scheduler``, else on
     a LocalCluster of ``jobs`` worker processes (default one per core; 1: in this process).
     ``overrides`` (``--scenario-text``, ``--set``) are layered on every scenario (``quick``'s
     duration wins over theirs). A failure in formatting the table is a ReportError; the runs are
@@ -257,5 +291,6 @@ def run_paper(
         "paper_table2": TABLE2,
     }, records)
     table = format_saved(format_tables, out / "table2.md", results, records, controllers)
+    (out / "table2_5_2.md").write_text(format_table2_summary(records))
     write_figures(records, controllers, out, overrides)
     return records, table

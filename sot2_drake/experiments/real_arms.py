@@ -9,6 +9,10 @@ and the median real-time factor. Runs go to a process pool (``--jobs``); the rea
 is then that of runs sharing the machine.
 
     python -m sot2_drake.experiments.real_arms --seeds 3 --jobs 2 --out out/real_arms.md
+
+``--arms ur5,panda`` runs only those arms' scenarios; ``--arms-table`` prints the table of the
+arms themselves (DOF, mass, effort limits, the scenarios' rotor inertias) instead, from the
+loaded plants (:func:`format_arms_table`).
 """
 
 from __future__ import annotations
@@ -119,6 +123,34 @@ def format_table(rows: Sequence[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
+def _numbers(values: Sequence[float], digits: str) -> str:
+    """``v each`` when every value is the same, else the values, comma-separated."""
+    if len(set(values)) == 1:
+        return f"{values[0]:{digits}} each"
+    return ", ".join(f"{value:{digits}}" for value in values)
+
+
+def format_arms_table(names: Sequence[str] | None = None) -> str:
+    """The Markdown table of the arms of :data:`~sot2_drake.systems.robots.ROBOTS` (all, or
+    ``names``): description, DOF, total mass, the URDF's effort limits as the loaded plant
+    has them, and the reflected rotor inertias the scenarios set. Needs example-robot-data."""
+    from sot2_drake.systems.robots import ROBOTS, robot_info
+
+    lines = [
+        "| name | arm | DOF | mass (kg) | effort limits (N·m, URDF) "
+        "| rotor inertia (kg·m², scenario) |",
+        "|---|---|--:|--:|---|---|",
+    ]
+    for name in names or ROBOTS:
+        spec, info = ROBOTS[name], robot_info(name)
+        lines.append(
+            f"| `{name}` | {spec.description} | {len(info.joint_names)} | "
+            f"{info.total_mass:.2f} | {', '.join(f'{v:g}' for v in info.effort_limits)} | "
+            f"{_numbers(spec.rotor_inertia, '.3g')} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sot2_drake.experiments.real_arms",
                                      description=__doc__.splitlines()[0])
@@ -128,14 +160,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (1: this one)")
     parser.add_argument("--duration", type=float, help="simulated seconds (overrides)")
+    parser.add_argument("--arms", help="comma-separated arm names (default: every scenario "
+                                       "of --diagrams)")
+    parser.add_argument("--arms-table", action="store_true",
+                        help="the table of the arms (DOF, mass, limits), no runs")
     parser.add_argument("--out", help="also write the table to this Markdown file")
     args = parser.parse_args(argv)
-    paths = sorted(Path(args.diagrams).glob("*.yaml"))
-    if not paths:
-        print(f"no scenario in {args.diagrams}", file=sys.stderr)
-        return 2
-    runs = run_table(paths, args.controllers.split(","), args.seeds, args.jobs, args.duration)
-    table = format_table(summarize(runs))
+    arms = args.arms.split(",") if args.arms else None
+    if args.arms_table:
+        table = format_arms_table(arms)
+    else:
+        paths = sorted(Path(args.diagrams).glob("*.yaml"))
+        if arms is not None:
+            paths = [path for path in paths if path.stem in arms]
+        if not paths:
+            print(f"no scenario in {args.diagrams}"
+                  + (f" for {args.arms}" if arms else ""), file=sys.stderr)
+            return 2
+        runs = run_table(paths, args.controllers.split(","), args.seeds, args.jobs,
+                         args.duration)
+        table = format_table(summarize(runs))
     print(table)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
