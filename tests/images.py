@@ -22,7 +22,8 @@ def assert_png_drawn(path: Path, min_size: tuple[int, int] = (300, 200),
     height, width = pixels.shape[:2]
     assert width >= min_size[0] and height >= min_size[1], f"{path}: {width}×{height} pixels"
     rgb = pixels[..., :3].reshape(-1, 3)
-    colours, counts = np.unique(np.round(rgb * 255).astype(np.uint8), axis=0,
+    levels = np.round(rgb * 255).astype(np.uint32)
+    colours, counts = np.unique(levels[:, 0] << 16 | levels[:, 1] << 8 | levels[:, 2],
                                 return_counts=True)
     assert len(colours) >= min_colours, f"{path}: {len(colours)} colours"
     assert float(rgb.var(axis=0).max()) > 1e-3, f"{path}: nearly uniform"

@@ -177,10 +177,13 @@ def test_quick_bench_writes_the_table_and_the_plot(quick):
     # Section 1 says what results.json says: one row per (controller, arm, K) timed on both
     # paths, each median and p99 the JSON's to the printed one decimal (half a unit, plus
     # round-off).
-    section = table.split("## 1.")[1].split("\n## ")[0]
-    rows = [[cell.strip() for cell in line.strip("| ").split(" | ")]
-            for line in section.splitlines()
-            if line.startswith("| ") and not line.startswith("| controller |")]
+    section = table.split("## 1.")[1].split("\n## ")[0].splitlines()
+    first = next(i for i, line in enumerate(section) if line.startswith("| controller |"))
+    rows = []
+    for line in section[first + 2:]:  # the first table: after its header and |---| line
+        if not line.startswith("| "):
+            break
+        rows.append([cell.strip() for cell in line.strip("| ").split(" | ")])
     updates = results["updates"]
     timed = {(r["controller"], r["arm"], r["active_rules"]) for r in updates
              if r["path"] == "simulator" and r["controller"] in (

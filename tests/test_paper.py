@@ -33,6 +33,18 @@ def test_quick_paper_writes_tables_results_and_figures(quick_run):
         assert scenario_title in table
     assert "0.026075" in table and "0.004734" in table  # the paper's Table 2 beside ours
     assert "whole run" in table and "after the transient" in table
+    # The short Table 2 (README.md, docs/paper.md): the docs' layout, each "ours" cell the
+    # mean over the seeds (one here) of the 5.2 runs' whole-run RMSE, to 4 decimals.
+    short = (quick_run / "table2_5_2.md").read_text().splitlines()
+    assert short[0] == ("| joint | SMC paper | SMC ours | T1 paper | T1 ours | T2 paper | T2 ours "
+                        "| IDC ours | PID ours |") and len(short) == 5
+    rmse = {run["controller"]: run["rmse"] for run in json.loads(
+        (quick_run / "results.json").read_text())["runs"]
+        if run["scenario"] == "paper_5_2_jitter_interference"}
+    for joint, line in enumerate(short[2:]):
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        for column, controller in ((2, "smc"), (4, "t1"), (6, "t2"), (7, "idc"), (8, "pid")):
+            assert cells[column] == f"{rmse[controller][joint]:.4f} ± 0.0000"
     results = json.loads((quick_run / "results.json").read_text())
     runs = results["runs"]
     controllers = {run["controller"] for run in runs}
