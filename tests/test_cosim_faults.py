@@ -33,7 +33,7 @@ from sot2_drake.deploy.cosim import (
     start_processes,
 )
 from sot2_drake.deploy.messages import STATUS_CHANNEL, encode_status
-from sot2_drake.deploy.processes import _start_process
+from sot2_drake.deploy.processes import prepare_process
 from sot2_drake.deploy.realtime import apply_scheduling, cosim_cpus, scheduling
 from sot2_drake.scenario.schema import load_scenario
 from sot2_drake.scenario.wiring import SimulationError
@@ -284,7 +284,7 @@ def test_refused_scheduling_is_said_in_one_line_and_the_process_runs_on(monkeypa
     monkeypatch.setattr(os, "sched_setscheduler", refuse)
     before = scheduling()
     args = argparse.Namespace(cpu=10_000, rt_priority=50)
-    state = _start_process("arm", args)
+    state = prepare_process("arm", args)
     err = capsys.readouterr().err.splitlines()
     assert err == [
         f"[arm] cannot pin to CPU 10000 (allowed: {before['cpus']}): running on any",

@@ -56,7 +56,7 @@ def _link(scenario: Scenario, args: argparse.Namespace) -> LcmLink:
     return make_link(args.lcm, largest, timestamps=args.role == "arm")  # round-trip ends
 
 
-def _start_process(role: str, args: argparse.Namespace) -> dict[str, object]:
+def prepare_process(role: str, args: argparse.Namespace) -> dict[str, object]:
     """Fine timer slack, then the CPU and the real-time priority asked for: each request the
     system refuses is said in one line (the process runs on without it). Returns the
     scheduling in force (:func:`~.realtime.apply_scheduling`), for the report."""
@@ -90,7 +90,7 @@ def run_arm(scenario: Scenario, args: argparse.Namespace) -> int:
     logs. It stops early, still writing both, on SIGTERM (exit 143), on a fault of its
     simulation and when no command has come ``args.first_command_timeout`` s after the
     outage's end (exit 1). Returns the exit code."""
-    scheduling = _start_process("arm", args)
+    scheduling = prepare_process("arm", args)
     link = _link(scenario, args)
     meshcat = None
     if args.meshcat:
@@ -169,7 +169,7 @@ def run_controller(scenario: Scenario, args: argparse.Namespace) -> int:
     the last period, ``--idle-timeout`` s without a status once the arm was talking
     (``--startup-timeout`` s before), or a status it cannot use (a non-finite state), then
     writes its report. Returns the exit code (1: stopped before the run's end)."""
-    scheduling = _start_process("controller", args)
+    scheduling = prepare_process("controller", args)
     link = _link(scenario, args)
     origin = None if args.time_origin == "first" else 0.0
     controller = ControllerSide(scenario, link, time_origin=origin,
