@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.experiments.paper import PAPER_LOGS, SCENARIOS, experiment_grid
@@ -32,6 +33,18 @@ def test_quick_paper_writes_tables_results_and_figures(quick_run):
         assert scenario_title in table
     assert "0.026075" in table and "0.004734" in table  # the paper's Table 2 beside ours
     assert "whole run" in table and "after the transient" in table
+    # The short Table 2 (README.md, docs/paper.md): the docs' layout, each "ours" cell the
+    # mean over the seeds (one here) of the 5.2 runs' whole-run RMSE, to 4 decimals.
+    short = (quick_run / "table2_5_2.md").read_text().splitlines()
+    assert short[0] == ("| joint | SMC paper | SMC ours | T1 paper | T1 ours | T2 paper | T2 ours "
+                        "| IDC ours | PID ours |") and len(short) == 5
+    rmse = {run["controller"]: run["rmse"] for run in json.loads(
+        (quick_run / "results.json").read_text())["runs"]
+        if run["scenario"] == "paper_5_2_jitter_interference"}
+    for joint, line in enumerate(short[2:]):
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        for column, controller in ((2, "smc"), (4, "t1"), (6, "t2"), (7, "idc"), (8, "pid")):
+            assert cells[column] == f"{rmse[controller][joint]:.4f} ± 0.0000"
     results = json.loads((quick_run / "results.json").read_text())
     runs = results["runs"]
     controllers = {run["controller"] for run in runs}
@@ -42,7 +55,7 @@ def test_quick_paper_writes_tables_results_and_figures(quick_run):
         if run["controller"] in ("t1", "t2"):
             assert 1 <= run["final_rules"] <= run["max_rules_seen"]
     for number in (7, 8, 9, 10, 11):
-        assert (quick_run / f"fig{number}.png").stat().st_size > 20_000
+        assert_png_drawn(quick_run / f"fig{number}.png")
 
 
 def test_paper_on_two_workers_gives_the_numbers_of_in_process_serial_runs(quick_run):

@@ -87,11 +87,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import subprocess
+import shutil
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -113,7 +111,15 @@ from sot2_drake.deploy.messages import (
     summary_stats,
 )
 from sot2_drake.deploy.processes import run_arm, run_controller
-from sot2_drake.deploy.realtime import IdleCollector, cosim_cpus
+from sot2_drake.deploy.realtime import IdleCollector
+from sot2_drake.deploy.supervisor import (
+    CosimError,
+    CosimOptions,
+    CosimProcesses,
+    failure,
+    load_logs,
+    start_processes,
+)
 from sot2_drake.scenario.overrides import ScenarioOverrides
 from sot2_drake.scenario.schema import Scenario, load_scenario, with_overrides
 from sot2_drake.scenario.wiring import (
@@ -123,26 +129,6 @@ from sot2_drake.scenario.wiring import (
 
 # --------------------------------------------------------------------------------------------
 # Runs and their summary
-
-
-@dataclass
-class CosimOptions:
-    """How to co-simulate: the LCM URL, the arm's command timeout, the 3-D view, the
-    processes' scheduling."""
-
-    lcm_url: str = DEFAULT_LCM_URL
-    command_timeout: float = DEFAULT_COMMAND_TIMEOUT
-    meshcat: bool = False
-    startup_timeout: float = 60.0
-    """Seconds to wait for the controller process to be ready."""
-    rt_priority: int = 0
-    """SCHED_FIFO priority of both processes (1–99; 0: normal scheduling), see
-    :func:`~.realtime.realtime_priority`."""
-    pin_cpus: bool = False
-    """The arm and the controller each on a CPU of its own (:func:`~.realtime.cosim_cpus`)."""
-    overrides: ScenarioOverrides = field(default_factory=ScenarioOverrides)
-    """The ``--scenario-text``/``--set`` the scenario was loaded with: the two processes
-    reload its file, and layer these again, so they run the same scenario."""
 
 
 @dataclass
@@ -239,108 +225,7 @@ def run_in_process(
     return CosimResult(summary, logs, arm.side.recipe, arm_log, controller_log)
 
 
-# ---- two processes
-
-
-def _child_command(role: str, scenario: Scenario, options: CosimOptions, report: Path,
-                   logs: Path | None = None) -> list[str]:
-    command = [
-        sys.executable, "-m", "sot2_drake.deploy.cosim", role, scenario.source,
-        "--controller", scenario.controller, "--seed", str(scenario.seed),
-        "--duration", repr(scenario.duration), "--lcm", options.lcm_url,
-        "--report", str(report), *options.overrides.arguments(),
-    ]
-    if options.rt_priority:
-        command += ["--rt-priority", str(options.rt_priority)]
-    cpus = cosim_cpus() if options.pin_cpus else None
-    if cpus is not None:
-        command += ["--cpu", str(cpus[0] if role == "arm" else cpus[1])]
-    if role == "arm":
-        command += ["--command-timeout", repr(options.command_timeout)]
-        if logs is not None:
-            command += ["--logs", str(logs)]
-        if options.meshcat:
-            command.append("--meshcat")
-    return command
-
-
-def _forward(stream, lines: list[str], ready: threading.Event | None) -> None:
-    """Copies a child's output lines (prefixed by the child) to our stderr and keeps them."""
-    for raw in stream:
-        line = raw.rstrip("\n")
-        if ready is not None and line == "ready":
-            ready.set()
-            continue
-        lines.append(line)
-        print(line, file=sys.stderr, flush=True)
-    if ready is not None:
-        ready.set()
-
-
-@dataclass
-class CosimProcesses:
-    """The two child processes of a co-simulation (see :func:`start_processes`)."""
-
-    controller: subprocess.Popen
-    arm: subprocess.Popen
-    directory: Path
-    arm_log: list[str]
-    controller_log: list[str]
-    threads: list[threading.Thread]
-
-    def kill(self) -> None:
-        """Kills both processes (those still running) and reaps them."""
-        for process in (self.arm, self.controller):
-            if process.poll() is None:
-                process.kill()
-            process.wait()
-
-    def wait(self, timeout: float) -> dict[str, int | None]:
-        """Waits for both (the arm first); kills what is still running after ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        codes: dict[str, int | None] = {}
-        for name in ("arm", "controller"):
-            process = getattr(self, name)
-            try:
-                codes[name] = process.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-                codes[name] = None
-        for thread in self.threads:
-            thread.join(timeout=5.0)
-        return codes
-
-
-def start_processes(scenario: Scenario, options: CosimOptions, directory: Path) -> CosimProcesses:
-    """Starts the controller, waits until it listens, then starts the arm (real time)."""
-    check_lcm_url(options.lcm_url)
-    if options.lcm_url == "memq://":
-        raise ValueError("--lcm memq:// runs in one process; use run_in_process")
-    environment = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    controller_log: list[str] = []
-    arm_log: list[str] = []
-    ready = threading.Event()
-    controller = subprocess.Popen(
-        _child_command("controller", scenario, options, directory / "controller.json"),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=environment,
-    )
-    threads = [threading.Thread(target=_forward, daemon=True,
-                                args=(controller.stdout, controller_log, ready))]
-    threads[0].start()
-    if not ready.wait(options.startup_timeout) or controller.poll() is not None:
-        controller.kill()
-        controller.wait()
-        detail = controller_log[-1] if controller_log else "no output"
-        raise SimulationError(f"the controller process did not start: {detail}")
-    arm = subprocess.Popen(
-        _child_command("arm", scenario, options, directory / "arm.json", directory / "arm.npz"),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=environment,
-    )
-    threads.append(threading.Thread(target=_forward, daemon=True,
-                                    args=(arm.stdout, arm_log, None)))
-    threads[1].start()
-    return CosimProcesses(controller, arm, directory, arm_log, controller_log, threads)
+# ---- two processes (started and watched by :mod:`.supervisor`)
 
 
 def collect(scenario: Scenario, processes: CosimProcesses,
@@ -355,9 +240,7 @@ def collect(scenario: Scenario, processes: CosimProcesses,
     controller_report = directory / "controller.json"
     controller = (json.loads(controller_report.read_text()) if controller_report.is_file()
                   else None)
-    with np.load(directory / "arm.npz") as data:
-        names = sorted({key.split("/")[0] for key in data.files})
-        logs = {name: (data[f"{name}/times"], data[f"{name}/data"]) for name in names}
+    logs = load_logs(directory / "arm.npz")
     mode = {"lcm_url": lcm_url, "processes": 2, "wall_time_s": arm.get("wall_time_s"),
             "realtime_factor": arm.get("realtime_factor"), "exit_codes": codes}
     summary = _summary(scenario, arm, controller, mode)
@@ -365,22 +248,36 @@ def collect(scenario: Scenario, processes: CosimProcesses,
     return CosimResult(summary, logs, recipe, processes.arm_log, processes.controller_log, codes)
 
 
+def finish(scenario: Scenario, processes: CosimProcesses, options: CosimOptions) -> CosimResult:
+    """Waits for the two processes (bounded: 3× the duration plus the start-up timeout, and
+    the controller at most ``status_timeout + stop_grace`` s after the arm ended) and collects
+    the run; raises :class:`CosimError` when either failed, the arm's logs kept."""
+    try:
+        codes = processes.wait(timeout=scenario.duration * 3.0 + options.startup_timeout,
+                               grace=options.status_timeout + options.stop_grace)
+    except BaseException:  # e.g. Ctrl-C: leave no child behind
+        processes.kill()
+        raise
+    if any(code != 0 for code in codes.values()):
+        raise failure(processes, codes)
+    return collect(scenario, processes, codes, options.lcm_url)
+
+
 def run_two_processes(scenario: Scenario, options: CosimOptions) -> CosimResult:
-    """The arm and the controller as two processes over ``options.lcm_url`` (UDP multicast)."""
-    with tempfile.TemporaryDirectory(prefix="sot2_cosim_") as name:
-        processes = start_processes(scenario, options, Path(name))
-        try:
-            codes = processes.wait(timeout=scenario.duration * 3.0 + options.startup_timeout)
-        except BaseException:  # e.g. Ctrl-C: leave no child behind
-            processes.kill()
-            raise
-        result = collect(scenario, processes, codes, options.lcm_url)
-    failed = {role: code for role, code in codes.items() if code != 0}
-    if failed:
-        raise SimulationError(
-            "co-simulation process failed: "
-            + ", ".join(f"{role} exit {code}" for role, code in failed.items())
-        )
+    """The arm and the controller as two processes over ``options.lcm_url`` (UDP multicast).
+    On a failure the run's directory (the arm's logs) is kept and named in the error."""
+    directory = Path(tempfile.mkdtemp(prefix="sot2_cosim_"))
+    try:
+        processes = start_processes(scenario, options, directory)
+        result = finish(scenario, processes, options)
+    except CosimError as error:
+        if error.directory is None:
+            shutil.rmtree(directory, ignore_errors=True)
+        raise
+    except BaseException:
+        shutil.rmtree(directory, ignore_errors=True)
+        raise
+    shutil.rmtree(directory, ignore_errors=True)
     return result
 
 
@@ -420,6 +317,16 @@ def format_summary(summary: dict[str, object]) -> str:
         f"{arm['commands_accepted']}, rejected {summary['commands_rejected']}; controller "
         f"losses: {len(arm['command_losses'])}"
     )
+    sides = {"arm": arm, "controller": summary["controller_side"]}
+    scheduling = {role: side["scheduling"] for role, side in sides.items()
+                  if "scheduling" in side}
+    if scheduling:
+        lines.append("scheduling: " + ", ".join(
+            f"{role} {state['policy']}"
+            + (f" {state['priority']}" if state["priority"] else "")
+            + f" on CPU {','.join(str(cpu) for cpu in state['cpus'])}"
+            + (f" ({len(state['refused'])} request refused)" if state["refused"] else "")
+            for role, state in scheduling.items()))
     garbage = (arm.get("commands_undecodable", 0),
                summary["controller_side"].get("statuses_undecodable", 0))
     if any(garbage):
@@ -449,14 +356,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--report", required=True, help="JSON file for this side's report")
     parser.add_argument("--logs", help="arm: .npz file for the logs")
     parser.add_argument("--command-timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT)
+    parser.add_argument("--first-command-timeout", type=float, default=math.inf,
+                        help="arm: stop when no command has come this many seconds after "
+                             "the outage's end (default: never)")
     parser.add_argument("--meshcat", action="store_true")
     parser.add_argument("--time-origin", choices=("zero", "first"), default="zero",
                         help="controller clock: status utime as is (zero), or from the first "
                              "status (first: a real driver)")
     parser.add_argument("--status-channel", default=STATUS_CHANNEL)
     parser.add_argument("--command-channel", default=COMMAND_CHANNEL)
-    parser.add_argument("--startup-timeout", type=float, default=60.0)
-    parser.add_argument("--idle-timeout", type=float, default=1.0)
+    parser.add_argument("--startup-timeout", type=float, default=60.0,
+                        help="controller: stop when no status came this many seconds after "
+                             "starting")
+    parser.add_argument("--idle-timeout", type=float, default=1.0,
+                        help="controller: stop when no status came for this many seconds "
+                             "once the arm was talking")
     parser.add_argument("--cpu", type=int, help="run on this CPU only")
     parser.add_argument("--rt-priority", type=int, default=0,
                         help="run under SCHED_FIFO at this priority (1-99; 0: normal)")
