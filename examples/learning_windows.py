@@ -131,15 +131,17 @@ def global_probe(path: str, text: str, at: list[float], window: list[float]) -> 
         period.evolving_step_packed = original
         compensator.FuzzyCompensator._make_period = fused
     forgetting = seen["forgetting"]
-    record = np.array(record)
     t, residual = result.logs["model_residual"]
+    # one record per period, the last at t = duration − h (counted from the end: the
+    # simulation's set-up may evaluate one cycle on a clone of its context before the run)
+    record = np.array(record)
     _, u = result.logs["compensation"]
     _, state = result.logs["state"]
     n = residual.shape[0]
     period = scenario.control_period
     lines = []
     for when in at:
-        k = int(round(when / period))
+        k = len(record) - 1 - int(round((scenario.duration - period - when) / period))
         lines.append(f"t = {when:g}: F_0 ξ̃ " + " / ".join(f"{v:.1f}" for v in record[k, :n])
                      + "  sample r̂ " + " / ".join(f"{v:.1f}" for v in record[k, n:]))
     inside = (t >= window[0]) & (t < window[1])

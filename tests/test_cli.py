@@ -380,7 +380,7 @@ def test_graph_takes_set(tmp_path, capsys):
 
 
 def test_cosim_takes_set_and_passes_it_to_both_processes(tmp_path, capsys, monkeypatch):
-    from sot2_drake.deploy import cosim
+    from sot2_drake.deploy import cosim, supervisor
 
     paper_5_4 = DIAGRAMS / "paper_5_4_cosim.yaml"
     sets = ("--set", "duration=0.4", "--set", "metrics.transient=0.2",
@@ -400,7 +400,7 @@ def test_cosim_takes_set_and_passes_it_to_both_processes(tmp_path, capsys, monke
                         lambda scenario, args: seen.setdefault("controller", scenario) and 0)
     options = cosim.CosimOptions(lcm_url="udpm://239.255.76.67:7667?ttl=0", overrides=overrides)
     for role in ("arm", "controller"):
-        command = cosim._child_command(role, parent, options, tmp_path / f"{role}.json")
+        command = supervisor._child_command(role, parent, options, tmp_path / f"{role}.json")
         assert command[:3] == [sys.executable, "-m", "sot2_drake.deploy.cosim"]
         assert cosim.main(command[3:]) == 0
         child = seen[role]
