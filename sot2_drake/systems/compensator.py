@@ -212,10 +212,9 @@ class FuzzyCompensator(LeafSystem):
                 return plain(x, x_d, a_d, applied, check, new_memory, *constants)
 
             return run
-        base, sampler = params.base, self._sampler
-        shape = np.array([base.batch, base.n_inputs, base.n_outputs, params.n_regressors])
+        sampler = self._sampler
         constants = (m.matrix, m.k_in, m.whole_arm, limits, options, vectors, cuts,
-                     self._layout["fit"].stop, shape, True, self.period, sampler.alpha,
+                     self._layout["fit"].stop, self.period, sampler.alpha,
                      sampler.filter_time > 0.0, sampler.realized_rows, *model.tree.packed())
         full = period_kernel.evolving_period
 

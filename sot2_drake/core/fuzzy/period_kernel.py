@@ -54,24 +54,26 @@ def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied
 
 
 def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, new_learning,
-                    matrix, k_in, whole_arm, limits, options, vectors, cuts, size, shape, residual,
-                    period, alpha, filtered, rows, tree_ints, tree_floats):
-    """One period; returns ``(status, change)`` and writes the next learning memory into
-    ``new_learning`` (nothing when ``status`` is ``NON_FINITE``). The arguments from ``matrix``
-    on are the compensator's constants.
+                    matrix, k_in, whole_arm, limits, options, vectors, cuts, size, period, alpha,
+                    filtered, rows, tree_ints, tree_floats):
+    """One period with the residual fit (:func:`plain_period` is the one without); returns
+    ``(status, change)`` and writes the next learning memory into ``new_learning`` (nothing
+    when ``status`` is ``NON_FINITE``). The arguments from ``matrix`` on are the
+    compensator's constants.
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
     ``has_applied`` is false). learning: the current memory (y of the last period in it).
     options, vectors: the kernel's (``options.cycle_options``); cuts (6,) int: its
     output's cuts (bank, activity, y, k_d, num_rules, covariances), which the memory's first
-    ``size`` entries follow (the sampler's memory after them); shape (4,) int: B, d, m, P.
-    residual: whether the fit runs; period, alpha, filtered, rows: the sampler's
+    ``size`` entries follow (the sampler's memory after them); period, alpha, filtered, rows:
+    the sampler's
     (``ResidualSampler``); tree_ints, tree_floats: the model's ``TreeArrays.packed()``.
     ``new_learning`` must hold the current memory on entry (Drake's discrete-update buffer
     does): the cycle updates it in place of a copy.
     """
-    b, d, m, p = shape[0], shape[1], shape[2], shape[3]
+    o = options[0]
+    b, d, m, p = o.batch, o.inputs, o.outputs, o.regressors
     n = a_d.size
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
                                                    applied, limits, check_applied, learning,
@@ -83,21 +85,19 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     covariance = learning[cuts[4]:cuts[5]]
     fit = learning[cuts[5]:size]
     xs, xis, target = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
-    has_target = False
-    if residual:
-        width, regressors = b * d, b * (p - 1)
-        stack = np.empty(4 * n + width + regressors)
-        has_target = sample_step(learning[size:], x, features, xi, applied, has_applied, n,
-                                 period, alpha, filtered, rows, new_learning[size:], stack)
-        if has_target:
-            tau = np.empty(n)
-            packed_inverse_dynamics(tree_ints, tree_floats, stack[:n], stack[n:2 * n],
-                                    stack[2 * n:3 * n], tau)
-            for i in range(n):
-                tau[i] = stack[3 * n + i] - tau[i]  # r̂ = τ_applied − model
-            target = tau.reshape(b, m)
-            xs = stack[4 * n:4 * n + width].reshape(b, d)  # views of the stack
-            xis = stack[4 * n + width:].reshape(b, p - 1)
+    width, regressors = b * d, b * (p - 1)
+    stack = np.empty(4 * n + width + regressors)
+    has_target = sample_step(learning[size:], x, features, xi, applied, has_applied, n,
+                             period, alpha, filtered, rows, new_learning[size:], stack)
+    if has_target:
+        tau = np.empty(n)
+        packed_inverse_dynamics(tree_ints, tree_floats, stack[:n], stack[n:2 * n],
+                                stack[2 * n:3 * n], tau)
+        for i in range(n):
+            tau[i] = stack[3 * n + i] - tau[i]  # r̂ = τ_applied − model
+        target = tau.reshape(b, m)
+        xs = stack[4 * n:4 * n + width].reshape(b, d)  # views of the stack
+        xis = stack[4 * n + width:].reshape(b, p - 1)
     change = evolving_kernel_into(new_learning[:size], True, bank, activity, features, signal,
                                   xi, frozen, options, vectors, covariance, fit, xs, xis, target,
                                   has_target)
