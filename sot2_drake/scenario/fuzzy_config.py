@@ -118,7 +118,13 @@ class FuzzyConfig:
     eta_width: float | None = None
     """η_θ of (37)–(38), per control cycle."""
     eta_weight: float | None = None
-    """η_ω of (38), per control cycle."""
+    """η_ω of (38), per control cycle (raw units: N·m per unit of the learning signal and of
+    the regressor); unset with ``learning_fraction``."""
+    learning_fraction: float | None = None
+    """μ: the weights' rate in the arm's own units (docs/fuzzy.md, 'Gains in the arm's
+    units'): along the current regressor one update adds at most μ·P_i·σ_i to joint i's
+    output, P_i the SMC's feedback gain, so 0 < μ < 1 keeps the discrete loop stable on any
+    arm at any period. Replaces ``eta_weight``."""
     new_rule_width: str | None = None
     """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
     at_capacity: str | None = None
@@ -277,7 +283,8 @@ class FuzzyConfig:
             footprint=footprint, max_rules=v["max_rules"], min_width_margin=v["min_width_margin"],
             q=v["q"], type_reducer=v["type_reducer"], index=v["index"],
             alpha_grow=v["alpha_grow"], alpha_prune=v["alpha_prune"],
-            eta_center=v["eta_center"], eta_width=v["eta_width"], eta_weight=v["eta_weight"],
+            eta_center=v["eta_center"], eta_width=v["eta_width"], eta_weight=(1.0 if v["learning_fraction"] is not None
+                                                         else v["eta_weight"]),
             new_rule_width=v["new_rule_width"], at_capacity=v["at_capacity"],
             new_rule_weight=("error" if v["new_rule_weight"] == "output"
                              else v["new_rule_weight"]),
@@ -312,6 +319,7 @@ class FuzzyConfig:
         type2: bool = True,
         effort_limits: np.ndarray | None = None,
         surface_gain: float | np.ndarray | None = None,
+        feedback_gain: float | np.ndarray | None = None,
         model: ArmModel | None = None,
     ) -> FuzzyCompensator:
         """The compensator this block describes, for an arm of ``num_joints`` joints controlled
@@ -326,6 +334,7 @@ class FuzzyConfig:
         ``residual_learning``."""
         params, structure = self.parameters(num_joints, type2, effort_limits)
         v = self.resolved()
+        signal_gain = self.signal_gains(num_joints, params, feedback_gain)
         if v["freeze_when_saturated"] and effort_limits is None:
             raise ValueError("freeze_when_saturated needs the arm's effort_limits")
         return FuzzyCompensator(
@@ -334,7 +343,21 @@ class FuzzyConfig:
             surface_gain=surface_gain,
             effort_limits=effort_limits if v["freeze_when_saturated"] else None,
             residual_model=None if v["residual_learning"] == "none" else model,
+            signal_gain=signal_gain,
         )
+
+    def signal_gains(self, num_joints: int, params: EvolvingParameters,
+                     feedback_gain: float | np.ndarray | None) -> np.ndarray:
+        """The learning signal's gain per joint: 1 with a raw ``eta_weight``; with
+        ``learning_fraction`` μ, κ_i = μ P_i / P (P_i the SMC's feedback gain, P the consequent
+        terms of a network), the cycle's η then 1 (docs/fuzzy.md)."""
+        mu = self.resolved()["learning_fraction"]
+        if mu is None:
+            return np.ones(num_joints)
+        if feedback_gain is None:
+            raise ValueError("learning_fraction needs the SMC's feedback_gain (P)")
+        gain = np.broadcast_to(np.asarray(feedback_gain, dtype=float), (num_joints,))
+        return mu * gain / params.n_regressors
 
 
 PAPER = FuzzyConfig(
@@ -349,6 +372,7 @@ PAPER = FuzzyConfig(
     weight_rate="firing", leakage_modification="sigma", residual_learning="none",
     forgetting=0.999, initial_covariance=10.0, residual_regressors="reference",
     residual_filter=0.0, global_forgetting=0.999, width_overlap=0.0, weight_sharing=0.0,
+    learning_fraction=None,
 )
 """``preset: paper``: the paper's pipeline, every field written out (the one place)."""
 

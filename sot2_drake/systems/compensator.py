@@ -102,13 +102,14 @@ class FuzzyCompensator(LeafSystem):
         surface_gain: Sequence[float] | float | None = None,
         effort_limits: Sequence[float] | None = None,
         residual_model: ArmModel | None = None,
+        signal_gain: Sequence[float] | float = 1.0,
     ) -> None:
         super().__init__()
         n = int(num_joints)
         if not isinstance(params, EvolvingParameters):
             raise ValueError(f"params must be EvolvingParameters, got {type(params).__name__}")
         self.input_map = InputMap(n, structure, inputs, regressors, learning_signal,
-                                  surface_gain)
+                                  surface_gain, signal_gain)
         self.inputs, self.regressors = self.input_map.inputs, self.input_map.regressors
         self.learning_signal = learning_signal
         base = params.base

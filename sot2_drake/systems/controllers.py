@@ -74,7 +74,7 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
                      else wiring.controller_model.arm_model())
             compensator = config.make_compensator(
                 n, wiring.scenario.control_period, type2=type2, effort_limits=effort,
-                surface_gain=smc.surface_gain, model=model)
+                surface_gain=smc.surface_gain, feedback_gain=smc.feedback_gain, model=model)
         name = "t2_compensator" if type2 else "t1_compensator"
         ports = _smc_plus_compensation(wiring, smc, compensator, name)
         if compensator.HasInputPort("desired_acceleration"):

@@ -73,13 +73,15 @@ def check_kinds(name: str, kinds: Sequence[str]) -> tuple[str, ...]:
 
 class InputMap:
     """The one matrix over z = [x, x_d, q̈_d] whose rows are every network's antecedent inputs,
-    its teaching signal (e, or s with ``learning_signal="sliding_surface"``) and its TSK
+    its teaching signal (e, or s with ``learning_signal="sliding_surface"``, each joint's row
+    times ``signal_gain``: the learning rate per joint, see docs/fuzzy.md) and its TSK
     regressors ξ: whole arm kind-major (the k antecedent kinds, the signal, the regressor
     kinds; n rows each); per joint joint-major (n blocks of the kinds)."""
 
     def __init__(self, num_joints: int, structure: str, inputs: Sequence[str],
                  regressors: Sequence[str] = (), learning_signal: str = "error",
-                 surface_gain: Sequence[float] | float | None = None) -> None:
+                 surface_gain: Sequence[float] | float | None = None,
+                 signal_gain: Sequence[float] | float = 1.0) -> None:
         n = int(num_joints)
         network_shape(n, structure)
         self.num_joints, self.structure = n, structure
@@ -98,17 +100,23 @@ class InputMap:
                 raise ValueError("inputs q_dot_r, q_ddot_r, s and the sliding_surface signal "
                                  "need the SMC's surface_gain (Λ)")
             self.surface_gain = per_joint("surface_gain (Λ)", surface_gain, n, bound="positive")
+        self.signal_gain = per_joint("signal_gain", signal_gain, n, bound="positive")
         self.whole_arm = structure == "whole_arm"
         self.k_in = len(self.inputs)
-        self.matrix = self._arrange((*self.inputs, signal, *self.regressors))
+        self.matrix = self._arrange((*self.inputs, signal, *self.regressors),
+                                    gains={signal: self.signal_gain})
         self.regressor_matrix = self._arrange(self.regressors)
         """ξ's rows alone, in ξ's flat order (the realized motion's regressors)."""
 
-    def _arrange(self, kinds: Sequence[str]) -> np.ndarray:
+    def _arrange(self, kinds: Sequence[str], gains: dict[str, np.ndarray] | None = None
+                 ) -> np.ndarray:
         n = self.num_joints
         if not kinds:
             return np.zeros((0, 5 * n))
-        rows = np.stack([signal_matrix(k, self.surface_gain) for k in kinds])  # (K, n, 5n)
+        gains = gains or {}
+        rows = np.stack([signal_matrix(k, self.surface_gain) * gains.get(k, 1.0)[:, None]
+                         if k in gains else signal_matrix(k, self.surface_gain)
+                         for k in kinds])  # (K, n, 5n)
         order = rows if self.whole_arm else rows.transpose(1, 0, 2)
         return np.ascontiguousarray(order.reshape(-1, 5 * n))
 
