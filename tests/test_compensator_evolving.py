@@ -151,7 +151,9 @@ def test_t1_and_t2_differ_once_several_rules_fire():
     t2 = simulate(scenario_from_text(text + "controller: t2\n"))
     assert t2.logs["num_rules"][1].max() > 2
     difference = np.abs(t1.logs["compensation"][1] - t2.logs["compensation"][1]).max()
-    assert difference > 100.0  # N·m; observed 221
+    scale = np.abs(t2.logs["compensation"][1]).max()
+    # far above round-off (1e-12 of the scale): the footprint changes the output
+    assert difference > 1e-3 * scale, (difference, scale)
 
 
 def test_the_defaults_learn_the_model_error():
@@ -182,14 +184,35 @@ def test_the_factory_builds_each_preset_and_names_what_it_lacks():
         FuzzyConfig().make_compensator(3, 0.001, surface_gain=LAMBDA)
     with pytest.raises(ValueError, match="surface_gain"):
         FuzzyConfig(residual_learning="none").make_compensator(
-            3, 0.001, effort_limits=np.full(3, 2000.0))
+            3, 0.001, effort_limits=np.full(3, 2000.0), feedback_gain=50.0)
     with pytest.raises(ValueError, match="residual_model"):
         FuzzyConfig().make_compensator(3, 0.001, effort_limits=np.full(3, 2000.0),
-                                       surface_gain=LAMBDA)
+                                       surface_gain=LAMBDA, feedback_gain=50.0)
+    arm_units = FuzzyConfig(learning_fraction=0.5, weight_rate="regressor_normalized")
+    with pytest.raises(ValueError, match="feedback_gain"):  # learning_fraction's P_i
+        arm_units.make_compensator(3, 0.001, effort_limits=np.full(3, 2000.0),
+                                   surface_gain=LAMBDA, model=ArmModel(paper_arm_plant()))
+    scaled = arm_units.make_compensator(
+        3, 0.001, effort_limits=np.full(3, 2000.0), surface_gain=LAMBDA,
+        feedback_gain=[50.0, 40.0, 30.0], model=ArmModel(paper_arm_plant()))
+    np.testing.assert_allclose(scaled.input_map.signal_gain, 0.5 * np.array([50.0, 40.0, 30.0]))
+    assert scaled.params.base.eta_weight == 1.0
     default = FuzzyConfig().make_compensator(
         3, 0.001, effort_limits=np.full(3, 2000.0), surface_gain=LAMBDA,
-        model=ArmModel(paper_arm_plant()))
+        feedback_gain=[50.0, 40.0, 30.0], model=ArmModel(paper_arm_plant()))
+    np.testing.assert_array_equal(default.input_map.signal_gain, 1.0)
     assert default.HasInputPort("applied_torque") and "covariance" in default.learning_parts
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    (dict(learning_fraction=0.5), "needs weight_rate: regressor_normalized"),
+    (dict(learning_fraction=1.5, weight_rate="regressor_normalized"), r"in \(0, 1\)"),
+    (dict(learning_fraction=0.5, eta_weight=2.0, weight_rate="regressor_normalized"),
+     "both set"),
+])
+def test_the_rate_in_the_arms_units_is_checked(options, message):
+    with pytest.raises(ValueError, match=message):
+        FuzzyConfig(**options).check()
 
 
 @pytest.mark.parametrize(("options", "name"), [

@@ -168,6 +168,35 @@ def test_the_normalised_rate_moves_the_output_as_one_rule_would():
             assert np.all(np.abs(change) < 0.9 * np.abs(one_rule))
 
 
+def test_the_regressor_normalised_rate_moves_the_output_by_eta_sigma():
+    """weight_rate "regressor_normalized": ΔW_j = η φ_j ξ̃ σ / (|ξ̃|² Σ_k φ_k²), ξ̃ = [1, ξ]
+    (with weight sharing β, φ_j → β + (1 − β) φ_j in the step and in the sum). The output at
+    the same input then changes by exactly η σ whatever the rules, their firing, ξ's magnitude
+    or scale: the step the arm-unit rate ``learning_fraction`` bounds (docs/fuzzy.md)."""
+    rng = np.random.default_rng(8)
+    fb = base(footprint=np.zeros(2))
+    for rules, sharing in ((1, 0.0), (4, 0.0), (4, 0.4)):
+        params = EvolvingParameters(base=fb, n_regressors=3, regressor_scale=[2.0, 0.5],
+                                    growth="novelty", pruning="none", novelty_threshold=0.01,
+                                    weight_rate="regressor_normalized", weight_sharing=sharing)
+        bank = params.new_bank()
+        bank.active[0, :rules] = True
+        bank.centers[0] = [[0.0, 0.0], [0.5, 0.2], [-0.3, 0.6], [0.2, -0.5]]
+        bank.weights[:] = rng.normal(size=bank.weights.shape)
+        x = np.array([[0.1, 0.1]])
+        xi = 3.0 * rng.normal(size=(1, 2))
+        sigma = rng.normal(size=(1, 2))
+        result = evolving_step(bank, np.full((1, 4), 0.25), x, sigma, xi, params)
+        xi_full = np.concatenate(([1.0], xi[0]))
+
+        def output(b, x=x, xi_full=xi_full):
+            values = np.einsum("rpm,p->rm", b.weights[0].reshape(4, 3, 2), xi_full)[None]
+            return forward_pass(b.centers, b.widths, values, b.active, b.q, x, fb).y[0]
+
+        change = output(result.bank) - output(bank)
+        np.testing.assert_allclose(change, fb.eta_weight * sigma[0], rtol=1e-12)
+
+
 def global_stream(seed: int, r: int, p: int, m: int, k: int, p0: float) -> tuple:
     """One network (B = 1) with R rules and the global slot at their start (F = 0, P = p0 I),
     and a stream of k samples: scale, fit, covariance, ξ̃ (k, 1, P), targets (k, 1, m) linear in

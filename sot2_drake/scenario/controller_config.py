@@ -83,7 +83,8 @@ class SmcIConfig:
     signal: str | None = None
     """"error" (e, as (38)) or "sliding_surface" (s = Λe + ė); unset: the fuzzy network's."""
     gain: list[float] = field(default_factory=list)
-    """η per joint, per control period; empty: fuzzy.eta_weight."""
+    """η per joint, per control period; empty: the fuzzy network's rate at one rule
+    (fuzzy.eta_weight, or μ·P_i with fuzzy.learning_fraction μ)."""
     limit: float | None = None
     """|ω| ≤ limit (N·m); unset: fuzzy.weight_limit."""
 

@@ -122,9 +122,10 @@ class FuzzyConfig:
     the regressor); unset with ``learning_fraction``."""
     learning_fraction: float | None = None
     """μ: the weights' rate in the arm's own units (docs/fuzzy.md, 'Gains in the arm's
-    units'): along the current regressor one update adds at most μ·P_i·σ_i to joint i's
-    output, P_i the SMC's feedback gain, so 0 < μ < 1 keeps the discrete loop stable on any
-    arm at any period. Replaces ``eta_weight``."""
+    units'): joint i's learning signal times μ·P_i (P_i the SMC's feedback gain) at the rate
+    ``regressor_normalized``, so one update adds at most μ·P_i·s_i to joint i's output, and
+    0 < μ < 1 keeps the discrete loop stable on any arm at any period. Replaces
+    ``eta_weight``."""
     new_rule_width: str | None = None
     """θ of a new rule (35): "preset" θ_M or "newest" (the newest rule's widths)."""
     at_capacity: str | None = None
@@ -156,7 +157,9 @@ class FuzzyConfig:
     """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
     weight_rate: str | None = None
     """"firing": ΔW_j = η φ_j ξ̃ σ; "normalized": η / Σ_k φ_k², so along the current input the
-    bank adapts as fast as one rule."""
+    bank adapts as fast as one rule; "regressor_normalized": η / |ξ̃|², ξ̃ = [1, ξ], so
+    one step moves the output along the current regressor by at most η σ (what
+    ``learning_fraction`` needs)."""
     weight_sharing: float | None = None
     """β in [0, 1]: ΔW_j = η (β + (1 − β) φ_j) ξ̃ σ on every active rule, a W shared by all
     rules (the one-rule net's at β = 1) plus the rules' own; 0: the rules' own alone."""
@@ -199,6 +202,12 @@ class FuzzyConfig:
                 value = getattr(self, item.name)
                 values[item.name] = copy.deepcopy(getattr(preset, item.name) if value is None
                                                   else value)
+        # the weights' rate is raw (eta_weight) or in the arm's units (learning_fraction):
+        # the one given here wins over the preset's other
+        if self.learning_fraction is not None and self.eta_weight is None:
+            values["eta_weight"] = None
+        elif self.eta_weight is not None and self.learning_fraction is None:
+            values["learning_fraction"] = None
         return values
 
     def check(self) -> None:
@@ -220,6 +229,18 @@ class FuzzyConfig:
             value = v[name]
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"{name} must be a number, got {value!r}")
+        if self.eta_weight is not None and self.learning_fraction is not None:
+            raise ValueError("eta_weight and learning_fraction both set: the weights' rate is "
+                             "either raw (eta_weight) or in the arm's units (learning_fraction)")
+        mu = v["learning_fraction"]
+        if mu is not None:
+            if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not 0.0 < mu < 1.0:
+                raise ValueError(f"learning_fraction must be in (0, 1), got {mu!r}")
+            if v["weight_rate"] != "regressor_normalized":
+                raise ValueError("learning_fraction needs weight_rate: regressor_normalized "
+                                 f"(got {v['weight_rate']!r}): its bound holds for that rate")
+        elif v["eta_weight"] is None:
+            raise ValueError("eta_weight or learning_fraction: one sets the weights' rate")
         tau = v["residual_filter"]
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (
                 math.isfinite(tau) and tau >= 0.0):
@@ -283,8 +304,8 @@ class FuzzyConfig:
             footprint=footprint, max_rules=v["max_rules"], min_width_margin=v["min_width_margin"],
             q=v["q"], type_reducer=v["type_reducer"], index=v["index"],
             alpha_grow=v["alpha_grow"], alpha_prune=v["alpha_prune"],
-            eta_center=v["eta_center"], eta_width=v["eta_width"], eta_weight=(1.0 if v["learning_fraction"] is not None
-                                                         else v["eta_weight"]),
+            eta_center=v["eta_center"], eta_width=v["eta_width"],
+            eta_weight=1.0 if v["learning_fraction"] is not None else v["eta_weight"],
             new_rule_width=v["new_rule_width"], at_capacity=v["at_capacity"],
             new_rule_weight=("error" if v["new_rule_weight"] == "output"
                              else v["new_rule_weight"]),
@@ -329,7 +350,8 @@ class FuzzyConfig:
         What the configuration needs from the controller, and ``ValueError`` naming it when
         missing: ``effort_limits`` (N·m per joint) for ``weight_limit_of_effort`` and
         ``freeze_when_saturated``; ``surface_gain`` (the SMC's Λ) for the inputs q̇_r, q̈_r, s
-        and the ``sliding_surface`` signal; ``model`` (the controller's own
+        and the ``sliding_surface`` signal; ``feedback_gain`` (the SMC's P, N·m·s/rad per
+        joint) for ``learning_fraction``; ``model`` (the controller's own
         :class:`~sot2_drake.systems.smc.ArmModel`, never the simulated plant) for
         ``residual_learning``."""
         params, structure = self.parameters(num_joints, type2, effort_limits)
@@ -349,15 +371,15 @@ class FuzzyConfig:
     def signal_gains(self, num_joints: int, params: EvolvingParameters,
                      feedback_gain: float | np.ndarray | None) -> np.ndarray:
         """The learning signal's gain per joint: 1 with a raw ``eta_weight``; with
-        ``learning_fraction`` μ, κ_i = μ P_i / P (P_i the SMC's feedback gain, P the consequent
-        terms of a network), the cycle's η then 1 (docs/fuzzy.md)."""
+        ``learning_fraction`` μ, κ_i = μ P_i (P_i the SMC's feedback gain), the cycle's η
+        then 1 (docs/fuzzy.md)."""
         mu = self.resolved()["learning_fraction"]
         if mu is None:
             return np.ones(num_joints)
         if feedback_gain is None:
             raise ValueError("learning_fraction needs the SMC's feedback_gain (P)")
         gain = np.broadcast_to(np.asarray(feedback_gain, dtype=float), (num_joints,))
-        return mu * gain / params.n_regressors
+        return mu * gain
 
 
 PAPER = FuzzyConfig(
@@ -392,5 +414,7 @@ PRESETS: dict[str, FuzzyConfig] = {"paper": PAPER, "default": DEFAULT}
 """The presets by name: typed (each a complete :class:`FuzzyConfig`), every default written
 once; an unset (null) field of a scenario's block takes its preset's value."""
 
-OPTIONAL_IN_PRESETS = ("weight_limit", "weight_limit_of_effort")
-"""The only fields a preset may leave unset (one of the two bounds the weights)."""
+OPTIONAL_IN_PRESETS = ("weight_limit", "weight_limit_of_effort", "eta_weight",
+                       "learning_fraction")
+"""The only fields a preset may leave unset (one of the two that bound the weights, one of
+the two that set their rate)."""

@@ -120,7 +120,8 @@ def _smc_plus_compensation(
 
 def _build_smc_i(wiring: Wiring) -> ControllerPorts:
     """SMC + a discrete integral (:class:`ErrorIntegral`), the one-rule network written out:
-    gain, limit and signal default to the fuzzy compensator's (``smc_i:`` overrides them)."""
+    gain, limit and signal default to the fuzzy compensator's (``smc_i:`` overrides them; with
+    ``fuzzy.learning_fraction`` μ the gain is μ·P_i, the one-rule net's rate in the arm's units)."""
     scenario, n = wiring.scenario, wiring.num_joints
     smc = add_sliding_mode_controller(wiring)
     config, fuzzy = scenario.smc_i, scenario.fuzzy.resolved()
@@ -129,7 +130,9 @@ def _build_smc_i(wiring: Wiring) -> ControllerPorts:
                  else scenario.fuzzy.weight_limits(joint_effort_limits(wiring.plant)))
         integral = ErrorIntegral(
             n,
-            gain=config.gain if config.gain else fuzzy["eta_weight"],
+            gain=config.gain if config.gain else (
+                fuzzy["eta_weight"] if fuzzy["learning_fraction"] is None
+                else fuzzy["learning_fraction"] * smc.feedback_gain),
             period=scenario.control_period,
             limit=limit,
             signal=config.signal if config.signal is not None else fuzzy["learning_signal"],

@@ -12,7 +12,9 @@ option of :class:`EvolvingParameters` (the paper's own choice is the first of ea
   rule j's consequent is c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}; the bank stores W as
   ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy.network.RuleBank` is unchanged;
 * **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), or η/Σ_k φ_k² times it
-  (``"normalized"``: the bank adapts along the current input as fast as one rule); with
+  (``"normalized"``: the bank adapts along the current input as fast as one rule), or
+  η/(|ξ̃|² Σ_j φ_j²) times it, ξ̃ = [1, ξ] (``"regressor_normalized"``: one step moves the
+  output at the current input by η σ, the bound docs/fuzzy.md derives); with
   ``weight_sharing`` β every active rule takes η (β + (1 − β) φ_j) ξ̃ σᵀ instead: a W shared
   by all rules at βη (the one-rule net's W at β = 1) plus each rule's own at (1 − β)η;
 * **growth** ``"index"`` (k_d < α1, the paper's (34)) or ``"novelty"``: a rule is added when the
@@ -344,6 +346,14 @@ def evolving_step(
             sq = psi * psi
             rate = base.eta_weight / sq.sum(axis=1).reshape(b, 1, 1 if psi.ndim == 2 else m)
             rate = np.repeat(rate, p, axis=1).reshape(b, 1, p * m) if psi.ndim == 3 else rate
+        elif params.weight_rate == "regressor_normalized":
+            # η / (|ξ̃|² Σ_j φ_j share_j), ξ̃ = [1, ξ]: one step moves the output at the
+            # current input by exactly η σ (Karnik-Mendel: by at most η σ, η / |ξ̃|²)
+            sq = np.einsum("bp,bp->b", xi_full, xi_full)
+            if psi.ndim == 2:
+                fire = np.einsum("br,br->b", psi, share)
+                sq = np.where(fire > 0.0, sq * fire, sq)
+            rate = base.eta_weight / sq.reshape(b, 1, 1)
         w = w + rate * delta.reshape(b, r, p * m)
         if params.leakage:
             leak = params.leakage

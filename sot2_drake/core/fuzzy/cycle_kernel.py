@@ -508,6 +508,20 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
                 for j in range(used):
                     sq = sq + psi[b, j] * psi[b, j]
                 eta_w = eta_w0 / sq
+            elif o.regressor_normalized:  # η / (|ξ̃|² Σ_j φ_j share_j), ξ̃ = [1, ξ]
+                sq = 1.0
+                for p in range(1, np_):
+                    sq = sq + xi[b, p - 1] * xi[b, p - 1]
+                if not km:
+                    fire = 0.0
+                    for j in range(used):
+                        if act[b, j]:
+                            ph = psi[b, j]
+                            fire = fire + ph * (beta + (1.0 - beta) * ph if beta != 0.0
+                                                else ph)
+                    if fire > 0.0:
+                        sq = sq * fire
+                eta_w = eta_w0 / sq
             elif normalized:  # Karnik-Mendel: η / Σ_j ψ_jυ² per output, kept in rate
                 for v in range(nm):
                     sq = 0.0

@@ -26,7 +26,7 @@ __all__ = ["EVOLVING_NEW_RULE_WEIGHTS", "GROWTH", "LEAKAGE_MODIFICATIONS", "NEW_
            "cycle_options"]
 
 GROWTH = ("index", "novelty")
-WEIGHT_RATES = ("firing", "normalized")
+WEIGHT_RATES = ("firing", "normalized", "regressor_normalized")
 LEAKAGE_MODIFICATIONS = ("sigma", "e", "e_per_output")
 PRUNING = ("index", "activity", "none")
 EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
@@ -192,6 +192,7 @@ OPTIONS = np.dtype([
     ("outputs", np.int64), ("regressors", np.int64), ("two", np.float64),
     ("leakage_modification", np.int64), ("composite", np.bool_), ("forgetting", np.float64),
     ("initial_covariance", np.float64), ("normalized", np.bool_), ("fit_order", np.int64),
+    ("regressor_normalized", np.bool_),
     ("global_forgetting", np.float64), ("width_overlap", np.float64),
     ("weight_sharing", np.float64),
 ], align=True)
@@ -202,7 +203,7 @@ rates η_c, η_θ, η_ω, ε, e_s², ln of the novelty threshold, the activity w
 threshold, the leakage and the dead zone, whether the weights are bounded, the shape B, R, d,
 m, P, the exponent 2.0 of ln²T_g (read at run time, so that ``pow`` is libm's as in Python),
 the leakage modification's code, the composite fit's switch, λ, p0, order and λ_0, the width
-overlap κ and the weight sharing β. Built from the parameters in one place,
+overlap κ and the weight sharing β, and whether the rate is normalised by the regressor. Built from the parameters in one place,
 :func:`cycle_options`; the per-input and per-output
 vectors beside it are :func:`~sot2_drake.core.fuzzy.cycle_kernel.option_vectors`'s."""
 
@@ -243,6 +244,7 @@ def cycle_options(params: Any) -> tuple[np.ndarray, np.ndarray]:
         ("composite", params.residual_learning != "none"), ("forgetting", params.forgetting),
         ("initial_covariance", params.initial_covariance),
         ("normalized", params.weight_rate == "normalized"),
+        ("regressor_normalized", params.weight_rate == "regressor_normalized"),
         ("fit_order", fit_order(params.residual_learning)),
         ("global_forgetting", params.global_forgetting),
         ("width_overlap", params.width_overlap), ("weight_sharing", params.weight_sharing),
