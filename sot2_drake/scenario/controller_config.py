@@ -157,3 +157,32 @@ class PidConfig:
     """Velocity gain per joint (N·m·s/rad, > 0); empty = matched to the SMC."""
     friction_feedforward: bool = True
     """Add the arm's Coulomb friction λ sgn(q̇) to the torque, as the SMC's model does."""
+
+
+PERIOD_BANDWIDTH_STEP = 0.05
+"""ω · h of :func:`smc_gains_for_period`: the feedback bandwidth per control period."""
+PERIOD_SURFACE_STEP = 0.01
+"""Λ · h of :func:`smc_gains_for_period`: the sliding surface's rate per control period."""
+PERIOD_GAIN_CAP = (10.0, 50.0)
+"""The largest (Λ, ω) of :func:`smc_gains_for_period` (1/s): the gains of the real arms'
+scenarios at 1 ms, which the rule reaches at h = 1 ms and keeps for faster loops."""
+
+
+def smc_gains_for_period(control_period: float) -> SmcConfig:
+    """The SMC's gains from the control period h alone, in the arm-scaled form
+    ``{surface_gain: [Λ], feedback_bandwidth: ω}`` (P_i = ω h_ii, :func:`resolve_feedback_gain`).
+
+    Λ = min(10, 0.01/h) and ω = min(50, 0.05/h) (1/s): at h = 1, 2, 5 ms Λ = 10, 5, 2 and
+    ω = 50, 25, 10. With an exact model each joint's s obeys h_ii ṡ = −P_i s near q = 0
+    (docs/equations.md, 'The sliding-mode controller'), whose zero-order-hold step multiplies s by
+    1 − ω h: ω h ≤ 0.05 keeps that factor within 5 % of 1, far from the discrete limit
+    ω h = 2, so a configuration where the true h_ii is several times smaller than at q = 0
+    (a folded arm) or a model 30 % wrong is still well inside stability; Λ h ≤ 0.01 (Λ = ω/5)
+    keeps the surface's pole −Λ slower than the feedback's −ω. The family of arms of
+    ``sot2-drake suite --family`` runs every member with these gains.
+    """
+    if not (control_period > 0.0):
+        raise ValueError(f"control_period must be > 0, got {control_period}")
+    surface = min(PERIOD_GAIN_CAP[0], PERIOD_SURFACE_STEP / control_period)
+    bandwidth = min(PERIOD_GAIN_CAP[1], PERIOD_BANDWIDTH_STEP / control_period)
+    return SmcConfig(surface_gain=[surface], feedback_bandwidth=bandwidth)

@@ -479,9 +479,10 @@ def simulate(
 
     A run whose position error leaves ±``metrics.divergence_bound`` or becomes non-finite is
     stopped there and returned with ``status == "diverged"``, the time and the reason, and no
-    metrics: a diverged run is a result, not a number. A failure inside Drake raises
-    :class:`SimulationError`. ``logs``: the signals to log, as :func:`build_diagram` takes
-    them (only when it builds; ``built`` has its loggers already).
+    metrics: a diverged run is a result, not a number; so is one whose torque became NaN
+    between two checks (Drake's "Detected NaN" at the plant's input). Any other failure inside
+    Drake raises :class:`SimulationError`. ``logs``: the signals to log, as
+    :func:`build_diagram` takes them (only when it builds; ``built`` has its loggers already).
 
     The wall time (and so the real-time factor) is that of the simulation alone: it starts
     after the diagram is built, the simulator initialized and every discrete update evaluated
@@ -512,6 +513,7 @@ def simulate(
     gc.collect()
     gc.freeze()
     watch = CompileWatch()
+    start, compiled_before = time.perf_counter(), 0.0
     try:
         with watch:
             simulator.Initialize()
@@ -525,10 +527,14 @@ def simulate(
                 action(context)
             wall = time.perf_counter() - start - (watch.seconds - compiled_before)
     except RuntimeError as error:
-        raise SimulationError(
-            f"{source}: simulation failed at t = {context.get_time():.4f} s: "
-            f"{first_line(error)}"
-        ) from None
+        if "Detected NaN" not in str(error):  # Drake's check of the plant's inputs
+            raise SimulationError(
+                f"{source}: simulation failed at t = {context.get_time():.4f} s: "
+                f"{first_line(error)}"
+            ) from None
+        # a controller blew up between two monitor calls: diverged, as the monitor would say
+        diverged.append((context.get_time(), f"a NaN reached the plant ({first_line(error)})"))
+        wall = time.perf_counter() - start - (watch.seconds - compiled_before)
     finally:
         gc.unfreeze()
     if watch.compiled:
