@@ -153,6 +153,12 @@ def scenario_from_text(text: str, source: str = "") -> Scenario:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{label}: expected a mapping of scenario keys at the top level")
     check_duplicate_keys(text, label)
+    if "family" in raw:
+        raise ScenarioError(
+            f"{label}: a family file (its family: block generates scenarios), not a scenario: "
+            "run it with sot2-drake suite --family FILE, or write its members as scenario "
+            "files with sot2-drake family FILE --write DIR"
+        )
     check_keys(raw, Scenario, "", label)
     scenario = _load_typed(text, raw, label) if raw else Scenario()
     scenario.source = source
