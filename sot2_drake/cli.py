@@ -229,15 +229,34 @@ def command_suite(args: argparse.Namespace) -> int:
     controllers = None
     if args.controllers is not None:
         controllers = [name.strip() for name in args.controllers.split(",") if name.strip()]
+    pattern = args.scenarios or (None if args.family else DEFAULT_GLOB)
     records, table = run_suite(
-        Path(args.out), args.scenarios or DEFAULT_GLOB, controllers, seeds=args.seeds,
+        Path(args.out), pattern, controllers, seeds=args.seeds,
         quick=args.quick, variants=args.variant, overrides=_overrides(args),
-        **_engine_options(args),
+        family=args.family, **_engine_options(args),
     )
     print(table)
     diverged = sum(record.diverged for record in records)
     print(f"wrote {Path(args.out) / 'suite.md'}, results.json and figures ({len(records)} runs, "
           f"{diverged} diverged)")
+    return EXIT_OK
+
+
+def command_family(args: argparse.Namespace) -> int:
+    from sot2_drake.scenario.family import load_family, write_members
+
+    family = load_family(args.family)
+    members = family.members()
+    for scenario in members:
+        print(f"{scenario.name}: {scenario.description}")
+    if args.write:
+        note = (f"A member of the family {args.family}; written by sot2-drake family "
+                f"{args.family} --write {args.write}")
+        written = write_members(members, args.write, note)
+        print(f"wrote {len(written)} scenario files into {args.write} (sot2-drake run "
+              f"{written[0]})")
+    else:
+        print(f"{len(members)} members; --write DIR writes them as scenario files")
     return EXIT_OK
 
 
@@ -371,9 +390,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help="an extra column: CTRL with YAML layered on every scenario, e.g. "
                             "'fast=t2:{fuzzy: {eta_weight: 10.0}}' (repeatable)")
     suite.add_argument("--scenarios", default=None,
-                       help="glob of scenario files (default: diagrams/suite/*.yaml)")
+                       help="glob of scenario files (default: diagrams/suite/*.yaml, none "
+                            "with --family)")
+    suite.add_argument("--family", default=None, metavar="FILE",
+                       help="a family file (family: {arms: 24, seed: 1}, e.g. "
+                            "diagrams/family/family.yaml): its generated members run beside "
+                            "--scenarios, written to OUT/members/, with a per-kind summary")
     _add_override_arguments(suite, grid=True)
     suite.set_defaults(handler=command_suite)
+
+    family = commands.add_parser(
+        "family", help="list the members a family file generates, or write them as scenarios")
+    family.add_argument("family", help="family YAML file (e.g. diagrams/family/family.yaml)")
+    family.add_argument("--write", default=None, metavar="DIR",
+                        help="write every member as DIR/NAME.yaml (for sot2-drake run)")
+    family.set_defaults(handler=command_family)
 
     sweep = commands.add_parser(
         "sweep", help="a study (scenarios x parameters x controllers x seeds) on Dask"

@@ -18,6 +18,7 @@ the control) × every controller (``smc``, ``smc_i``, ``t1``, ``t2``, ``idc``, `
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import math
 import os
@@ -46,6 +47,7 @@ from sot2_drake.experiments.runner import (
     save_runs,
     terminal_progress,
 )
+from sot2_drake.scenario.family import load_family, write_members
 from sot2_drake.scenario.overrides import ScenarioOverrides
 from sot2_drake.scenario.schema import with_text
 from sot2_drake.systems.controllers import CONTROLLERS
@@ -92,10 +94,11 @@ def check_controllers(
 
 def suite_grid(
     paths: Sequence[Path], controllers: Sequence[tuple[str, str, str]], seeds: int, quick: bool,
-    overrides: ScenarioOverrides | None = None,
+    overrides: ScenarioOverrides | None = None, logless: Sequence[Path] = (),
 ) -> list[RunSpec]:
     """Every scenario × controller × seed (each scenario loaded first, ``overrides`` layered:
-    a bad file or key fails here, before any run); seed 0 keeps its logs for the figures."""
+    a bad file or key fails here, before any run); seed 0 keeps its logs for the figures,
+    except on the ``logless`` paths (a family's members: no figures)."""
     specs = []
     for path in paths:
         scenario, layers = load_layered(path, overrides)
@@ -106,10 +109,23 @@ def suite_grid(
         for label, controller, variant in controllers:
             with_text(scenario, variant, label)  # a bad variant fails here, before any run
             for seed in range(seeds):
-                logs = SUITE_LOGS if seed == 0 else ()
+                logs = SUITE_LOGS if seed == 0 and path not in logless else ()
                 specs.append(RunSpec(str(path), controller, seed, duration, logs, transient,
                                      variant, label, layers))
     return specs
+
+
+def write_family_members(path: Path, directory: Path) -> tuple[list[Path], dict[str, object]]:
+    """The members of the family file at ``path`` written as scenario files into
+    ``directory`` (a bad file fails here, before any run), and what results.json records of
+    the family: the file, its block, each member's kind."""
+    family = load_family(path)
+    note = (f"A member of the family {path} (sot2-drake suite --family); regenerate it with "
+            f"sot2-drake family {path} --write DIR")
+    written = write_members(family.members(), directory, note)
+    kinds = {name: dataclasses.asdict(kind) for name, kind in family.kinds().items()}
+    return written, {"file": str(path), "config": dataclasses.asdict(family.config),
+                     "members": kinds}
 
 
 def geometric_mean(values: Sequence[float]) -> float:
@@ -140,8 +156,19 @@ def ratios_to_reference(
     return out
 
 
-def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> str:
-    """``suite.md``: per-scenario tables and the per-controller summary (see module doc)."""
+def pair_ratios(per_scenario: dict[str, np.ndarray],
+                scenarios: Sequence[str] | None = None) -> list[float]:
+    """The (scenario, joint) ratios of one controller (a value of :func:`ratios_to_reference`),
+    of ``scenarios`` only if given: what every summary of the suite reduces."""
+    names = per_scenario if scenarios is None else [s for s in scenarios if s in per_scenario]
+    return [v for name in names for v in per_scenario[name].tolist()]
+
+
+def format_suite(records: Sequence[RunRecord], controllers: Sequence[str],
+                 family: dict | None = None) -> str:
+    """``suite.md``: per-scenario tables and the per-controller summary (see module doc);
+    with ``family`` (results.json's ``family``: its members' kinds), the per-kind summary of
+    :func:`format_family` after it."""
     groups = group(records)
     scenarios = sorted({r.scenario for r in records})
     seeds = max((len(v) for v in groups.values()), default=0)
@@ -162,7 +189,7 @@ def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> st
         "|---|---|---|---|---|",
     ]
     for controller in controllers:
-        values = [v for per in ratios[controller].values() for v in per.tolist()]
+        values = pair_ratios(ratios[controller])
         worse = sum(1 for v in values if v > 1.0 or not math.isfinite(v))
         runs = [r for r in records if r.controller == controller]
         diverged = sum(r.diverged for r in runs)
@@ -176,6 +203,8 @@ def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> st
             f"| {controller} | {geometric_mean(values):.3g} | {worse} of {len(values)} | "
             f"{diverged} of {len(runs)} | {rules} |"
         )
+    if family:
+        lines += format_family(records, controllers, ratios, family)
     for scenario in scenarios:
         present = [c for c in controllers if (scenario, c) in groups]
         first = groups[(scenario, present[0])][0].summary
@@ -218,6 +247,78 @@ def format_suite(records: Sequence[RunRecord], controllers: Sequence[str]) -> st
     return "\n".join(lines) + "\n"
 
 
+def left_out_members(records: Sequence[RunRecord], reference: str,
+                     members: Sequence[str]) -> dict[str, str]:
+    """Member → why it is left out of the family's summary: the reference controller (smc)
+    diverged in some run of it, or has no run."""
+    groups = group(records)
+    out = {}
+    for name in members:
+        runs = groups.get((name, reference), [])
+        bad = [r for r in runs if r.diverged]
+        if not runs:
+            out[name] = f"no {reference} run"
+        elif bad:
+            when = ", ".join(f"{r.summary['diverged_at']:.2f} s" for r in bad)
+            out[name] = (f"{reference} diverged in {len(bad)} of {len(runs)} runs, at {when}: "
+                         f"{bad[0].summary.get('message', '')}".rstrip(": "))
+    return out
+
+
+def format_family(records: Sequence[RunRecord], controllers: Sequence[str],
+                  ratios: dict[str, dict[str, np.ndarray]], family: dict) -> list[str]:
+    """The family's lines of ``suite.md``: per member kind (each condition, control period,
+    reference kind, with or without rotors) and controller, the median and the max over the
+    kind's (member, joint) pairs of the ratio to the reference (:func:`pair_ratios`), and how
+    many members the controller diverged on; the members the reference could not run are
+    listed and left out of every row."""
+    reference = controllers[0]
+    members: dict[str, dict] = family["members"]
+    left_out = left_out_members(records, reference, list(members))
+    kept = [name for name in members if name not in left_out]
+    groups = group(records)
+    config = family.get("config", {})
+
+    def where(key: str, value: object) -> list[str]:
+        return [name for name in kept if members[name][key] == value]
+
+    kinds: list[tuple[str, list[str]]] = [
+        (c, where("condition", c)) for c in config.get("conditions", [])]
+    kinds += [(f"{p * 1000:g} ms", where("period", p)) for p in config.get("periods", [])]
+    kinds += [(r, where("reference", r)) for r in config.get("references", [])]
+    kinds += [(label, where("rotors", flag)) for label, flag in (("rotors", True),
+                                                                ("rotor-free", False))]
+    others = [c for c in controllers if c != reference]
+    lines = [
+        "",
+        f"## Family {family.get('file', '')}: ratio to {reference} per member kind",
+        "",
+        f"{len(members)} members ({config.get('arms', '?')} arms, seed "
+        f"{config.get('seed', '?')}); each cell: median / max over the kind's (member, joint) "
+        f"pairs of the RMSE after the transient over {reference}'s, then the members the "
+        f"controller diverged on. {len(left_out)} member(s) left out ({reference} could not "
+        "run them).",
+        "",
+        "| kind (members) | " + " | ".join(others) + " |",
+        "|---|" + "---|" * len(others),
+    ]
+    for label, names in kinds:
+        if not names:
+            continue
+        cells = []
+        for controller in others:
+            values = [v for v in pair_ratios(ratios.get(controller, {}), names)
+                      if math.isfinite(v)]
+            diverged = sum(1 for name in names
+                           if any(r.diverged for r in groups.get((name, controller), [])))
+            text = (f"{float(np.median(values)):.3g} / {max(values):.3g}" if values else "–")
+            cells.append(text + (f" ({diverged} div.)" if diverged else ""))
+        lines.append(f"| {label} ({len(names)}) | " + " | ".join(cells) + " |")
+    if left_out:
+        lines += [""] + [f"- left out: {name} ({why})" for name, why in left_out.items()]
+    return lines
+
+
 def write_suite_figures(records: Sequence[RunRecord], out: Path) -> list[Path]:
     """Per scenario: errors of every controller (seed 0) and the compensation figure."""
     from sot2_drake.views.plots import plot_compensation_vs_residual, plot_tracking_errors
@@ -254,7 +355,7 @@ def write_suite_figures(records: Sequence[RunRecord], out: Path) -> list[Path]:
 
 def run_suite(
     out: Path,
-    pattern: str = DEFAULT_GLOB,
+    pattern: str | None = DEFAULT_GLOB,
     controllers: Sequence[str] | None = None,
     seeds: int = 5,
     jobs: int | None = None,
@@ -265,13 +366,16 @@ def run_suite(
     dashboard: bool = False,
     timeout: float = DEFAULT_TIMEOUT,
     overrides: ScenarioOverrides | None = None,
+    family: str | Path | None = None,
 ) -> tuple[list[RunRecord], str]:
     """Runs the suite and writes ``results.json`` and the logs (first: runner.save_runs), then
     ``suite.md`` and the figures into ``out``: on the Dask scheduler at ``scheduler``, else on
     a LocalCluster of ``jobs`` worker processes (default one per core; 1: in this process).
     ``overrides`` (``--scenario-text``, ``--set``) are layered on every scenario (``quick``'s
-    duration wins over theirs). A failure in formatting the table is a ReportError; the runs are
-    saved by then."""
+    duration wins over theirs). ``family``: a family file whose members are written to
+    ``out/members/`` and run as scenario files beside those of ``pattern`` (None: none), with
+    no logs or figures, and the per-kind summary in ``suite.md``. A failure in formatting the
+    table is a ReportError; the runs are saved by then."""
     if seeds < 1:
         raise ScenarioError(f"--seeds must be >= 1, got {seeds}")
     jobs = jobs or os.cpu_count() or 1
@@ -280,10 +384,16 @@ def run_suite(
         controllers = [c for c in SUITE_CONTROLLERS if c in registered]
     resolved = check_controllers(controllers, variants)
     labels = [label for label, _, _ in resolved]
-    paths = suite_scenarios(pattern)
+    paths = suite_scenarios(pattern) if pattern is not None else []
+    members: list[Path] = []
+    header: dict[str, object] = {}
+    if family is not None:
+        members, header["family"] = write_family_members(Path(family), out / "members")
+    elif not paths:
+        raise ScenarioError("suite: no scenarios (give --scenarios GLOB or --family FILE)")
     if quick:
         seeds = 1
-    specs = suite_grid(paths, resolved, seeds, quick, overrides)
+    specs = suite_grid(paths + members, resolved, seeds, quick, overrides, logless=members)
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
                        timeout=timeout)
@@ -293,8 +403,9 @@ def run_suite(
         "quick": quick, **({"overrides": overrides.record()} if overrides else {}),
         "wall_time_s": wall,
         "controllers": labels, "variants": {name: [c, o] for name, c, o in resolved if o},
-        "scenarios": [str(p) for p in paths],
+        "scenarios": [str(p) for p in paths + members], **header,
     }, records)
-    table = format_saved(format_suite, out / "suite.md", results, records, labels)
-    write_suite_figures(records, out)
+    table = format_saved(format_suite, out / "suite.md", results, records, labels,
+                         header.get("family"))
+    write_suite_figures([r for r in records if r.logs], out)
     return records, table
