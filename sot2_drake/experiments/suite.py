@@ -22,6 +22,7 @@ import dataclasses
 import glob
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -387,13 +388,19 @@ def run_suite(
     paths = suite_scenarios(pattern) if pattern is not None else []
     members: list[Path] = []
     header: dict[str, object] = {}
+    created = not out.exists()
     if family is not None:
         members, header["family"] = write_family_members(Path(family), out / "members")
     elif not paths:
         raise ScenarioError("suite: no scenarios (give --scenarios GLOB or --family FILE)")
     if quick:
         seeds = 1
-    specs = suite_grid(paths + members, resolved, seeds, quick, overrides, logless=members)
+    try:
+        specs = suite_grid(paths + members, resolved, seeds, quick, overrides, logless=members)
+    except ScenarioError:
+        if members:  # no partial output of a grid that never ran
+            shutil.rmtree(out if created else out / "members", ignore_errors=True)
+        raise
     start = time.perf_counter()
     records = run_grid(specs, jobs, progress, scheduler=scheduler, dashboard=dashboard,
                        timeout=timeout)
