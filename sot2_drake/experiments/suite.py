@@ -412,7 +412,8 @@ def run_suite(
         "controllers": labels, "variants": {name: [c, o] for name, c, o in resolved if o},
         "scenarios": [str(p) for p in paths + members], **header,
     }, records)
+    family_args = (header["family"],) if "family" in header else ()
     table = format_saved(format_suite, out / "suite.md", results, records, labels,
-                         header.get("family"))
+                         *family_args)
     write_suite_figures([r for r in records if r.logs], out)
     return records, table
