@@ -185,3 +185,29 @@ def test_the_family_command_writes_the_members(tmp_path, capsys):
     assert len(list((tmp_path / "m").glob("f5_arm00_*.yaml"))) == 4
     assert main(["run", str(path)]) == 2
     assert "a family file" in capsys.readouterr().err
+
+
+def test_the_kind_summary_reduces_the_ratios_and_names_what_smc_could_not_run():
+    from sot2_drake.experiments.runner import RunRecord
+    from sot2_drake.experiments.suite import format_suite
+
+    def run(scenario, controller, rmse, status="ok"):
+        summary = {"scenario": scenario, "controller": controller, "seed": 0,
+                   "status": status, "transient": 2.0, "duration": 10.0, "rmse": rmse,
+                   "rmse_after_transient": rmse}
+        if status == "diverged":
+            summary.update(diverged_at=1.25, message="|e| = 7 rad exceeds the bound")
+        return RunRecord(scenario, controller, 0, summary)
+
+    kind = {"arm": 0, "joints": 2, "period": 0.001, "reference": "sinusoid", "rotors": True}
+    family = {"file": "f.yaml", "config": {"arms": 2, "seed": 1, "conditions": ["exact"],
+                                           "periods": [0.001], "references": ["sinusoid"]},
+              "members": {"a": {**kind, "condition": "exact"},
+                          "b": {**kind, "arm": 1, "condition": "exact"}}}
+    records = [run("a", "smc", [0.1, 0.2]), run("a", "t2", [0.01, 0.1]),
+               run("b", "smc", None, "diverged"), run("b", "t2", [0.3, 0.3])]
+    table = format_suite(records, ["smc", "t2"], family)
+    assert "| kind (members) | smc (rad) | t2 |" in table
+    assert "| exact (1) | 0.15 / 0.2 | 0.3 / 0.5 |" in table  # ratios 0.1, 0.5 of member a
+    assert "- left out: b (smc diverged in 1 of 1 runs, at 1.25 s: |e| = 7 rad" in table
+    assert "1 member(s) left out" in table

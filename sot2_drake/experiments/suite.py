@@ -295,18 +295,20 @@ def format_family(records: Sequence[RunRecord], controllers: Sequence[str],
         f"## Family {family.get('file', '')}: ratio to {reference} per member kind",
         "",
         f"{len(members)} members ({config.get('arms', '?')} arms, seed "
-        f"{config.get('seed', '?')}); each cell: median / max over the kind's (member, joint) "
-        f"pairs of the RMSE after the transient over {reference}'s, then the members the "
-        f"controller diverged on. {len(left_out)} member(s) left out ({reference} could not "
-        "run them).",
+        f"{config.get('seed', '?')}); the {reference} column: median / max over the kind's "
+        f"(member, joint) pairs of its RMSE after the transient (rad); the others: median / max "
+        f"of the RMSE over {reference}'s, then the members the controller diverged on. "
+        f"{len(left_out)} member(s) left out ({reference} could not run them).",
         "",
-        "| kind (members) | " + " | ".join(others) + " |",
-        "|---|" + "---|" * len(others),
+        "| " + " | ".join(["kind (members)", f"{reference} (rad)", *others]) + " |",
+        "|---|---|" + "---|" * len(others),
     ]
     for label, names in kinds:
         if not names:
             continue
-        cells = []
+        rmse = [v for name in names for r in ok_records(groups.get((name, reference), []))
+                for v in r.summary["rmse_after_transient"]]
+        cells = [f"{float(np.median(rmse)):.3g} / {max(rmse):.3g}" if rmse else "–"]
         for controller in others:
             values = [v for v in pair_ratios(ratios.get(controller, {}), names)
                       if math.isfinite(v)]
