@@ -203,9 +203,9 @@ rates η_c, η_θ, η_ω, ε, e_s², ln of the novelty threshold, the activity w
 threshold, the leakage and the dead zone, whether the weights are bounded, the shape B, R, d,
 m, P, the exponent 2.0 of ln²T_g (read at run time, so that ``pow`` is libm's as in Python),
 the leakage modification's code, the composite fit's switch, λ, p0, order and λ_0, the width
-overlap κ and the weight sharing β, and whether the rate is normalised by the regressor. Built from the parameters in one place,
-:func:`cycle_options`; the per-input and per-output
-vectors beside it are :func:`~sot2_drake.core.fuzzy.cycle_kernel.option_vectors`'s."""
+overlap κ, the weight sharing β, and whether the rate is normalised by the regressor. Built
+from the parameters in one place, :func:`cycle_options`; the per-input and per-output vectors
+beside it are :func:`~sot2_drake.core.fuzzy.cycle_kernel.option_vectors`'s."""
 
 # Codes of the string options (pruning, new_rule_weight).
 PRUNE_CODES = {"index": 0, "activity": 1, "none": 2}
