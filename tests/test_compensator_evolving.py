@@ -235,3 +235,38 @@ def test_an_option_the_configuration_ignores_is_an_error_naming_it(options, name
                "weight_limit_of_effort": dict(weight_limit=None), "q": dict(
                    type_reducer="q_factor")}[name]
     FuzzyConfig(**{**options, **applies}).check()  # where it applies, it is accepted
+
+
+LIGHT_CHAIN = """
+arm: !SerialChainConfig
+  num_links: 4
+  mass: [4.0, 3.0, 1.5, 0.3]
+  length: [0.35, 0.4, 0.3, 0.1]
+  centroid: [0.15, 0.2, 0.15, 0.05]
+  rotor_inertia: [0.0]
+  axes: [z, y, z, -y]
+  coulomb_friction: [0.0]
+  effort_limit: [300, 300, 150, 40]
+reference: {amplitude: [0.5], angular_frequency: [1.0, 1.3, 1.6, 1.9], phase: [0.0],
+            offset: [0.0]}
+smc: {surface_gain: [5.0], feedback_bandwidth: 10.0}
+fuzzy: {learning_fraction: 0.5, weight_rate: regressor_normalized}
+duration: 3.0
+metrics: {transient: 1.0}
+"""
+
+
+@pytest.mark.parametrize(("extra", "bound"), [
+    ("control_period: 0.001\n", 1.0),  # exact model: do no harm
+    ("control_period: 0.005\ncontroller_model: {mass_scale: 0.7}\n", 0.1),
+])
+def test_the_rate_in_the_arms_units_helps_a_light_arm_at_any_period(extra, bound):
+    """learning_fraction on a 4-joint chain of 4 → 0.3 kg without rotor inertia (where the raw
+    η_ω = 10 of the paper arm's scale is far past the bound η|ψ|² < P of docs/fuzzy.md): with an
+    exact model at 1 ms t2 is no worse than smc on any joint, with the masses 30 % low at 5 ms it
+    stays stable and removes at least 90 % of smc's error on every joint."""
+    rmse = {c: simulate(scenario_from_text(LIGHT_CHAIN + extra + f"controller: {c}\n"))
+            for c in ("smc", "t2")}
+    assert all(r.status == "ok" for r in rmse.values())
+    smc, t2 = (rmse[c].metrics.rmse_after_transient for c in ("smc", "t2"))
+    assert np.all(t2 <= bound * smc), (t2 / smc)
