@@ -15,7 +15,12 @@ import pytest
 from sot2_drake.core.fuzzy import cycle, cycle_kernel
 from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
 from sot2_drake.core.fuzzy.cycle import evolving_step_packed
-from sot2_drake.core.fuzzy.network import FuzzyParameters, PackedEvolvingResult, RuleBank
+from sot2_drake.core.fuzzy.network import (
+    FuzzyParameters,
+    PackedEvolvingResult,
+    RuleBank,
+    kernel_unsupported_reason,
+)
 from sot2_drake.core.fuzzy.options import LEAKAGE_MODIFICATIONS, WEIGHT_RATES, EvolvingParameters
 
 # Tolerances: tests/roundoff.py (round-off of the cycle's sums times its operands' scale, times
@@ -336,7 +341,7 @@ def test_auto_uses_the_kernel_for_every_reducer():
     assert numpy._cache["kernel_packed"] is False
     km = EvolvingParameters(base=FuzzyParameters(type_reducer="karnik_mendel", **kw),
                             n_regressors=2)
-    assert cycle.unsupported_reason(km) is None
+    assert kernel_unsupported_reason(km.base) is None
     km_res = evolving_step_packed(*args, km)
     assert km._cache["kernel_packed"] is not False and km_res.num_rules.tolist() == [1.0]
     with pytest.raises(ValueError, match="kernel='numba' cannot be used: index"):

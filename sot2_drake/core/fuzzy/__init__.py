@@ -20,8 +20,5 @@ the network's inputs   :mod:`.inputs`                          :mod:`.inputs_ker
 the whole period       :mod:`.period`                          :mod:`.period_kernel`
 =====================  ======================================  ==============================
 
-To change a learning rule: its reference in :mod:`.cycle`, its compiled twin in
-:mod:`.cycle_kernel` (the option reaches it by name, through the record ``options.OPTIONS`` that
-``options.cycle_options`` writes), and its option in :class:`~.options.EvolvingParameters` and
-the scenario's ``fuzzy:`` block.
+How to change a learning rule (its reference, its compiled twin, its option): ``docs/layout.md``.
 """

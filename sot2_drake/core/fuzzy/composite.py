@@ -2,50 +2,43 @@
 
 The weight law of the self-evolving cycle, ΔW_j = η φ_j ξ̃ σ, learns only whatever cancels the
 sliding variable now; with several rules the normalised firing shares that step between them, so
-no rule converges to the residual of its own region and the bank tracks a moving optimum as a
-single global rule would. Composite adaptive control (Slotine & Li 1989; Pan & Yu 2015, composite
-learning) adds a second, supervised law driven by a *prediction error*: the residual torque the
-controller's model misses is measured,
+no rule converges to the residual of its own region. Composite adaptive control (Slotine & Li
+1989; Pan & Yu 2015) adds a second, supervised law driven by a *prediction error*: the residual
+torque the controller's model misses is measured,
 
     r̂ = τ_applied − [Ĥ(q) q̈ + Ĉ(q, q̇) q̇ + Ĝ(q) + F̂(q̇)],
 
-(q̈ from the measured velocities). Each rule's consequent becomes the sum of two parts,
-c_j = (W_j + F_j) ξ̃: W_j learns from σ as before (the part that cancels what is left now), and
-the fitted part F_j is fitted to r̂ where the rule is valid, by a recursive least-squares step
-per rule weighted by its normalised firing a_j = φ_j(x), the local learning of local model
-networks (Nelles 2001, LOLIMOT; Schaal & Atkeson 1998, receptive-field weighted regression):
+(q̈ from the measured velocities; the samples: :class:`~sot2_drake.core.fuzzy.sample.
+ResidualSampler`). Each rule's consequent becomes c_j = (W_j + F_j) ξ̃: W_j learns from σ as
+before, and F_j is fitted to r̂ where the rule is valid, by a recursive least-squares step per
+rule weighted by its normalised firing a_j = φ_j(x) (local model networks: Nelles 2001,
+LOLIMOT; Schaal & Atkeson 1998, receptive-field weighted regression):
 
     g = a P z / (λ_j + a zᵀ P z),   F_z ← F_z + g (r̂ − F_zᵀ z)ᵀ,   P ← (P − g (P z)ᵀ) / λ_j,
 
-with z = ξ̃ / scale (the regressors normalised by their preset scale, so P is dimensionless),
-the forgetting λ_j = 1 − (1 − λ) a_j applied only where the rule fires (a rule that is not
-visited keeps its fit and its covariance), and tr P capped at its initial value (forgetting
-never inflates P beyond where a new rule starts; along a direction the data never excites, P
-grows until the cap and forgetting then pauses: no wind-up, but also no forgetting until the
-excited directions' P has shrunk again). A new rule starts at P = p0 I and F = the
-network's local fit at its centre. The weight bound and leakage act on W only. Because each rule
-fits its own region, a rule added later does not disturb what the others learnt,
-and the bank converges to the local least-squares fit of the residual instead of chasing it.
+with z = ξ̃ / scale (P dimensionless), the forgetting λ_j = 1 − (1 − λ) a_j only where the rule
+fires (a rule not visited keeps its fit and covariance), and tr P capped at its initial value
+(forgetting never inflates P beyond where a new rule starts: no wind-up along a direction the
+data never excites, and no forgetting until the excited directions' P has shrunk again). A new
+rule starts at P = p0 I and F = the network's local fit at its centre; the weight bound and
+leakage act on W only. Each rule fits its own region, so a rule added later does not disturb
+what the others learnt, and the bank converges to the local least-squares fit of the residual.
 
-**What the fit regresses on** and the filtered regression: the samples are formed by
-:class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`.
-
-**A global part** (``residual_learning: global_local_rls``; hierarchical local model networks,
-Nelles 2001 §14, and the global-plus-local models of the LOLIMOT family): one more consequent
-F_0, shared by every rule, is fitted by plain RLS (forgetting ``global_forgetting`` λ_0, same
-trace cap) to r̂ on every sample, and the rules' F_j to what it leaves, r̂ − F_0ᵀ z (after its
-step): c_j = (W_j + F_0 + F_j) ξ̃. With normalised firing Σ_j φ_j = 1 the span is the same as the
-local rules' alone (F_0 adds nothing a bank cannot represent); what it changes is the learning:
-a change of the arm that is global (a payload, a mass) is followed everywhere at once, at
-the rate of λ_0, instead of only where the arm passes next. F_0 and its P_0 are stored as one
-more slot after the R rules' (``(B, R+1, …)``; no rule ever shifts into or out of it).
-``local_global_rls`` reverses the cascade: the rules' F_j fit r̂ itself (each converges to its
-region's fit, as with ``local_rls``, whatever F_0 does) and F_0 fits what the bank's prediction
-leaves, r̂ − Σ_j a_j F_jᵀ z: the fast global fit tracks the rules' fitting error instead of the
-whole residual, so the better the bank has learnt a region, the less F_0 must follow there.
+**A global part** (hierarchical local model networks, Nelles 2001 §14): one more consequent
+F_0, shared by every rule, fitted by plain RLS (forgetting ``global_forgetting`` λ_0, the same
+trace cap) and stored as one more slot after the R rules' (``(B, R+1, …)``; no rule ever shifts
+into or out of it): c_j = (W_j + F_0 + F_j) ξ̃. ``global_local_rls`` fits F_0 to r̂ on every
+sample and the rules' F_j to what it leaves, r̂ − F_0ᵀ z: a global change of the arm (a payload)
+is followed everywhere at once, at the rate of λ_0. ``local_global_rls`` reverses the cascade:
+the F_j fit r̂ itself (as with ``local_rls``) and F_0 what the bank's prediction leaves,
+r̂ − Σ_j a_j F_jᵀ z, so the better the bank has learnt a region, the less F_0 must follow
+there. With normalised firing Σ_j φ_j = 1 the span is the local rules' alone: F_0 changes the
+learning, not what the bank can represent.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -64,27 +57,23 @@ MIN_ACTIVATION = 1e-6
 """A rule whose firing at the sample is below this is not updated (nor forgotten)."""
 
 
-class CompositeSample:
+class CompositeSample(NamedTuple):
     """One measured sample of the residual and what the network saw then.
 
     Attributes:
         covariance: ``(B, R+G, P, P)`` each rule's covariance; fit: ``(B, R+G, P·m)`` each
-            rule's fitted consequent W_fit, then (G = 1, a global fit) the global
-            fit's (the cycle updates copies, never the caller's arrays).
+            rule's fitted consequent, then (G = 1, a global fit) the global fit's (the cycle
+            updates copies, never the caller's arrays).
         x: ``(B, d)`` antecedent inputs at the sample; xi: ``(B, P-1)`` its regressors.
         target: ``(B, m)`` the measured residual r̂ (N·m), or None for no sample this cycle
             (the covariance still follows the structure).
     """
 
-    __slots__ = ("covariance", "fit", "x", "xi", "target")
-
-    def __init__(self, covariance: np.ndarray, fit: np.ndarray, x: np.ndarray | None = None,
-                 xi: np.ndarray | None = None, target: np.ndarray | None = None) -> None:
-        self.covariance = covariance
-        self.fit = fit
-        self.x = x
-        self.xi = xi
-        self.target = target
+    covariance: np.ndarray
+    fit: np.ndarray
+    x: np.ndarray | None = None
+    xi: np.ndarray | None = None
+    target: np.ndarray | None = None
 
 
 def new_covariance(p: int, initial: float) -> np.ndarray:
@@ -118,11 +107,9 @@ def composite_update(
 ) -> None:
     """In place: the composite fit's step. ``weights`` ``(B, R+G, P·m)``, ``covariance``
     ``(B, R+G, P, P)``, ``active``/``phi`` ``(B, R)``, the rest as :func:`local_rls_update`.
-    With ``global_forgetting`` (G = 1) and ``order`` :data:`GLOBAL_FIRST` the global slot
-    takes a plain RLS step towards ``target`` first (activation 1, λ_0), and the rules fit
-    ``target − F_0ᵀ z``; with :data:`LOCAL_FIRST` the rules fit ``target`` first and the
-    global slot ``target − Σ_j a_j F_jᵀ z`` (a_j = ``phi`` of the active rules, the rules'
-    prediction after their step)."""
+    With ``global_forgetting`` (G = 1) the global slot takes plain RLS steps (activation 1,
+    λ_0), first towards ``target`` (``order`` :data:`GLOBAL_FIRST`) or after the rules, towards
+    what their prediction leaves (:data:`LOCAL_FIRST`; the module docstring)."""
     b, r = active.shape
     if global_forgetting is None:
         local_rls_update(weights, covariance, active, phi, z, target, scale, forgetting,

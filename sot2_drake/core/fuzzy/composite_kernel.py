@@ -1,10 +1,7 @@
-"""The compiled composite fit of the self-evolving cycle (``numba.njit(cache=True)``).
-
-Called by :mod:`sot2_drake.core.fuzzy.cycle_kernel` (the cycle's loop nest); the NumPy
-reference is :func:`sot2_drake.core.fuzzy.composite.composite_update` (and
-``local_rls_update``), which these follow operation for operation. Also holds ``_dot2``, the
-two-lane dot product the loops use wherever NumPy's ``einsum`` sums a contiguous pair. Without
-numba the functions are plain Python (never called on the hot path).
+"""The compiled composite fit of the self-evolving cycle (``numba.njit(cache=True)``), called by
+:mod:`sot2_drake.core.fuzzy.cycle_kernel`: :func:`sot2_drake.core.fuzzy.composite.composite_update`
+operation for operation. Also holds :func:`dot2`, the two-lane dot product the loops use wherever
+NumPy's ``einsum`` sums a contiguous pair.
 """
 
 from __future__ import annotations
@@ -96,12 +93,9 @@ def _slot_prediction(fit, b, j, v, xis, scale, nm):
 @_jit
 def composite_fit(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr, order,
                    global_forgetting, used):
-    """In place: the composite fit's step on ``fit`` ``(B, R+G, P·m)``, ``cov``
-    ``(B, R+G, P, P)`` (``composite.composite_update``): ``order`` 0 the rules alone;
-    1 (global first) the global slot R a plain RLS step (activation 1, λ_0), then the rules
-    towards what it leaves; 2 (local first) the rules towards ``target``, then the global slot
-    towards what their firing-weighted prediction leaves. No rule from slot ``used`` on is
-    active (their zero firing adds exact zeros: skipped)."""
+    """In place: ``composite.composite_update`` on ``fit`` ``(B, R+G, P·m)``, ``cov``
+    ``(B, R+G, P, P)``, ``order`` 0 (the rules alone), 1 (global first) or 2 (local first). No
+    rule from slot ``used`` on is active (their zero firing adds exact zeros: skipped)."""
     if order == 0:
         _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr)
         return

@@ -3,39 +3,30 @@
 The paper's cycle (Fig. 4) grows and prunes on the index k_d of (31)-(33) and learns from the
 tracking error e (38). This cycle keeps the paper's inference (27)-(30)
 (:func:`sot2_drake.core.fuzzy.inference.forward_pass`) and generalises the rest, each part an
-option of :class:`EvolvingParameters` (the paper's own choice is the first of each):
+option of :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters` (the paper's own choice
+is the first of each; ``docs/fuzzy.md`` tabulates them with their sources):
 
-* **teaching signal** σ: whatever the caller passes — e as printed in (38), or the sliding
-  variable s = Λe + ė of the Lyapunov-based adaptive fuzzy SMC laws (with V = ½sᵀHs +
-  ½ tr(W̃ᵀW̃)/η the weight law Ẇ = η φ sᵀ cancels the cross term; Wang 1994, Lewis et al. 1996);
-* **consequents**: constant (the paper's ω_j) or linear in regressors ξ (TSK, Takagi–Sugeno):
-  rule j's consequent is c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}; the bank stores W as
+* **teaching signal** σ: whatever the caller passes, e as in (38) or the sliding variable
+  s = Λe + ė of the Lyapunov-based adaptive fuzzy SMC laws (Wang 1994, Lewis et al. 1996);
+* **consequents**: constant (ω_j) or TSK, c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}, stored
   ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy.network.RuleBank` is unchanged;
 * **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), or η/Σ_k φ_k² times it
-  (``"normalized"``: the bank adapts along the current input as fast as one rule); with
-  ``weight_sharing`` β every active rule takes η (β + (1 − β) φ_j) ξ̃ σᵀ instead: a W shared
-  by all rules at βη (the one-rule net's W at β = 1) plus each rule's own at (1 − β)η;
-* **growth** ``"index"`` (k_d < α1, the paper's (34)) or ``"novelty"``: a rule is added when the
-  best upper firing strength max_j f̄_j(x) of the current input is below ``novelty_threshold``
-  (SEIT2FNN, Juang & Tsao 2008; SOFNN, Leng et al. 2004); its centre is x, its widths the preset
-  θ_M, or with ``width_overlap`` κ > 0 from its neighbours: θ = θ_M · min(1, κ·δ) with δ the
-  distance from x to the nearest rule's centre in units of θ_M, ‖(x − c_j)/θ_M‖ (SEIT2FNN's
-  overlap rule, bounded by the preset; never below the width floor);
-* **pruning** ``"index"`` (k_d > α2, the least active rule now, (36)), ``"activity"`` (a rule
-  whose activation averaged over ``activity_window`` cycles, ā_j ← ā_j + (φ_j − ā_j)/W, falls
-  below ``prune_threshold``; a new rule starts at ā = 1/K) or ``"none"``; never below one rule;
+  (``"normalized"``); with ``weight_sharing`` β every active rule takes η (β + (1 − β) φ_j) ξ̃ σᵀ;
+* **growth** ``"index"`` (k_d < α1, (34)) or ``"novelty"`` (max_j f̄_j(x) below
+  ``novelty_threshold``); a new rule's centre is x, its widths θ_M, or with ``width_overlap``
+  κ > 0 θ_M · min(1, κ·‖(x − c_j)/θ_M‖) for the nearest centre c_j (never below the floor);
+* **pruning** ``"index"`` (k_d > α2: the least active rule now, (36)), ``"activity"`` (a rule
+  whose activation average ā_j ← ā_j + (φ_j − ā_j)/W falls below ``prune_threshold``; a new
+  rule starts at ā = 1/K) or ``"none"``; never below one rule;
 * **a new rule's consequent**: ``"error"`` (W_new = [σ, 0, …], (35)), ``"output_plus_error"``
-  (the network's local consequent Σ_j φ_j W_j at x plus σ) or ``"output"`` (the local
-  consequent alone: the new rule does not erase what the others learnt there);
-* **bounded learning**: leakage (σ-modification, W ← W − ``leakage``·W each cycle, or
-  e-modification, W ← W − ``leakage``·‖σ‖·W, Narendra & Annaswamy 1987), a
-  projection |W_{j,p,υ}| ≤ L_υ / ξ_scale,p with L the per-output ``weight_limit`` (with TSK
-  consequents the output itself is also clipped to ±L), a dead zone (no adaptation while
-  max|σ| < ``dead_zone``), and ``frozen`` (no adaptation and no structural change, e.g.
-  while the actuation saturates).
+  (the local consequent Σ_j φ_j W_j at x, plus σ) or ``"output"`` (the local consequent);
+* **bounded learning**: leakage (W ← W − ``leakage``·W, or e-modification with ‖σ‖ or per
+  output |σ_υ|), the projection |W_{j,p,υ}| ≤ L_υ / ξ_scale,p (with TSK the output clipped to
+  ±L too), a dead zone (no adaptation while max|σ| < ``dead_zone``), and ``frozen`` (no
+  adaptation and no structural change, e.g. while the actuation saturates);
+* **the composite fit** (:mod:`~sot2_drake.core.fuzzy.composite`), first, on the bank as it came.
 
-With growth and pruning ``"index"``, constant consequents, no leakage or dead zone and an
-infinite-or-scalar limit, one cycle is the paper's cycle (31)-(38) exactly (tested against a
+With the paper's options one cycle is the paper's cycle (31)-(38) exactly (tested against a
 NumPy transcription of the paper's equations, ``tests/paper_cycle_oracle.py``). The centre and
 width step is the paper form of (38) with the rule consequents c_j in place of ω_j.
 """
@@ -54,7 +45,7 @@ from sot2_drake.core.fuzzy.composite import (
     fit_order,
     new_covariance,
 )
-from sot2_drake.core.fuzzy.cycle_kernel import AVAILABLE, evolving_kernel, evolving_kernel_into
+from sot2_drake.core.fuzzy.cycle_kernel import AVAILABLE, evolving_kernel_into
 from sot2_drake.core.fuzzy.inference import forward_pass
 from sot2_drake.core.fuzzy.network import (
     INDEX_READINGS,
@@ -69,7 +60,7 @@ from sot2_drake.core.jit import types as _types
 
 __all__ = ["AVAILABLE", "EvolvingResult", "PackedEvolvingResult", "compiled_layout",
            "estimation_error", "evolving_step", "evolving_step_packed", "experience_error",
-           "rule_index", "unsupported_reason", "warm_up"]
+           "rule_index", "warm_up"]
 
 
 def _guard_cycles(cycles: float) -> float:
@@ -372,15 +363,10 @@ def evolving_step_packed(
     composite: CompositeSample | None = None,
 ) -> PackedEvolvingResult:
     """:func:`evolving_step` on the flat vectors a Drake discrete state holds (the bank as
-    :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified.
-
-    With ``params.base.kernel`` ``"auto"`` (numba importable, a supported configuration) or
-    ``"numba"`` this runs the compiled cycle of :mod:`sot2_drake.core.fuzzy.cycle_kernel`
-    (the same decisions, the same numbers to round-off; ``vector``, ``activity``, ``y``,
-    ``k_d`` and ``num_rules`` are then views of one new buffer); otherwise ``RuleBank.unpack``,
-    :func:`evolving_step` and :meth:`RuleBank.pack`. ``kernel="numba"`` with an option the
-    kernel does not implement raises ``ValueError`` naming it.
-    """
+    :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified. Where
+    ``params.base.kernel`` allows it runs the compiled cycle
+    (:mod:`sot2_drake.core.fuzzy.cycle_kernel`: the same decisions, the same numbers to
+    round-off; the result's arrays are then views of one new buffer)."""
     result = _packed_step(vector, activity, x, sigma, xi, params, frozen, composite)
     if result is not None:
         return result
@@ -397,18 +383,8 @@ def evolving_step_packed(
                                 None if result.fit is None else result.fit.reshape(-1))
 
 
-# --------------------------------------------------------------------------------------------
-# The compiled cycle's Python side: compilation, its layout, the call
-# --------------------------------------------------------------------------------------------
-
 
 _compiled: dict[str, float] = {}
-
-
-def unsupported_reason(params: Any) -> str | None:
-    """``None`` if the kernel can run the self-evolving ``params``, else why not (numba
-    missing, or an inference option of ``params.base`` it does not implement)."""
-    return kernel_unsupported_reason(params.base)
 
 
 def _ensure_compiled() -> None:
@@ -428,9 +404,6 @@ def _ensure_compiled() -> None:
                                   _types.boolean, options, ro(1), ro(1), ro(1), ro(2), ro(2),
                                   ro(2), _types.boolean))
     evolving_kernel_into.disable_compile()
-    evolving_kernel.compile((ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean, options,
-                             ro(1), ro(1), ro(1), ro(2), ro(2), ro(2), _types.boolean))
-    evolving_kernel.disable_compile()
     _compiled["evolving"] = time.perf_counter() - t0
 
 
@@ -441,7 +414,8 @@ def warm_up(params: Any = None) -> dict[str, float]:
     kernel will run them (``{}`` otherwise: ``kernel="numpy"``, numba missing, an unsupported
     option). Returns the seconds it took under ``"evolving"`` (0.0 if it was ready already).
     """
-    if params is not None and (params.base.kernel == "numpy" or unsupported_reason(params)):
+    if params is not None and (params.base.kernel == "numpy"
+                               or kernel_unsupported_reason(params.base)):
         return {}
     if not AVAILABLE:
         return {}
@@ -450,52 +424,40 @@ def warm_up(params: Any = None) -> dict[str, float]:
     return {"evolving": 0.0 if ready else _compiled["evolving"]}
 
 
-def _cached_layout(params: Any) -> tuple[Any, ...] | None:
-    """:func:`_layout`, computed once per ``params`` (cached on it); None for the NumPy path."""
+def _layout(params: Any) -> tuple[Any, ...] | None:
+    """The kernel's options, its output's cuts and size and the empty arrays of the call,
+    computed once per ``params`` (cached on it, ``False`` for the NumPy path); None when the
+    kernel does not apply (``kernel="numpy"``, numba missing, an unsupported option: a
+    ``kernel="numba"`` that cannot run is refused by the parameters)."""
     layout = params._cache.get("kernel_packed")
     if layout is None:
-        layout = _layout(params)
-    return None if layout is False else layout
-
-
-def _layout(params: Any) -> tuple[Any, ...] | bool:
-    """``False`` (the NumPy path) or the kernel's config and output slicing, cached on
-    ``params``. ``kernel="numba"`` with an unsupported configuration raises ``ValueError``."""
-    base = params.base
-    layout: tuple[Any, ...] | bool = False
-    if base.kernel != "numpy":
-        reason = unsupported_reason(params)
-        if reason is None:
+        base = params.base
+        layout = False
+        if base.kernel != "numpy" and kernel_unsupported_reason(base) is None:
             _ensure_compiled()
             b, r, d = base._cache["shape"]
-            m = base.n_outputs
-            n = RuleBank.state_size(b, r, d, params.weight_width)
-            p = params.n_regressors
+            m, p = base.n_outputs, params.n_regressors
             slots = r + params.global_slots
-            cuts = np.cumsum([n, b * r, b * m, b, b, b * slots * p * p]).tolist()
-            empty = np.zeros((b, 0))
-            empty.flags.writeable = False
-            none = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)),
-                    np.zeros((0, 0)))
-            for array in none:
+            cuts = np.cumsum([RuleBank.state_size(b, r, d, params.weight_width), b * r, b * m,
+                              b, b, b * slots * p * p, b * slots * p * m])
+            fitted = params.residual_learning != "none"
+            empty, *none = (np.zeros((b, 0)), np.zeros(0), np.zeros(0), np.zeros((0, 0)),
+                            np.zeros((0, 0)), np.zeros((0, 0)))
+            for array in (empty, *none):
                 array.flags.writeable = False
-            layout = (cycle_options(params), cuts, (b, m), empty if p == 1 else None, none,
-                      params.residual_learning != "none")
-        elif base.kernel == "numba":
-            raise ValueError(f"kernel='numba' cannot run the self-evolving cycle: {reason}")
-    params._cache["kernel_packed"] = layout
-    return layout
+            layout = (*cycle_options(params), cuts, int(cuts[6 if fitted else 4]), (b, m),
+                      empty if p == 1 else None, tuple(none), fitted)
+        params._cache["kernel_packed"] = layout
+    return layout or None
 
 
 def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """``(options, vectors, cuts)``: the kernel's options (:func:`~.options.cycle_options`) and its
-    output's cuts (bank, activity, y, k_d, num_rules, covariances; int64), or None when the
-    kernel does not apply to ``params`` (the NumPy path). For callers that run the kernel
-    inside their own compiled call (:mod:`sot2_drake.core.fuzzy.period_kernel`)."""
-    layout = _cached_layout(params)
-    if layout is None:
-        return None
-    return (*layout[0], np.asarray(layout[1], dtype=np.int64))
+    """``(options, vectors, cuts)``: the kernel's options (:func:`~.options.cycle_options`) and
+    its output's cuts (bank, activity, y, k_d, num_rules, covariances, fits; int64), or None
+    when the kernel does not apply to ``params`` (the NumPy path). For callers that run the
+    kernel inside their own compiled call (:mod:`sot2_drake.core.fuzzy.period_kernel`)."""
+    layout = _layout(params)
+    return None if layout is None else layout[:3]
 
 
 def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):
@@ -529,18 +491,12 @@ def _packed_step(
     frozen: bool = False,
     composite: Any = None,
 ) -> PackedEvolvingResult | None:
-    """The compiled self-evolving cycle, or ``None`` when the kernel does not apply to
-    ``params`` (``kernel="numpy"``, numba missing, an unsupported option): the dispatching
-    entry point is :func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed`, whose
-    arguments and result these are. ``vector``, ``activity``, ``y``, ``k_d`` and ``num_rules``
-    of the result are views of one new buffer (nothing is shared with the inputs); with
-    ``residual_learning`` so are its ``covariance`` and ``fit``, from ``composite`` (a
-    :class:`~sot2_drake.core.fuzzy.composite.CompositeSample`)."""
-    layout = _cached_layout(params)
+    """:func:`evolving_step_packed` on the compiled cycle, or ``None`` when the kernel does not
+    apply to ``params``. The result's arrays are views of one new buffer."""
+    layout = _layout(params)
     if layout is None:
         return None
-    (options, vectors), (n, n_act, n_y, n_kd, n_rules, n_cov), shape_y, empty, none, fitted = (
-        layout)
+    options, vectors, cuts, size, shape_y, empty, none, fitted = layout
     if empty is not None:  # P = 1: no regressors (xi is ignored, as in the reference)
         xi = empty
     extra = none
@@ -557,17 +513,17 @@ def _packed_step(
         extra = (np.ascontiguousarray(composite.covariance, dtype=float).reshape(-1),
                  np.ascontiguousarray(composite.fit, dtype=float).reshape(-1), xs, xis, target)
     has_target = bool(fitted and composite.target is not None)
+    out = np.empty(size)
     try:
-        out, change = evolving_kernel(vector, activity, x, sigma, xi, frozen, options, vectors,
-                                      *extra, has_target)
+        change = evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen,
+                                      options, vectors, *extra, has_target)
     except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
         args = _converted(params, vector, activity, x, sigma, xi)
         if empty is not None:
             args.append(empty)
-        out, change = evolving_kernel(*args, bool(frozen), options, vectors, *extra, has_target)
-    if not fitted:
-        return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
-                                    out[n_y:n_kd], change, out[n_kd:])
+        change = evolving_kernel_into(out, False, *args, bool(frozen), options, vectors, *extra,
+                                      has_target)
+    n, n_act, n_y, n_kd, n_rules, n_cov = cuts[:6].tolist()
+    covariance, fit = (out[n_rules:n_cov], out[n_cov:]) if fitted else (None, None)
     return PackedEvolvingResult(out[:n], out[n:n_act], out[n_act:n_y].reshape(shape_y),
-                                out[n_y:n_kd], change, out[n_kd:n_rules],
-                                out[n_rules:n_cov], out[n_cov:])
+                                out[n_y:n_kd], change, out[n_kd:n_rules], covariance, fit)

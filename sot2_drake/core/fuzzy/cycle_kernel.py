@@ -1,40 +1,23 @@
 """The self-evolving cycle compiled (numba): the twin of :mod:`sot2_drake.core.fuzzy.cycle`.
 
-:func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed` is what the compensator calls every
-control period (or, fused with the rest of the period,
-:func:`sot2_drake.core.fuzzy.period_kernel.evolving_period`); its NumPy reference
-(:func:`~sot2_drake.core.fuzzy.cycle.evolving_step` on an unpacked bank) costs ~100 NumPy calls
-per cycle. This module runs the same cycle as one compiled loop nest
-(:func:`evolving_kernel_into`), and ``evolving_step_packed`` dispatches to it
-(``cycle._packed_step``) when ``params.base.kernel`` is ``"auto"`` (numba importable and the
-configuration supported) or ``"numba"``. The options reach it by name (the record
-:data:`~.options.OPTIONS`, written by :func:`~.options.cycle_options`).
-``tests/test_fuzzy_evolving_kernel.py`` checks that both take the same structural decisions
-and give the same numbers to round-off over long random runs of every option.
-
-Supported: the type reducers ``"q_factor"``, ``"nie_tan"`` and the exact ``"karnik_mendel"``
-(not with the composite fit, which the parameters refuse for it), the indices ``"ratio"`` and
-``"literal"`` (not a callable), every ``growth``, ``pruning``, ``new_rule_weight``,
-``at_capacity`` and ``new_rule_width`` option, any P (TSK consequents), leakage (σ- and
-e-modification), weight limits, dead zone, frozen cycles, the normalised weight rate, the
-composite fit (:mod:`~sot2_drake.core.fuzzy.composite_kernel`), widths from the neighbours, any
-batch ``B``, type-1 (``Δσ = 0``) and type-2: whatever
-:func:`sot2_drake.core.fuzzy.network.kernel_unsupported_reason` accepts for ``params.base``.
+:func:`evolving_kernel_into` runs the cycle of :func:`~sot2_drake.core.fuzzy.cycle.evolving_step`
+(~100 NumPy calls) as one loop nest: ``cycle.evolving_step_packed`` calls it for every
+configuration :func:`~sot2_drake.core.fuzzy.network.kernel_unsupported_reason` accepts (all but
+a callable index), the compensator's compiled period
+(:mod:`~sot2_drake.core.fuzzy.period_kernel`) inside its own call. The options reach it by name
+(the record :data:`~.options.OPTIONS`, written by :func:`~.options.cycle_options`);
+``tests/test_fuzzy_evolving_kernel.py`` holds both to the same structural decisions and the
+same numbers to round-off over long random runs of every option.
 
 Floating point: no fast-math, the NumPy formulas operation by operation and in the same order
 of decisions: the inference is the compiled forward pass
-(:func:`sot2_drake.core.fuzzy.inference_kernel.forward_upto`, the batch-wide switch to the
-shifted normalisation included) fed the rule consequents ``c_j = W_j ξ̃`` (a sequential sum
-over p, as ``einsum`` does); ``σᵀσ`` and ``c_jᵀσ`` are summed in two lanes like NumPy's
-``einsum`` on contiguous operands; ``ln² T_g`` is libm ``pow`` like Python's
-``math.log(T_g) ** 2``; the local consequent of a new TSK rule (``φ @ W``, BLAS in NumPy) is a
-sequential sum, so it can differ in the last bits.
-
-Compilation: on first use (a few seconds) or from the on-disk cache; :func:`warm_up` does it
-ahead of time (call it in a parent process before starting workers). The cache is keyed on
-every source file of the core (:mod:`sot2_drake.core.jit`). This module does not import
-:mod:`~sot2_drake.core.fuzzy.cycle` (which imports it): it reads the parameters it is given by
-attribute.
+(:func:`~sot2_drake.core.fuzzy.inference_kernel.forward_upto`) fed the rule consequents
+``c_j = W_j ξ̃`` (a sequential sum over p, as ``einsum`` does); ``σᵀσ`` and ``c_jᵀσ`` are
+summed in two lanes like NumPy's ``einsum`` on contiguous operands; ``ln² T_g`` is libm ``pow``
+like Python's ``math.log(T_g) ** 2``; the local consequent of a new TSK rule (``φ @ W``, BLAS
+in NumPy) is a sequential sum, so it can differ in the last bits. Compiled on first use or
+loaded from the on-disk cache (:mod:`sot2_drake.core.jit`); ``cycle.warm_up`` does it ahead of
+time. This module does not import :mod:`~sot2_drake.core.fuzzy.cycle` (which imports it).
 """
 
 from __future__ import annotations
@@ -48,11 +31,8 @@ from sot2_drake.core.fuzzy.composite_kernel import dot2 as _dot2
 from sot2_drake.core.fuzzy.inference_kernel import KARNIK_MENDEL as _KM
 from sot2_drake.core.fuzzy.inference_kernel import forward_upto as _forward_upto
 from sot2_drake.core.fuzzy.type_reduction_kernel import km_size, km_views
+from sot2_drake.core.jit import AVAILABLE  # noqa: F401 (whether the kernel can run)
 from sot2_drake.core.jit import jit as _jit
-from sot2_drake.core.jit import numba
-
-AVAILABLE: bool = numba is not None
-"""Whether numba could be imported (the kernel can run at all)."""
 
 _NAN = math.nan
 _INF = math.inf
@@ -120,13 +100,13 @@ def option_vectors(o, vectors):
     """Views of the vectors beside the options ``o``, in their order: θ_M, Δσ and the width
     floor (d each), ln K for K = 0..R (R + 1, NaN at 0), the output limit L (m), the bound of
     every stored weight (P·m) and the regressor scales with the constant's 1 (P)."""
-    nd, nr, nm, np_ = o.inputs, o.rules, o.outputs, o.regressors
-    cuts = np.cumsum(np.array([0, nd, nd, nd, nr + 1, nm, np_ * nm, np_]))
-    if vectors.shape[0] != cuts[-1]:
+    nd, nm, np_ = o.inputs, o.outputs, o.regressors
+    k = 3 * nd + o.rules + 1  # the end of ln K
+    w = k + nm + np_ * nm  # the end of the bounds
+    if vectors.shape[0] != w + np_:
         raise ValueError("cycle_kernel: the option vectors do not match the options")
-    return (vectors[cuts[0]:cuts[1]], vectors[cuts[1]:cuts[2]], vectors[cuts[2]:cuts[3]],
-            vectors[cuts[3]:cuts[4]], vectors[cuts[4]:cuts[5]], vectors[cuts[5]:cuts[6]],
-            vectors[cuts[6]:cuts[7]])
+    return (vectors[:nd], vectors[nd:2 * nd], vectors[2 * nd:3 * nd], vectors[3 * nd:k],
+            vectors[k:k + nm], vectors[k + nm:w], vectors[w:])
 
 
 @_jit
@@ -156,39 +136,15 @@ def _index(act, sigma, cycle, o, log_k, kcount, kd):
 
 
 @_jit
-def evolving_kernel(vector, activity, x, sigma, xi, frozen, options, vectors, cov_in, fit_in,
-                     xs, xis, target, has_target):
-    """One self-evolving cycle on the packed bank. Returns ``(out, change)`` with
-    ``out = [new vector | activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]`` and, with the
-    composite fit, ``| covariances (B·R·P·P) | fitted consequents (B·R·P·m)]``; ``cov_in``,
-    ``fit_in``, the sample ``xs``/``xis``/``target`` are read only then."""
-    out = np.empty(_output_size(options[0]))
-    change = evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen, options,
-                                   vectors, cov_in, fit_in, xs, xis, target, has_target)
-    return out, change
-
-
-@_jit
-def _output_size(o):
-    """The length of :func:`evolving_kernel`'s ``out`` for the options ``o``."""
-    nb, nr, nd = o.batch, o.rules, o.inputs
-    nm, np_ = o.outputs, o.regressors
-    nw = np_ * nm
-    head = nb * nr * (2 * nd + nw + 1) + nb + 1 + nb * nr + nb * nm + 2 * nb
-    if not o.composite:
-        return head
-    slots = nb * (nr + (1 if o.fit_order > 0 else 0))
-    return head + slots * (np_ * np_ + nw)
-
-
-@_jit
 def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen, options,
                           vectors, cov_in, fit_in, xs, xis, target, has_target):
-    """:func:`evolving_kernel` writing into ``out`` (its layout and length, apart from every
-    input) and returning ``change``. ``preloaded``: ``out`` already holds the inputs where the
-    layouts share them (the bank, the activity, the covariances and fits, bit for bit: e.g. a
-    Drake discrete-state buffer, which Drake initializes with the current state before every
-    discrete update), so the cycle skips copying them in."""
+    """One self-evolving cycle on the packed bank, written into ``out`` ``[new vector |
+    activity (B·R) | y (B·m) | k_d (B) | num_rules (B)]`` and, with the composite fit,
+    ``| covariances (B·(R+G)·P·P) | fitted consequents (B·(R+G)·P·m)]`` (``cov_in``, ``fit_in``
+    and the sample ``xs``/``xis``/``target`` are read only then); returns ``change`` (B,) int8.
+    ``preloaded``: ``out`` already holds the inputs where the layouts share them (the bank, the
+    activity, the covariances and fits, bit for bit: e.g. Drake's discrete-update buffer, which
+    Drake fills with the current state before every discrete update), so they are not copied."""
     o = options[0]
     nb = o.batch
     nr = o.rules

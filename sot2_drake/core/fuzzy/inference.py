@@ -2,43 +2,28 @@
 
 The network's forward pass (Sun, Zhao & Liu, *Entropy* 2023, 25(5), 789; the map from the
 paper's equations to the code is ``docs/equations.md``) on a fixed-capacity rule bank with a
-leading batch axis ``B`` of independent networks:
+leading batch axis ``B`` of independent networks: ``B = 1``, one network for the whole arm,
+``x ∈ R^{k·n}`` (the paper's ``[e, ė, q, q̇]``), ``y ∈ R^n``; ``B = n``, one network per joint,
+``x_i`` the kinds of joint ``i``, ``y_i`` scalar. Its compiled twin is
+:mod:`sot2_drake.core.fuzzy.inference_kernel`.
 
-* ``B = 1``: one network for the whole arm, ``x ∈ R^{k·n}`` (the paper's ``[e, ė, q, q̇]``),
-  ``y ∈ R^n``;
-* ``B = n``: one network per joint, ``x_i`` the kinds of joint ``i``, ``y_i`` scalar.
+Choices this module makes (the paper leaves them open; ``docs/equations.md``):
 
-Equation-to-code map
---------------------
-=========  ===========================================================================
-(27)       :func:`memberships` (and the log-space form inside :func:`rule_firing`)
-(28)       :func:`rule_firing` (product t-norm in log space, max-shifted normalisation)
-(29)-(30)  :func:`network_output` (q-factor; Nie-Tan and exact Karnik-Mendel options, the
-           type reducers of :mod:`sot2_drake.core.fuzzy.type_reduction`)
-(31)-(38)  the cycle: :mod:`sot2_drake.core.fuzzy.cycle`
-=========  ===========================================================================
-
-Choices this module makes (the paper leaves them open; ``docs/equations.md``)
------------------------------------------------------------------------------
 * Normalisation (28) is softmax-like. Every log-firing is ``<= 0``, so the unshifted ``exp``
   cannot overflow; the max shift (per branch for the q-factor, the upper maximum for Nie-Tan and
-  KM) is applied whenever a firing sum falls below ``1e-250`` (far-away inputs), where the
+  KM) is applied whenever a firing sum falls below ``TINY_SUM`` (far-away inputs), where the
   unshifted sum could underflow to 0/0. Elsewhere both give the same result to round-off, and
-  skipping the shift saves two NumPy calls per cycle.
+  skipping the shift saves two NumPy calls per cycle. A network without any active rule
+  outputs 0.
 * Rules are kept compacted: active rules occupy the first ``K`` slots in creation order.
   Inactive rows hold zero centres and weights and the preset width (``RuleBank.empty`` fills
   width 1.0 unless told otherwise; use the parameters' ``new_bank``).
 * The "type-reduced activation" ``φ_j`` used by pruning and by the paper-form gradient is, per
   type reducer: q-factor ``(1-q)φ̄_j + qφ_j``; Nie-Tan ``(f̄_j+f_j)/Σ_k(f̄_k+f_k)``; exact
   Karnik-Mendel, per output ``υ``, ``½(θˡ_jυ/Σθˡ + θʳ_jυ/Σθʳ)`` with ``θ`` the firing levels
-  chosen by the active switch points (pruning uses its mean over outputs). With this ``φ_j``
-  the weight update ``Δω = η_ω φ e`` of (38) is the exact gradient for every reducer.
-* Karnik-Mendel ties: where several switch points give the optimal centroid (rules whose
-  consequent equals it, e.g. weights clipped to the same ``weight_limit``; or ``f̄_j = f_j``),
-  the interval is the same whichever is taken but ``θ`` (so ``φ_j``) is not. The first switch
-  point whose centroid is within ``KM_TIE·max_j|ω_jυ|`` (≈ 9e-13 relative) of the optimum is
-  taken — with all consequents equal ``φ_j = ½(f_j/Σf + f̄_j/Σf̄)`` — rather than the one the
-  round-off favours, so that the compiled kernel and this code agree.
+  chosen by the active switch points (pruning uses its mean over outputs; its ties:
+  :mod:`~sot2_drake.core.fuzzy.type_reduction`). With this ``φ_j`` the weight update
+  ``Δω = η_ω φ e`` of (38) is the exact gradient for every reducer.
 """
 
 from __future__ import annotations
@@ -57,21 +42,8 @@ from sot2_drake.core.fuzzy.network import (
 )
 from sot2_drake.core.fuzzy.type_reduction import km_core
 
-__all__ = [
-    "ForwardPass",
-    "RuleFiring",
-    "activations",
-    "memberships",
-    "forward_pass",
-    "network_output",
-    "rule_firing",
-]
-
-
-
-# --------------------------------------------------------------------------------------------
-# Forward pass: (27)-(30)
-# --------------------------------------------------------------------------------------------
+__all__ = ["ForwardPass", "RuleFiring", "activations", "memberships", "forward_pass",
+           "network_output", "rule_firing"]
 
 
 def memberships(
@@ -110,14 +82,13 @@ class RuleFiring:
 
 def _log_firing(
     x: np.ndarray, c: np.ndarray, s: np.ndarray, active: np.ndarray, pm: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Log firing ``(B, 2, R)`` (branch 0 = upper, 1 = lower) plus reusable intermediates."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Log firing ``(B, 2, R)`` (branch 0 = upper, 1 = lower) and ``x - c`` ``(B, R, d)``."""
     diff = x[:, None, :] - c  # (B, R, d)
     d2 = diff * diff
     sb = s[:, None] + pm  # (B, 2, R, d): σ+Δσ, σ-Δσ
     ninv = np.divide(-0.5, sb * sb)
-    logf = np.where(active[:, None, :], np.vecdot(ninv, d2[:, None]), -np.inf)
-    return logf, diff, d2, sb
+    return np.where(active[:, None, :], np.vecdot(ninv, d2[:, None]), -np.inf), diff
 
 
 def _check_shapes(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> None:
@@ -136,13 +107,12 @@ def rule_firing(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> RuleF
     ``φ̄ = f̄/Σf̄``, ``φ = f/Σf`` over active rules, computed in log space with a max shift."""
     x = np.asarray(x, dtype=float)
     _check_shapes(bank, x, params)
-    logf, _, _, _ = _log_firing(x, bank.centers, bank.widths, bank.active, params._cache["pm"])
+    logf, _ = _log_firing(x, bank.centers, bank.widths, bank.active, params._cache["pm"])
     shift = logf[:, 0].max(axis=-1)
     shift = np.where(np.isfinite(shift), shift, 0.0)
     f = np.exp(logf - shift[:, None, None])
     with np.errstate(invalid="ignore", divide="ignore"):
-        mx = logf.max(axis=-1, keepdims=True)
-        fn = np.exp(logf - np.where(np.isfinite(mx), mx, 0.0))
+        fn = _shifted_exp(logf, common=False)
         phi = fn / fn.sum(axis=-1, keepdims=True)
     return RuleFiring(
         log_lower=logf[:, 1],
@@ -159,18 +129,12 @@ class ForwardPass(NamedTuple):
     """One forward pass (27)-(30): what the cycle's output, pruning and gradient step read."""
 
     logf: np.ndarray  # (B, 2, R)
-    diff: np.ndarray  # (B, R, d)
-    d2: np.ndarray  # (B, R, d)
-    sb: np.ndarray  # (B, 2, R, d)
-    f: np.ndarray  # (B, 2, R) shifted firing
+    diff: np.ndarray  # (B, R, d): x - c
     psi: np.ndarray  # (B, R) or (B, R, m) type-reduced activation
     y: np.ndarray  # (B, m)
-    coef: np.ndarray | None  # q-factor: (B, 2) = ((1-q)/S̄, q/S); nie_tan: (B,) = 1/S
-    km: tuple[np.ndarray, ...] | None  # KM internals
 
 
 _ONE_ZERO = np.array([1.0, 0.0])
-# Below this, a firing sum could lose precision (subnormal numbers): then apply the max shift.
 
 
 def _q_weights(q: np.ndarray, cache: dict[str, Any]) -> np.ndarray:
@@ -211,12 +175,9 @@ def forward_pass(
     x: np.ndarray,
     params: FuzzyParameters,
 ) -> ForwardPass:
-    """Eqs. (27)-(30) on raw arrays. Every exponent is <= 0, so the unshifted ``exp`` cannot
-    overflow; the softmax-style max shift is applied whenever a firing sum is small enough to
-    lose precision (far-away inputs), which gives the same result to round-off otherwise. A
-    network without any active rule outputs 0."""
+    """Eqs. (27)-(30) on raw arrays (the normalisation: the module docstring)."""
     cache = params._cache
-    logf, diff, d2, sb = _log_firing(x, c, s, active, cache["pm"])
+    logf, diff = _log_firing(x, c, s, active, cache["pm"])
     reducer = params.type_reducer
     f = np.exp(logf)
     if reducer == "q_factor":
@@ -228,8 +189,7 @@ def forward_pass(
             f = _shifted_exp(logf, common=False)
             coef = _q_weights(q, cache) * _safe_reciprocal(f.sum(axis=-1))
         psi = np.vecmat(coef, f)  # (1-q)φ̄ + qφ
-        y = np.vecmat(psi, w)
-        return ForwardPass(logf, diff, d2, sb, f, psi, y, coef, None)
+        return ForwardPass(logf, diff, psi, np.vecmat(psi, w))
     # Nie-Tan and KM combine both branches: one common shift (the upper maximum).
     if min(f[:, 0].sum(axis=-1).tolist()) < TINY_SUM:
         f = _shifted_exp(logf, common=True)
@@ -237,8 +197,7 @@ def forward_pass(
         fs = f[:, 0] + f[:, 1]
         inv_s = _safe_reciprocal(fs.sum(axis=-1))
         psi = fs * inv_s[:, None]
-        y = np.vecmat(psi, w)
-        return ForwardPass(logf, diff, d2, sb, f, psi, y, inv_s, None)
+        return ForwardPass(logf, diff, psi, np.vecmat(psi, w))
     y_l, y_r, up_l, up_r, dl, dr = km_core(f[:, 1], f[:, 0], w)
     fu, fl = f[:, 0, :, None], f[:, 1, :, None]
     # θ_j/Σθ at the active switch points (<= 1; θ·(1/Σθ) could overflow at subnormal Σθ)
@@ -246,7 +205,7 @@ def forward_pass(
     qr = _safe_ratio(np.where(up_r, fu, fl), dr[:, None, :])
     psi = 0.5 * (ql + qr)  # (B, R, m)
     y = np.where(np.isfinite(y_l), 0.5 * (y_l + y_r), 0.0)
-    return ForwardPass(logf, diff, d2, sb, f, psi, y, None, (y_l, y_r, up_l, up_r, ql, qr))
+    return ForwardPass(logf, diff, psi, y)
 
 
 def network_output(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.ndarray:
@@ -268,11 +227,8 @@ def network_output(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np
 
 
 def activations(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.ndarray:
-    """Type-reduced activation ``φ_j(x)`` of each rule, ``(B, R)`` (0 for inactive rules).
-
-    q-factor ``(1-q)φ̄_j + qφ_j`` (the ``φ_j`` of (36)-(38)); Nie-Tan ``(f̄_j+f_j)/Σ(f̄+f)``;
-    Karnik-Mendel: the switch-point activation averaged over outputs.
-    """
+    """Type-reduced activation ``φ_j(x)`` of each rule, ``(B, R)`` (0 for inactive rules; per
+    reducer as the module docstring says, Karnik-Mendel's averaged over outputs)."""
     x = np.asarray(x, dtype=float)
     _check_shapes(bank, x, params)
     fw = forward_pass(bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params)

@@ -1,9 +1,7 @@
-"""The compiled inference (27)-(30) (``numba.njit(cache=True)``): the forward pass the compiled
-cycle (:mod:`sot2_drake.core.fuzzy.cycle_kernel`) runs, and the network output alone
-(:func:`output_kernel`, what :func:`sot2_drake.core.fuzzy.inference.network_output` calls). Floating
-point: no fast-math, the NumPy reference's formulas operation by operation, with one fused
-multiply-add per membership term. Without numba the functions are plain Python (never called
-on the hot path: the kernel then reports itself unavailable).
+"""The compiled inference (27)-(30): the twin of :mod:`sot2_drake.core.fuzzy.inference`, the
+forward pass the compiled cycle runs and the network output alone (:func:`output_kernel`, what
+``inference.network_output`` calls). Floating point: no fast-math, the NumPy reference's
+formulas operation by operation, with one fused multiply-add per membership term.
 """
 
 from __future__ import annotations
@@ -18,24 +16,16 @@ from sot2_drake.core.jit import AVAILABLE  # noqa: F401 (whether the kernels can
 from sot2_drake.core.jit import fma as _fma
 from sot2_drake.core.jit import jit as _jit
 
-_NAN = math.nan
 _INF = math.inf
 
-REDUCER_CODES = {"q_factor": 0.0, "nie_tan": 1.0, "karnik_mendel": 2.0}
-"""The type reducer's code in the configuration vectors (paper and self-evolving kernels)."""
-KARNIK_MENDEL = 2
-"""The Karnik-Mendel reducer's code in :data:`REDUCER_CODES`."""
-_KM = KARNIK_MENDEL
-
-
-# --------------------------------------------------------------------------------------------
-# Kernel
-# --------------------------------------------------------------------------------------------
+REDUCER_CODES = {"q_factor": 0, "nie_tan": 1, "karnik_mendel": 2}
+"""The type reducer's code the kernels take (``mode``; the cycle's in its options record)."""
+KARNIK_MENDEL = _KM = REDUCER_CODES["karnik_mendel"]
 
 
 @_jit
 def forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, used):
-    """Eqs. (27)-(30) into the scratch arrays (the NumPy ``_forward``, scalar loops).
+    """Eqs. (27)-(30) into the scratch arrays (``inference.forward_pass``, scalar loops).
 
     ``mode``: the reducer's code (:data:`REDUCER_CODES`). ``logf``/``f``: ``(B, 2, R)``
     (0 = upper, 1 = lower; ``f`` possibly shifted); ``coef``: ``(B, 2)`` q-factor
@@ -175,12 +165,6 @@ def forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, use
 
 
 @_jit
-def _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb):
-    """:func:`forward_upto` over every slot."""
-    forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, c.shape[1])
-
-
-@_jit
 def output_kernel(c, s, w, act, q, x, dsig, mode):
     """Eqs. (27)-(30) alone: the network output ``y`` ``(B, m)`` for the bank as it is
     (``mode``: the reducer's code, :data:`REDUCER_CODES`)."""
@@ -194,5 +178,5 @@ def output_kernel(c, s, w, act, q, x, dsig, mode):
     psi = np.empty((nb, nr))
     y = np.empty((nb, nm))
     kmb = np.empty(km_size(nb, nr, nm)) if mode == _KM else coef[0, :0]
-    _forward(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb)
+    forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, nr)
     return y

@@ -1,13 +1,6 @@
-"""What the compensator does every period before the network's cycle, compiled in one call.
-
-From the arm's state x = [q, q̇], the reference x_d = [q_d, q̇_d] and q̈_d, every input kind
-the networks see is linear in z = [x, x_d, q̈_d]; their rows stack into one matrix
-(:class:`~sot2_drake.core.fuzzy.inputs.InputMap`; its module's ``form_inputs`` is the NumPy
-reference). :func:`form_inputs` computes that product and cuts it into the antecedent inputs,
-the teaching signal and the TSK regressors of every network, and, in the same compiled loop,
-the update's two checks: is the state finite, and is the torque reaching the arm saturated
-(|τ_i| ≥ limit_i on a joint) or cut off (exactly zero on every joint). In NumPy and Drake's
-Python these are ~15 small calls (~6 µs per period at 3 DOF); compiled, one (~2 µs).
+"""The networks' inputs and the update's checks, compiled in one call: the twin of
+:func:`sot2_drake.core.fuzzy.inputs.form_inputs` (~15 small calls in NumPy and Drake's Python,
+~6 µs per period at 3 DOF; compiled, one, ~2 µs).
 
 The matrix product is a sequential sum over z per row, so an input whose row has more than two
 non-zero entries (q̇_r, q̈_r, s) can differ from NumPy's BLAS product in the last bit; the
@@ -21,13 +14,11 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy.inputs import CUT_OFF, NON_FINITE, RUNNING, SATURATED
-from sot2_drake.core.jit import numba
+from sot2_drake.core.jit import AVAILABLE, numba
 
 __all__ = ["AVAILABLE", "RUNNING", "SATURATED", "CUT_OFF", "NON_FINITE", "form_inputs",
            "warm_up"]
 
-AVAILABLE: bool = numba is not None
-"""Whether numba could be imported (else the compensator keeps its NumPy path)."""
 
 
 
@@ -41,11 +32,10 @@ def form_inputs(
     the signal, then the regressors; each n rows); per joint, joint-major (n blocks of the
     kinds). Shapes returned: whole arm (1, k_in·n), (1, n), (1, rest); per joint (n, k_in),
     (n, 1), (n, rest). ``status``: :data:`NON_FINITE` (and empty arrays) if ``x`` is not
-    finite; else, when ``check_applied``, :data:`SATURATED` / :data:`CUT_OFF` /
-    :data:`RUNNING` for ``applied`` against ``limits``; :data:`RUNNING` otherwise. Compiled
-    with numba when it is installed (then every array must be float64 and contiguous: numba
-    raises ``TypeError`` otherwise); interpreted, and slow, without it (the compensator then
-    keeps its NumPy path)."""
+    finite; else, when ``check_applied``, :data:`SATURATED` (|τ_i| ≥ limit_i on a joint) /
+    :data:`CUT_OFF` (exactly zero on every joint) / :data:`RUNNING` for ``applied`` against
+    ``limits``; :data:`RUNNING` otherwise. Every array must be float64 and contiguous (numba
+    raises ``TypeError`` otherwise)."""
     n = a_d.size
     for value in x:
         if not math.isfinite(value):

@@ -16,30 +16,23 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sot2_drake.core.jit import AVAILABLE
+
 TYPE_REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
 INDEX_READINGS = ("ratio", "literal")
 NEW_RULE_WIDTHS = ("preset", "newest")
 AT_CAPACITY = ("skip", "replace_least_active")
 NEW_RULE_WEIGHTS = ("error", "output_plus_error")
 KERNELS = ("auto", "numpy", "numba")
-SUPPORTED_TYPE_REDUCERS = ("q_factor", "nie_tan", "karnik_mendel")
-"""Type reducers the compiled kernels implement."""
-SUPPORTED_INDICES = ("ratio", "literal")
 
 TINY_SUM = 1e-250
 """Below this firing sum the normalisation (28) switches to the max-shifted form."""
 
 KM_TIE = 2.0**-40
-"""Karnik-Mendel switch points whose centroid is within ``KM_TIE·max_j|ω_jυ|`` (≈ 9e-13) of
-the optimum count as ties: the first of them is taken
-(see :mod:`sot2_drake.core.fuzzy.type_reduction`)."""
+"""The Karnik-Mendel ties' tolerance (:mod:`sot2_drake.core.fuzzy.type_reduction`)."""
 
 IndexFunction = Callable[[np.ndarray, float, np.ndarray], Any]
 
-
-# --------------------------------------------------------------------------------------------
-# Rule bank
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(eq=False, slots=True)
@@ -162,10 +155,6 @@ class RuleBank:
         )
 
 
-# --------------------------------------------------------------------------------------------
-# Parameters
-# --------------------------------------------------------------------------------------------
-
 
 def _as_vector(value: Any, n: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
@@ -178,18 +167,35 @@ def _as_vector(value: Any, n: int, name: str) -> np.ndarray:
     return arr.copy()
 
 
-def _is_real(value: Any) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
-def _check_rate(value: Any, name: str) -> None:
-    if not (_is_real(value) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-def _check_int(value: Any, name: str, minimum: int) -> None:
+def check_int(value: Any, name: str, minimum: int) -> None:
+    """ValueError naming ``name`` unless ``value`` is an integer >= ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def check_choices(obj: Any, *choices: tuple[str, tuple[str, ...]]) -> None:
+    """ValueError for the first ``(name, options)`` whose attribute of ``obj`` is not one of
+    ``options``."""
+    for name, options in choices:
+        if getattr(obj, name) not in options:
+            raise ValueError(f"{name} must be one of {options}, got {getattr(obj, name)!r}")
+
+
+def check_ranges(obj: Any, *ranges: tuple[str, Callable[[Any], bool], str]) -> None:
+    """ValueError for the first ``(label, valid, bounds)`` whose attribute of ``obj`` (the
+    label's first word) is not a real number with ``valid(value)``."""
+    for label, valid, bounds in ranges:
+        value = getattr(obj, label.split()[0])
+        if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and valid(value)):
+            raise ValueError(f"{label} must be {bounds}, got {value!r}")
+
+
+def _finite_positive(value: float) -> bool:
+    return 0.0 < value < math.inf
+
+
+def _finite_nonnegative(value: float) -> bool:
+    return 0.0 <= value < math.inf
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -223,24 +229,20 @@ class FuzzyParameters:
             (the paper form of (38): the diagonal ``φ(1-φ)`` term).
         new_rule_width: ``"preset"`` (``θ_M``) or ``"newest"`` (copy the newest rule), eq. (35).
         epsilon: ``ε > 0`` of the ratio index.
-        at_capacity: ``"skip"`` or ``"replace_least_active"`` (see the module docstring).
-        new_rule_weight: consequent of a new rule, eq. (35): ``"error"`` ``ω_new = e(t)`` (the
-            paper) or ``"output_plus_error"`` ``ω_new = y(x(t)) + e(t)`` (the network's current
-            output plus the error: a new rule, which dominates the firing at its own centre,
-            then does not erase what the other rules have learnt there).
+        at_capacity: ``"skip"`` (no new rule while the bank is full) or
+            ``"replace_least_active"``.
+        new_rule_weight, weight_limit: the paper's new consequent (``"error"``, ω_new = e(t),
+            (35), or ``"output_plus_error"``) and bound ``|ω| <= weight_limit`` (``inf``: none,
+            the paper's form); the cycle reads its own
+            (:class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`).
         experience_scale: ``e_s > 0``: the index sees ``ρ2 = ½ Σ (e/e_s)²``. ρ1 (31) is a pure
             number while ρ2 (32) is in rad², so the balance that (33) strikes between them
             depends on the unit of e; ``e_s = 1`` is the paper's literal ρ2. Affects only the
             index, not the learning.
-        weight_limit: ``|ω| <= weight_limit`` after every update (a projection, as adaptive
-            controllers use against windup: while no torque reaches the arm, e.g. during the
-            outage of 5.3, (38) would integrate the error without bound). ``inf``: none, the
-            paper's form.
-        kernel: implementation of the cycle and the inference: ``"auto"`` (the compiled numba
-            kernels when numba is importable and the configuration is supported, else NumPy),
-            ``"numpy"`` (always the NumPy reference) or ``"numba"`` (the kernel; ``ValueError``
-            if numba is missing or the configuration unsupported). Both give the same results
-            to round-off.
+        kernel: ``"auto"`` (the compiled kernels where :func:`kernel_unsupported_reason`
+            allows, else NumPy), ``"numpy"`` (the NumPy references) or ``"numba"`` (the
+            kernels, ``ValueError`` where they cannot run); both give the same results to
+            round-off.
     """
 
     n_inputs: int
@@ -268,10 +270,8 @@ class FuzzyParameters:
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        _check_int(self.n_inputs, "n_inputs", 1)
-        _check_int(self.n_outputs, "n_outputs", 1)
-        _check_int(self.batch, "batch", 1)
-        _check_int(self.max_rules, "max_rules", 1)
+        for name in ("n_inputs", "n_outputs", "batch", "max_rules"):
+            check_int(getattr(self, name), name, 1)
         d = int(self.n_inputs)
         theta = _as_vector(self.initial_width, d, "initial_width (θ_M)")
         if np.any(theta <= 0):
@@ -284,55 +284,32 @@ class FuzzyParameters:
                 f"footprint (Δσ) must be < every initial_width, got footprint {dsig} and "
                 f"initial_width {theta}"
             )
-        margin = self.min_width_margin
-        if not (_is_real(margin) and math.isfinite(margin) and margin > 0):
-            raise ValueError(f"min_width_margin must be a finite number > 0, got {margin!r}")
-        floor = dsig + margin * theta
+        check_ranges(
+            self, ("min_width_margin", _finite_positive, "a finite number > 0"),
+            ("q", lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
+            ("alpha_grow (α1)", lambda v: 0.0 < v < 1.0, "in (0, 1)"),
+            ("alpha_prune (α2)", lambda v: 0.0 < v < 1.0, "in (0, 1)"),
+            *((name, _finite_nonnegative, "a finite number >= 0")
+              for name in ("eta_center", "eta_width", "eta_weight")),
+            ("epsilon", _finite_positive, "a finite number > 0"),
+            ("weight_limit", lambda v: v > 0, "> 0 (inf for none)"),
+            ("experience_scale", _finite_positive, "a finite number > 0"))
+        floor = dsig + self.min_width_margin * theta
         if np.any(floor >= theta):
             raise ValueError(
                 "min_width_margin too large: the width floor Δσ + margin·θ_M must stay below "
                 f"initial_width, got floor {floor} and initial_width {theta}"
-            )
-        if not (_is_real(self.q) and 0.0 <= self.q <= 1.0):
-            raise ValueError(f"q must be in [0, 1], got {self.q!r}")
-        if self.type_reducer not in TYPE_REDUCERS:
-            raise ValueError(
-                f"type_reducer must be one of {TYPE_REDUCERS}, got {self.type_reducer!r}"
             )
         if not (callable(self.index) or self.index in INDEX_READINGS):
             raise ValueError(
                 f"index must be one of {INDEX_READINGS} or a callable, got {self.index!r}"
             )
         a1, a2 = self.alpha_grow, self.alpha_prune
-        if not (_is_real(a1) and 0.0 < a1 < 1.0):
-            raise ValueError(f"alpha_grow (α1) must be in (0, 1), got {a1!r}")
-        if not (_is_real(a2) and 0.0 < a2 < 1.0):
-            raise ValueError(f"alpha_prune (α2) must be in (0, 1), got {a2!r}")
         if not a1 < a2:
             raise ValueError(f"alpha_grow (α1) must be < alpha_prune (α2), got {a1!r} >= {a2!r}")
-        for name in ("eta_center", "eta_width", "eta_weight"):
-            _check_rate(getattr(self, name), name)
-        if self.new_rule_width not in NEW_RULE_WIDTHS:
-            raise ValueError(
-                f"new_rule_width must be one of {NEW_RULE_WIDTHS}, got {self.new_rule_width!r}"
-            )
-        eps = self.epsilon
-        if not (_is_real(eps) and math.isfinite(eps) and eps > 0):
-            raise ValueError(f"epsilon must be a finite number > 0, got {eps!r}")
-        if self.at_capacity not in AT_CAPACITY:
-            raise ValueError(f"at_capacity must be one of {AT_CAPACITY}, got {self.at_capacity!r}")
-        if self.new_rule_weight not in NEW_RULE_WEIGHTS:
-            raise ValueError(
-                f"new_rule_weight must be one of {NEW_RULE_WEIGHTS}, got {self.new_rule_weight!r}"
-            )
-        limit = self.weight_limit
-        if not (isinstance(limit, int | float) and limit > 0 and not math.isnan(limit)):
-            raise ValueError(f"weight_limit must be > 0 (inf for none), got {limit!r}")
-        scale = self.experience_scale
-        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
-            raise ValueError(f"experience_scale must be a finite number > 0, got {scale!r}")
-        if self.kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
+        check_choices(self, ("type_reducer", TYPE_REDUCERS), ("new_rule_width", NEW_RULE_WIDTHS),
+                      ("at_capacity", AT_CAPACITY), ("new_rule_weight", NEW_RULE_WEIGHTS),
+                      ("kernel", KERNELS))
         if self.kernel == "numba":
             reason = kernel_unsupported_reason(self)
             if reason is not None:
@@ -380,8 +357,6 @@ class FuzzyParameters:
         )
 
 
-
-
 class PackedEvolvingResult(NamedTuple):
     """:func:`sot2_drake.core.fuzzy.cycle.evolving_step_packed`'s result: the bank in
     :meth:`RuleBank.pack` layout, the activity ``(B·R,)``, the output ``(B, m)``, the index,
@@ -401,23 +376,14 @@ class PackedEvolvingResult(NamedTuple):
 
 def numba_available() -> bool:
     """Whether numba can be imported (the compiled kernel can run at all)."""
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    return AVAILABLE
 
 
 def kernel_unsupported_reason(params: FuzzyParameters) -> str | None:
-    """``None`` if the compiled kernel can run ``params``, else why not (numba missing or an
-    option it does not implement)."""
-    if not numba_available():
+    """``None`` if the compiled kernels can run ``params``, else why not: numba missing, or a
+    callable ``index`` (they implement every other option)."""
+    if not AVAILABLE:
         return "numba is not installed (pip install 'numba>=0.60')"
-    if params.type_reducer not in SUPPORTED_TYPE_REDUCERS:
-        return (
-            f"type_reducer={params.type_reducer!r} is not supported by the kernel "
-            f"(supported: {SUPPORTED_TYPE_REDUCERS})"
-        )
-    if callable(params.index) or params.index not in SUPPORTED_INDICES:
-        return f"index={params.index!r} is not supported by the kernel ({SUPPORTED_INDICES})"
+    if callable(params.index):
+        return f"index={params.index!r} is not supported by the kernel ({INDEX_READINGS})"
     return None

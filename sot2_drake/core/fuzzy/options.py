@@ -18,7 +18,13 @@ from sot2_drake.core.fuzzy.composite import (
     new_covariance,
 )
 from sot2_drake.core.fuzzy.inference_kernel import REDUCER_CODES
-from sot2_drake.core.fuzzy.network import FuzzyParameters, RuleBank
+from sot2_drake.core.fuzzy.network import (
+    FuzzyParameters,
+    RuleBank,
+    check_choices,
+    check_int,
+    check_ranges,
+)
 from sot2_drake.core.fuzzy.sample import RESIDUAL_REGRESSORS
 
 __all__ = ["EVOLVING_NEW_RULE_WEIGHTS", "GROWTH", "LEAKAGE_MODIFICATIONS", "NEW_WEIGHT_CODES",
@@ -34,35 +40,27 @@ EVOLVING_NEW_RULE_WEIGHTS = ("error", "output_plus_error", "output")
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class EvolvingParameters:
-    """The self-evolving cycle's options on top of the inference settings in ``base``.
+    """The self-evolving cycle's options on top of the inference settings in ``base``; what
+    each does is the :mod:`~sot2_drake.core.fuzzy.cycle` docstring's.
 
     Attributes:
         base: inference and the paper's options (widths, footprint, reducer, q, capacity,
             α1/α2, rates η_c/η_θ/η_ω, ``at_capacity``, ``new_rule_width``, ``epsilon``,
-            ``experience_scale`` for the index). ``base.weight_limit`` is ignored here.
+            ``experience_scale`` for the index); ``base.weight_limit`` and
+            ``base.new_rule_weight`` are ignored here.
         n_regressors: P, the consequent terms including the constant (1 = constant
-            consequents, the paper).
-        regressor_scale: ``(P-1,)`` typical magnitude of each regressor (scales its weight
-            bound); ones by default.
-        growth, pruning: see the module docstring.
-        novelty_threshold: grow when the best upper firing is below this, in (0, 1).
-        activity_window: W (cycles) of the activation average; ``prune_threshold``: prune below.
-        new_rule_weight: see the module docstring.
-        leakage: σ-modification per cycle, in [0, 1).
-        weight_limit: L, per output ``(m,)`` or scalar, > 0 (inf for none).
-        dead_zone: no adaptation while max|σ| < dead_zone (same unit as σ).
-        residual_learning, forgetting, initial_covariance: the composite fit
-            (:mod:`~sot2_drake.core.fuzzy.composite`), its λ and p0;
-            ``global_forgetting``: λ_0 of its global part (``"global_local_rls"``,
-            ``"local_global_rls"``).
-        width_overlap: κ of a new rule's widths from its nearest neighbour (0: θ_M).
-        weight_sharing: β in [0, 1]: every active rule's W takes η (β + (1 − β) φ_j) ξ̃ σ, i.e.
-            a W shared by all rules learning at β η (the one-rule net's W at β = 1) plus the
-            rules' own at (1 − β) η (new rules start from the local consequent, so the shared
-            part stays shared with new_rule_weight "output").
-        residual_regressors, residual_filter: how the controller forms the fit's samples
-            (:class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`: ``"reference"`` or
-            ``"realized"`` regressors, the filter's τ in s); the cycle itself does not read them.
+            consequents, the paper); regressor_scale: ``(P-1,)`` typical magnitude of each
+            regressor (scales its weight bound), ones by default.
+        growth, novelty_threshold (in (0, 1)), width_overlap (κ >= 0; 0: θ_M); pruning,
+            activity_window (W cycles), prune_threshold; new_rule_weight; weight_rate,
+            weight_sharing (β in [0, 1]); leakage (per cycle, in [0, 1)),
+            leakage_modification; weight_limit (L, per output ``(m,)`` or scalar, > 0, inf for
+            none); dead_zone (max|σ|, the unit of σ).
+        residual_learning, forgetting, initial_covariance, global_forgetting: the composite
+            fit (:mod:`~sot2_drake.core.fuzzy.composite`), its λ, p0 and λ_0;
+            residual_regressors, residual_filter (τ, s): how the controller forms its samples
+            (:class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`; the cycle does not read
+            them).
     """
 
     base: FuzzyParameters
@@ -92,48 +90,31 @@ class EvolvingParameters:
     def __post_init__(self) -> None:
         base = self.base
         p = self.n_regressors
-        if isinstance(p, bool) or not isinstance(p, int) or p < 1:
-            raise ValueError(f"n_regressors must be an integer >= 1, got {p!r}")
+        check_int(p, "n_regressors", 1)
+        check_int(self.activity_window, "activity_window", 1)
         scale = np.ones(p - 1) if self.regressor_scale is None else np.asarray(
             self.regressor_scale, dtype=float).reshape(-1)
         if scale.shape != (p - 1,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise ValueError(f"regressor_scale must be {p - 1} finite numbers > 0, got {scale}")
-        for name, options in (("growth", GROWTH), ("pruning", PRUNING),
-                              ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS),
-                              ("weight_rate", WEIGHT_RATES),
-                              ("leakage_modification", LEAKAGE_MODIFICATIONS),
-                              ("residual_learning", RESIDUAL_LEARNING),
-                              ("residual_regressors", RESIDUAL_REGRESSORS)):
-            if getattr(self, name) not in options:
-                raise ValueError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
-        if not (0.0 < self.novelty_threshold < 1.0):
-            raise ValueError(f"novelty_threshold must be in (0, 1), got {self.novelty_threshold}")
-        window = self.activity_window
-        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-            raise ValueError(f"activity_window must be an integer >= 1, got {window!r}")
-        if not (math.isfinite(self.prune_threshold) and 0.0 <= self.prune_threshold < 1.0):
-            raise ValueError(f"prune_threshold must be in [0, 1), got {self.prune_threshold}")
-        if not (math.isfinite(self.leakage) and 0.0 <= self.leakage < 1.0):
-            raise ValueError(f"leakage must be in [0, 1), got {self.leakage}")
-        if not (math.isfinite(self.dead_zone) and self.dead_zone >= 0.0):
-            raise ValueError(f"dead_zone must be finite and >= 0, got {self.dead_zone}")
-        if not (math.isfinite(self.forgetting) and 0.0 < self.forgetting <= 1.0):
-            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
-        if not (math.isfinite(self.global_forgetting) and 0.0 < self.global_forgetting <= 1.0):
-            raise ValueError(f"global_forgetting must be in (0, 1], got {self.global_forgetting}")
-        if not (math.isfinite(self.weight_sharing) and 0.0 <= self.weight_sharing <= 1.0):
-            raise ValueError(f"weight_sharing must be in [0, 1], got {self.weight_sharing}")
-        if not (math.isfinite(self.width_overlap) and self.width_overlap >= 0.0):
-            raise ValueError(f"width_overlap must be finite and >= 0, got {self.width_overlap}")
+        check_choices(self, ("growth", GROWTH), ("pruning", PRUNING),
+                      ("new_rule_weight", EVOLVING_NEW_RULE_WEIGHTS), ("weight_rate", WEIGHT_RATES),
+                      ("leakage_modification", LEAKAGE_MODIFICATIONS),
+                      ("residual_learning", RESIDUAL_LEARNING),
+                      ("residual_regressors", RESIDUAL_REGRESSORS))
+        unit = (lambda v: 0.0 < v <= 1.0, "in (0, 1]")
+        half_open = (lambda v: 0.0 <= v < 1.0, "in [0, 1)")
+        nonnegative = (lambda v: 0.0 <= v < math.inf, "finite and >= 0")
+        check_ranges(self, ("novelty_threshold", lambda v: 0.0 < v < 1.0, "in (0, 1)"),
+                     ("prune_threshold", *half_open), ("leakage", *half_open),
+                     ("dead_zone", *nonnegative), ("forgetting", *unit),
+                     ("global_forgetting", *unit),
+                     ("weight_sharing", lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
+                     ("width_overlap", *nonnegative),
+                     ("initial_covariance", lambda v: 0.0 < v < math.inf, "finite and > 0"),
+                     ("residual_filter", lambda v: 0.0 <= v < math.inf, "finite and >= 0 (s)"))
         if self.width_overlap > 0.0 and base.new_rule_width != "preset":
             raise ValueError("width_overlap sets a new rule's widths from its neighbours: it "
                              "needs new_rule_width 'preset', not 'newest'")
-        if not (math.isfinite(self.initial_covariance) and self.initial_covariance > 0.0):
-            raise ValueError(f"initial_covariance must be finite and > 0, got "
-                             f"{self.initial_covariance}")
-        if not (math.isfinite(self.residual_filter) and self.residual_filter >= 0.0):
-            raise ValueError(f"residual_filter must be finite and >= 0 (s), got "
-                             f"{self.residual_filter}")
         if self.residual_learning != "none" and base.type_reducer == "karnik_mendel":
             raise ValueError("residual_learning needs one firing per rule: type_reducer "
                              "'q_factor' or 'nie_tan', not 'karnik_mendel'")
@@ -196,15 +177,10 @@ OPTIONS = np.dtype([
     ("weight_sharing", np.float64),
 ], align=True)
 """The cycle's scalar options as the compiled code reads them, by name (a one-element record
-array: one argument, and a field read compiles to a load): the option codes (the reducer, the
-index reading, growth, pruning, the new rule's weight, at capacity, its width), α1 and α2, the
-rates η_c, η_θ, η_ω, ε, e_s², ln of the novelty threshold, the activity window and the pruning
-threshold, the leakage and the dead zone, whether the weights are bounded, the shape B, R, d,
-m, P, the exponent 2.0 of ln²T_g (read at run time, so that ``pow`` is libm's as in Python),
-the leakage modification's code, the composite fit's switch, λ, p0, order and λ_0, the width
-overlap κ and the weight sharing β. Built from the parameters in one place,
-:func:`cycle_options`; the per-input and per-output
-vectors beside it are :func:`~sot2_drake.core.fuzzy.cycle_kernel.option_vectors`'s."""
+array: one argument, and a field read compiles to a load); ``two`` is the exponent 2.0 of
+ln²T_g, read at run time so that ``pow`` is libm's as in Python. Written by
+:func:`cycle_options` alone; the per-input and per-output vectors beside it are
+:func:`~sot2_drake.core.fuzzy.cycle_kernel.option_vectors`'s."""
 
 # Codes of the string options (pruning, new_rule_weight).
 PRUNE_CODES = {"index": 0, "activity": 1, "none": 2}

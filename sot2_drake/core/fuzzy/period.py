@@ -5,10 +5,7 @@
 The learning memory is one flat vector (one Drake discrete-state group), laid out by
 :class:`MemoryLayout` as the compiled cycle's output ``[bank | activity | y | k_d | num_rules |
 covariances | fits]`` (the last two with the residual fit) and then the residual sampler's
-memory. :func:`evolving_period` forms the inputs (:func:`~sot2_drake.core.fuzzy.inputs.
-form_inputs` or its compiled twin), the last period's residual sample
-(:class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`), runs one cycle
-(:func:`~sot2_drake.core.fuzzy.cycle.evolving_step_packed`) and writes the next memory.
+memory.
 """
 
 from __future__ import annotations
@@ -67,13 +64,14 @@ def evolving_period(
     form: Callable[..., tuple], sampler: ResidualSampler | None = None,
     inverse_dynamics: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[int, np.ndarray]:
-    """One period; returns ``(status, change)`` and writes the next learning memory into
-    ``new_memory`` (which may be ``memory`` itself; nothing is written when ``status`` is
-    ``NON_FINITE``). ``applied``: the torque reaching the arm (None: no value), checked against
-    ``limits`` when ``check_applied`` (saturated or cut off freezes the learning: a cut-off only
-    while the last output was not zero); ``form``: :func:`~sot2_drake.core.fuzzy.inputs.
-    form_inputs` or its compiled twin; ``sampler`` and ``inverse_dynamics`` (the controller
-    model's, (q, q̇, q̈) → τ): the residual fit's."""
+    """One period: the inputs (``form``: :func:`~sot2_drake.core.fuzzy.inputs.form_inputs` or
+    its compiled twin), the last period's residual sample (``sampler`` and the controller
+    model's ``inverse_dynamics``, (q, q̇, q̈) → τ), one cycle
+    (:func:`~sot2_drake.core.fuzzy.cycle.evolving_step_packed`); returns ``(status, change)``
+    and writes the next learning memory into ``new_memory`` (which may be ``memory`` itself;
+    nothing when ``status`` is ``NON_FINITE``). ``applied``: the torque reaching the arm (None:
+    no value), checked against ``limits`` when ``check_applied`` (saturated or cut off freezes
+    the learning: a cut-off only while the last output was not zero)."""
     check = check_applied and applied is not None
     torque = applied if check else np.zeros(a_d.size)
     features, signal, xi, status = form(x, x_d, a_d, inputs.matrix, inputs.k_in,

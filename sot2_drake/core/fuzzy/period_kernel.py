@@ -1,21 +1,15 @@
-"""The compensator's whole period in one compiled call.
+"""The compensator's whole period in one compiled call: the twin of
+:func:`sot2_drake.core.fuzzy.period.evolving_period` (whose module lays out the learning memory).
 
-Each period :class:`sot2_drake.systems.compensator.FuzzyCompensator` forms the networks' inputs
-(:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs`), with the residual fit the last
-period's sample (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`) and its residual
-r̂ = τ_applied − model(q, q̇_mid, q̈) (:func:`~sot2_drake.core.inverse_dynamics_kernel.
-packed_inverse_dynamics`), then runs the self-evolving cycle
-(``cycle_kernel.evolving_kernel_into``) — the same compiled functions the separate
-calls run, so the results are those of the separate path to the last bit. One call instead of
-five saves their Python glue and the dispatch of each (docs/performance.md has the figures).
-The NumPy reference of every step stays where it is.
-
-The compensator's learning memory is one flat vector (one Drake discrete-state group): the
-cycle's whole output ``[bank | activity | y | k_d | num_rules | covariances | fits]`` (the last
-two with the residual fit), then with the residual fit the sampler's memory;
-:func:`evolving_period` reads the current one and updates the next in Drake's buffer, which
-Drake fills with the current state before every discrete update (``LeafSystem``'s
-``DispatchDiscreteVariableUpdateHandler``): no allocation, no copy of the covariances.
+The inputs (:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs`), with the residual fit
+the last period's sample (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`) and its
+residual r̂ = τ_applied − model(q, q̇_mid, q̈)
+(:func:`~sot2_drake.core.inverse_dynamics_kernel.packed_inverse_dynamics`), then the cycle
+(``cycle_kernel.evolving_kernel_into``): the same compiled functions the separate steps run, so
+the same results to the last bit, in one call instead of five (docs/performance.md). The next
+memory is written in Drake's discrete-update buffer, which Drake fills with the current state
+before every discrete update (``LeafSystem``'s ``DispatchDiscreteVariableUpdateHandler``): no
+allocation, no copy of the covariances.
 """
 
 from __future__ import annotations
@@ -28,12 +22,10 @@ from sot2_drake.core.fuzzy.cycle_kernel import evolving_kernel_into
 from sot2_drake.core.fuzzy.inputs_kernel import form_inputs
 from sot2_drake.core.fuzzy.sample_kernel import sample_step
 from sot2_drake.core.inverse_dynamics_kernel import packed_inverse_dynamics
-from sot2_drake.core.jit import numba
+from sot2_drake.core.jit import AVAILABLE, numba
 
 __all__ = ["AVAILABLE", "evolving_period", "plain_period", "warm_up"]
 
-AVAILABLE: bool = numba is not None
-"""Whether numba could be imported (else the compensator calls each step itself)."""
 
 
 def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, memory,
@@ -57,20 +49,15 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
                     matrix, k_in, whole_arm, limits, options, vectors, cuts, size, period, alpha,
                     filtered, rows, tree_ints, tree_floats):
     """One period with the residual fit (:func:`plain_period` is the one without); returns
-    ``(status, change)`` and writes the next learning memory into ``new_learning`` (nothing
-    when ``status`` is ``NON_FINITE``). The arguments from ``matrix`` on are the
-    compensator's constants.
+    ``(status, change)`` and writes the next learning memory into ``new_learning``, which must
+    hold the current one, ``learning``, on entry (nothing when ``status`` is ``NON_FINITE``).
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
-    ``has_applied`` is false). learning: the current memory (y of the last period in it).
-    options, vectors: the kernel's (``options.cycle_options``); cuts (6,) int: its
-    output's cuts (bank, activity, y, k_d, num_rules, covariances), which the memory's first
-    ``size`` entries follow (the sampler's memory after them); period, alpha, filtered, rows:
-    the sampler's
+    ``has_applied`` is false). The rest are the compensator's constants: options, vectors,
+    cuts: the cycle's (``cycle.compiled_layout``), which the memory's first ``size`` entries
+    follow (the sampler's memory after them); period, alpha, filtered, rows: the sampler's
     (``ResidualSampler``); tree_ints, tree_floats: the model's ``TreeArrays.packed()``.
-    ``new_learning`` must hold the current memory on entry (Drake's discrete-update buffer
-    does): the cycle updates it in place of a copy.
     """
     o = options[0]
     b, d, m, p = o.batch, o.inputs, o.outputs, o.regressors

@@ -49,7 +49,8 @@ class ResidualSampler:
     Args:
         num_joints: n; width: the antecedent inputs' size (B·d); regressors: ξ's size (B·(P−1)).
         period: h (s). regressors_mode: one of :data:`RESIDUAL_REGRESSORS`; ``realized`` needs
-            ``realized`` below. filter_time: τ (s, >= 0; 0 = no filter).
+            ``realized`` below. filter_time: τ (s, >= 0; 0 = no filter). (Both as
+            :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters` checks them.)
         realized_rows: the compiled path (numba installed): ξ as rows over
             z = [q, q̇, q_d, q̇_d, q̈_d], in ξ's flat order (the compensator's input matrix), from
             which the kernel forms the realized regressors itself; None: the NumPy path.
@@ -58,11 +59,6 @@ class ResidualSampler:
     def __init__(self, num_joints: int, width: int, regressors: int, period: float,
                  regressors_mode: str = "reference", filter_time: float = 0.0,
                  realized_rows: np.ndarray | None = None) -> None:
-        if regressors_mode not in RESIDUAL_REGRESSORS:
-            raise ValueError(f"residual_regressors must be one of {RESIDUAL_REGRESSORS}, got "
-                             f"{regressors_mode!r}")
-        if not (np.isfinite(filter_time) and filter_time >= 0.0):
-            raise ValueError(f"residual_filter must be finite and >= 0 (s), got {filter_time}")
         n = int(num_joints)
         self.n, self.width, self.regressors, self.period = n, int(width), int(regressors), period
         self.mode, self.filter_time = regressors_mode, float(filter_time)

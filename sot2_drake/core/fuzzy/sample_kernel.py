@@ -1,24 +1,17 @@
-"""The residual sampler's period, compiled: the sample's motion and its filter in one call.
-
-:meth:`sot2_drake.core.fuzzy.sample.ResidualSampler.step` (the NumPy reference) forms, each
-period, the previous period's motion (q of its start, q̇_mid, Δq̇/h), stacks it with the torque
-applied over it and what the network saw then, and passes the stack through the two stages of
-the residual filter. In NumPy that is ~20 small array operations (~14 µs per period at 3 DOF,
-the model's inverse dynamics aside); :func:`sample_step` does the same operations, element by
-element, in one compiled call. The model's inverse dynamics and the realized regressors stay
-with the caller (they are Drake's and the compensator's).
+"""The residual sampler's period, compiled: the twin of
+:meth:`sot2_drake.core.fuzzy.sample.ResidualSampler.step` (~20 small NumPy operations, ~14 µs
+per period at 3 DOF), element by element in one call; the model's inverse dynamics stay with
+the caller.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from sot2_drake.core.jit import numba
+from sot2_drake.core.jit import AVAILABLE, numba
 
 __all__ = ["AVAILABLE", "sample_step", "warm_up"]
 
-AVAILABLE: bool = numba is not None
-"""Whether numba could be imported (else the sampler keeps its NumPy path)."""
 
 
 def sample_step(memory: np.ndarray, x: np.ndarray, inputs2: np.ndarray, xi2: np.ndarray,

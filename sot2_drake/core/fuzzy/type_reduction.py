@@ -11,11 +11,13 @@ this code agree.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from sot2_drake.core.fuzzy.network import KM_TIE, TYPE_REDUCERS
 
-__all__ = ["karnik_mendel_interval", "km_core", "type_reduce"]
+__all__ = ["interval_of", "karnik_mendel_interval", "km_core", "type_reduce"]
 
 
 def km_core(
@@ -72,6 +74,22 @@ def km_core(
     return y_l, y_r, up_l, up_r, dl, dr
 
 
+def interval_of(core: Callable, f_lower: np.ndarray, f_upper: np.ndarray,
+                consequents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`karnik_mendel_interval`'s arguments and result around ``core(fl, fu, w) →
+    (y_l, y_r)`` on ``(..., R)`` firing levels and ``(..., R, m)`` consequents (the NumPy
+    :func:`km_core`, or the compiled one of :mod:`~sot2_drake.core.fuzzy.type_reduction_kernel`)."""
+    fl = np.asarray(f_lower, dtype=float)
+    fu = np.asarray(f_upper, dtype=float)
+    w = np.asarray(consequents, dtype=float)
+    single = w.ndim == fl.ndim
+    if single:
+        w = w[..., None]
+    fl, fu = np.broadcast_arrays(fl, fu)
+    y_l, y_r = core(fl, fu, w)
+    return (y_l[..., 0], y_r[..., 0]) if single else (y_l, y_r)
+
+
 def karnik_mendel_interval(
     f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -89,17 +107,7 @@ def karnik_mendel_interval(
         ``(y_l, y_r)``, each ``(..., m)`` (or ``(...)`` for single-output consequents); NaN
         where every firing level is zero.
     """
-    fl = np.asarray(f_lower, dtype=float)
-    fu = np.asarray(f_upper, dtype=float)
-    w = np.asarray(consequents, dtype=float)
-    single = w.ndim == fl.ndim
-    if single:
-        w = w[..., None]
-    fl, fu = np.broadcast_arrays(fl, fu)
-    y_l, y_r, _, _, _, _ = km_core(fl, fu, w)
-    if single:
-        return y_l[..., 0], y_r[..., 0]
-    return y_l, y_r
+    return interval_of(lambda fl, fu, w: km_core(fl, fu, w)[:2], f_lower, f_upper, consequents)
 
 
 def type_reduce(

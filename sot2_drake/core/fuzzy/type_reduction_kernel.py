@@ -1,32 +1,24 @@
-"""Exact Karnik–Mendel type reduction, compiled (``numba.njit(cache=True)``).
+"""Exact Karnik–Mendel type reduction, compiled: the twin of
+:func:`sot2_drake.core.fuzzy.type_reduction.km_core`.
 
-The same algorithm and the same floating point as the NumPy reference
-:func:`sot2_drake.core.fuzzy.type_reduction.karnik_mendel_interval` (``km_core``): per output υ
-the consequents ω_jυ are sorted (stable, NaN last, as ``np.argsort(kind="stable")``), and all
-``R+1`` switch points are enumerated,
+Per output υ the consequents ω_jυ are sorted (stable, NaN last, as
+``np.argsort(kind="stable")``) and all ``R+1`` switch points are enumerated,
 
     y_l = min_k (Σ_{i<k} f̄_(i) ω_(i) + Σ_{i≥k} f_(i) ω_(i)) / (Σ_{i<k} f̄_(i) + Σ_{i≥k} f_(i)),
     y_r = max_k (Σ_{i<k} f_(i) ω_(i) + Σ_{i≥k} f̄_(i) ω_(i)) / (Σ_{i<k} f_(i) + Σ_{i≥k} f̄_(i)),
 
-with the prefix sums accumulated from the smallest consequent up and the suffix sums from the
-largest down, exactly as NumPy's ``cumsum`` does, the first minimum (maximum) taken as
-``np.argmin`` (``np.argmax``) takes it (a NaN candidate wins), a switch point whose
-denominator is not > 0 excluded, and ``y_l = y_r = NaN`` where every firing level is zero;
-the switch point whose firing levels make the activations is the first one within
-``network.KM_TIE·max|ω|`` of the optimum (ties, as the oracle breaks them). So
-the interval equals the oracle's bit for bit on the same firing levels (the Karnik–Mendel
-iterations and EIASC converge to this same interval; enumerating is exact, needs no iteration
-count and keeps ties — equal consequents, equal lower and upper firing, one rule — the
-oracle's). Cost per output: an insertion sort (``O(R²)`` worst case, nothing allocated) and
-``2(R+1)`` divisions.
+with the reference's sums and choices (prefix sums from the smallest consequent up and suffix
+sums from the largest down, as ``cumsum``; the first minimum / maximum as ``np.argmin`` /
+``np.argmax``, a NaN winning; a switch point whose denominator is not > 0 excluded; the ties of
+:mod:`~sot2_drake.core.fuzzy.type_reduction`), so the interval equals the reference's bit for
+bit on the same firing levels. Enumerating is exact (the Karnik–Mendel iterations and EIASC
+converge to the same interval) and needs no iteration count; per output it costs an insertion
+sort (``O(R²)`` worst case, nothing allocated) and ``2(R+1)`` divisions.
 
-:func:`km_network` is what the compiled cycles (:mod:`sot2_drake.core.fuzzy.inference_kernel`,
-:mod:`sot2_drake.core.fuzzy.cycle_kernel`) call for the ``"karnik_mendel"`` reducer: the
-output ``(y_l + y_r)/2`` of one network, the per-output activations
-``ψ_jυ = ½(θˡ_jυ/Σθˡ + θʳ_jυ/Σθʳ)`` that the learning step uses, and the switch-point data of
-the exact gradient, into caller-owned scratch (:func:`km_views` of one buffer of
-:func:`km_size` floats). :func:`karnik_mendel_interval` is the compiled counterpart of the
-oracle's public function.
+:func:`km_network` is what the compiled forward pass
+(:mod:`~sot2_drake.core.fuzzy.inference_kernel`) calls, into caller-owned scratch
+(:func:`km_views` of one buffer of :func:`km_size` floats); :func:`karnik_mendel_interval` is
+the compiled counterpart of the reference's public function.
 """
 
 from __future__ import annotations
@@ -36,6 +28,7 @@ import math
 import numpy as np
 
 from sot2_drake.core.fuzzy.network import KM_TIE as _KM_TIE
+from sot2_drake.core.fuzzy.type_reduction import interval_of
 from sot2_drake.core.jit import AVAILABLE
 from sot2_drake.core.jit import inline as _inline
 from sot2_drake.core.jit import jit as _jit
@@ -78,8 +71,8 @@ def km_views(buf, nb, nr, nm):
 
 @_inline
 def km_network(fl, fu, w, y, psik, up, qs, kmv, order, suf):
-    """Karnik–Mendel type reduction of one network (the ``karnik_mendel`` branch of the
-    oracle's ``fuzzy._forward``), per output υ:
+    """Karnik–Mendel type reduction of one network (the ``karnik_mendel`` branch of
+    :func:`~sot2_drake.core.fuzzy.inference.forward_pass`), per output υ:
 
     * ``kmv[υ] = (y_l, y_r, d_l, d_r)``: the interval (NaN where every firing is zero) and
       the denominators ``Σθ`` at the chosen switch points;
@@ -164,7 +157,7 @@ def km_network(fl, fu, w, y, psik, up, qs, kmv, order, suf):
             suf[1, k] = cand_r
             suf[2, k] = den_l
             suf[3, k] = den_r
-        # ties: the first switch point within KM_TIE·max|ω| of the optimum (fuzzy._km_core)
+        # ties: the first switch point within KM_TIE·max|ω| of the optimum (km_core)
         tol = _KM_TIE * wmax
         if best_l == best_l:
             kl = 0
@@ -247,18 +240,15 @@ def _intervals(fl, fu, w, y_l, y_r, buf):
 def karnik_mendel_interval(
     f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The compiled :func:`sot2_drake.core.fuzzy.inference.karnik_mendel_interval`: same arguments
-    (``(..., R)`` firing levels, ``(..., R, m)`` or ``(..., R)`` consequents), same result
-    (``(y_l, y_r)``, NaN where every firing level is zero), the same numbers."""
+    """The compiled :func:`sot2_drake.core.fuzzy.type_reduction.karnik_mendel_interval`: the
+    same arguments, the same result, the same numbers."""
     if not AVAILABLE:
         raise RuntimeError("type_reduction_kernel: numba is not installed")
-    fl = np.asarray(f_lower, dtype=float)
-    fu = np.asarray(f_upper, dtype=float)
-    w = np.asarray(consequents, dtype=float)
-    single = w.ndim == fl.ndim
-    if single:
-        w = w[..., None]
-    fl, fu = np.broadcast_arrays(fl, fu)
+    return interval_of(_compiled_interval, f_lower, f_upper, consequents)
+
+
+def _compiled_interval(fl: np.ndarray, fu: np.ndarray, w: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
     if w.shape[:-1] != fl.shape:
         raise ValueError(f"consequents {w.shape} do not match the firing levels {fl.shape}")
     lead, r, m = fl.shape[:-1], fl.shape[-1], w.shape[-1]
@@ -266,7 +256,4 @@ def karnik_mendel_interval(
     y_l, y_r = np.empty((n, m)), np.empty((n, m))
     _intervals(np.ascontiguousarray(fl).reshape(n, r), np.ascontiguousarray(fu).reshape(n, r),
                np.ascontiguousarray(w).reshape(n, r, m), y_l, y_r, np.empty(km_size(1, r, m)))
-    y_l, y_r = y_l.reshape(lead + (m,)), y_r.reshape(lead + (m,))
-    if single:
-        return y_l[..., 0], y_r[..., 0]
-    return y_l, y_r
+    return y_l.reshape(lead + (m,)), y_r.reshape(lead + (m,))
