@@ -1,7 +1,7 @@
 # Section 5.2 of the paper (Table 2): base jitter plus signal interference. d_s(t) ~ U[0, 10]^3
-# N·m is "added on the basis of the output control signal of the controller". SPEC §4: with λ on
-# the left of (15) and d_s added to τ their means would cancel; by default both push the same
-# way (sign -1 on both), a 10 N·m mean disturbance. Other choices as in 5.1.
+# N·m is "added on the basis of the output control signal of the controller". As
+# docs/equations.md ('The experiments', 5.2) reads it: with λ on the left of (15) and d_s added
+# to τ their means would cancel; by default both push the same way (sign -1 on both), a 10 N·m mean disturbance. Other choices as in 5.1.
 name: paper_5_2_jitter_interference
 description: Paper 5.2, base jitter and signal interference, U[0, 10] N·m each.
 arm: !PaperArmConfig {}

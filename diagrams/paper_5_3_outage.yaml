@@ -1,8 +1,8 @@
 # Section 5.3 of the paper: 5.2 plus "no control signal within one second when the control
-# starts": zero torque at the plant for t < 1 s, then the controller's output (SPEC §4: not a
-# pure 1 s transport delay, which would destabilise every one of these loops). The arm starts on
-# the reference and falls under gravity during the outage. The RMSE "after transient" window
-# starts at 3 s, after the recovery.
+# starts": zero torque at the plant for t < 1 s, then the controller's output (docs/equations.md,
+# 'The experiments', 5.3: not a pure 1 s transport delay, which would destabilise every one of
+# these loops). The arm starts on the reference and falls under gravity during the outage. The
+# RMSE "after transient" window starts at 3 s, after the recovery.
 name: paper_5_3_outage
 description: Paper 5.3, base jitter, signal interference and a 1 s control outage.
 arm: !PaperArmConfig {}

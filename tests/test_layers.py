@@ -147,7 +147,8 @@ def test_every_layer_has_a_docstring():
 # A document that is not in the repository: the package, its docs and its examples cite the
 # paper's equation numbers or docs/equations.md instead (issue 25).
 UNFOLLOWABLE = ("SPEC §", "SPEC section", "SPEC.md")
-CITING = (PACKAGE, PACKAGE.parent / "docs", PACKAGE.parent / "examples")
+CITING = (PACKAGE, PACKAGE.parent / "docs", PACKAGE.parent / "examples",
+          PACKAGE.parent / "diagrams")
 
 
 def unfollowable_references(roots: tuple[Path, ...] = CITING) -> list[str]:
