@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_data, yaml_load_typed
+from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.scenario.controller_config import ControllerModelConfig, smc_gains_for_period
@@ -43,8 +43,10 @@ from sot2_drake.scenario.schema import (
     check_duplicate_keys,
     check_keys,
     first_line,
+    read_text_file,
     validate_scenario,
     with_text,
+    yaml_data,
 )
 
 CONDITIONS: dict[str, str] = {
@@ -191,19 +193,13 @@ class FamilyFile:
 
 def load_family(path: str | Path) -> FamilyFile:
     """Reads and checks a family file; :class:`ScenarioError` naming the problem."""
-    path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"{path}: family file not found")
-    return family_from_text(path.read_text(), source=str(path))
+    return family_from_text(read_text_file(path, "family"), source=str(path))
 
 
 def family_from_text(text: str, source: str = "") -> FamilyFile:
     """Parses and checks family YAML text (``source`` names it in errors)."""
     label = source or "<family>"
-    try:
-        raw = yaml_load_data(text)
-    except Exception as error:
-        raise ScenarioError(f"{label}: not valid YAML: {first_line(error)}") from None
+    raw = yaml_data(text, label)
     if not isinstance(raw, dict) or "family" not in raw:
         raise ScenarioError(f"{label}: a family file needs a top-level family: block "
                             "(e.g. family: {arms: 24, seed: 1})")

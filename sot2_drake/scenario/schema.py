@@ -135,19 +135,30 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Reads and checks a scenario YAML file; raises :class:`ScenarioError` naming the problem."""
+    return scenario_from_text(read_text_file(path, "scenario"), source=str(path))
+
+
+def read_text_file(path: str | Path, what: str) -> str:
+    """The text of the file at ``path``; :class:`ScenarioError` naming it (as a ``what`` file)
+    when there is none."""
     path = Path(path)
     if not path.is_file():
-        raise ScenarioError(f"{path}: scenario file not found")
-    return scenario_from_text(path.read_text(), source=str(path))
+        raise ScenarioError(f"{path}: {what} file not found")
+    return path.read_text()
+
+
+def yaml_data(text: str, label: str) -> typing.Any:
+    """``text`` parsed as YAML data; :class:`ScenarioError` naming ``label`` when it is not."""
+    try:
+        return yaml_load_data(text)
+    except Exception as error:
+        raise ScenarioError(f"{label}: not valid YAML: {first_line(error)}") from None
 
 
 def scenario_from_text(text: str, source: str = "") -> Scenario:
     """Parses and checks scenario YAML text; ``source`` names it in errors and anchors paths."""
     label = source or "<scenario>"
-    try:
-        raw = yaml_load_data(text)
-    except Exception as error:
-        raise ScenarioError(f"{label}: not valid YAML: {first_line(error)}") from None
+    raw = yaml_data(text, label)
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
