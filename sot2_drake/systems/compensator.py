@@ -151,20 +151,25 @@ class FuzzyCompensator(LeafSystem):
         self._kd_index = self.DeclareDiscreteState(batch)
         self._single = batch == 1
         self._zeros = np.zeros(n)
-        self._in_place = self._model is None  # the period may write over the memory it reads
         self._limits = self._effort if self._effort is not None else np.full(n, math.inf)
+        self._check = self._effort is not None  # the torque reaching the arm is checked
         self._compiled = False
+        self._kernel, self._constants = None, ()
         self._period = self._make_period()
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        # the period may write over the memory it reads (the compiled ones always)
+        self._in_place = self._compiled or self._model is None
+        # the compiled periods are called straight from the update (no Python layer between)
+        update = (self._update if self._kernel is None
+                  else self._update_plain if self._model is None else self._update_fused)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, update)
         self.DeclareStateOutputPort("compensation", self._compensation_index)
         self.DeclareStateOutputPort("num_rules", self._rules_index)
         self.DeclareStateOutputPort("index", self._kd_index)
         if self._compiled:  # compile (or load) the fused period now, not in the first
-            # period, for the arrays Drake passes (the state read-only, its buffer writable)
-            current, buffer = self._layout.initial.copy(), self._layout.initial.copy()
-            current.flags.writeable = False
-            self._period(self._zeros.repeat(2), self._zeros.repeat(2), self._zeros, None,
-                         buffer if self._in_place else current, buffer)
+            # period, for the arrays Drake passes (its writable buffer as both memories)
+            buffer = self._layout.initial.copy()
+            self._period(self._zeros.repeat(2), self._zeros.repeat(2), self._zeros, None, buffer,
+                         buffer)
 
     def _step_period(self) -> Period:
         """The NumPy reference of the period, step by step (each step compiled where numba is
@@ -204,7 +209,8 @@ class FuzzyCompensator(LeafSystem):
         zeros = self._zeros
         if model is None:
             constants = (m.matrix, m.k_in, m.whole_arm, limits, options, vectors, cuts)
-            plain = period_kernel.plain_period
+            plain = self._kernel = period_kernel.plain_period
+            self._constants = constants
 
             def run(x, x_d, a_d, applied, memory, new_memory):
                 if applied is None:
@@ -216,7 +222,8 @@ class FuzzyCompensator(LeafSystem):
         constants = (m.matrix, m.k_in, m.whole_arm, limits, options, vectors, cuts,
                      self._layout["fit"].stop, self.period, sampler.alpha,
                      sampler.filter_time > 0.0, sampler.realized_rows, *model.tree.packed())
-        full = period_kernel.evolving_period
+        full = self._kernel = period_kernel.evolving_period
+        self._constants = constants
 
         def run(x, x_d, a_d, applied, memory, new_memory):
             if applied is None:
@@ -290,12 +297,64 @@ class FuzzyCompensator(LeafSystem):
         memory = new_memory if self._in_place else context.get_discrete_state(
             self._memory_index).get_value()
         status, change = self._period(x, x_d, a_d, applied, memory, new_memory)
+        self._write_results(context, discrete_state, status, change, new_memory)
+
+    def _write_results(self, context: Context, discrete_state: DiscreteValues, status: int,
+                       change: np.ndarray, new_memory: np.ndarray) -> None:
         if status == NON_FINITE:
-            raise RuntimeError(
-                f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}")
+            self._non_finite(context)
         output, rules, index = self._results
         discrete_state.set_value(self._compensation_index, new_memory[output])
         if (change[0] if self._single else change.any()):  # K changes only with the structure
+            discrete_state.set_value(self._rules_index, new_memory[rules])
+        discrete_state.set_value(self._kd_index, new_memory[index])
+
+    def _non_finite(self, context: Context) -> None:
+        raise RuntimeError(
+            f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}")
+
+    # The two compiled updates: :meth:`_update` with the period's kernel called in place of
+    # :attr:`_period` (its ``run``) and the results written inline (a Python call costs
+    # ~0.1 µs; the paper preset's update ~20 µs).
+
+    def _update_plain(self, context: Context, discrete_state: DiscreteValues) -> None:
+        x = self._estimated_state.Eval(context)
+        x_d = self._desired_state.Eval(context)
+        a_d = (self._zeros if self._desired_acceleration is None
+               else self._desired_acceleration.Eval(context))
+        new_memory = discrete_state.get_mutable_value(self._memory_index)
+        if self._applied is not None and self._applied.HasValue(context):
+            status, change = self._kernel(x, x_d, a_d, self._applied.Eval(context),
+                                          self._check, new_memory, *self._constants)
+        else:
+            status, change = self._kernel(x, x_d, a_d, self._zeros, False, new_memory,
+                                          *self._constants)
+        if status == NON_FINITE:
+            self._non_finite(context)
+        output, rules, index = self._results
+        discrete_state.set_value(self._compensation_index, new_memory[output])
+        if (change[0] if self._single else change.any()):
+            discrete_state.set_value(self._rules_index, new_memory[rules])
+        discrete_state.set_value(self._kd_index, new_memory[index])
+
+    def _update_fused(self, context: Context, discrete_state: DiscreteValues) -> None:
+        x = self._estimated_state.Eval(context)
+        x_d = self._desired_state.Eval(context)
+        a_d = (self._zeros if self._desired_acceleration is None
+               else self._desired_acceleration.Eval(context))
+        new_memory = discrete_state.get_mutable_value(self._memory_index)  # the current memory
+        if self._applied.HasValue(context):  # the residual fit always has the port
+            status, change = self._kernel(x, x_d, a_d, self._applied.Eval(context), True,
+                                          self._check, new_memory, new_memory,
+                                          *self._constants)
+        else:
+            status, change = self._kernel(x, x_d, a_d, self._zeros, False, False, new_memory,
+                                          new_memory, *self._constants)
+        if status == NON_FINITE:
+            self._non_finite(context)
+        output, rules, index = self._results
+        discrete_state.set_value(self._compensation_index, new_memory[output])
+        if (change[0] if self._single else change.any()):
             discrete_state.set_value(self._rules_index, new_memory[rules])
         discrete_state.set_value(self._kd_index, new_memory[index])
 
@@ -314,11 +373,10 @@ class FuzzyCompensator(LeafSystem):
         a_d = self._zeros if a_d is None else a_d
         memory = np.array(context.get_discrete_state(self._memory_index).get_value())
         scratch = memory.copy()
-        memory.flags.writeable = False  # as Drake passes the current state
 
         def call() -> np.ndarray:
             scratch[:] = memory
-            self._period(x, x_d, a_d, applied, scratch if self._in_place else memory, scratch)
+            self._period(x, x_d, a_d, applied, scratch, scratch)
             return scratch
 
         return call

@@ -50,7 +50,8 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
                     filtered, rows, tree_ints, tree_floats):
     """One period with the residual fit (:func:`plain_period` is the one without); returns
     ``(status, change)`` and writes the next learning memory into ``new_learning``, which must
-    hold the current one, ``learning``, on entry (nothing when ``status`` is ``NON_FINITE``).
+    hold the current one, ``learning``, on entry and may be that array itself (nothing is
+    written when ``status`` is ``NON_FINITE``).
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
@@ -74,7 +75,9 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     xs, xis, target = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
     width, regressors = b * d, b * (p - 1)
     stack = np.empty(4 * n + width + regressors)
-    has_target = sample_step(learning[size:], x, features, xi, applied, has_applied, n,
+    # the sampler reads its memory after writing the next one: a copy, so that ``learning``
+    # may be ``new_learning`` itself
+    has_target = sample_step(learning[size:].copy(), x, features, xi, applied, has_applied, n,
                              period, alpha, filtered, rows, new_learning[size:], stack)
     if has_target:
         tau = np.empty(n)
