@@ -43,12 +43,10 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["GLOBAL_FIRST", "LOCAL_FIRST", "RESIDUAL_LEARNING", "CompositeSample",
-           "composite_update", "fit_order", "global_slots", "local_rls_update", "new_covariance"]
+           "composite_update", "fit_order", "local_rls_update", "new_covariance"]
 
 RESIDUAL_LEARNING = ("none", "local_rls", "global_local_rls", "local_global_rls")
-"""``"none"``: the s- (or e-) driven law alone; ``"local_rls"``: plus the per-rule fit;
-``"global_local_rls"``: a global fit F_0 plus the per-rule fit of what it leaves;
-``"local_global_rls"``: the per-rule fit plus a global fit F_0 of what the rules leave."""
+"""The σ-driven law alone, plus the per-rule fit, and the two cascades with a global part."""
 
 GLOBAL_FIRST, LOCAL_FIRST = 1, 2
 """The order of the two fits (:func:`fit_order`): which one fits r̂ and which the remainder."""
@@ -81,30 +79,16 @@ def new_covariance(p: int, initial: float) -> np.ndarray:
     return initial * np.eye(p)
 
 
-def global_slots(residual_learning: str) -> int:
-    """G: the slots after the R rules' in the covariances and fits (1 for the global fit)."""
-    return 1 if fit_order(residual_learning) else 0
-
-
 def fit_order(residual_learning: str) -> int:
     """0 without a global fit, else :data:`GLOBAL_FIRST` or :data:`LOCAL_FIRST`."""
     return {"global_local_rls": GLOBAL_FIRST, "local_global_rls": LOCAL_FIRST}.get(
         residual_learning, 0)
 
 
-def composite_update(
-    weights: np.ndarray,
-    covariance: np.ndarray,
-    active: np.ndarray,
-    phi: np.ndarray,
-    z: np.ndarray,
-    target: np.ndarray,
-    scale: np.ndarray,
-    forgetting: float,
-    trace_cap: float,
-    global_forgetting: float | None = None,
-    order: int = GLOBAL_FIRST,
-) -> None:
+def composite_update(weights: np.ndarray, covariance: np.ndarray, active: np.ndarray,
+                     phi: np.ndarray, z: np.ndarray, target: np.ndarray, scale: np.ndarray,
+                     forgetting: float, trace_cap: float, global_forgetting: float | None = None,
+                     order: int = GLOBAL_FIRST) -> None:
     """In place: the composite fit's step. ``weights`` ``(B, R+G, P·m)``, ``covariance``
     ``(B, R+G, P, P)``, ``active``/``phi`` ``(B, R)``, the rest as :func:`local_rls_update`.
     With ``global_forgetting`` (G = 1) the global slot takes plain RLS steps (activation 1,
@@ -137,28 +121,14 @@ def composite_update(
     weights[:, :r], covariance[:, :r] = fit, cov
 
 
-def local_rls_update(
-    weights: np.ndarray,
-    covariance: np.ndarray,
-    active: np.ndarray,
-    phi: np.ndarray,
-    z: np.ndarray,
-    target: np.ndarray,
-    scale: np.ndarray,
-    forgetting: float,
-    trace_cap: float,
-) -> None:
-    """In place: one firing-weighted RLS step of every active rule towards ``target``.
-
-    Args:
-        weights: ``(B, R, P·m)`` the fitted consequents F (natural units, P-major).
-        covariance: ``(B, R, P, P)``.
-        active: ``(B, R)``; phi: ``(B, R)`` normalised firing at the sample.
-        z: ``(B, P)`` the normalised regressors ξ̃ / scale at the sample.
-        target: ``(B, m)`` the measured residual.
-        scale: ``(P,)`` the regressor scales (1 for the constant).
-        forgetting: λ in (0, 1]; trace_cap: the largest tr P forgetting may reach.
-    """
+def local_rls_update(weights: np.ndarray, covariance: np.ndarray, active: np.ndarray,
+                     phi: np.ndarray, z: np.ndarray, target: np.ndarray, scale: np.ndarray,
+                     forgetting: float, trace_cap: float) -> None:
+    """In place: one firing-weighted RLS step of every active rule towards ``target``:
+    ``weights`` ``(B, R, P·m)`` the fitted consequents F (natural units, P-major),
+    ``covariance`` ``(B, R, P, P)``, ``active``/``phi`` ``(B, R)`` (the normalised firing at
+    the sample), ``z`` ``(B, P)`` the normalised regressors ξ̃ / ``scale`` ``(P,)``, ``target``
+    ``(B, m)`` the measured residual, λ = ``forgetting``, ``trace_cap`` the largest tr P."""
     if not (weights.flags.c_contiguous and covariance.flags.c_contiguous):
         raise ValueError("local_rls_update updates in place: C-contiguous arrays only")
     b, r, pm = weights.shape

@@ -85,13 +85,8 @@ def experience_error(e: np.ndarray) -> np.ndarray:
     return 0.5 * np.vecdot(e, e)
 
 
-def rule_index(
-    num_rules: np.ndarray | int,
-    cycles: float,
-    rho2: np.ndarray | float,
-    index: str | IndexFunction = "ratio",
-    epsilon: float = 1e-12,
-) -> np.ndarray:
+def rule_index(num_rules: np.ndarray | int, cycles: float, rho2: np.ndarray | float,
+               index: str | IndexFunction = "ratio", epsilon: float = 1e-12) -> np.ndarray:
     """Eq. (33), the rule increase/decrease index ``k_d`` (NaN where ``K = 0``).
 
     ``"ratio"`` (default reading): ``k_d = ρ1 / (ρ1 + ρ2 + ε) ∈ [0, 1)``;
@@ -127,8 +122,7 @@ class EvolvingResult(NamedTuple):
     covariance: np.ndarray | None = None
     """``(B, R+G, P, P)`` with ``residual_learning`` (the composite sample's, updated)."""
     fit: np.ndarray | None = None
-    """``(B, R+G, P·m)`` the fitted consequents with ``residual_learning`` (updated; the
-    global fit in slot R with G = 1)."""
+    """``(B, R+G, P·m)`` the fitted consequents (the global one in slot R), likewise."""
 
 
 def _shaped(name: str, value: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -163,30 +157,16 @@ def _delete(arrays: list[np.ndarray], row: int, victim: int, theta: np.ndarray,
     act[row, -1], activity[row, -1] = False, 0.0
 
 
-def evolving_step(
-    bank: RuleBank,
-    activity: np.ndarray,
-    x: np.ndarray,
-    sigma: np.ndarray,
-    xi: np.ndarray,
-    params: EvolvingParameters,
-    frozen: bool = False,
-    composite: CompositeSample | None = None,
-) -> EvolvingResult:
+def evolving_step(bank: RuleBank, activity: np.ndarray, x: np.ndarray, sigma: np.ndarray,
+                  xi: np.ndarray, params: EvolvingParameters, frozen: bool = False,
+                  composite: CompositeSample | None = None) -> EvolvingResult:
     """One control cycle: [residual fit], structure, output (post-structure, pre-learning),
-    learning.
-
-    Args:
-        bank: the rule bank, weights ``(B, R, P·m)`` (not modified).
-        activity: ``(B, R)`` activation averages (not modified).
-        x: ``(B, d)`` antecedent inputs; sigma: ``(B, m)`` teaching signal (e or s);
-        xi: ``(B, P-1)`` consequent regressors (ignored when P = 1).
-        frozen: no adaptation and no structural change this cycle (the first rule is still
-            created).
-        composite: with ``residual_learning="local_rls"``, the rules' covariances and the
-            residual sample of :mod:`~sot2_drake.core.fuzzy.composite` (fitted first, on the
-            bank as it is, unless frozen); the result holds the updated covariances.
-    """
+    learning, on ``bank`` (weights ``(B, R, P·m)``) and ``activity`` ``(B, R)`` (neither is
+    modified), the antecedent inputs ``x`` ``(B, d)``, the teaching signal ``sigma`` ``(B, m)``
+    and the regressors ``xi`` ``(B, P-1)`` (ignored when P = 1). ``frozen``: no adaptation and
+    no structural change (the first rule is still created). ``composite``: with
+    ``residual_learning``, the covariances, fits and sample
+    (:class:`~sot2_drake.core.fuzzy.composite.CompositeSample`; fitted first, unless frozen)."""
     base = params.base
     cache = base._cache
     b, r, d = cache["shape"]
@@ -352,16 +332,10 @@ def evolving_step(
                           kd, change, cov_all, fit_all)
 
 
-def evolving_step_packed(
-    vector: np.ndarray,
-    activity: np.ndarray,
-    x: np.ndarray,
-    sigma: np.ndarray,
-    xi: np.ndarray,
-    params: EvolvingParameters,
-    frozen: bool = False,
-    composite: CompositeSample | None = None,
-) -> PackedEvolvingResult:
+def evolving_step_packed(vector: np.ndarray, activity: np.ndarray, x: np.ndarray,
+                         sigma: np.ndarray, xi: np.ndarray, params: EvolvingParameters,
+                         frozen: bool = False, composite: CompositeSample | None = None
+                         ) -> PackedEvolvingResult:
     """:func:`evolving_step` on the flat vectors a Drake discrete state holds (the bank as
     :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified. Where
     ``params.base.kernel`` allows it runs the compiled cycle
@@ -481,16 +455,9 @@ def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: 
     return out
 
 
-def _packed_step(
-    vector: np.ndarray,
-    activity: np.ndarray,
-    x: np.ndarray,
-    sigma: np.ndarray,
-    xi: np.ndarray,
-    params: Any,
-    frozen: bool = False,
-    composite: Any = None,
-) -> PackedEvolvingResult | None:
+def _packed_step(vector: np.ndarray, activity: np.ndarray, x: np.ndarray, sigma: np.ndarray,
+                 xi: np.ndarray, params: Any, frozen: bool = False, composite: Any = None
+                 ) -> PackedEvolvingResult | None:
     """:func:`evolving_step_packed` on the compiled cycle, or ``None`` when the kernel does not
     apply to ``params``. The result's arrays are views of one new buffer."""
     layout = _layout(params)

@@ -34,7 +34,6 @@ from sot2_drake.core.fuzzy.type_reduction_kernel import km_size, km_views
 from sot2_drake.core.jit import AVAILABLE  # noqa: F401 (whether the kernel can run)
 from sot2_drake.core.jit import jit as _jit
 
-_NAN = math.nan
 _INF = math.inf
 
 
@@ -58,27 +57,19 @@ def _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite):
     their covariances and fitted consequents with ``composite``; the freed last slot keeps a
     stale copy of those, as the NumPy reference does: a new rule overwrites both; the global
     slot after the rules never moves)."""
-    nr, nd = c.shape[1], c.shape[2]
-    nw = w.shape[2]
+    nr = c.shape[1]
     for j in range(victim, nr - 1):
-        for i in range(nd):
-            c[b, j, i] = c[b, j + 1, i]
-            s[b, j, i] = s[b, j + 1, i]
-        for k in range(nw):
-            w[b, j, k] = w[b, j + 1, k]
+        c[b, j] = c[b, j + 1]
+        s[b, j] = s[b, j + 1]
+        w[b, j] = w[b, j + 1]
         act[b, j] = act[b, j + 1]
         act_avg[b, j] = act_avg[b, j + 1]
         if composite:
-            for k in range(nw):
-                fit[b, j, k] = fit[b, j + 1, k]
-            for p in range(cov.shape[2]):
-                for q in range(cov.shape[3]):
-                    cov[b, j, p, q] = cov[b, j + 1, p, q]
-    for i in range(nd):
-        c[b, nr - 1, i] = 0.0
-        s[b, nr - 1, i] = theta[i]
-    for k in range(nw):
-        w[b, nr - 1, k] = 0.0
+            fit[b, j] = fit[b, j + 1]
+            cov[b, j] = cov[b, j + 1]
+    c[b, nr - 1] = 0.0
+    s[b, nr - 1] = theta
+    w[b, nr - 1] = 0.0
     act[b, nr - 1] = False
     act_avg[b, nr - 1] = 0.0
 
@@ -128,7 +119,7 @@ def _index(act, sigma, cycle, o, log_k, kcount, kd):
         fk = float(kk)
         if literal:
             km1 = fk - 1.0
-            kd[b] = (km1 * km1) * lt2 / ((2.0 * fk) * tg) if kk > 0 else _NAN
+            kd[b] = (km1 * km1) * lt2 / ((2.0 * fk) * tg) if kk > 0 else math.nan
         else:
             rho2 = 0.5 * (_dot2(sigma[b], sigma[b]) / es2)
             rho1 = (fk * lt2 - log_k[kk]) / tg
@@ -203,16 +194,13 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
         cov = out[head : head + brg * npp].reshape((nb, nr + ng, np_, np_))
         fit = out[head + brg * npp :].reshape((nb, nr + ng, nw))
         if not preloaded:
-            for k in range(brg * npp):
-                out[head + k] = cov_in[k]
-            for k in range(brg * nw):
-                out[head + brg * npp + k] = fit_in[k]
+            out[head:head + brg * npp] = cov_in
+            out[head + brg * npp:] = fit_in
     else:
         cov = np.empty((0, 0, 0, 0))
         fit = np.empty((0, 0, 0))
     if not preloaded:
-        for i in range(tail):
-            out[i] = vector[i]
+        out[:tail] = vector[:tail]
     c = out[:brd].reshape((nb, nr, nd))
     s = out[brd : 2 * brd].reshape((nb, nr, nd))
     w = out[2 * brd : tail].reshape((nb, nr, nw))
@@ -221,16 +209,13 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
         for j in range(nr):
             act[b, j] = vector[tail + b * nr + j] > 0.5
             if not act[b, j]:
-                for i in range(nd):
-                    s[b, j, i] = theta[i]
+                s[b, j] = theta
     q = out[tail + br : tail + br + nb]
-    for b in range(nb):
-        q[b] = vector[tail + br + b]
+    q[:] = vector[tail + br : tail + br + nb]
     cycle = int(np.rint(vector[n - 1]))  # RuleBank.unpack: int(round(v[-1]))
     act_avg = out[n : n + br].reshape((nb, nr))
     if not preloaded:
-        for k in range(br):
-            out[n + k] = activity[k]
+        out[n:n + br] = activity
     y = out[n + br : n + br + nb * nm].reshape((nb, nm))
     kd = out[n + br + nb * nm : n + br + nb * nm + nb]
 
@@ -252,7 +237,7 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
     psi = np.empty((nb, nr))  # Karnik-Mendel: the mean over outputs of psik
     kmb = np.empty(km_size(nb, nr, nm)) if km else kd[:0]  # Karnik-Mendel's scratch
     if km:
-        psik, _, _, _, _, _ = km_views(kmb, nb, nr, nm)
+        psik, _, _, _ = km_views(kmb, nb, nr, nm)
     # the consequents the output sees: W ξ̃, or (W + F) ξ̃ with the composite fit
     wt = np.empty((nb, nr, nw)) if composite else w
     vals = wt if np_ == 1 else np.zeros((nb, nr, nm))
@@ -358,8 +343,7 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
                 kk -= 1
                 change[b] = -1
             if grow[b]:
-                for k in range(nw):
-                    new_weight[k] = 0.0
+                new_weight[:] = 0.0
                 local = kk > 0 and (new_w != 0 or composite)
                 if local:
                     # the local consequent at x, from the whole bank as it is now (the
@@ -410,8 +394,7 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
                     else:
                         s[b, kk, i] = theta[i]
                     c[b, kk, i] = x[b, i]
-                for k in range(nw):
-                    w[b, kk, k] = new_weight[k]
+                w[b, kk] = new_weight
                 act[b, kk] = True
                 act_avg[b, kk] = 1.0 / (kk + 1)
                 change[b] = 1

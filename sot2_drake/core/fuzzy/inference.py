@@ -46,9 +46,8 @@ __all__ = ["ForwardPass", "RuleFiring", "activations", "memberships", "forward_p
            "network_output", "rule_firing"]
 
 
-def memberships(
-    x: np.ndarray, centers: np.ndarray, widths: np.ndarray, footprint: float | np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def memberships(x: np.ndarray, centers: np.ndarray, widths: np.ndarray,
+                footprint: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (27): lower and upper Gaussian memberships ``(μ_ij, μ̄_ij)``, each ``(B, R, d)``.
 
     ``μ̄ = exp(-½(x-c)²/(σ+Δσ)²)``, ``μ = exp(-½(x-c)²/(σ-Δσ)²)``; requires ``σ > Δσ``.
@@ -80,9 +79,8 @@ class RuleFiring:
     phi_upper: np.ndarray
 
 
-def _log_firing(
-    x: np.ndarray, c: np.ndarray, s: np.ndarray, active: np.ndarray, pm: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _log_firing(x: np.ndarray, c: np.ndarray, s: np.ndarray, active: np.ndarray,
+                pm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Log firing ``(B, 2, R)`` (branch 0 = upper, 1 = lower) and ``x - c`` ``(B, R, d)``."""
     diff = x[:, None, :] - c  # (B, R, d)
     d2 = diff * diff
@@ -94,10 +92,8 @@ def _log_firing(
 def _check_shapes(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> None:
     b, r, d = params._cache["shape"]
     if bank.centers.shape != (b, r, d):
-        raise ValueError(
-            f"bank shape {bank.centers.shape} does not match params (batch, max_rules, "
-            f"n_inputs) = {(b, r, d)}"
-        )
+        raise ValueError(f"bank shape {bank.centers.shape} does not match params (batch, "
+                         f"max_rules, n_inputs) = {(b, r, d)}")
     if x.shape != (b, d):
         raise ValueError(f"x must have shape {(b, d)}, got {x.shape}")
 
@@ -114,15 +110,8 @@ def rule_firing(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> RuleF
     with np.errstate(invalid="ignore", divide="ignore"):
         fn = _shifted_exp(logf, common=False)
         phi = fn / fn.sum(axis=-1, keepdims=True)
-    return RuleFiring(
-        log_lower=logf[:, 1],
-        log_upper=logf[:, 0],
-        shift=shift,
-        lower=f[:, 1],
-        upper=f[:, 0],
-        phi_lower=phi[:, 1],
-        phi_upper=phi[:, 0],
-    )
+    return RuleFiring(log_lower=logf[:, 1], log_upper=logf[:, 0], shift=shift, lower=f[:, 1],
+                      upper=f[:, 0], phi_lower=phi[:, 1], phi_upper=phi[:, 0])
 
 
 class ForwardPass(NamedTuple):
@@ -166,15 +155,8 @@ def _safe_ratio(a: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.divide(a, d, out=np.zeros_like(a), where=d > 0)
 
 
-def forward_pass(
-    c: np.ndarray,
-    s: np.ndarray,
-    w: np.ndarray,
-    active: np.ndarray,
-    q: np.ndarray,
-    x: np.ndarray,
-    params: FuzzyParameters,
-) -> ForwardPass:
+def forward_pass(c: np.ndarray, s: np.ndarray, w: np.ndarray, active: np.ndarray, q: np.ndarray,
+                 x: np.ndarray, params: FuzzyParameters) -> ForwardPass:
     """Eqs. (27)-(30) on raw arrays (the normalisation: the module docstring)."""
     cache = params._cache
     logf, diff = _log_firing(x, c, s, active, cache["pm"])
@@ -219,11 +201,9 @@ def network_output(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np
         return inference_kernel.output_kernel(
             *args, np.ascontiguousarray(bank.active, dtype=bool),
             np.ascontiguousarray(bank.q, dtype=float), np.ascontiguousarray(x),
-            params._cache["footprint"], int(inference_kernel.REDUCER_CODES[
-                params.type_reducer]))
-    return forward_pass(
-        bank.centers, bank.widths, bank.weights, bank.active, bank.q, x, params
-    ).y.copy()
+            params._cache["footprint"], inference_kernel.REDUCER_CODES[params.type_reducer])
+    return forward_pass(bank.centers, bank.widths, bank.weights, bank.active, bank.q, x,
+                        params).y.copy()
 
 
 def activations(bank: RuleBank, x: np.ndarray, params: FuzzyParameters) -> np.ndarray:

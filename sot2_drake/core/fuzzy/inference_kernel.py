@@ -29,23 +29,17 @@ def forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, use
 
     ``mode``: the reducer's code (:data:`REDUCER_CODES`). ``logf``/``f``: ``(B, 2, R)``
     (0 = upper, 1 = lower; ``f`` possibly shifted); ``coef``: ``(B, 2)`` q-factor
-    ``((1-q)/S̄, q/S)`` or Nie-Tan ``(1/S, 1/S)``; ``psi``: ``(B, R)`` (Karnik-Mendel: the
-    mean over outputs of its per-output activations); ``y``: ``(B, m)``; ``kmb``: the
-    Karnik-Mendel scratch (``type_reduction_kernel.km_views``; empty for the other reducers).
-    ``used``: no rule from this slot on is active, so their firing is zero without computing
-    it (the sums skip only exact zeros: the same bits); Karnik-Mendel always sees every slot.
-    """
+    ``((1-q)/S̄, q/S)`` or Nie-Tan ``(1/S, 1/S)``; ``psi``: ``(B, R)`` (Karnik-Mendel: the mean
+    over outputs); ``y``: ``(B, m)``; ``kmb``: the Karnik-Mendel scratch (``km_views``; empty
+    for the others). No rule from slot ``used`` on is active: their zero firing is not
+    computed (the sums skip only exact zeros: the same bits); Karnik-Mendel sees every slot."""
     nb, nr, nd = c.shape
     nm = w.shape[2]
     if mode == _KM or used > nr:
         used = nr
-    for b in range(nb):
-        for j in range(used, nr):
-            logf[b, 0, j] = -_INF
-            logf[b, 1, j] = -_INF
-            f[b, 0, j] = 0.0
-            f[b, 1, j] = 0.0
-            psi[b, j] = 0.0
+    logf[:, :, used:] = -_INF
+    f[:, :, used:] = 0.0
+    psi[:, used:] = 0.0
     # Type-1 (Δσ = 0): the lower branch is the upper one, bit for bit (the same operations on
     # the same numbers), so it is copied instead of computed a second time.
     type1 = True
@@ -150,9 +144,9 @@ def forward_upto(c, s, w, act, q, x, dsig, mode, logf, f, coef, psi, y, kmb, use
             for j in range(used):
                 psi[b, j] = (f[b, 0, j] + f[b, 1, j]) * inv
     if mode == _KM:  # the exact interval's midpoint; ψ for pruning: the mean over outputs
-        psik, up, qs, kmv, order, suf = km_views(kmb, nb, nr, nm)
+        psik, kmv, order, suf = km_views(kmb, nb, nr, nm)
         for b in range(nb):
-            km_network(f[b, 1], f[b, 0], w[b], y[b], psik[b], up[b], qs[b], kmv[b], order, suf)
+            km_network(f[b, 1], f[b, 0], w[b], y[b], psik[b], kmv[b], order, suf)
             for j in range(used):
                 psi[b, j] = mean_last(psik[b, j], nm)
         return

@@ -115,16 +115,12 @@ class InputMap:
     def evaluate(self, x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(features, signal, ξ) of every network, shaped (B, d), (B, m), (B, P − 1), from one
-        matrix product on z (q̈_d = 0 when not given)."""
-        n = self.num_joints
-        z = np.concatenate((x, x_d, np.zeros(n) if a_d is None else a_d))
-        values = self.matrix @ z
-        k = self.k_in
-        if self.whole_arm:
-            return (values[None, :k * n], values[None, k * n:(k + 1) * n],
-                    values[None, (k + 1) * n:])
-        table = values.reshape(n, -1)
-        return table[:, :k], table[:, k:k + 1], table[:, k + 1:]
+        matrix product on z (q̈_d = 0 when not given): :func:`form_inputs` without its checks
+        (empty arrays for a state that is not finite)."""
+        zeros = np.zeros(self.num_joints)
+        return form_inputs(np.asarray(x, dtype=float), x_d,
+                           zeros if a_d is None else np.asarray(a_d, dtype=float),
+                           self.matrix, self.k_in, self.whole_arm, zeros, zeros, False)[:3]
 
     def realized(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """ξ of the motion (q, q̇, q̈) as if it were the reference (e = ė = s = 0)."""
@@ -132,10 +128,9 @@ class InputMap:
         return self.evaluate(state, state, a)[2]
 
 
-def form_inputs(
-    x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, matrix: np.ndarray, k_in: int,
-    whole_arm: bool, applied: np.ndarray, limits: np.ndarray, check_applied: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def form_inputs(x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, matrix: np.ndarray, k_in: int,
+                whole_arm: bool, applied: np.ndarray, limits: np.ndarray, check_applied: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(features, signal, ξ, status): what
     :func:`sot2_drake.core.fuzzy.inputs_kernel.form_inputs` computes, in NumPy (the matrix
     product by BLAS, so rows with more than two non-zero entries can differ in the last bit)."""

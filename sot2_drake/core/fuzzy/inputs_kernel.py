@@ -22,10 +22,9 @@ __all__ = ["AVAILABLE", "RUNNING", "SATURATED", "CUT_OFF", "NON_FINITE", "form_i
 
 
 
-def form_inputs(
-    x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, matrix: np.ndarray, k_in: int,
-    whole_arm: bool, applied: np.ndarray, limits: np.ndarray, check_applied: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def form_inputs(x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, matrix: np.ndarray, k_in: int,
+                whole_arm: bool, applied: np.ndarray, limits: np.ndarray, check_applied: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(features, signal, ξ, status) of every network from ``matrix`` @ [x, x_d, q̈_d].
 
     ``matrix``: (rows, 5n) float64, C order: whole arm, kind-major rows (k_in antecedent kinds,

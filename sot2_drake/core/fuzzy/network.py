@@ -1,9 +1,6 @@
-"""The fuzzy network's shared types: the rule bank, the inference parameters, the cycle's result.
-
-Used alike by the NumPy references (:mod:`sot2_drake.core.fuzzy.inference`,
-:mod:`sot2_drake.core.fuzzy.cycle`) and the compiled kernels, which therefore never import
-each other's types. The conventions (compacted rules, the batch axis, the width floor) are
-described in :mod:`sot2_drake.core.fuzzy.inference`.
+"""The fuzzy network's shared types: the rule bank, the inference parameters, the cycle's result,
+used alike by the NumPy references and the compiled kernels (the conventions: the
+:mod:`sot2_drake.core.fuzzy.inference` docstring).
 """
 
 from __future__ import annotations
@@ -56,28 +53,16 @@ class RuleBank:
     cycle: int = 0
 
     @classmethod
-    def empty(
-        cls,
-        batch: int,
-        max_rules: int,
-        n_inputs: int,
-        n_outputs: int,
-        q: float | np.ndarray = 0.5,
-        width: float | np.ndarray = 1.0,
-    ) -> RuleBank:
+    def empty(cls, batch: int, max_rules: int, n_inputs: int, n_outputs: int,
+              q: float | np.ndarray = 0.5, width: float | np.ndarray = 1.0) -> RuleBank:
         """A bank with no active rule; inactive rows get zero centres/weights and ``width``."""
         widths = np.empty((batch, max_rules, n_inputs))
         widths[...] = np.asarray(width, dtype=float)
         q_arr = np.empty(batch)
         q_arr[...] = np.asarray(q, dtype=float)
-        return cls(
-            centers=np.zeros((batch, max_rules, n_inputs)),
-            widths=widths,
-            weights=np.zeros((batch, max_rules, n_outputs)),
-            active=np.zeros((batch, max_rules), dtype=bool),
-            q=q_arr,
-            cycle=0,
-        )
+        return cls(np.zeros((batch, max_rules, n_inputs)), widths,
+                   np.zeros((batch, max_rules, n_outputs)),
+                   np.zeros((batch, max_rules), dtype=bool), q_arr, 0)
 
     @property
     def num_rules(self) -> np.ndarray:
@@ -86,14 +71,8 @@ class RuleBank:
 
     def copy(self) -> RuleBank:
         """A deep copy (no shared arrays)."""
-        return RuleBank(
-            self.centers.copy(),
-            self.widths.copy(),
-            self.weights.copy(),
-            self.active.copy(),
-            self.q.copy(),
-            int(self.cycle),
-        )
+        return RuleBank(self.centers.copy(), self.widths.copy(), self.weights.copy(),
+                        self.active.copy(), self.q.copy(), int(self.cycle))
 
     @staticmethod
     def state_size(batch: int, max_rules: int, n_inputs: int, n_outputs: int) -> int:
@@ -102,37 +81,20 @@ class RuleBank:
 
     def pack(self) -> np.ndarray:
         """Flat float vector: centres, widths, weights, active (0/1), q, cycle (lossless)."""
-        return np.concatenate(
-            (
-                self.centers.ravel(),
-                self.widths.ravel(),
-                self.weights.ravel(),
-                self.active.ravel().astype(float),
-                self.q.ravel(),
-                (float(self.cycle),),
-            )
-        )
+        return np.concatenate((self.centers.ravel(), self.widths.ravel(), self.weights.ravel(),
+                               self.active.ravel().astype(float), self.q.ravel(),
+                               (float(self.cycle),)))
 
     @classmethod
-    def unpack(
-        cls,
-        vector: np.ndarray,
-        batch: int,
-        max_rules: int,
-        n_inputs: int,
-        n_outputs: int,
-        copy: bool = True,
-    ) -> RuleBank:
-        """Inverse of :meth:`pack`.
-
-        With ``copy=True`` (the default) the result shares no memory with ``vector``; with
-        ``copy=False`` the float matrices are read-only views into it (no copy: the fast path
-        for :func:`step`, which never writes into its input bank).
-        """
+    def unpack(cls, vector: np.ndarray, batch: int, max_rules: int, n_inputs: int,
+               n_outputs: int, copy: bool = True) -> RuleBank:
+        """Inverse of :meth:`pack`. With ``copy=True`` (the default) the result shares no memory
+        with ``vector``; with ``copy=False`` the float matrices are read-only views into it (the
+        fast path of ``cycle.evolving_step``, which never writes into its input bank)."""
         v = np.asarray(vector, dtype=float).ravel()
         b, r, d, m = batch, max_rules, n_inputs, n_outputs
         brd, brm, br = b * r * d, b * r * m, b * r
-        size = 2 * brd + brm + br + b + 1
+        size = cls.state_size(b, r, d, m)
         if v.size != size:
             raise ValueError(f"vector must have length {size}, got {v.size}")
         if not copy:
@@ -145,15 +107,7 @@ class RuleBank:
         q = v[tail + br : tail + br + b]
         if copy:
             c, s, w, q = c.copy(), s.copy(), w.copy(), q.copy()
-        return cls(
-            centers=c,
-            widths=s,
-            weights=w,
-            active=v[tail : tail + br].reshape(b, r) > 0.5,
-            q=q,
-            cycle=int(round(float(v[-1]))),
-        )
-
+        return cls(c, s, w, v[tail : tail + br].reshape(b, r) > 0.5, q, int(round(float(v[-1]))))
 
 
 def _as_vector(value: Any, n: int, name: str) -> np.ndarray:
@@ -280,10 +234,8 @@ class FuzzyParameters:
         if np.any(dsig < 0):
             raise ValueError(f"footprint (Δσ) must be >= 0, got {dsig}")
         if np.any(dsig >= theta):
-            raise ValueError(
-                f"footprint (Δσ) must be < every initial_width, got footprint {dsig} and "
-                f"initial_width {theta}"
-            )
+            raise ValueError(f"footprint (Δσ) must be < every initial_width, got footprint "
+                             f"{dsig} and initial_width {theta}")
         check_ranges(
             self, ("min_width_margin", _finite_positive, "a finite number > 0"),
             ("q", lambda v: 0.0 <= v <= 1.0, "in [0, 1]"),
@@ -296,14 +248,12 @@ class FuzzyParameters:
             ("experience_scale", _finite_positive, "a finite number > 0"))
         floor = dsig + self.min_width_margin * theta
         if np.any(floor >= theta):
-            raise ValueError(
-                "min_width_margin too large: the width floor Δσ + margin·θ_M must stay below "
-                f"initial_width, got floor {floor} and initial_width {theta}"
-            )
+            raise ValueError("min_width_margin too large: the width floor Δσ + margin·θ_M must "
+                             f"stay below initial_width, got floor {floor} and initial_width "
+                             f"{theta}")
         if not (callable(self.index) or self.index in INDEX_READINGS):
-            raise ValueError(
-                f"index must be one of {INDEX_READINGS} or a callable, got {self.index!r}"
-            )
+            raise ValueError(f"index must be one of {INDEX_READINGS} or a callable, got "
+                             f"{self.index!r}")
         a1, a2 = self.alpha_grow, self.alpha_prune
         if not a1 < a2:
             raise ValueError(f"alpha_grow (α1) must be < alpha_prune (α2), got {a1!r} >= {a2!r}")
@@ -319,12 +269,9 @@ class FuzzyParameters:
         # same-shape NumPy operations are much cheaper than broadcasting ones on tiny arrays).
         b, r = int(self.batch), int(self.max_rules)
         pm = np.stack((dsig, -dsig))[:, None, :]  # ±Δσ for the (upper, lower) branches
-        constants = {
-            "theta": theta,
-            "footprint": dsig,
-            "floor": np.ascontiguousarray(np.broadcast_to(floor, (b, r, d))),
-            "pm": np.ascontiguousarray(np.broadcast_to(pm, (b, 2, r, d))),
-        }
+        constants = {"theta": theta, "footprint": dsig,
+                     "floor": np.ascontiguousarray(np.broadcast_to(floor, (b, r, d))),
+                     "pm": np.ascontiguousarray(np.broadcast_to(pm, (b, 2, r, d)))}
         for arr in constants.values():
             arr.flags.writeable = False
         self._cache.update(constants)
@@ -347,14 +294,8 @@ class FuzzyParameters:
 
     def new_bank(self) -> RuleBank:
         """An empty bank of the configured shape (inactive widths = ``θ_M``, q = ``self.q``)."""
-        return RuleBank.empty(
-            self.batch,
-            self.max_rules,
-            self.n_inputs,
-            self.n_outputs,
-            self.q,
-            self._cache["theta"],
-        )
+        return RuleBank.empty(self.batch, self.max_rules, self.n_inputs, self.n_outputs, self.q,
+                              self._cache["theta"])
 
 
 class PackedEvolvingResult(NamedTuple):

@@ -11,12 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from sot2_drake.core.fuzzy.composite import (
-    RESIDUAL_LEARNING,
-    fit_order,
-    global_slots,
-    new_covariance,
-)
+from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING, fit_order, new_covariance
 from sot2_drake.core.fuzzy.inference_kernel import REDUCER_CODES
 from sot2_drake.core.fuzzy.network import (
     FuzzyParameters,
@@ -138,19 +133,13 @@ class EvolvingParameters:
         return RuleBank.empty(base.batch, base.max_rules, base.n_inputs, self.weight_width,
                               base.q, base._cache["theta"])
 
-    def state_size(self) -> int:
-        base = self.base
-        return RuleBank.state_size(base.batch, base.max_rules, base.n_inputs, self.weight_width)
-
     @property
     def global_slots(self) -> int:
-        """G: 1 with a global fit (``global_local_rls``, ``local_global_rls``: its slot after
-        the R rules' in the covariances and fits), else 0."""
-        return global_slots(self.residual_learning)
+        """G: 1 with a global fit (its slot after the R rules'), else 0."""
+        return 1 if fit_order(self.residual_learning) else 0
 
     def new_covariance(self) -> np.ndarray:
-        """The covariances of an empty bank for ``residual_learning``: ``(B, R+G, P, P)``,
-        each ``initial_covariance`` × I."""
+        """The covariances of an empty bank: ``(B, R+G, P, P)``, each p0 × I."""
         base = self.base
         one = new_covariance(self.n_regressors, self.initial_covariance)
         slots = base.max_rules + self.global_slots

@@ -30,9 +30,8 @@ __all__ = ["AVAILABLE", "evolving_period", "plain_period", "warm_up"]
 
 def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, memory,
             cuts):
-    """:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` and whether the learning
-    freezes: saturated, or cut off while the last output (``memory``'s y) was not zero; ξ a
-    fresh ``(B, 0)`` array without regressors."""
+    """``form_inputs`` and whether the learning freezes: saturated, or cut off while the last
+    output (``memory``'s y) was not zero; ξ a fresh ``(B, 0)`` array without regressors."""
     features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
                                                limits, check_applied)
     frozen = status == inputs_kernel.SATURATED
@@ -96,11 +95,9 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
 
 def plain_period(x, x_d, a_d, applied, check_applied, memory, matrix, k_in, whole_arm, limits,
                  options, vectors, cuts):
-    """:func:`evolving_period` without the residual fit, in place: ``memory`` (Drake's update
-    buffer, which holds the current memory on entry) becomes the next one. The cycle reads the
-    bank's mask, q and cycle count before it writes any of them, and nothing else of the
-    current memory after it starts writing, so no copy is needed; fewer arguments than
-    :func:`evolving_period`, for the period's call cost (the paper preset's case)."""
+    """:func:`evolving_period` without the residual fit (the paper preset's case: fewer
+    arguments, for the call's cost), in place: ``memory`` becomes the next one (the cycle reads
+    the bank's mask, q and cycle count before it writes any of them, and nothing else)."""
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
                                                    applied, limits, check_applied, memory, cuts)
     if status == inputs_kernel.NON_FINITE:

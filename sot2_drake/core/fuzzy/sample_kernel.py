@@ -20,12 +20,9 @@ def sample_step(memory: np.ndarray, x: np.ndarray, inputs2: np.ndarray, xi2: np.
                 ) -> bool:
     """Writes the sampler's new memory into ``new`` and, when there is a sample, its stack
     ``[q, q̇_mid, Δq̇/h, τ_applied, inputs, ξ]`` (filtered when ``filtered``) into ``stack``;
-    returns whether there is one. The memory layout and every operation are those of
-    :meth:`~sot2_drake.core.fuzzy.sample.ResidualSampler.step`; ``inputs2``/``xi2`` the
-    networks' (B, ·) arrays, C order. With ``realized`` (rows, 5n) non-empty, the stack's ξ is
-    the realized motion's, ``realized`` @ [q, q̇_mid, q, q̇_mid, Δq̇/h] of the stack's (filtered)
-    motion: the rows of ξ in the compensator's input matrix, in ξ's flat order (a sequential
-    sum, as :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` computes them)."""
+    returns whether there is one (``inputs2``/``xi2``: the networks' (B, ·) arrays). With
+    ``realized`` (rows, 5n) non-empty, the stack's ξ is ``realized`` @ [q, q̇_mid, q, q̇_mid,
+    Δq̇/h] of the stack's (filtered) motion (a sequential sum, as ``form_inputs``)."""
     inputs, xi = inputs2.ravel(), xi2.ravel()
     width, regressors = inputs.size, xi.size
     velocity, position = 1 + n, 1 + 2 * n

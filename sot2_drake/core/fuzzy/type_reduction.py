@@ -20,9 +20,8 @@ from sot2_drake.core.fuzzy.network import KM_TIE, TYPE_REDUCERS
 __all__ = ["interval_of", "karnik_mendel_interval", "km_core", "type_reduce"]
 
 
-def km_core(
-    fl: np.ndarray, fu: np.ndarray, w: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def km_core(fl: np.ndarray, fu: np.ndarray, w: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Exact KM by enumerating the R+1 switch points of each output.
 
     ``fl, fu``: ``(..., R)``; ``w``: ``(..., R, m)``. Returns ``y_l, y_r`` ``(..., m)``, the
@@ -90,33 +89,18 @@ def interval_of(core: Callable, f_lower: np.ndarray, f_upper: np.ndarray,
     return (y_l[..., 0], y_r[..., 0]) if single else (y_l, y_r)
 
 
-def karnik_mendel_interval(
-    f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact Karnik-Mendel centroid interval ``[y_l, y_r]`` (the type reducer option of (29)).
-
-    ``y_l = min`` and ``y_r = max`` of ``Σ_j θ_j ω_j / Σ_j θ_j`` over ``θ_j ∈ [f_j, f̄_j]``,
-    found by sorting the consequents and enumerating all ``R+1`` switch points (exact).
-
-    Args:
-        f_lower: ``(..., R)`` lower firing levels ``f_j >= 0`` (unnormalised).
-        f_upper: ``(..., R)`` upper firing levels ``f̄_j >= f_j``.
-        consequents: ``(..., R, m)`` rule consequents, or ``(..., R)`` for a single output.
-
-    Returns:
-        ``(y_l, y_r)``, each ``(..., m)`` (or ``(...)`` for single-output consequents); NaN
-        where every firing level is zero.
-    """
+def karnik_mendel_interval(f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact Karnik-Mendel centroid interval ``[y_l, y_r]`` (the type reducer option of (29)):
+    ``min`` and ``max`` of ``Σ_j θ_j ω_j / Σ_j θ_j`` over ``θ_j ∈ [f_j, f̄_j]`` (:func:`km_core`)
+    for ``(..., R)`` unnormalised firing levels ``0 <= f_j <= f̄_j`` and ``(..., R, m)``
+    consequents (or ``(..., R)``: one output). ``(y_l, y_r)`` each ``(..., m)`` (or ``(...)``),
+    NaN where every firing level is zero."""
     return interval_of(lambda fl, fu, w: km_core(fl, fu, w)[:2], f_lower, f_upper, consequents)
 
 
-def type_reduce(
-    f_lower: np.ndarray,
-    f_upper: np.ndarray,
-    weights: np.ndarray,
-    q: float | np.ndarray = 0.5,
-    reducer: str = "q_factor",
-) -> np.ndarray:
+def type_reduce(f_lower: np.ndarray, f_upper: np.ndarray, weights: np.ndarray,
+                q: float | np.ndarray = 0.5, reducer: str = "q_factor") -> np.ndarray:
     """Eqs. (29)-(30): type-reduced output ``(B, m)`` from unnormalised firing ``(B, R)``.
 
     ``"q_factor"``: ``y = (1-q) Σ ω φ̄ + q Σ ω φ``; ``"nie_tan"``:

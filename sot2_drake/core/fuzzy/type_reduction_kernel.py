@@ -49,37 +49,28 @@ def _before(a, b):
 @_jit
 def km_size(nb, nr, nm):
     """Floats of the scratch buffer :func:`km_views` lays out for ``B`` networks."""
-    return 5 * nb * nr * nm + 4 * nb * nm + nr + 5 * (nr + 1)
+    return nb * nr * nm + 2 * nb * nm + nr + 5 * (nr + 1)
 
 
 @_inline
 def km_views(buf, nb, nr, nm):
-    """Views of ``buf`` (:func:`km_size` floats): ``psik`` ``(B, R, m)`` the activations;
-    ``up`` ``(B, 2, R, m)`` 1.0 where a rule takes f̄ at the left (0) / right (1) switch
-    point; ``qs`` ``(B, 2, R, m)`` its ``θ_j/Σθ`` there; ``kmv`` ``(B, m, 4)``
-    ``(y_l, y_r, d_l, d_r)``; the sort and suffix scratch."""
+    """Views of ``buf`` (:func:`km_size` floats): ``psik`` ``(B, R, m)`` the activations,
+    ``kmv`` ``(B, m, 2)`` the intervals ``(y_l, y_r)``, the sort and suffix scratch."""
     a = nb * nr * nm
+    b = a + 2 * nb * nm
     psik = buf[:a].reshape((nb, nr, nm))
-    up = buf[a : 3 * a].reshape((nb, 2, nr, nm))
-    qs = buf[3 * a : 5 * a].reshape((nb, 2, nr, nm))
-    b = 5 * a + 4 * nb * nm
-    kmv = buf[5 * a : b].reshape((nb, nm, 4))
+    kmv = buf[a:b].reshape((nb, nm, 2))
     order = buf[b : b + nr]
     suf = buf[b + nr : b + nr + 5 * (nr + 1)].reshape((5, nr + 1))
-    return psik, up, qs, kmv, order, suf
+    return psik, kmv, order, suf
 
 
 @_inline
-def km_network(fl, fu, w, y, psik, up, qs, kmv, order, suf):
+def km_network(fl, fu, w, y, psik, kmv, order, suf):
     """Karnik–Mendel type reduction of one network (the ``karnik_mendel`` branch of
-    :func:`~sot2_drake.core.fuzzy.inference.forward_pass`), per output υ:
-
-    * ``kmv[υ] = (y_l, y_r, d_l, d_r)``: the interval (NaN where every firing is zero) and
-      the denominators ``Σθ`` at the chosen switch points;
-    * ``y[υ] = (y_l + y_r)/2`` (0 where every firing is zero);
-    * ``qs[0, j, υ] = θˡ_j/d_l``, ``qs[1, j, υ] = θʳ_j/d_r`` (0 unless ``d > 0``),
-      ``psik[j, υ]`` their mean, ``up[0|1, j, υ]`` 1.0 where ``θ_j = f̄_j`` there.
-
+    :func:`~sot2_drake.core.fuzzy.inference.forward_pass`), per output υ: ``kmv[υ] = (y_l, y_r)``
+    (NaN where every firing is zero), ``y[υ] = (y_l + y_r)/2`` (0 there) and ``psik[j, υ] =
+    ½(θˡ_j/d_l + θʳ_j/d_r)`` (each 0 unless its ``d = Σθ > 0``) at the chosen switch points.
     ``fl, fu``: ``(R,)`` lower and upper firing levels; ``w``: ``(R, m)`` consequents;
     ``order`` ``(R,)`` and ``suf`` ``(5, R+1)``: float scratch (the rules by consequent, the
     suffix sums of f, f̄, fω, f̄ω, the sorted consequents).
@@ -185,15 +176,9 @@ def km_network(fl, fu, w, y, psik, up, qs, kmv, order, suf):
             ql = (fu[j] if ul else fl[j]) / den_bl if den_bl > 0 else 0.0
             qr = (fu[j] if ur else fl[j]) / den_br if den_br > 0 else 0.0
             psik[j, v] = 0.5 * (ql + qr)
-            qs[0, j, v] = ql
-            qs[1, j, v] = qr
-            up[0, j, v] = 1.0 if ul else 0.0
-            up[1, j, v] = 1.0 if ur else 0.0
         y[v] = 0.5 * (best_l + best_r) if math.isfinite(best_l) else 0.0
         kmv[v, 0] = best_l
         kmv[v, 1] = best_r
-        kmv[v, 2] = den_bl
-        kmv[v, 3] = den_br
 
 
 @_jit
@@ -228,18 +213,17 @@ def mean_last(a, n):
 def _intervals(fl, fu, w, y_l, y_r, buf):
     nb, nr = fl.shape
     nm = w.shape[2]
-    psik, up, qs, kmv, order, suf = km_views(buf, 1, nr, nm)
+    psik, kmv, order, suf = km_views(buf, 1, nr, nm)
     y = np.empty(nm)
     for b in range(nb):
-        km_network(fl[b], fu[b], w[b], y, psik[0], up[0], qs[0], kmv[0], order, suf)
+        km_network(fl[b], fu[b], w[b], y, psik[0], kmv[0], order, suf)
         for v in range(nm):
             y_l[b, v] = kmv[0, v, 0]
             y_r[b, v] = kmv[0, v, 1]
 
 
-def karnik_mendel_interval(
-    f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def karnik_mendel_interval(f_lower: np.ndarray, f_upper: np.ndarray, consequents: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
     """The compiled :func:`sot2_drake.core.fuzzy.type_reduction.karnik_mendel_interval`: the
     same arguments, the same result, the same numbers."""
     if not AVAILABLE:
