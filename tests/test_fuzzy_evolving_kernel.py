@@ -313,7 +313,7 @@ def test_read_only_lists_flat_and_integer_inputs():
         ref = evolving_step_packed(*args, ref_p)
         assert_same(ref, evolving_step_packed(*args, ker_p), ref_p,
                     bounds(ref_p, (args[0], ref.vector), *args[2:]))
-    with pytest.raises(ValueError, match="x must have 3 entries"):
+    with pytest.raises(ValueError, match="x must have shape"):
         evolving_step_packed(vector, activity, np.zeros(4), np.zeros(2), np.zeros(1), ker_p)
     with pytest.raises(ValueError, match="packed vector"):
         evolving_step_packed(vector[:-1], activity, np.zeros((1, 3)), np.zeros((1, 2)),

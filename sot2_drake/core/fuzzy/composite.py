@@ -24,16 +24,13 @@ rule starts at P = p0 I and F = the network's local fit at its centre; the weigh
 leakage act on W only. Each rule fits its own region, so a rule added later does not disturb
 what the others learnt, and the bank converges to the local least-squares fit of the residual.
 
-**A global part** (hierarchical local model networks, Nelles 2001 §14): one more consequent
-F_0, shared by every rule, fitted by plain RLS (forgetting ``global_forgetting`` λ_0, the same
-trace cap) and stored as one more slot after the R rules' (``(B, R+1, …)``; no rule ever shifts
-into or out of it): c_j = (W_j + F_0 + F_j) ξ̃. ``global_local_rls`` fits F_0 to r̂ on every
-sample and the rules' F_j to what it leaves, r̂ − F_0ᵀ z: a global change of the arm (a payload)
-is followed everywhere at once, at the rate of λ_0. ``local_global_rls`` reverses the cascade:
-the F_j fit r̂ itself (as with ``local_rls``) and F_0 what the bank's prediction leaves,
-r̂ − Σ_j a_j F_jᵀ z, so the better the bank has learnt a region, the less F_0 must follow
-there. With normalised firing Σ_j φ_j = 1 the span is the local rules' alone: F_0 changes the
-learning, not what the bank can represent.
+**A global part** (hierarchical local model networks, Nelles 2001 §14; why:
+``docs/fuzzy.md``): one more consequent F_0, shared by every rule, fitted by plain RLS
+(forgetting ``global_forgetting`` λ_0, the same trace cap) and stored as one more slot after the
+R rules' (``(B, R+1, …)``; no rule ever shifts into or out of it): c_j = (W_j + F_0 + F_j) ξ̃.
+``global_local_rls`` fits F_0 to r̂ and the rules' F_j to what it leaves, r̂ − F_0ᵀ z;
+``local_global_rls`` the F_j to r̂ and F_0 to what the bank's prediction leaves,
+r̂ − Σ_j a_j F_jᵀ z.
 """
 
 from __future__ import annotations
@@ -49,7 +46,7 @@ RESIDUAL_LEARNING = ("none", "local_rls", "global_local_rls", "local_global_rls"
 """The σ-driven law alone, plus the per-rule fit, and the two cascades with a global part."""
 
 GLOBAL_FIRST, LOCAL_FIRST = 1, 2
-"""The order of the two fits (:func:`fit_order`): which one fits r̂ and which the remainder."""
+"""The order of the two fits (:func:`fit_order`)."""
 
 MIN_ACTIVATION = 1e-6
 """A rule whose firing at the sample is below this is not updated (nor forgotten)."""

@@ -82,8 +82,8 @@ def _local_rls(fit, cov, act, psi, xis, target, scale, forgetting, cap, nr):
 
 @_jit
 def _slot_prediction(fit, b, j, v, xis, scale, nm):
-    """Slot j's fitted output υ at ξ̃: ``einsum('bp,bpm->bm', z, F_j·scale)``, a sequential sum
-    over p with z_0 = 1/scale_0, as the reference computes it."""
+    """Slot j's fitted output υ at ξ̃ (``einsum('bp,bpm->bm', z, F_j·scale)`` of the reference,
+    a sequential sum over p with z_0 = 1/scale_0)."""
     acc = (1.0 / scale[0]) * (fit[b, j, v] * scale[0])
     for p in range(1, scale.shape[0]):
         acc = acc + (xis[b, p - 1] / scale[p]) * (fit[b, j, p * nm + v] * scale[p])

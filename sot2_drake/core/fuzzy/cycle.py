@@ -112,7 +112,7 @@ def rule_index(num_rules: np.ndarray | int, cycles: float, rho2: np.ndarray | fl
 
 
 class EvolvingResult(NamedTuple):
-    """One cycle's result: the new bank and activity, the output, the index and the change."""
+    """:func:`evolving_step`'s result: the new bank and activity, the output, k_d, the change."""
 
     bank: RuleBank
     activity: np.ndarray
@@ -125,11 +125,13 @@ class EvolvingResult(NamedTuple):
     """``(B, R+G, P·m)`` the fitted consequents (the global one in slot R), likewise."""
 
 
-def _shaped(name: str, value: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``value`` as a float array of ``shape`` (``reshape`` semantics), or ValueError naming it."""
-    arr = np.asarray(value, dtype=float)
-    if arr.size != shape[0] * shape[1]:
-        raise ValueError(f"{name} must have shape {shape}, got shape {arr.shape}")
+def _shaped(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a C-contiguous float array of ``shape`` (``reshape`` semantics), or
+    ValueError naming it."""
+    arr = np.ascontiguousarray(value, dtype=float)
+    if arr.size != math.prod(shape):
+        raise ValueError(f"{name} must have shape {shape} ({math.prod(shape)} entries), got "
+                         f"shape {arr.shape}")
     return arr.reshape(shape)
 
 
@@ -434,27 +436,6 @@ def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | 
     return None if layout is None else layout[:3]
 
 
-def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):
-    """The arguments as float64 C arrays of the kernel's dimensions (``reshape`` semantics,
-    as the NumPy reference), or ``ValueError`` naming the one that does not fit."""
-    base = params.base
-    b, r, d = base._cache["shape"]
-    m, p = base.n_outputs, params.n_regressors
-    out = []
-    wanted = [("vector", vector, (-1,)), ("activity", activity, (b * r,)), ("x", x, (b, d)),
-              ("sigma", sigma, (b, m))]
-    if p > 1:
-        wanted.append(("xi", xi, (b, p - 1)))
-    for name, value, shape in wanted:
-        arr = np.ascontiguousarray(value, dtype=float)
-        try:
-            out.append(arr.reshape(shape))
-        except ValueError:
-            raise ValueError(f"{name} must have {math.prod(shape)} entries (shape {shape}), "
-                             f"got shape {arr.shape}") from None
-    return out
-
-
 def _packed_step(vector: np.ndarray, activity: np.ndarray, x: np.ndarray, sigma: np.ndarray,
                  xi: np.ndarray, params: Any, frozen: bool = False, composite: Any = None
                  ) -> PackedEvolvingResult | None:
@@ -485,9 +466,11 @@ def _packed_step(vector: np.ndarray, activity: np.ndarray, x: np.ndarray, sigma:
         change = evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen,
                                       options, vectors, *extra, has_target)
     except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
-        args = _converted(params, vector, activity, x, sigma, xi)
-        if empty is not None:
-            args.append(empty)
+        b, r, d = params.base._cache["shape"]
+        args = [np.ascontiguousarray(vector, dtype=float).reshape(-1),
+                _shaped("activity", activity, (b * r,)), _shaped("x", x, (b, d)),
+                _shaped("sigma", sigma, shape_y),
+                empty if empty is not None else _shaped("xi", xi, (b, params.n_regressors - 1))]
         change = evolving_kernel_into(out, False, *args, bool(frozen), options, vectors, *extra,
                                       has_target)
     n, n_act, n_y, n_kd, n_rules, n_cov = cuts[:6].tolist()

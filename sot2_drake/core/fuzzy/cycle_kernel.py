@@ -39,8 +39,8 @@ _INF = math.inf
 
 @_jit
 def _consequents(w, xi, np_, nm, vals, used):
-    """``c_jυ = Σ_p W_{j,p,υ} ξ̃_p`` into ``vals`` ``(B, R, m)`` (``einsum('brpm,bp->brm')``:
-    a sequential sum over p, ξ̃_0 = 1), for the slots before ``used``."""
+    """``c_jυ = Σ_p W_{j,p,υ} ξ̃_p`` into ``vals`` ``(B, R, m)`` for the slots before ``used``
+    (``einsum('brpm,bp->brm')``: a sequential sum over p, ξ̃_0 = 1)."""
     nb = w.shape[0]
     for b in range(nb):
         for j in range(used):
@@ -76,8 +76,8 @@ def _delete(c, s, w, act, act_avg, b, victim, theta, cov, fit, composite):
 
 @_jit
 def _sum_fits(w, fit, ng, wt, used):
-    """``wt = W + F`` per rule, ``+ F_0`` (the global slot R) with ``ng`` (as the reference:
-    ``(w + fit) + F_0``), for the slots before ``used``."""
+    """``wt = (W + F) + F_0`` per rule (F_0: the global slot R, with ``ng``), as the reference
+    sums them, for the slots before ``used``."""
     nb, nr, nw = w.shape
     for b in range(nb):
         for j in range(used):

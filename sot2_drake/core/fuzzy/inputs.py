@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from sot2_drake.core.checks import per_joint
+from sot2_drake.core.fuzzy.network import check_choices
 from sot2_drake.core.tracking_signals import signal_matrix
 
 __all__ = ["CUT_OFF", "INPUT_KINDS", "LEARNING_SIGNALS", "NEEDS_ACCELERATION",
@@ -85,10 +86,8 @@ class InputMap:
         self.num_joints, self.structure = n, structure
         self.inputs = check_kinds("inputs", inputs)
         self.regressors = check_kinds("consequent_inputs", regressors)
-        if learning_signal not in LEARNING_SIGNALS:
-            raise ValueError(
-                f"learning_signal must be one of {LEARNING_SIGNALS}, got {learning_signal!r}")
         self.learning_signal = learning_signal
+        check_choices(self, ("learning_signal", LEARNING_SIGNALS))
         signal = "s" if learning_signal == "sliding_surface" else "e"
         kinds = {*self.inputs, *self.regressors, signal}
         self.needs_acceleration = bool(kinds & set(NEEDS_ACCELERATION))

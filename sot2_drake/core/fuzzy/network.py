@@ -310,9 +310,9 @@ class PackedEvolvingResult(NamedTuple):
     change: np.ndarray
     num_rules: np.ndarray
     covariance: np.ndarray | None = None
-    """``(B·R·P·P,)`` the rules' covariances with ``residual_learning`` (else None)."""
+    """``(B·(R+G)·P·P,)`` the covariances with ``residual_learning`` (else None)."""
     fit: np.ndarray | None = None
-    """``(B·R·P·m,)`` the rules' fitted consequents with ``residual_learning`` (else None)."""
+    """``(B·(R+G)·P·m,)`` the fitted consequents, likewise."""
 
 
 def numba_available() -> bool:

@@ -46,16 +46,15 @@ class EvolvingParameters:
         n_regressors: P, the consequent terms including the constant (1 = constant
             consequents, the paper); regressor_scale: ``(P-1,)`` typical magnitude of each
             regressor (scales its weight bound), ones by default.
-        growth, novelty_threshold (in (0, 1)), width_overlap (κ >= 0; 0: θ_M); pruning,
-            activity_window (W cycles), prune_threshold; new_rule_weight; weight_rate,
-            weight_sharing (β in [0, 1]); leakage (per cycle, in [0, 1)),
-            leakage_modification; weight_limit (L, per output ``(m,)`` or scalar, > 0, inf for
-            none); dead_zone (max|σ|, the unit of σ).
+        growth, pruning, new_rule_weight, weight_rate, leakage_modification: the choices;
+            novelty_threshold in (0, 1), width_overlap κ >= 0 (0: θ_M), activity_window W
+            (cycles), prune_threshold, weight_sharing β in [0, 1], leakage (per cycle, in
+            [0, 1)), weight_limit L (per output ``(m,)`` or scalar, > 0, inf for none),
+            dead_zone (on max|σ|, the unit of σ): their parameters.
         residual_learning, forgetting, initial_covariance, global_forgetting: the composite
             fit (:mod:`~sot2_drake.core.fuzzy.composite`), its λ, p0 and λ_0;
             residual_regressors, residual_filter (τ, s): how the controller forms its samples
-            (:class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`; the cycle does not read
-            them).
+            (:class:`~sot2_drake.core.fuzzy.sample.ResidualSampler`; not read by the cycle).
     """
 
     base: FuzzyParameters
@@ -177,10 +176,8 @@ NEW_WEIGHT_CODES = {"error": 0, "output_plus_error": 1, "output": 2}
 
 
 def cycle_options(params: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The compiled cycle's options for ``params``: the named record
-    (:data:`OPTIONS`, one element) and the vectors beside
-    it (:func:`~sot2_drake.core.fuzzy.cycle_kernel.option_vectors`' order), both read-only;
-    the one place that writes them."""
+    """The compiled cycle's options for ``params``, read-only: the named record (:data:`OPTIONS`,
+    one element) and the vectors beside it (``cycle_kernel.option_vectors``' order)."""
     base = params.base
     cache = base._cache
     b, r, d = cache["shape"]

@@ -64,14 +64,13 @@ def evolving_period(
     form: Callable[..., tuple], sampler: ResidualSampler | None = None,
     inverse_dynamics: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[int, np.ndarray]:
-    """One period: the inputs (``form``: :func:`~sot2_drake.core.fuzzy.inputs.form_inputs` or
-    its compiled twin), the last period's residual sample (``sampler`` and the controller
-    model's ``inverse_dynamics``, (q, q̇, q̈) → τ), one cycle
-    (:func:`~sot2_drake.core.fuzzy.cycle.evolving_step_packed`); returns ``(status, change)``
-    and writes the next learning memory into ``new_memory`` (which may be ``memory`` itself;
-    nothing when ``status`` is ``NON_FINITE``). ``applied``: the torque reaching the arm (None:
-    no value), checked against ``limits`` when ``check_applied`` (saturated or cut off freezes
-    the learning: a cut-off only while the last output was not zero)."""
+    """One period: the inputs (``form``: ``inputs.form_inputs`` or its compiled twin), the last
+    period's residual sample (``sampler``, the model's ``inverse_dynamics`` (q, q̇, q̈) → τ), one
+    cycle (``cycle.evolving_step_packed``); returns ``(status, change)`` and writes the next
+    memory into ``new_memory`` (which may be ``memory``; nothing when ``status`` is
+    ``NON_FINITE``). ``applied`` (None: no value) is checked against ``limits`` when
+    ``check_applied``: saturated, or cut off while the last output was not zero, freezes the
+    learning."""
     check = check_applied and applied is not None
     torque = applied if check else np.zeros(a_d.size)
     features, signal, xi, status = form(x, x_d, a_d, inputs.matrix, inputs.k_in,

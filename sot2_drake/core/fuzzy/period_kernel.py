@@ -1,15 +1,13 @@
 """The compensator's whole period in one compiled call: the twin of
 :func:`sot2_drake.core.fuzzy.period.evolving_period` (whose module lays out the learning memory).
 
-The inputs (:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs`), with the residual fit
-the last period's sample (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`) and its
-residual r̂ = τ_applied − model(q, q̇_mid, q̈)
-(:func:`~sot2_drake.core.inverse_dynamics_kernel.packed_inverse_dynamics`), then the cycle
-(``cycle_kernel.evolving_kernel_into``): the same compiled functions the separate steps run, so
-the same results to the last bit, in one call instead of five (docs/performance.md). The next
-memory is written in Drake's discrete-update buffer, which Drake fills with the current state
-before every discrete update (``LeafSystem``'s ``DispatchDiscreteVariableUpdateHandler``): no
-allocation, no copy of the covariances.
+The inputs, with the residual fit the last period's sample and its residual
+r̂ = τ_applied − model(q, q̇_mid, q̈) (``packed_inverse_dynamics``), then the cycle
+(``evolving_kernel_into``): the compiled functions the separate steps run, so the same results
+to the last bit, in one call instead of five (docs/performance.md). The next memory is written
+in Drake's discrete-update buffer, which Drake fills with the current state before every
+discrete update (``LeafSystem``'s ``DispatchDiscreteVariableUpdateHandler``): no allocation,
+no copy of the covariances.
 """
 
 from __future__ import annotations

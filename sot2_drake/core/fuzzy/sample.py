@@ -1,20 +1,16 @@
 """The composite fit's samples, formed from what a controller measures each period: the NumPy
 reference of :mod:`sot2_drake.core.fuzzy.sample_kernel`.
 
-r̂ is a function of the motion that
-produced it, r = ΔH(q) q̈ + ΔC(q, q̇) q̇ + ΔG(q) + …, not of the reference: regressing it on the
-period's q̈_r, q̇_r (``residual_regressors: reference``) is an errors-in-variables fit, biased by
-q̈ − q̈_r = −ṡ (the loop's own ringing and lag), and that bias is what the fit carries in the
-first pass. ``realized`` regresses it on the same regressor kinds evaluated on the realized
-motion, as if it were the reference (q_d = q, q̇_d = q̇_mid, q̈_d = Δq̇/h: then q̇_r = q̇, q̈_r = q̈,
-e = ė = s = 0), and the output still evaluates the fit at the reference's regressors (the
-motion the controller asks for). **Filtered regression** (Slotine & Li 1989's filtered
-prediction error; Pan & Yu's composite learning): with ``residual_filter`` τ > 0 every sampled
-quantity u (q, q̇_mid, Δq̇/h, τ_applied, the antecedent inputs and, for ``reference``, ξ) passes
-the same second-order low-pass L(z) = [α/(1 − (1 − α) z⁻¹)]², α = h/(τ + h), and the target is
-r̂_f = L[τ_applied] − model(L[q], L[q̇], L[Δq̇/h]): for a locally constant consequent the filter
-commutes with the fit (L[F ξ] = F L[ξ]), while the white noise of Δq̇/h (a velocity noise
-divided by h) is cut by the two poles. τ = 0 is the unfiltered sample, exactly.
+``residual_regressors: realized`` regresses r̂ on the regressor kinds evaluated on the realized
+motion, as if it were the reference (q_d = q, q̇_d = q̇_mid, q̈_d = Δq̇/h: then q̇_r = q̇,
+q̈_r = q̈, e = ė = s = 0), not on the period's q̈_r, q̇_r (``reference``: an errors-in-variables
+fit, biased by q̈ − q̈_r = −ṡ; why: ``docs/fuzzy.md``); the output still evaluates the fit at
+the reference's regressors. **Filtered regression** (Slotine & Li 1989): with
+``residual_filter`` τ > 0 every sampled quantity u (q, q̇_mid, Δq̇/h, τ_applied, the antecedent
+inputs and, for ``reference``, ξ) passes the same second-order low-pass
+L(z) = [α/(1 − (1 − α) z⁻¹)]², α = h/(τ + h), and the target is
+r̂_f = L[τ_applied] − model(L[q], L[q̇], L[Δq̇/h]) (for a locally constant consequent the filter
+commutes with the fit, L[F ξ] = F L[ξ]). τ = 0 is the unfiltered sample, exactly.
 """
 
 from __future__ import annotations
@@ -48,9 +44,8 @@ class ResidualSampler:
 
     Args:
         num_joints: n; width: the antecedent inputs' size (B·d); regressors: ξ's size (B·(P−1)).
-        period: h (s). regressors_mode: one of :data:`RESIDUAL_REGRESSORS`; ``realized`` needs
-            ``realized`` below. filter_time: τ (s, >= 0; 0 = no filter). (Both as
-            :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters` checks them.)
+        period: h (s). regressors_mode (:data:`RESIDUAL_REGRESSORS`), filter_time (τ, s; 0: no
+            filter): as :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters` checks them.
         realized_rows: the compiled path (numba installed): ξ as rows over
             z = [q, q̇, q_d, q̇_d, q̈_d], in ξ's flat order (the compensator's input matrix), from
             which the kernel forms the realized regressors itself; None: the NumPy path.
@@ -80,8 +75,7 @@ class ResidualSampler:
 
     @property
     def realized_rows(self) -> np.ndarray:
-        """The compiled path's ξ rows over z (``(0, 5n)`` when ξ is not the realized motion's,
-        or on the NumPy path)."""
+        """The compiled path's ξ rows over z (``(0, 5n)``: none, or the NumPy path)."""
         return self._rows if self.compiled else np.zeros((0, 5 * self.n))
 
     def initial(self) -> np.ndarray:
@@ -136,8 +130,7 @@ class ResidualSampler:
     def _compiled_step(self, memory: np.ndarray, x: np.ndarray, inputs: np.ndarray,
                        xi: np.ndarray, applied: np.ndarray | None, inverse_dynamics: Any
                        ) -> tuple[np.ndarray, tuple | None]:
-        """:meth:`step` with the motion, the filter and the realized regressors in one compiled
-        call (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`)."""
+        """:meth:`step` in one compiled call (``sample_kernel.sample_step``)."""
         n, width, stack = self.n, self.width, self._stack
         new = np.empty(self.size)
         if not sample_kernel.sample_step(
