@@ -87,13 +87,8 @@ def experience_error(e: np.ndarray) -> np.ndarray:
     return 0.5 * np.vecdot(e, e)
 
 
-def rule_index(
-    num_rules: np.ndarray | int,
-    cycles: float,
-    rho2: np.ndarray | float,
-    index: str | IndexFunction = "ratio",
-    epsilon: float = 1e-12,
-) -> np.ndarray:
+def rule_index(num_rules: np.ndarray | int, cycles: float, rho2: np.ndarray | float,
+               index: str | IndexFunction = "ratio", epsilon: float = 1e-12) -> np.ndarray:
     """Eq. (33), the rule increase/decrease index ``k_d`` (NaN where ``K = 0``).
 
     ``"ratio"`` (default reading): ``k_d = ρ1 / (ρ1 + ρ2 + ε) ∈ [0, 1)``;
@@ -119,7 +114,7 @@ def rule_index(
 
 
 class EvolvingResult(NamedTuple):
-    """One cycle's result: the new bank and activity, the output, the index and the change."""
+    """:func:`evolving_step`'s result: the new bank and activity, the output, k_d, the change."""
 
     bank: RuleBank
     activity: np.ndarray
@@ -129,15 +124,16 @@ class EvolvingResult(NamedTuple):
     covariance: np.ndarray | None = None
     """``(B, R+G, P, P)`` with ``residual_learning`` (the composite sample's, updated)."""
     fit: np.ndarray | None = None
-    """``(B, R+G, P·m)`` the fitted consequents with ``residual_learning`` (updated; the
-    global fit in slot R with G = 1)."""
+    """``(B, R+G, P·m)`` the fitted consequents (the global one in slot R), likewise."""
 
 
-def _shaped(name: str, value: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``value`` as a float array of ``shape`` (``reshape`` semantics), or ValueError naming it."""
-    arr = np.asarray(value, dtype=float)
-    if arr.size != shape[0] * shape[1]:
-        raise ValueError(f"{name} must have shape {shape}, got shape {arr.shape}")
+def _shaped(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a C-contiguous float array of ``shape`` (``reshape`` semantics), or
+    ValueError naming it."""
+    arr = np.ascontiguousarray(value, dtype=float)
+    if arr.size != math.prod(shape):
+        raise ValueError(f"{name} must have shape {shape} ({math.prod(shape)} entries), got "
+                         f"shape {arr.shape}")
     return arr.reshape(shape)
 
 
@@ -165,30 +161,16 @@ def _delete(arrays: list[np.ndarray], row: int, victim: int, theta: np.ndarray,
     act[row, -1], activity[row, -1] = False, 0.0
 
 
-def evolving_step(
-    bank: RuleBank,
-    activity: np.ndarray,
-    x: np.ndarray,
-    sigma: np.ndarray,
-    xi: np.ndarray,
-    params: EvolvingParameters,
-    frozen: bool = False,
-    composite: CompositeSample | None = None,
-) -> EvolvingResult:
+def evolving_step(bank: RuleBank, activity: np.ndarray, x: np.ndarray, sigma: np.ndarray,
+                  xi: np.ndarray, params: EvolvingParameters, frozen: bool = False,
+                  composite: CompositeSample | None = None) -> EvolvingResult:
     """One control cycle: [residual fit], structure, output (post-structure, pre-learning),
-    learning.
-
-    Args:
-        bank: the rule bank, weights ``(B, R, P·m)`` (not modified).
-        activity: ``(B, R)`` activation averages (not modified).
-        x: ``(B, d)`` antecedent inputs; sigma: ``(B, m)`` teaching signal (e or s);
-        xi: ``(B, P-1)`` consequent regressors (ignored when P = 1).
-        frozen: no adaptation and no structural change this cycle (the first rule is still
-            created).
-        composite: with ``residual_learning="local_rls"``, the rules' covariances and the
-            residual sample of :mod:`~sot2_drake.core.fuzzy.composite` (fitted first, on the
-            bank as it is, unless frozen); the result holds the updated covariances.
-    """
+    learning, on ``bank`` (weights ``(B, R, P·m)``) and ``activity`` ``(B, R)`` (neither is
+    modified), the antecedent inputs ``x`` ``(B, d)``, the teaching signal ``sigma`` ``(B, m)``
+    and the regressors ``xi`` ``(B, P-1)`` (ignored when P = 1). ``frozen``: no adaptation and
+    no structural change (the first rule is still created). ``composite``: with
+    ``residual_learning``, the covariances, fits and sample
+    (:class:`~sot2_drake.core.fuzzy.composite.CompositeSample`; fitted first, unless frozen)."""
     base = params.base
     cache = base._cache
     b, r, d = cache["shape"]
@@ -362,16 +344,10 @@ def evolving_step(
                           kd, change, cov_all, fit_all)
 
 
-def evolving_step_packed(
-    vector: np.ndarray,
-    activity: np.ndarray,
-    x: np.ndarray,
-    sigma: np.ndarray,
-    xi: np.ndarray,
-    params: EvolvingParameters,
-    frozen: bool = False,
-    composite: CompositeSample | None = None,
-) -> PackedEvolvingResult:
+def evolving_step_packed(vector: np.ndarray, activity: np.ndarray, x: np.ndarray,
+                         sigma: np.ndarray, xi: np.ndarray, params: EvolvingParameters,
+                         frozen: bool = False, composite: CompositeSample | None = None
+                         ) -> PackedEvolvingResult:
     """:func:`evolving_step` on the flat vectors a Drake discrete state holds (the bank as
     :meth:`RuleBank.pack` lays it out, the activity ``(B·R,)``); neither is modified. Where
     ``params.base.kernel`` allows it runs the compiled cycle
@@ -470,37 +446,9 @@ def compiled_layout(params: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | 
     return None if layout is None else layout[:3]
 
 
-def _converted(params: Any, vector: Any, activity: Any, x: Any, sigma: Any, xi: Any):
-    """The arguments as float64 C arrays of the kernel's dimensions (``reshape`` semantics,
-    as the NumPy reference), or ``ValueError`` naming the one that does not fit."""
-    base = params.base
-    b, r, d = base._cache["shape"]
-    m, p = base.n_outputs, params.n_regressors
-    out = []
-    wanted = [("vector", vector, (-1,)), ("activity", activity, (b * r,)), ("x", x, (b, d)),
-              ("sigma", sigma, (b, m))]
-    if p > 1:
-        wanted.append(("xi", xi, (b, p - 1)))
-    for name, value, shape in wanted:
-        arr = np.ascontiguousarray(value, dtype=float)
-        try:
-            out.append(arr.reshape(shape))
-        except ValueError:
-            raise ValueError(f"{name} must have {math.prod(shape)} entries (shape {shape}), "
-                             f"got shape {arr.shape}") from None
-    return out
-
-
-def _packed_step(
-    vector: np.ndarray,
-    activity: np.ndarray,
-    x: np.ndarray,
-    sigma: np.ndarray,
-    xi: np.ndarray,
-    params: Any,
-    frozen: bool = False,
-    composite: Any = None,
-) -> PackedEvolvingResult | None:
+def _packed_step(vector: np.ndarray, activity: np.ndarray, x: np.ndarray, sigma: np.ndarray,
+                 xi: np.ndarray, params: Any, frozen: bool = False, composite: Any = None
+                 ) -> PackedEvolvingResult | None:
     """:func:`evolving_step_packed` on the compiled cycle, or ``None`` when the kernel does not
     apply to ``params``. The result's arrays are views of one new buffer."""
     layout = _layout(params)
@@ -528,9 +476,11 @@ def _packed_step(
         change = evolving_kernel_into(out, False, vector, activity, x, sigma, xi, frozen,
                                       options, vectors, *extra, has_target)
     except TypeError:  # not float64 C arrays of the right dimensions: convert once and retry
-        args = _converted(params, vector, activity, x, sigma, xi)
-        if empty is not None:
-            args.append(empty)
+        b, r, d = params.base._cache["shape"]
+        args = [np.ascontiguousarray(vector, dtype=float).reshape(-1),
+                _shaped("activity", activity, (b * r,)), _shaped("x", x, (b, d)),
+                _shaped("sigma", sigma, shape_y),
+                empty if empty is not None else _shaped("xi", xi, (b, params.n_regressors - 1))]
         change = evolving_kernel_into(out, False, *args, bool(frozen), options, vectors, *extra,
                                       has_target)
     n, n_act, n_y, n_kd, n_rules, n_cov = cuts[:6].tolist()

@@ -1,15 +1,13 @@
 """The compensator's whole period in one compiled call: the twin of
 :func:`sot2_drake.core.fuzzy.period.evolving_period` (whose module lays out the learning memory).
 
-The inputs (:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs`), with the residual fit
-the last period's sample (:func:`~sot2_drake.core.fuzzy.sample_kernel.sample_step`) and its
-residual r̂ = τ_applied − model(q, q̇_mid, q̈)
-(:func:`~sot2_drake.core.inverse_dynamics_kernel.packed_inverse_dynamics`), then the cycle
-(``cycle_kernel.evolving_kernel_into``): the same compiled functions the separate steps run, so
-the same results to the last bit, in one call instead of five (docs/performance.md). The next
-memory is written in Drake's discrete-update buffer, which Drake fills with the current state
-before every discrete update (``LeafSystem``'s ``DispatchDiscreteVariableUpdateHandler``): no
-allocation, no copy of the covariances.
+The inputs, with the residual fit the last period's sample and its residual
+r̂ = τ_applied − model(q, q̇_mid, q̈) (``packed_inverse_dynamics``), then the cycle
+(``evolving_kernel_into``): the compiled functions the separate steps run, so the same results
+to the last bit, in one call instead of five (docs/performance.md). The next memory is written
+in Drake's discrete-update buffer, which Drake fills with the current state before every
+discrete update (``LeafSystem``'s ``DispatchDiscreteVariableUpdateHandler``): no allocation,
+no copy of the covariances.
 """
 
 from __future__ import annotations
@@ -30,9 +28,8 @@ __all__ = ["AVAILABLE", "evolving_period", "plain_period", "warm_up"]
 
 def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, memory,
             cuts):
-    """:func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` and whether the learning
-    freezes: saturated, or cut off while the last output (``memory``'s y) was not zero; ξ a
-    fresh ``(B, 0)`` array without regressors."""
+    """``form_inputs`` and whether the learning freezes: saturated, or cut off while the last
+    output (``memory``'s y) was not zero; ξ a fresh ``(B, 0)`` array without regressors."""
     features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
                                                limits, check_applied)
     frozen = status == inputs_kernel.SATURATED
@@ -50,7 +47,8 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
                     filtered, rows, tree_ints, tree_floats):
     """One period with the residual fit (:func:`plain_period` is the one without); returns
     ``(status, change)`` and writes the next learning memory into ``new_learning``, which must
-    hold the current one, ``learning``, on entry (nothing when ``status`` is ``NON_FINITE``).
+    hold the current one, ``learning``, on entry and may be that array itself (nothing is
+    written when ``status`` is ``NON_FINITE``).
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
@@ -74,7 +72,9 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     xs, xis, target = np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
     width, regressors = b * d, b * (p - 1)
     stack = np.empty(4 * n + width + regressors)
-    has_target = sample_step(learning[size:], x, features, xi, applied, has_applied, n,
+    # the sampler reads its memory after writing the next one: a copy, so that ``learning``
+    # may be ``new_learning`` itself
+    has_target = sample_step(learning[size:].copy(), x, features, xi, applied, has_applied, n,
                              period, alpha, filtered, rows, new_learning[size:], stack)
     if has_target:
         tau = np.empty(n)
@@ -93,11 +93,9 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
 
 def plain_period(x, x_d, a_d, applied, check_applied, memory, matrix, k_in, whole_arm, limits,
                  options, vectors, cuts):
-    """:func:`evolving_period` without the residual fit, in place: ``memory`` (Drake's update
-    buffer, which holds the current memory on entry) becomes the next one. The cycle reads the
-    bank's mask, q and cycle count before it writes any of them, and nothing else of the
-    current memory after it starts writing, so no copy is needed; fewer arguments than
-    :func:`evolving_period`, for the period's call cost (the paper preset's case)."""
+    """:func:`evolving_period` without the residual fit (the paper preset's case: fewer
+    arguments, for the call's cost), in place: ``memory`` becomes the next one (the cycle reads
+    the bank's mask, q and cycle count before it writes any of them, and nothing else)."""
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
                                                    applied, limits, check_applied, memory, cuts)
     if status == inputs_kernel.NON_FINITE:
