@@ -145,3 +145,19 @@ def test_the_tracking_signals_are_their_definitions():
         within(matrix @ z, expected[kind], (15 + 3) * EPS * (np.abs(matrix) @ np.abs(z)), kind)
     with pytest.raises(ValueError, match="unknown signal 'x'"):
         signal_matrix("x", LAMBDA)
+
+
+def test_the_signal_gain_scales_the_teaching_signal_alone():
+    """InputMap's signal_gain (learning_fraction's μ·P_i) multiplies each joint's teaching
+    signal and nothing else, even where the signal's kind is also an antecedent input (e)."""
+    rng = np.random.default_rng(3)
+    x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+    gain = np.array([2.0, 3.0, 0.5])
+    for structure in ("whole_arm", "per_joint"):
+        plain = numpy_inputs.InputMap(3, structure, ("e", "q"), ("q_dot_r",), "error", [5.0, 5.0, 5.0])
+        scaled = numpy_inputs.InputMap(3, structure, ("e", "q"), ("q_dot_r",), "error", [5.0, 5.0, 5.0],
+                          signal_gain=gain)
+        (f0, s0, xi0), (f1, s1, xi1) = plain.evaluate(x, x_d, a_d), scaled.evaluate(x, x_d, a_d)
+        np.testing.assert_array_equal(f0, f1)
+        np.testing.assert_array_equal(xi0, xi1)
+        np.testing.assert_allclose(s1.reshape(-1), gain * s0.reshape(-1), rtol=1e-15)

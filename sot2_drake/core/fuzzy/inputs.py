@@ -103,19 +103,17 @@ class InputMap:
         self.whole_arm = structure == "whole_arm"
         self.k_in = len(self.inputs)
         self.matrix = self._arrange((*self.inputs, signal, *self.regressors),
-                                    gains={signal: self.signal_gain})
+                                    signal_at=self.k_in)
         self.regressor_matrix = self._arrange(self.regressors)
         """ξ's rows alone, in ξ's flat order (the realized motion's regressors)."""
 
-    def _arrange(self, kinds: Sequence[str], gains: dict[str, np.ndarray] | None = None
-                 ) -> np.ndarray:
+    def _arrange(self, kinds: Sequence[str], signal_at: int | None = None) -> np.ndarray:
         n = self.num_joints
         if not kinds:
             return np.zeros((0, 5 * n))
-        gains = gains or {}
-        rows = np.stack([signal_matrix(k, self.surface_gain) * gains.get(k, 1.0)[:, None]
-                         if k in gains else signal_matrix(k, self.surface_gain)
-                         for k in kinds])  # (K, n, 5n)
+        rows = np.stack([signal_matrix(k, self.surface_gain) for k in kinds])  # (K, n, 5n)
+        if signal_at is not None:  # the teaching signal's rows, times its gain per joint
+            rows[signal_at] *= self.signal_gain[:, None]
         order = rows if self.whole_arm else rows.transpose(1, 0, 2)
         return np.ascontiguousarray(order.reshape(-1, 5 * n))
 
