@@ -154,9 +154,9 @@ def test_the_signal_gain_scales_the_teaching_signal_alone():
     x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
     gain = np.array([2.0, 3.0, 0.5])
     for structure in ("whole_arm", "per_joint"):
-        plain = numpy_inputs.InputMap(3, structure, ("e", "q"), ("q_dot_r",), "error", [5.0, 5.0, 5.0])
-        scaled = numpy_inputs.InputMap(3, structure, ("e", "q"), ("q_dot_r",), "error", [5.0, 5.0, 5.0],
-                          signal_gain=gain)
+        kinds = (3, structure, ("e", "q"), ("q_dot_r",), "error", [5.0, 5.0, 5.0])
+        plain = numpy_inputs.InputMap(*kinds)
+        scaled = numpy_inputs.InputMap(*kinds, signal_gain=gain)
         (f0, s0, xi0), (f1, s1, xi1) = plain.evaluate(x, x_d, a_d), scaled.evaluate(x, x_d, a_d)
         np.testing.assert_array_equal(f0, f1)
         np.testing.assert_array_equal(xi0, xi1)
