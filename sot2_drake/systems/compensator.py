@@ -53,8 +53,8 @@ class FuzzyCompensator(LeafSystem):
 
     - group 0, the learning memory: the rule bank (:meth:`RuleBank.pack` layout: centres,
       widths, weights, the active mask, q and the cycle count) and the rest of the compiled
-      cycle's output (each rule's activation average, and
-      copies of y, k_d and K) and, with the residual fit, the covariances, the fits and the
+      cycle's output (each rule's activation average, and copies of y, k_d and K) and, with
+      the residual fit, the covariances, the fits and the
       residual sampler's memory (:attr:`learning_parts`). Use :meth:`rule_bank` /
       :meth:`set_rule_bank` for the bank as named matrices, :meth:`learning_part` /
       :meth:`set_learning_part` for any part (one group: each group costs its own read and
@@ -303,20 +303,16 @@ class FuzzyCompensator(LeafSystem):
     def _write_results(self, context: Context, discrete_state: DiscreteValues, status: int,
                        change: np.ndarray, new_memory: np.ndarray) -> None:
         if status == NON_FINITE:
-            self._non_finite(context)
+            raise RuntimeError(
+                f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}")
         output, rules, index = self._results
         discrete_state.set_value(self._compensation_index, new_memory[output])
         if (change[0] if self._single else change.any()):  # K changes only with the structure
             discrete_state.set_value(self._rules_index, new_memory[rules])
         discrete_state.set_value(self._kd_index, new_memory[index])
 
-    def _non_finite(self, context: Context) -> None:
-        raise RuntimeError(
-            f"FuzzyCompensator: non-finite estimated_state at t = {context.get_time()}")
-
     # The two compiled updates: :meth:`_update` with the period's kernel called in place of
-    # :attr:`_period` (its ``run``) and the results written inline (a Python call costs
-    # ~0.1 µs; the paper preset's update ~20 µs).
+    # :attr:`_period` (its ``run``: one Python call less per update).
 
     def _update_plain(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
@@ -330,13 +326,7 @@ class FuzzyCompensator(LeafSystem):
         else:
             status, change = self._kernel(x, x_d, a_d, self._zeros, False, new_memory,
                                           *self._constants)
-        if status == NON_FINITE:
-            self._non_finite(context)
-        output, rules, index = self._results
-        discrete_state.set_value(self._compensation_index, new_memory[output])
-        if (change[0] if self._single else change.any()):
-            discrete_state.set_value(self._rules_index, new_memory[rules])
-        discrete_state.set_value(self._kd_index, new_memory[index])
+        self._write_results(context, discrete_state, status, change, new_memory)
 
     def _update_fused(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
@@ -351,13 +341,7 @@ class FuzzyCompensator(LeafSystem):
         else:
             status, change = self._kernel(x, x_d, a_d, self._zeros, False, False, new_memory,
                                           new_memory, *self._constants)
-        if status == NON_FINITE:
-            self._non_finite(context)
-        output, rules, index = self._results
-        discrete_state.set_value(self._compensation_index, new_memory[output])
-        if (change[0] if self._single else change.any()):
-            discrete_state.set_value(self._rules_index, new_memory[rules])
-        discrete_state.set_value(self._kd_index, new_memory[index])
+        self._write_results(context, discrete_state, status, change, new_memory)
 
     def period_call(self, context: Context) -> Callable[[], np.ndarray] | None:
         """The compiled period alone on the inputs and the learning memory ``context`` holds

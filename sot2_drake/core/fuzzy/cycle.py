@@ -1,36 +1,33 @@
 """The self-evolving cycle, eqs. (31)-(38) and beyond: the one cycle of every compensator.
 
-The paper's cycle (Fig. 4) grows and prunes on the index k_d of (31)-(33) and learns from the
-tracking error e (38). This cycle keeps the paper's inference (27)-(30)
-(:func:`sot2_drake.core.fuzzy.inference.forward_pass`) and generalises the rest, each part an
-option of :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters` (the paper's own choice
-is the first of each; ``docs/fuzzy.md`` tabulates them with their sources):
+It keeps the paper's inference (27)-(30) (:func:`~sot2_drake.core.fuzzy.inference.forward_pass`)
+and generalises the rest, each part an option of
+:class:`~sot2_drake.core.fuzzy.options.EvolvingParameters` (the paper's choice first;
+``docs/fuzzy.md`` tabulates them with their sources):
 
-* **teaching signal** σ: whatever the caller passes, e as in (38) or the sliding variable
-  s = Λe + ė of the Lyapunov-based adaptive fuzzy SMC laws (Wang 1994, Lewis et al. 1996);
-* **consequents**: constant (ω_j) or TSK, c_j = W_j ξ̃ with ξ̃ = [1, ξ], W_j ∈ R^{m×P}, stored
-  ``(B, R, P·m)`` (P-major), so :class:`~sot2_drake.core.fuzzy.network.RuleBank` is unchanged;
-* **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), or η/Σ_k φ_k² times it
-  (``"normalized"``), or η/(|ξ̃|² Σ_j φ_j²) times it (``"regressor_normalized"``: one step moves
-  the output at the current input by η σ, the bound of docs/fuzzy.md); with ``weight_sharing``
-  β every active rule takes η (β + (1 − β) φ_j) ξ̃ σᵀ;
-* **growth** ``"index"`` (k_d < α1, (34)) or ``"novelty"`` (max_j f̄_j(x) below
-  ``novelty_threshold``); a new rule's centre is x, its widths θ_M, or with ``width_overlap``
-  κ > 0 θ_M · min(1, κ·‖(x − c_j)/θ_M‖) for the nearest centre c_j (never below the floor);
-* **pruning** ``"index"`` (k_d > α2: the least active rule now, (36)), ``"activity"`` (a rule
-  whose activation average ā_j ← ā_j + (φ_j − ā_j)/W falls below ``prune_threshold``; a new
-  rule starts at ā = 1/K) or ``"none"``; never below one rule;
+* **teaching signal** σ: e as in (38), or s = Λe + ė (adaptive fuzzy SMC: Wang 1994);
+* **consequents**: constant (ω_j) or TSK, c_j = W_j ξ̃, ξ̃ = [1, ξ], stored ``(B, R, P·m)``
+  (P-major) in the same :class:`~sot2_drake.core.fuzzy.network.RuleBank`;
+* **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), times 1/Σ_k φ_k²
+  (``"normalized"``) or 1/(|ξ̃|² Σ_j φ_j²) (``"regressor_normalized"``: one step moves the
+  output at the current input by η σ, the bound of docs/fuzzy.md); with ``weight_sharing`` β,
+  η (β + (1 − β) φ_j) ξ̃ σᵀ on every active rule;
+* **growth** ``"index"`` (k_d < α1, (34)) or ``"novelty"`` (max_j f̄_j(x) <
+  ``novelty_threshold``): centre x, widths θ_M or, with ``width_overlap`` κ > 0,
+  θ_M · min(1, κ·‖(x − c_j)/θ_M‖) for the nearest centre (never below the floor);
+* **pruning** ``"index"`` (k_d > α2: the least active rule, (36)), ``"activity"`` (the average
+  ā_j ← ā_j + (φ_j − ā_j)/W below ``prune_threshold``; a new rule starts at 1/K) or
+  ``"none"``; never below one rule;
 * **a new rule's consequent**: ``"error"`` (W_new = [σ, 0, …], (35)), ``"output_plus_error"``
-  (the local consequent Σ_j φ_j W_j at x, plus σ) or ``"output"`` (the local consequent);
-* **bounded learning**: leakage (W ← W − ``leakage``·W, or e-modification with ‖σ‖ or per
-  output |σ_υ|), the projection |W_{j,p,υ}| ≤ L_υ / ξ_scale,p (with TSK the output clipped to
-  ±L too), a dead zone (no adaptation while max|σ| < ``dead_zone``), and ``frozen`` (no
-  adaptation and no structural change, e.g. while the actuation saturates);
+  or ``"output"`` (the local consequent Σ_j φ_j W_j at x, plus σ or not);
+* **bounded learning**: leakage (σ- or e-modification), the projection
+  |W_{j,p,υ}| ≤ L_υ / ξ_scale,p (TSK: the output clipped to ±L too), a dead zone on max|σ|,
+  and ``frozen`` (no adaptation, no structural change);
 * **the composite fit** (:mod:`~sot2_drake.core.fuzzy.composite`), first, on the bank as it came.
 
-With the paper's options one cycle is the paper's cycle (31)-(38) exactly (tested against a
-NumPy transcription of the paper's equations, ``tests/paper_cycle_oracle.py``). The centre and
-width step is the paper form of (38) with the rule consequents c_j in place of ω_j.
+With the paper's options one cycle is the paper's (31)-(38) exactly (against a NumPy
+transcription, ``tests/paper_cycle_oracle.py``); the centre and width step is the paper form of
+(38) with c_j in place of ω_j.
 """
 
 from __future__ import annotations

@@ -1,23 +1,14 @@
 """The self-evolving cycle compiled (numba): the twin of :mod:`sot2_drake.core.fuzzy.cycle`.
 
-:func:`evolving_kernel_into` runs the cycle of :func:`~sot2_drake.core.fuzzy.cycle.evolving_step`
-(~100 NumPy calls) as one loop nest: ``cycle.evolving_step_packed`` calls it for every
-configuration :func:`~sot2_drake.core.fuzzy.network.kernel_unsupported_reason` accepts (all but
-a callable index), the compensator's compiled period
-(:mod:`~sot2_drake.core.fuzzy.period_kernel`) inside its own call. The options reach it by name
-(the record :data:`~.options.OPTIONS`, written by :func:`~.options.cycle_options`);
-``tests/test_fuzzy_evolving_kernel.py`` holds both to the same structural decisions and the
-same numbers to round-off over long random runs of every option.
-
-Floating point: no fast-math, the NumPy formulas operation by operation and in the same order
-of decisions: the inference is the compiled forward pass
-(:func:`~sot2_drake.core.fuzzy.inference_kernel.forward_upto`) fed the rule consequents
-``c_j = W_j ξ̃`` (a sequential sum over p, as ``einsum`` does); ``σᵀσ`` and ``c_jᵀσ`` are
-summed in two lanes like NumPy's ``einsum`` on contiguous operands; ``ln² T_g`` is libm ``pow``
-like Python's ``math.log(T_g) ** 2``; the local consequent of a new TSK rule (``φ @ W``, BLAS
-in NumPy) is a sequential sum, so it can differ in the last bits. Compiled on first use or
-loaded from the on-disk cache (:mod:`sot2_drake.core.jit`); ``cycle.warm_up`` does it ahead of
-time. This module does not import :mod:`~sot2_drake.core.fuzzy.cycle` (which imports it).
+:func:`evolving_kernel_into` runs :func:`~sot2_drake.core.fuzzy.cycle.evolving_step` (~100 NumPy
+calls) as one loop nest, for every configuration
+:func:`~sot2_drake.core.fuzzy.network.kernel_unsupported_reason` accepts; its options come by
+name (:data:`~.options.OPTIONS`). ``tests/test_fuzzy_evolving_kernel.py`` holds both twins to
+the same decisions and the same numbers to round-off over long random runs of every option.
+Floating point follows NumPy operation by operation (no fast-math): ``c_j = W_j ξ̃`` and the
+local consequent of a new TSK rule are sequential sums (``φ @ W`` is BLAS in NumPy, so it can
+differ in the last bits), ``σᵀσ`` and ``c_jᵀσ`` two-lane sums as ``einsum``'s, ``ln² T_g``
+libm's ``pow``. Cached on disk (:mod:`sot2_drake.core.jit`); ``cycle.warm_up`` compiles it.
 """
 
 from __future__ import annotations
@@ -448,19 +439,13 @@ def evolving_kernel_into(out, preloaded, vector, activity, x, sigma, xi, frozen,
                     sq = sq + psi[b, j] * psi[b, j]
                 eta_w = eta_w0 / sq
             elif o.regressor_normalized:  # η / (|ξ̃|² Σ_j φ_j share_j), ξ̃ = [1, ξ]
-                sq = 1.0
+                sq, fire = 1.0, 0.0
                 for p in range(1, np_):
                     sq = sq + xi[b, p - 1] * xi[b, p - 1]
-                if not km:
-                    fire = 0.0
-                    for j in range(used):
-                        if act[b, j]:
-                            ph = psi[b, j]
-                            fire = fire + ph * (beta + (1.0 - beta) * ph if beta != 0.0
-                                                else ph)
-                    if fire > 0.0:
-                        sq = sq * fire
-                eta_w = eta_w0 / sq
+                for j in range(0 if km else used):  # inactive rules have φ = 0
+                    ph = psi[b, j]
+                    fire = fire + ph * (beta + (1.0 - beta) * ph if beta != 0.0 else ph)
+                eta_w = eta_w0 / (sq * fire if fire > 0.0 else sq)
             elif normalized:  # Karnik-Mendel: η / Σ_j ψ_jυ² per output, kept in rate
                 for v in range(nm):
                     sq = 0.0

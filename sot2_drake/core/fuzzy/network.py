@@ -155,48 +155,34 @@ def _finite_nonnegative(value: float) -> bool:
 @dataclass(frozen=True, kw_only=True, eq=False)
 class FuzzyParameters:
     """The inference settings and the paper's options of the self-organizing IT2 fuzzy network
-    (eqs. (27)-(38); the cycle's own options are
-    :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`).
-
-    None of the numerical defaults below are printed in the paper; they are placeholders (the
-    scenario's ``fuzzy:`` presets set every one).
+    (eqs. (27)-(38); the cycle's own: :class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`).
+    The paper prints no numerical default: these are placeholders the ``fuzzy:`` presets set.
 
     Attributes:
-        n_inputs: ``d``, input dimension of each network.
-        n_outputs: ``m``, output dimension of each network.
-        initial_width: ``θ_M``, preset width per input dimension, ``(d,)`` or scalar, ``> 0``.
-        footprint: ``Δσ``, half-width of the footprint of uncertainty, eq. (27); scalar or
-            ``(d,)``, ``0 <= Δσ < θ_M``. ``Δσ = 0`` is the type-1 network.
-        batch: ``B``, number of independent networks.
-        max_rules: ``R``, capacity of the rule bank (``>= 1``).
-        min_width_margin: relative margin of the width floor: after every update
-            ``σ_ij >= Δσ_i + min_width_margin·θ_M,i``. Must be ``> 0`` and keep the floor below
-            ``θ_M``.
-        q: initial q-factor of eq. (30), in ``[0, 1]``.
-        type_reducer: ``"q_factor"`` (eq. (30)), ``"nie_tan"`` or ``"karnik_mendel"``.
-        index: reading of eq. (33): ``"ratio"`` ``k_d = ρ1/(ρ1+ρ2+ε)``, ``"literal"``
+        n_inputs, n_outputs, batch: ``d`` and ``m`` of each of ``B`` independent networks.
+        initial_width: ``θ_M`` per input dimension, ``(d,)`` or scalar, ``> 0``.
+        footprint: ``Δσ`` of (27), scalar or ``(d,)``, ``0 <= Δσ < θ_M`` (0: type-1).
+        max_rules: ``R >= 1``, the bank's capacity.
+        min_width_margin: ``> 0``; after every update ``σ_ij >= Δσ_i + margin·θ_M,i`` (a floor
+            below ``θ_M``).
+        q, type_reducer: q of (30) in ``[0, 1]``; ``"q_factor"`` (30), ``"nie_tan"`` or
+            ``"karnik_mendel"``.
+        index: (33) read as ``"ratio"`` ``k_d = ρ1/(ρ1+ρ2+ε)``, ``"literal"``
             ``k_d = (K-1)² ln²T_g / (2 K T_g)``, or a callable
             ``index(num_rules (B,), T_g (float, guarded), rho2 (B,)) -> k_d (B,)``.
-        alpha_grow: ``α1``; grow when ``k_d < α1``.
-        alpha_prune: ``α2``; prune when ``k_d > α2``. ``0 < α1 < α2 < 1``.
-        eta_center, eta_width, eta_weight: learning rates ``η_c, η_θ, η_ω`` per control cycle
-            (the paper form of (38): the diagonal ``φ(1-φ)`` term).
-        new_rule_width: ``"preset"`` (``θ_M``) or ``"newest"`` (copy the newest rule), eq. (35).
+        alpha_grow, alpha_prune: grow when ``k_d < α1``, prune when ``k_d > α2``,
+            ``0 < α1 < α2 < 1``.
+        eta_center, eta_width, eta_weight: ``η_c, η_θ, η_ω`` per control cycle (38).
+        new_rule_width: ``"preset"`` (``θ_M``) or ``"newest"`` (the newest rule's), (35).
         epsilon: ``ε > 0`` of the ratio index.
-        at_capacity: ``"skip"`` (no new rule while the bank is full) or
-            ``"replace_least_active"``.
-        new_rule_weight, weight_limit: the paper's new consequent (``"error"``, ω_new = e(t),
-            (35), or ``"output_plus_error"``) and bound ``|ω| <= weight_limit`` (``inf``: none,
-            the paper's form); the cycle reads its own
-            (:class:`~sot2_drake.core.fuzzy.options.EvolvingParameters`).
-        experience_scale: ``e_s > 0``: the index sees ``ρ2 = ½ Σ (e/e_s)²``. ρ1 (31) is a pure
-            number while ρ2 (32) is in rad², so the balance that (33) strikes between them
-            depends on the unit of e; ``e_s = 1`` is the paper's literal ρ2. Affects only the
-            index, not the learning.
-        kernel: ``"auto"`` (the compiled kernels where :func:`kernel_unsupported_reason`
-            allows, else NumPy), ``"numpy"`` (the NumPy references) or ``"numba"`` (the
-            kernels, ``ValueError`` where they cannot run); both give the same results to
-            round-off.
+        at_capacity: ``"skip"`` or ``"replace_least_active"``.
+        new_rule_weight, weight_limit: the paper's new consequent (``"error"``, (35), or
+            ``"output_plus_error"``) and ``|ω| <= weight_limit``; the cycle reads its own.
+        experience_scale: ``e_s > 0``: the index sees ``ρ2 = ½ Σ (e/e_s)²`` (ρ1 (31) is a pure
+            number, ρ2 (32) in rad²; ``e_s = 1`` is the paper's literal ρ2); the index only.
+        kernel: ``"auto"`` (compiled where :func:`kernel_unsupported_reason` allows, else
+            NumPy), ``"numpy"`` or ``"numba"`` (``ValueError`` where it cannot run); the same
+            results to round-off.
     """
 
     n_inputs: int
