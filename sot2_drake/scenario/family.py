@@ -112,7 +112,9 @@ class FamilyConfig:
     link_length: list[float] = field(default_factory=lambda: [0.1, 0.8])
     """[low, high] link length (m, > 0), uniform; the mass sits at half of it."""
     friction: list[float] = field(default_factory=lambda: [0.0, 0.05])
-    """[low, high] Coulomb friction per joint as a fraction of its effort limit, uniform."""
+    """[low, high] Coulomb friction per joint as a fraction of the effort the bare arm needs
+    there (``effort_margin`` × its gravity and peak-acceleration torque, no payload), uniform;
+    never more than that fraction of the effort limit."""
     payload: list[float] = field(default_factory=lambda: [0.1, 0.5])
     """[low, high] payload of the ``payload`` condition, a fraction of the arm's mass; the
     effort limits carry the high end."""
@@ -311,6 +313,10 @@ def _draw_arm(config: FamilyConfig, rng: np.random.Generator, n: int,
     payload = config.payload[1] * float(mass.sum())
     hold = GRAVITY * ((d * mass).sum(axis=1) + payload * tip)
     inertia = (d ** 2 * mass).sum(axis=1) + payload * tip ** 2
+    # friction scales with what the bare arm needs (a distal joint sized for the payload would
+    # otherwise get a friction torque hundreds of times its own link's inertia can carry)
+    bare = config.effort_margin * (GRAVITY * (d * mass).sum(axis=1)
+                                   + peak_acceleration * (d ** 2 * mass).sum(axis=1))
 
     def chain(with_rotors: bool) -> SerialChainConfig:
         # effort = margin (hold + a (inertia + rotor)) with rotor = r effort, solved for effort
@@ -321,7 +327,7 @@ def _draw_arm(config: FamilyConfig, rng: np.random.Generator, n: int,
         return SerialChainConfig(
             num_links=n, mass=mass.tolist(), length=length.tolist(),
             centroid=_rounded(0.5 * length), rotor_inertia=_rounded(r * effort, 5), axes=axes,
-            coulomb_friction=_rounded(friction_fraction * effort, 4),
+            coulomb_friction=_rounded(friction_fraction * bare, 4),
             effort_limit=effort.tolist(), gravity=GRAVITY)
 
     arm = chain(rotors)
@@ -388,7 +394,8 @@ def _describe(arm: _Arm, period: float, reference: str, condition: str, payload:
         f"{chain.num_links}-joint arm, masses {fmt(chain.mass)} kg"
         f"{' (decreasing)' if arm.decreasing else ''}, lengths {fmt(chain.length)} m, axes "
         f"{','.join(chain.axes)}, {rotor}, Coulomb friction {fmt(chain.coulomb_friction)} N·m "
-        f"({fmt(100 * arm.friction_fraction)} % of effort {fmt(chain.effort_limit)} N·m); "
+        f"({fmt(100 * arm.friction_fraction)} % of the bare arm's effort; effort limits "
+        f"{fmt(chain.effort_limit)} N·m); "
         f"κ {arm.conditioning:.3g}; period {period * 1000:g} ms; {reference}; {what}."
     )
 
