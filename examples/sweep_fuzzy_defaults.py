@@ -22,10 +22,11 @@ import numpy as np
 from sot2_drake.experiments.runner import group, mean_std
 from sot2_drake.experiments.suite import run_suite
 
-EARLIER_DEFAULTS = "residual_learning: none, weight_sharing: 0.0"
+EARLIER_DEFAULTS = "residual_learning: none, weight_sharing: 0.0, weight_rate: firing"
 """The keys the defaults have gained since these rounds ran (docs/fuzzy.md), pinned in front of
-every variant so that it runs what it ran then (each variant sets its own leakage; the residual
-fit's own options need no pinning: without the fit they do not apply)."""
+every variant so that it runs what it ran then (each variant sets its own eta_weight, the raw
+rate, and leakage; the residual fit's own options need no pinning: without the fit they do not
+apply)."""
 
 ROUNDS = {
     1: {  # around the first guess (η_ω 5, θ_M(q) 0.5, TSK [1, q̈_r, q̇_r], s-driven)

@@ -400,7 +400,8 @@ PAPER = FuzzyConfig(
 
 DEFAULT = dataclasses.replace(
     PAPER, preset="default", max_rules=40, inputs=["q"], initial_width=[0.5], eta_center=0.0,
-    eta_width=0.0, eta_weight=10.0, leakage=3e-3, new_rule_weight="output", weight_limit=None,
+    eta_width=0.0, eta_weight=None, learning_fraction=0.7, weight_rate="regressor_normalized",
+    leakage=3e-3, new_rule_weight="output", weight_limit=None,
     weight_limit_of_effort=0.5, learning_signal="sliding_surface",
     consequent_inputs=["q_ddot_r", "q_dot_r"], growth="novelty", pruning="activity",
     freeze_when_saturated=True, residual_learning="local_global_rls",
