@@ -14,7 +14,8 @@
 #   model's mass-matrix diagonal at q = 0 (ω·control_period = 0.05; the matched idc/pid gains
 #   follow from Λ and P); the fuzzy compensator runs its defaults (its rate in the arm's
 #   units, learning_fraction; an earlier version set eta_weight 0.01 because
-#   with a guessed 0.1 kg·m² rotor inertia on panda t2 saturated joint 2 for 39 % of the time: with the documented rotor inertias no joint saturates);
+#   with a guessed 0.1 kg·m² rotor inertia on panda t2 saturated joint 2 for 39 % of the time:
+#   with the documented rotor inertias no joint saturates);
 # - torques saturate at the URDF effort limits ([50, 50, 30, 30, 30, 20, 20] N·m); `run` prints the
 #   fraction of time at the limit per joint, the JSON has saturated_fraction.
 name: robot_xarm7
