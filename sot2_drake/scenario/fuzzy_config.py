@@ -157,7 +157,7 @@ class FuzzyConfig:
     """No adaptation while the torque reaching the arm saturates or is cut off (an outage)."""
     weight_rate: str | None = None
     """"firing": ΔW_j = η φ_j ξ̃ σ; "normalized": η / Σ_k φ_k², so along the current input the
-    bank adapts as fast as one rule; "regressor_normalized": η / |ξ̃|², ξ̃ = [1, ξ], so
+    bank adapts as fast as one rule; "regressor_normalized": η / ‖ξ̃‖², ξ̃ = [1, ξ], so
     one step moves the output along the current regressor by at most η σ (what
     ``learning_fraction`` needs)."""
     weight_sharing: float | None = None

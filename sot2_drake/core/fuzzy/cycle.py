@@ -9,7 +9,7 @@ and generalises the rest, each part an option of
 * **consequents**: constant (ω_j) or TSK, c_j = W_j ξ̃, ξ̃ = [1, ξ], stored ``(B, R, P·m)``
   (P-major) in the same :class:`~sot2_drake.core.fuzzy.network.RuleBank`;
 * **the weight step** ΔW_j = η φ_j ξ̃ σᵀ (``weight_rate="firing"``), times 1/Σ_k φ_k²
-  (``"normalized"``) or 1/(|ξ̃|² Σ_j φ_j²) (``"regressor_normalized"``: one step moves the
+  (``"normalized"``) or 1/(‖ξ̃‖² Σ_j φ_j²) (``"regressor_normalized"``: one step moves the
   output at the current input by η σ, the bound of docs/fuzzy.md); with ``weight_sharing`` β,
   η (β + (1 − β) φ_j) ξ̃ σᵀ on every active rule;
 * **growth** ``"index"`` (k_d < α1, (34)) or ``"novelty"`` (max_j f̄_j(x) <
