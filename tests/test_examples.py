@@ -286,3 +286,26 @@ def test_a_bad_key_or_value_in_the_users_block_is_named(tmp_path, my_pd):
     path = scenario_copy(tmp_path, YAML_GAINS, "my_pd: {kp: -1.0}")
     with pytest.raises(ScenarioError, match=r"controllers\.my_pd: kp and kd must be > 0"):
         load_scenario(path)
+
+
+def test_the_memory_task_files_are_what_its_script_draws():
+    """examples/memory_task.py (docs/fuzzy.md, "Memory"): its draw is deterministic, the
+    scenario files in diagrams/memory are exactly what it writes, and they load: K fixed
+    points revisited, >= 120 s, the last third as the RMSE window."""
+    task = example_module("memory_task")
+    first, again = task.draw_task(3), task.draw_task(3)
+    np.testing.assert_array_equal(first.points, again.points)
+    assert first.order == again.order and first.durations == again.durations
+    assert task.draw_task(3, seed=task.SEED + 1).order != first.order
+    for name, text in task.scenarios().items():
+        path = ROOT / "diagrams" / "memory" / name
+        assert path.read_text() == text, f"{name}: rerun python examples/memory_task.py write"
+        scenario = load_scenario(path)
+        assert scenario.duration >= 120.0
+        assert scenario.metrics.transient == pytest.approx(2.0 * scenario.duration / 3.0)
+        points = {tuple(p) for p in scenario.reference.waypoints}
+        assert len(points) == task.NUM_POINTS
+        assert len(scenario.reference.waypoints) > 10 * task.NUM_POINTS  # every one revisited
+        moves = sum(scenario.reference.durations)
+        assert moves + task.DWELL * len(scenario.reference.waypoints) >= scenario.duration
+        assert all(1.5 <= d <= 2.5 for d in scenario.reference.durations)
