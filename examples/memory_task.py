@@ -40,6 +40,8 @@ MIN_SEPARATION = 0.8
 θ_M 0.5 rad, so they are distinct regions for the rules."""
 MOVE_TIME = (1.5, 2.5)
 """Each move's duration (s), uniform."""
+MANY_POINTS = 15
+"""K of the third file (revisit15_*): more regions, so that max_rules can bind."""
 DWELL = 0.3
 """Rest at each waypoint (s)."""
 DURATION = 150.0
@@ -56,7 +58,7 @@ class Task(NamedTuple):
 
 
 def draw_task(num_joints: int, seed: int = SEED, num_points: int = NUM_POINTS,
-              duration: float = DURATION) -> Task:
+              duration: float = DURATION, separation: float = MIN_SEPARATION) -> Task:
     """K points in [-SPAN, SPAN]^n at least MIN_SEPARATION apart (rejection), then a random
     walk among them (the next point uniform among the other K - 1) with move times uniform in
     MOVE_TIME, until the moves and rests cover ``duration``. Rounded as written in the YAML."""
@@ -64,7 +66,7 @@ def draw_task(num_joints: int, seed: int = SEED, num_points: int = NUM_POINTS,
     points: list[np.ndarray] = []
     while len(points) < num_points:
         candidate = np.round(rng.uniform(-SPAN, SPAN, num_joints), 3)
-        if all(np.linalg.norm(candidate - p) >= MIN_SEPARATION for p in points):
+        if all(np.linalg.norm(candidate - p) >= separation for p in points):
             points.append(candidate)
     order = [int(rng.integers(num_points))]
     durations: list[float] = []
@@ -81,7 +83,8 @@ def _vector(values: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:g}" for v in values) + "]"
 
 
-def scenario_yaml(name: str, description: str, arm: str, task: Task, note: str) -> str:
+def scenario_yaml(name: str, description: str, arm: str, task: Task, note: str,
+                  separation: float = MIN_SEPARATION) -> str:
     """The scenario file: each waypoint written once as a YAML anchor (&pK) at its first
     visit, then referred to (*pK), so the file shows the K points and the order."""
     seen: set[int] = set()
@@ -112,7 +115,7 @@ def scenario_yaml(name: str, description: str, arm: str, task: Task, note: str) 
         f"# visited in a random order with repeats, {note}.\n"
         f"# Drawn by examples/memory_task.py (numpy.random.default_rng({SEED})): each point "
         f"uniform in\n"
-        f"# [-{SPAN:g}, {SPAN:g}] rad per joint, any two >= {MIN_SEPARATION:g} rad apart; "
+        f"# [-{SPAN:g}, {SPAN:g}] rad per joint, any two >= {separation:g} rad apart; "
         f"the next point uniform among the\n"
         f"# other K - 1; moves {MOVE_TIME[0]:g}-{MOVE_TIME[1]:g} s (uniform), rests "
         f"{DWELL:g} s.\n# Regenerate: python examples/memory_task.py write\n"
@@ -167,6 +170,13 @@ def scenarios() -> dict[str, str]:
             CHAIN, draw_task(4),
             "on a generated 4-link chain\n# (5 kg, 0.4 m links, axes z / -y alternating, "
             "rotors 0.5 kg·m²), controller masses -30 %"),
+        "revisit15_mass_under_30.yaml": scenario_yaml(
+            "revisit15_mass_under_30",
+            "Minimum-jerk moves revisiting 15 fixed waypoints for 150 s, controller masses "
+            "-30 %.",
+            "!PaperArmConfig {}", draw_task(3, num_points=MANY_POINTS, separation=0.5),
+            "on the paper arm, controller masses -30 %:\n# more regions than rules the "
+            "5-point task grows, to see max_rules bind", separation=0.5),
     }
 
 
@@ -184,6 +194,7 @@ MU = "learning_fraction: 0.5, weight_rate: regressor_normalized"
 VARIANTS = {
     "mu5": MU,
     "mu5_one_rule": f"{MU}, max_rules: 1",
+    "mu5_r3": f"{MU}, max_rules: 3",
     "mu5_r10": f"{MU}, max_rules: 10",
     "mu5_r20": f"{MU}, max_rules: 20",
     "mu5_r80": f"{MU}, max_rules: 80",
@@ -192,27 +203,36 @@ VARIANTS = {
 CONTROLLERS = ["smc", "t2", "t2_one_rule", *VARIANTS]
 
 
-def suite_command(out: Path, workers: int) -> list[str]:
-    command = ["sot2-drake", "suite", "--scenarios", "diagrams/memory/*.yaml", "--controllers",
-               ",".join(CONTROLLERS), "--seeds", "1", "--workers", str(workers),
+def suite_command(out: Path, workers: int, scenarios: str = "diagrams/memory/*.yaml",
+                  controllers: list[str] | None = None) -> list[str]:
+    """The ``sot2-drake suite`` line: ``controllers`` (default :data:`CONTROLLERS`) on the
+    files of ``scenarios``, one seed (nothing in them is random), each variant given."""
+    controllers = controllers or CONTROLLERS
+    command = ["sot2-drake", "suite", "--scenarios", scenarios, "--controllers",
+               ",".join(controllers), "--seeds", "1", "--workers", str(workers),
                "--out", str(out)]
     for label, keys in VARIANTS.items():
-        command += ["--variant", f"{label}=t2:{{fuzzy: {{{keys}}}}}"]
+        if label in controllers:
+            command += ["--variant", f"{label}=t2:{{fuzzy: {{{keys}}}}}"]
     return command
 
 
 def rules(out: Path) -> list[str]:
-    """Per scenario and fuzzy controller, from the suite's logs of seed 0: the rule count at the
-    end of each third and the most held in it, and the RMSE per third of the logged error."""
+    """Per scenario and fuzzy controller, from the suite's logs of seed 0 (thinned: one sample
+    per 8 ms on a 150 s run): the rule count at the end of each third and the most held in it,
+    and per third the mean over joints of the RMSE of the logged position error."""
     lines = ["| scenario | controller | rules at 50 / 100 / 150 s (max in each third) | "
              "RMSE per third, mean over joints (rad) |", "|---|---|---|---|"]
-    for path in sorted((out / "logs").glob("*_seed0_logs.npz")):
+    named = [(_names(path.name), path) for path in (out / "logs").glob("*_seed0_logs.npz")]
+    order = {c: i for i, c in enumerate(CONTROLLERS)}
+    for (scenario, controller), path in sorted(named, key=lambda item: (
+            item[0][0], order.get(item[0][1], len(order)))):
         logs = np.load(path)
-        scenario, controller = _names(path.name, out)
         if "num_rules/data" not in logs:
             continue
         times, count = logs["num_rules/times"], logs["num_rules/data"][0]
-        e_times, error = logs["tracking_error/times"], logs["tracking_error/data"]
+        joints = logs["compensation/data"].shape[0]  # tracking_error is [e; ė]: e only
+        e_times, error = logs["tracking_error/times"], logs["tracking_error/data"][:joints]
         edges = np.linspace(0.0, times[-1], 4)
         at, most, rmse = [], [], []
         for low, high in zip(edges[:-1], edges[1:], strict=True):
@@ -227,7 +247,7 @@ def rules(out: Path) -> list[str]:
     return lines
 
 
-def _names(filename: str, out: Path) -> tuple[str, str]:
+def _names(filename: str) -> tuple[str, str]:
     stem = filename.removesuffix("_seed0_logs.npz")
     for controller in sorted(CONTROLLERS, key=len, reverse=True):
         if stem.endswith("_" + controller):
@@ -242,6 +262,9 @@ def main() -> None:
     run = sub.add_parser("run", help="the comparison (sot2-drake suite), then the rule counts")
     run.add_argument("--out", type=Path, default=Path("out/memory"))
     run.add_argument("--workers", type=int, default=2)
+    run.add_argument("--scenarios", default="diagrams/memory/*.yaml")
+    run.add_argument("--controllers", default=",".join(CONTROLLERS),
+                     help="any of " + ",".join(CONTROLLERS))
     counts = sub.add_parser("rules", help="rule counts from a finished run's logs")
     counts.add_argument("out", type=Path)
     args = parser.parse_args()
@@ -250,7 +273,8 @@ def main() -> None:
             print(path.relative_to(ROOT))
         return
     if args.command == "run":
-        command = suite_command(args.out, args.workers)
+        command = suite_command(args.out, args.workers, args.scenarios,
+                                args.controllers.split(","))
         print(" ".join(f"'{c}'" if " " in c or "*" in c else c for c in command), flush=True)
         subprocess.run([sys.executable, "-m", "sot2_drake.cli", *command[1:]], check=True,
                        cwd=ROOT)

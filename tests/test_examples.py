@@ -291,7 +291,7 @@ def test_a_bad_key_or_value_in_the_users_block_is_named(tmp_path, my_pd):
 def test_the_memory_task_files_are_what_its_script_draws():
     """examples/memory_task.py (docs/fuzzy.md, "Memory"): its draw is deterministic, the
     scenario files in diagrams/memory are exactly what it writes, and they load: K fixed
-    points revisited, >= 120 s, the last third as the RMSE window."""
+    points each revisited, >= 120 s, the last third as the RMSE window."""
     task = example_module("memory_task")
     first, again = task.draw_task(3), task.draw_task(3)
     np.testing.assert_array_equal(first.points, again.points)
@@ -304,8 +304,12 @@ def test_the_memory_task_files_are_what_its_script_draws():
         assert scenario.duration >= 120.0
         assert scenario.metrics.transient == pytest.approx(2.0 * scenario.duration / 3.0)
         points = {tuple(p) for p in scenario.reference.waypoints}
-        assert len(points) == task.NUM_POINTS
-        assert len(scenario.reference.waypoints) > 10 * task.NUM_POINTS  # every one revisited
+        assert len(points) == (task.MANY_POINTS if "revisit15" in name else task.NUM_POINTS)
+        visits = [scenario.reference.waypoints.count(list(p)) for p in points]
+        if "revisit15" in name:  # 15 points in 66 moves: revisited on average, p1 only once
+            assert sum(visits) / len(visits) > 4.0, visits
+        else:
+            assert min(visits) >= 9, visits  # every region revisited many times
         moves = sum(scenario.reference.durations)
         assert moves + task.DWELL * len(scenario.reference.waypoints) >= scenario.duration
         assert all(1.5 <= d <= 2.5 for d in scenario.reference.durations)
