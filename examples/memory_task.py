@@ -11,7 +11,7 @@ what is left of that.
     python examples/memory_task.py run [--out out/memory] [--workers 2]
         # sot2-drake suite on those files (smc, t2, t2_one_rule and the arm-unit rate at
         # several max_rules), then the rule counts over time from the suite's logs
-    python examples/memory_task.py rules out/memory   # only the rule counts of a finished run
+    python examples/memory_task.py rules out/memory   # only the tables of a finished run
 
 The waypoints are drawn once with ``numpy.random.default_rng(SEED)`` (:func:`draw_task`) and
 written into the YAML, so the scenario files need no script to run.
@@ -217,6 +217,40 @@ def suite_command(out: Path, workers: int, scenarios: str = "diagrams/memory/*.y
     return command
 
 
+ONE_RULE = {"t2": "t2_one_rule", **{label: "mu5_one_rule" for label in VARIANTS}}
+"""Each structured net's own one-rule version (the ratio the task is about)."""
+
+
+def ratios(out: Path) -> list[str]:
+    """From the suite's ``results.json``: per scenario and joint, each controller's RMSE over
+    the last third (rad), its ratio to smc and, for a structured net, to its own one-rule net
+    (``×1 rule``: < 1 means the structure pays) — suite.md's ×smc has two decimals only."""
+    import json
+
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    rmse = {(r["scenario"], r["controller"]): r["rmse_after_transient"] for r in runs
+            if r["status"] == "ok"}
+    lines = []
+    for scenario in sorted({s for s, _ in rmse}):
+        present = [c for c in CONTROLLERS if (scenario, c) in rmse]
+        lines += ["", f"{scenario}: RMSE over t >= {runs[0]['transient']:g} s (rad), "
+                  "×smc, ×1 rule", "",
+                  "| joint | " + " | ".join(present) + " |", "|---|" + "---|" * len(present)]
+        for joint in range(len(rmse[(scenario, present[0])])):
+            cells = []
+            for controller in present:
+                value = rmse[(scenario, controller)][joint]
+                text = f"{value:.3g}"
+                if controller != "smc" and (scenario, "smc") in rmse:
+                    text += f" ×{value / rmse[(scenario, 'smc')][joint]:.2g}"
+                one = ONE_RULE.get(controller)
+                if one and one != controller and (scenario, one) in rmse:
+                    text += f" **{value / rmse[(scenario, one)][joint]:.3f}**"
+                cells.append(text)
+            lines.append(f"| {joint + 1} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def rules(out: Path) -> list[str]:
     """Per scenario and fuzzy controller, from the suite's logs of seed 0 (thinned: one sample
     per 8 ms on a 150 s run): the rule count at the end of each third and the most held in it,
@@ -265,7 +299,7 @@ def main() -> None:
     run.add_argument("--scenarios", default="diagrams/memory/*.yaml")
     run.add_argument("--controllers", default=",".join(CONTROLLERS),
                      help="any of " + ",".join(CONTROLLERS))
-    counts = sub.add_parser("rules", help="rule counts from a finished run's logs")
+    counts = sub.add_parser("rules", help="the ratios and rule counts of a finished run")
     counts.add_argument("out", type=Path)
     args = parser.parse_args()
     if args.command == "write":
@@ -283,7 +317,7 @@ def main() -> None:
         out = args.out if args.out.is_absolute() else ROOT / args.out
     else:
         out = args.out
-    print("\n".join(rules(out)))
+    print("\n".join(ratios(out) + rules(out)))
 
 
 if __name__ == "__main__":
