@@ -242,6 +242,12 @@ def test_every_checked_in_yaml_loads():
         paths = sorted(DIAGRAMS.rglob("*.yaml")) + sorted((ROOT / "examples").glob("*.yaml"))
         assert len(paths) >= 10
         for path in paths:
+            if path.parent.name == "family":  # a family file: its members are scenarios
+                from sot2_drake.scenario.family import load_family
+
+                members = load_family(path).members()
+                assert members and all(math.isfinite(m.duration) for m in members), path
+                continue
             scenario = scenario_from_text(path.read_text(), str(path))
             assert dict(scenario_floats(scenario)), path
             assert math.isfinite(scenario.duration), path
