@@ -200,12 +200,18 @@ def test_the_factory_builds_each_preset_and_names_what_it_lacks():
     default = FuzzyConfig().make_compensator(
         3, 0.001, effort_limits=np.full(3, 2000.0), surface_gain=LAMBDA,
         feedback_gain=[50.0, 40.0, 30.0], model=ArmModel(paper_arm_plant()))
-    np.testing.assert_array_equal(default.input_map.signal_gain, 1.0)
+    np.testing.assert_allclose(default.input_map.signal_gain, 0.7 * np.array([50.0, 40.0, 30.0]))
+    raw = FuzzyConfig(eta_weight=10.0, weight_rate="firing").make_compensator(
+        3, 0.001, effort_limits=np.full(3, 2000.0), surface_gain=LAMBDA,
+        model=ArmModel(paper_arm_plant()))  # the raw rate needs no P
+    np.testing.assert_array_equal(raw.input_map.signal_gain, 1.0)
+    assert raw.params.base.eta_weight == 10.0
     assert default.HasInputPort("applied_torque") and "covariance" in default.learning_parts
 
 
 @pytest.mark.parametrize(("options", "message"), [
-    (dict(learning_fraction=0.5), "needs weight_rate: regressor_normalized"),
+    (dict(learning_fraction=0.5, weight_rate="firing"), "needs weight_rate: regressor_normalized"),
+    (dict(preset="paper", learning_fraction=0.5), "needs weight_rate: regressor_normalized"),
     (dict(learning_fraction=1.5, weight_rate="regressor_normalized"), r"in \(0, 1\)"),
     (dict(learning_fraction=0.5, eta_weight=2.0, weight_rate="regressor_normalized"),
      "both set"),

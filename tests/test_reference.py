@@ -208,7 +208,8 @@ def test_the_run_may_outlast_the_moves():
 
 
 @pytest.mark.parametrize(
-    "path", sorted(p.relative_to(ROOT) for p in (ROOT / "diagrams").rglob("*.yaml")), ids=str
+    "path", sorted(p.relative_to(ROOT) for p in (ROOT / "diagrams").rglob("*.yaml")
+                   if p.parent.name != "family"), ids=str  # a family file generates scenarios
 )
 def test_the_sinusoid_yamls_load_unchanged(path):
     scenario = load_scenario(ROOT / path)

@@ -190,7 +190,8 @@ def test_registering_a_config_checks_that_yaml_can_fill_it(registry):
 def test_the_rest_of_a_scenario_with_blocks_loads_as_it_does_without(registry):
     """With ``controllers:`` present the other keys go through YAML once more: every scenario
     of the repository loads to the same thing with a block added."""
-    paths = sorted((ROOT / "diagrams").rglob("*.yaml"))
+    paths = sorted(p for p in (ROOT / "diagrams").rglob("*.yaml")
+                   if p.parent.name != "family")  # a family file generates scenarios
     assert len(paths) > 10
     for path in paths:
         text = path.read_text()
