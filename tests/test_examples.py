@@ -194,7 +194,8 @@ def test_the_global_probe_reproduces_the_docs_figures():
     lines = module.global_probe(
         str(ROOT / "diagrams" / "suite" / "payload_5kg.yaml"),
         "fuzzy: {residual_learning: global_local_rls, residual_regressors: realized, "
-        "residual_filter: 0.01, global_forgetting: 0.98, leakage: 0.0001, weight_sharing: 0.0}",
+        "residual_filter: 0.01, global_forgetting: 0.98, leakage: 0.0001, weight_sharing: 0.0, "
+        "eta_weight: 10.0, weight_rate: firing}",
         [8.03, 8.05], [8.2, 8.7])
     import re
 
