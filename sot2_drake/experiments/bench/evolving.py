@@ -79,15 +79,11 @@ def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
     x, x_d, a_d = reference_state(n, rng)
     fuzzy = dataclasses.replace(FuzzyConfig(preset="default"), kernel=scenario.fuzzy.kernel,
                                 max_rules=max(active, 40))
-    params, structure = fuzzy.parameters(n, True, np.full(n, EFFORT))
-    v = fuzzy.resolved()
     lam = np.asarray(scenario.smc.surface_gain, dtype=float)
-    compensator = FuzzyCompensator(
-        n, params, scenario.control_period, structure, inputs=v["inputs"],
-        regressors=v["consequent_inputs"], learning_signal=v["learning_signal"],
-        surface_gain=lam, effort_limits=np.full(n, EFFORT),
-        residual_model=model if params.residual_learning != "none" else None,
-    )
+    compensator = fuzzy.make_compensator(
+        n, scenario.control_period, effort_limits=np.full(n, EFFORT), surface_gain=lam,
+        feedback_gain=np.asarray(scenario.smc.feedback_gain, dtype=float), model=model)
+    params = compensator.params
     features, signal = compensator.network_input(x, x_d, a_d)
     xi = compensator.regressor_input(x, x_d, a_d)
     bank = params.new_bank()
