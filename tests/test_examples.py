@@ -314,3 +314,33 @@ def test_the_memory_task_files_are_what_its_script_draws():
         moves = sum(scenario.reference.durations)
         assert moves + task.DWELL * len(scenario.reference.waypoints) >= scenario.duration
         assert all(1.5 <= d <= 2.5 for d in scenario.reference.durations)
+
+
+def test_the_family_table_pools_family_runs(tmp_path, capsys):
+    """examples/family_table.py: two family runs' results.json pooled into one per-kind table
+    (the members of both, the arms summed) and the geometric-mean rows."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("family_table",
+                                                  ROOT / "examples" / "family_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    paths = []
+    for seed, ratio in ((1, 0.5), (2, 0.25)):
+        name = f"f{seed}_arm00_2dof_1ms_sin_exact"
+        kind = {"arm": 0, "joints": 2, "period": 0.001, "reference": "sinusoid",
+                "condition": "exact", "rotors": True}
+        config = {"arms": 1, "seed": seed, "conditions": ["exact"], "periods": [0.001],
+                  "references": ["sinusoid"]}
+        runs = [{"scenario": name, "controller": c, "seed": 0, "status": "ok",
+                 "rmse_after_transient": [v, v]} for c, v in (("smc", 1.0), ("t2", ratio))]
+        path = tmp_path / f"r{seed}.json"
+        path.write_text(json.dumps({"controllers": ["smc", "t2"], "runs": runs, "family": {
+            "file": f"fam{seed}.yaml", "config": config, "members": {name: kind}}}))
+        paths.append(str(path))
+    assert module.main(paths) == 0
+    out = capsys.readouterr().out
+    assert "2 members (2 arms, seed 1, 2)" in out
+    assert "| exact (2) | 1 / 1 | 0.375 / 0.5 |" in out
+    assert "| t2 | 0.3536 | 0 of 4 | 0 |" in out  # sqrt(0.5 * 0.25)
