@@ -51,24 +51,19 @@ class FuzzyCompensator(LeafSystem):
 
     Discrete state (updated by a periodic event at the control period, held in between):
 
-    - group 0, the learning memory: the rule bank (:meth:`RuleBank.pack` layout: centres,
-      widths, weights, the active mask, q and the cycle count) and the rest of the compiled
-      cycle's output (each rule's activation average, and copies of y, k_d and K) and, with
-      the residual fit, the covariances, the fits and the
-      residual sampler's memory (:attr:`learning_parts`). Use :meth:`rule_bank` /
-      :meth:`set_rule_bank` for the bank as named matrices, :meth:`learning_part` /
-      :meth:`set_learning_part` for any part (one group: each group costs its own read and
-      write in every update);
+    - group 0, the learning memory (:attr:`learning_parts`): the rule bank (:meth:`RuleBank.pack`
+      layout), each rule's activation average, copies of y, k_d and K and, with the residual
+      fit, the covariances, the fits and the residual sampler's memory; :meth:`rule_bank` /
+      :meth:`set_rule_bank` read and write the bank as named matrices, :meth:`learning_part` /
+      :meth:`set_learning_part` any part (one group: each group costs a read and a write);
     - group 1, ``compensation`` y(t) ∈ R^n, added to the SMC torque;
     - group 2, ``num_rules`` K per network; group 3, ``index`` k_d of (33) per network (NaN in
       the cycle that creates a network's first rule: k_d is undefined at K = 0).
 
     Each update is one call of the period: compiled where it can run
-    (:mod:`sot2_drake.core.fuzzy.period_kernel`: the inputs, the residual's sample and the
-    model's inverse dynamics, the cycle, in one call), else its NumPy reference step by step
-    (:func:`sot2_drake.core.fuzzy.period.evolving_period`: ``kernel: numpy``, numba missing, a
-    model plant the compiled inverse dynamics cannot read); the results are the same to
-    round-off.
+    (:mod:`sot2_drake.core.fuzzy.period_kernel`: the inputs, the residual's sample, the model's
+    inverse dynamics and the cycle), else its NumPy reference step by step
+    (:func:`sot2_drake.core.fuzzy.period.evolving_period`), the same to round-off.
 
     Every output is a state output port: no direct feedthrough. The bank starts empty, so the
     first update creates the first rule from the first data. ``desired_acceleration`` exists
@@ -326,7 +321,13 @@ class FuzzyCompensator(LeafSystem):
         else:
             status, change = self._kernel(x, x_d, a_d, self._zeros, False, new_memory,
                                           *self._constants)
-        self._write_results(context, discrete_state, status, change, new_memory)
+        if status == NON_FINITE:  # the results inline: the paper preset's update is ~20 µs
+            self._write_results(context, discrete_state, status, change, new_memory)
+        output, rules, index = self._results
+        discrete_state.set_value(self._compensation_index, new_memory[output])
+        if (change[0] if self._single else change.any()):
+            discrete_state.set_value(self._rules_index, new_memory[rules])
+        discrete_state.set_value(self._kd_index, new_memory[index])
 
     def _update_fused(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._estimated_state.Eval(context)
