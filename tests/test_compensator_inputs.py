@@ -160,4 +160,10 @@ def test_the_signal_gain_scales_the_teaching_signal_alone():
         (f0, s0, xi0), (f1, s1, xi1) = plain.evaluate(x, x_d, a_d), scaled.evaluate(x, x_d, a_d)
         np.testing.assert_array_equal(f0, f1)
         np.testing.assert_array_equal(xi0, xi1)
-        np.testing.assert_allclose(s1.reshape(-1), gain * s0.reshape(-1), rtol=1e-15)
+        # (g M) z against g (M z): each a sum of 5n products, n·eps of the terms' size apart
+        z = np.concatenate((x, x_d, a_d))
+        rows = np.abs(plain.matrix) @ np.abs(z)
+        scale = rows[plain.k_in * 3:(plain.k_in + 1) * 3] if structure == "whole_arm" else (
+            rows.reshape(3, -1)[:, plain.k_in])
+        bound = 2 * 15 * np.finfo(float).eps * gain * scale
+        assert np.all(np.abs(s1.reshape(-1) - gain * s0.reshape(-1)) <= bound)

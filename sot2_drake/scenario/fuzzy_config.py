@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sot2_drake.core.checks import per_joint
 from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
 from sot2_drake.core.fuzzy.inputs import (
     LEARNING_SIGNALS,
@@ -378,8 +379,7 @@ class FuzzyConfig:
             return np.ones(num_joints)
         if feedback_gain is None:
             raise ValueError("learning_fraction needs the SMC's feedback_gain (P)")
-        gain = np.broadcast_to(np.asarray(feedback_gain, dtype=float), (num_joints,))
-        return mu * gain
+        return mu * per_joint("feedback_gain (P)", feedback_gain, num_joints, bound="positive")
 
 
 PAPER = FuzzyConfig(
