@@ -20,16 +20,25 @@ from sot2_drake.views.replay import empty_scene_html, replay_html
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-def screenshot(html: Path, png: Path) -> np.ndarray:
-    """Renders ``html`` in headless Chromium (offline) and returns the RGB pixels."""
-    with tempfile.TemporaryDirectory() as profile:
-        subprocess.run(
-            [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-             "--no-first-run", "--disable-background-networking", "--disable-component-update",
-             "--disable-sync", f"--user-data-dir={profile}", f"--screenshot={png}",
-             "--window-size=800,600", "--virtual-time-budget=5000", html.as_uri()],
-            capture_output=True, timeout=120, check=True,
-        )
+def screenshot(html: Path, png: Path, attempts: int = 2) -> np.ndarray:
+    """Renders ``html`` in headless Chromium (offline) and returns the RGB pixels. A browser
+    that hangs (seen once in CI on a loaded machine: killed after 120 s with no output) is
+    started once more in a fresh profile; a second hang fails the test."""
+    for attempt in range(attempts):
+        with tempfile.TemporaryDirectory() as profile:
+            try:
+                subprocess.run(
+                    [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                     "--no-first-run", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync",
+                     f"--user-data-dir={profile}", f"--screenshot={png}",
+                     "--window-size=800,600", "--virtual-time-budget=5000", html.as_uri()],
+                    capture_output=True, timeout=120, check=True,
+                )
+                break
+            except subprocess.TimeoutExpired:
+                if attempt == attempts - 1:
+                    raise
     return matplotlib.image.imread(png)[..., :3]
 
 
