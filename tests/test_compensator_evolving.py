@@ -80,7 +80,7 @@ def test_inputs_regressors_and_the_teaching_signal(structure):
 def test_ports_exist_only_when_needed():
     paper = FuzzyCompensator(3, FuzzyConfig(preset="paper").parameters(3, True)[0], 0.001)
     assert not paper.HasInputPort("desired_acceleration")
-    assert not paper.HasInputPort("applied_torque")
+    assert not paper.HasInputPort("commanded_torque")
     default = default_compensator()
     assert default.HasInputPort("desired_acceleration")
     no_acceleration = default_compensator(consequent_inputs=["q_dot_r"])
@@ -176,7 +176,7 @@ def test_the_factory_builds_each_preset_and_names_what_it_lacks():
 
     paper = FuzzyConfig(preset="paper").make_compensator(3, 0.001)
     assert paper.inputs == ("e", "e_dot", "q", "q_dot") and not paper.HasInputPort(
-        "applied_torque")
+        "commanded_torque")
     assert paper.params.base.footprint_vector.any()
     assert not FuzzyConfig(preset="paper").make_compensator(
         3, 0.001, type2=False).params.base.footprint_vector.any()
@@ -206,7 +206,7 @@ def test_the_factory_builds_each_preset_and_names_what_it_lacks():
         model=ArmModel(paper_arm_plant()))  # the raw rate needs no P
     np.testing.assert_array_equal(raw.input_map.signal_gain, 1.0)
     assert raw.params.base.eta_weight == 10.0
-    assert default.HasInputPort("applied_torque") and "covariance" in default.learning_parts
+    assert default.HasInputPort("commanded_torque") and "covariance" in default.learning_parts
 
 
 @pytest.mark.parametrize(("options", "message"), [

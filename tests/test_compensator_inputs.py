@@ -85,7 +85,7 @@ def test_the_freeze_check_is_the_numpy_check():
     or running: the compiled status against the NumPy reference's on every pattern."""
     system = compensator("whole_arm", ["q"], [])
     context = system.CreateDefaultContext()
-    port = system.GetInputPort("applied_torque")
+    port = system.GetInputPort("commanded_torque")
     x, x_d, a_d = np.zeros(6), np.zeros(6), np.zeros(3)
     values = [0.0, 10.0, -10.0, 100.0, -100.0, 99.99, 1e-300, 250.0]
     for compensating in (False, True):
@@ -113,7 +113,7 @@ def test_a_non_finite_state_is_flagged_and_the_update_names_it(bad):
     assert status == ci.NON_FINITE
     context = system.CreateDefaultContext()
     for name, value in (("estimated_state", x), ("desired_state", np.zeros(6)),
-                        ("applied_torque", np.zeros(3))):
+                        ("commanded_torque", np.zeros(3))):
         system.GetInputPort(name).FixValue(context, value)
     with pytest.raises(RuntimeError, match=r"non-finite estimated_state at t = 0"):
         system.EvalUniquePeriodicDiscreteUpdate(context)

@@ -494,7 +494,7 @@ def test_the_compensator_fits_the_residual_it_measures():
         x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
         tau = rng.normal(scale=20.0, size=3)
         for name, value in (("estimated_state", x), ("desired_state", x_d),
-                            ("desired_acceleration", a_d), ("applied_torque", tau)):
+                            ("desired_acceleration", a_d), ("commanded_torque", tau)):
             system.GetInputPort(name).FixValue(context, value)
         context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
         sample = CompositeSample(covariance, fit)
@@ -656,7 +656,7 @@ def test_the_whole_period_in_one_compiled_call_is_the_step_by_step_path(config):
             tau[:] = 0.0  # cut off while compensating: frozen
         values = step_in_lockstep((fused, stepwise), contexts, {
             "estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
-            "applied_torque": tau})
+            "commanded_torque": tau})
         for got, expected in zip(*values, strict=True):
             np.testing.assert_array_equal(got, expected)
     assert fused.rule_bank(contexts[0]).num_rules.max() > 1  # the structure grew
@@ -690,7 +690,7 @@ def test_a_model_the_compiled_dynamics_cannot_read_runs_step_by_step():
             (memory, *_), (drake_memory, *_) = step_in_lockstep(
                 (fused, drake_side), contexts, {
                     "estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
-                    "applied_torque": tau})
+                    "commanded_torque": tau})
             # the two models' torques (32 per body + 32 operations, tests/roundoff.py) enter
             # the fit each side feeds back: period + 1 periods of round-off on the block
             within(memory, drake_memory, block_bound(drake_memory, 160, period + 1), "memory")
@@ -724,7 +724,7 @@ def test_the_period_call_the_bench_times_is_the_update():
     rng = np.random.default_rng(9)
     for _ in range(3):  # a sampler that has seen periods: the call fits a sample
         for name, size, scale in (("estimated_state", 6, 1.0), ("desired_state", 6, 1.0),
-                                  ("desired_acceleration", 3, 1.0), ("applied_torque", 3, 20.0)):
+                                  ("desired_acceleration", 3, 1.0), ("commanded_torque", 3, 20.0)):
             system.GetInputPort(name).FixValue(context, rng.normal(scale=scale, size=size))
         context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
     before = np.array(context.get_discrete_state(0).get_value())

@@ -22,6 +22,7 @@ from sot2_drake.deploy.messages import (
     encode_torque_command,
     log_line,
     longest,
+    status_commanded_torque,
     summary_stats,
 )
 from sot2_drake.deploy.transport import LcmLink, as_link
@@ -34,16 +35,20 @@ from sot2_drake.scenario.wiring import (
 
 
 class ControllerSide:
-    """The controller's diagram (``estimated_state`` in, ``torque_command`` out), its simulator
-    and its LCM link (``lcm``: a ``DrakeLcm`` or an :class:`~.transport.LcmLink`).
+    """The controller's diagram (``estimated_state`` and ``reported_torque`` in,
+    ``torque_command`` out), its simulator and its LCM link (``lcm``: a ``DrakeLcm`` or an
+    :class:`~.transport.LcmLink`).
 
     The diagram is :func:`~sot2_drake.scenario.wiring.add_loop_side`'s controller side behind
-    a ``PassThrough`` of the exported ``estimated_state`` input: no Python system besides the
-    scenario's own (no LCM system: the Python message types would cost ~30 µs a cycle there).
-    Its own subscription decodes each status (:func:`decode_status`: the integer utime and
-    [q, q̇]); bytes that do not decode as an ``lcmt_iiwa_status`` (a foreign publisher, a
-    corrupted datagram) are counted (``statuses_undecodable``) and ignored, never replacing the
-    newest valid status.
+    ``PassThrough`` s of the exported inputs: no Python system besides the scenario's own (no
+    LCM system: the Python message types would cost ~30 µs a cycle there); what its controller
+    reads is checked when built (:mod:`sot2_drake.scenario.information`). Its own subscription
+    decodes each status (:func:`decode_status`: the integer utime and [q, q̇]; and the
+    ``joint_torque_commanded`` it reports, which the next update reads as ``reported_torque``:
+    one status late, the torque applied over the period before the status it answers). Bytes
+    that do not decode as an ``lcmt_iiwa_status`` (a foreign publisher, a corrupted datagram)
+    are counted (``statuses_undecodable``) and ignored, never replacing the newest valid
+    status.
 
     Driven by the status, like Drake's ``LcmDrivenLoop``: :meth:`step` takes the newest status
     (after the caller delivered LCM messages) of tick k, k = round(t/h) with t = (utime −
@@ -73,7 +78,10 @@ class ControllerSide:
         builder = DiagramBuilder()
         state = builder.AddNamedSystem("status_state", PassThrough(2 * n))
         builder.ExportInput(state.get_input_port(), "estimated_state")
-        self.side = add_loop_side(builder, scenario, "controller", state.get_output_port())
+        reported = builder.AddNamedSystem("status_torque", PassThrough(n))
+        builder.ExportInput(reported.get_input_port(), "reported_torque")
+        self.side = add_loop_side(builder, scenario, "controller", state.get_output_port(),
+                                  reported_torque=reported.get_output_port())
         builder.ExportOutput(self.side.signals["command"], "torque_command")
         period = scenario.logging.period or h
         self._loggers = {}
@@ -84,10 +92,17 @@ class ControllerSide:
                 self._loggers[name] = logger
         self.diagram = builder.Build()
         self.diagram.set_name(f"{scenario.name or 'sot2_drake'}_controller")
+        self.side.controller.check(self.diagram)
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
-        self._state_input = self.diagram.get_input_port().FixValue(self.context, np.zeros(2 * n))
+        self._state_input = self.diagram.GetInputPort("estimated_state").FixValue(
+            self.context, np.zeros(2 * n))
         self._state_vector = self._state_input.GetMutableData().get_mutable_value()
+        # One status late: each update reads the torque the previous status reported.
+        self._torque_input = self.diagram.GetInputPort("reported_torque").FixValue(
+            self.context, np.zeros(n))
+        self._torque_vector = self._torque_input.GetMutableData().get_mutable_value()
+        self._reported_torque = np.zeros(n)
         self._command = self.diagram.get_output_port()
         # A seed of its own: the signal interference must not replay the arm's base jitter.
         self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed + 1_000_003))
@@ -103,7 +118,7 @@ class ControllerSide:
         self.first_tick = max(math.ceil(scenario.disturbances.outage_until / h - 1e-9) - 1, 0)
         self.time_origin = time_origin
         self._origin_utime = None if time_origin is None else round(time_origin * 1e6)
-        self._latest: tuple[int, np.ndarray] | None = None  # the newest valid status
+        self._latest: tuple[int, np.ndarray, np.ndarray] | None = None  # the newest status
         self._answered_utime: int | None = None
         self.statuses_received = 0
         self.statuses_undecodable = 0
@@ -129,7 +144,7 @@ class ControllerSide:
             return  # the arm has not sampled yet
         self.statuses_received += 1
         self.last_status_wall = time.perf_counter()
-        self._latest = (utime, state)
+        self._latest = (utime, state, status_commanded_torque(data))
 
     @property
     def status_time(self) -> float | None:
@@ -143,7 +158,7 @@ class ControllerSide:
         latest = self._latest
         if latest is None or latest[0] == self._answered_utime:
             return False
-        utime, state = latest
+        utime, state, torque = latest
         if state.size != 2 * self.num_joints:
             raise ValueError(
                 f"the arm's status has {state.size // 2} joints; the scenario's arm has "
@@ -165,6 +180,9 @@ class ControllerSide:
         start, start_cpu = time.perf_counter(), time.thread_time()
         self._state_input.GetMutableData()  # marks the input changed (its dependents stale)
         self._state_vector.SetFromVector(state)
+        self._torque_input.GetMutableData()
+        self._torque_vector.SetFromVector(self._reported_torque)
+        self._reported_torque = torque
         try:
             self.simulator.AdvanceTo(end)
         except RuntimeError as error:

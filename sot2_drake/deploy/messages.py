@@ -242,6 +242,14 @@ def decode_status(data: bytes) -> tuple[int, np.ndarray | None]:
     return utime, np.frombuffer(data, dtype=">f8", count=2 * n, offset=20).astype(np.float64)
 
 
+def status_commanded_torque(data: bytes) -> np.ndarray:
+    """``joint_torque_commanded`` of an encoded ``lcmt_iiwa_status`` that
+    :func:`decode_status` accepted and found not empty: the torque the arm applies from that
+    status on."""
+    n = _STATUS_HEADER.unpack_from(data, 8)[1]
+    return np.frombuffer(data, dtype=">f8", count=n, offset=20 + 5 * 8 * n).astype(np.float64)
+
+
 def encode_torque_command(utime: int, torque: np.ndarray) -> bytes:
     """The encoded torque-only ``lcmt_iiwa_command`` answering the status of ``utime``: utime
     = that integer, exactly (Drake's ``IiwaCommandSender`` takes the time in seconds and

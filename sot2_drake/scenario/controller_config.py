@@ -27,6 +27,10 @@ class ControllerModelConfig:
     """b per joint (N·m·s/rad) of the model's b q̇; empty: none."""
     friction_smoothing: float = 0.0
     """ε of the model's λ tanh(q̇/ε); 0 means the exact sign."""
+    command_delay_periods: int = 0
+    """The command delay (control periods) the controllers believe in: a learning
+    compensator takes its own command this many periods back as the torque the arm applied.
+    The true delay (``disturbances.command_delay_periods``) never reaches a controller."""
 
     def model(self, recipe: ArmRecipe) -> ControllerModel:
         """The :class:`ControllerModel` of the arm made by ``recipe``."""

@@ -355,6 +355,10 @@ def validate_scenario(scenario: Scenario) -> None:
         integer_at_least(
             "command_delay_periods (num_periods)", disturbances.command_delay_periods, 0
         )
+        field_name = "controller_model"
+        integer_at_least("command_delay_periods", scenario.controller_model.command_delay_periods,
+                         0)
+        field_name = "disturbances"
         nonnegative_scalar("outage_until", disturbances.outage_until)
         for name in ("base_jitter", "signal_interference"):
             field_name = f"disturbances.{name}"

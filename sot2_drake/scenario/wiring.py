@@ -18,7 +18,7 @@ import gc
 import math
 import time
 from collections.abc import Collection
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -32,8 +32,8 @@ from sot2_drake.core.checks import (
     ScenarioError,
     per_joint,
 )
-from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.divergence import divergence_monitor
+from sot2_drake.scenario.information import AddedController, add_arm_status, add_controller
 from sot2_drake.scenario.loggers import (
     add_loggers,
     add_metrics_sink,
@@ -55,8 +55,12 @@ from sot2_drake.scenario.run_metrics import (  # RunResult, run_header: this mod
     run_header,  # noqa: F401
 )
 from sot2_drake.scenario.schema import Scenario, first_line
-from sot2_drake.systems.arm import ArmRecipe, add_arm, coulomb_friction_vector, make_arm_plant
-from sot2_drake.systems.controllers import CONTROLLERS
+from sot2_drake.systems.arm import (
+    ArmRecipe,
+    add_arm,
+    coulomb_friction_vector,
+    make_arm_plant,
+)
 from sot2_drake.systems.disturbances import (
     ControlOutage,
     MeasurementNoise,
@@ -67,7 +71,7 @@ from sot2_drake.systems.friction import CoulombFriction
 from sot2_drake.systems.kernels import CompileWatch
 from sot2_drake.systems.metrics_sink import MetricsSink
 from sot2_drake.systems.reference import Reference
-from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
+from sot2_drake.systems.registry import Section
 from sot2_drake.systems.smc import latch_initial_samples
 
 # --------------------------------------------------------------------------------------------
@@ -95,6 +99,8 @@ class BuiltDiagram:
     :attr:`metrics_sink` keeps the metrics."""
     compile_seconds: float = 0.0
     """Seconds numba spent compiling kernels while the diagram was built."""
+    controller: "AddedController | None" = None
+    """The controller's systems and the ports they may read (checked when built)."""
 
     @property
     def num_joints(self) -> int:
@@ -139,13 +145,16 @@ def _build_diagram(scenario: Scenario, logs: Collection[str] | None) -> BuiltDia
     reference = builder.AddSystem(_make_reference(scenario, n))
     arm = _add_arm_forces(builder, scenario, recipe, plant)
     disturbance_signals = arm.signals
-    wiring, controller = _add_controller(builder, scenario, recipe, plant, arm.estimated_state,
+    wiring, controller = add_controller(builder, scenario, recipe, plant, arm.estimated_state,
                                          reference)
     with Section(source, "disturbances"):
-        command = _add_torque_path(builder, controller.generalized_force, scenario, n,
+        command = _add_torque_path(builder, controller.ports.generalized_force, scenario, n,
                                    disturbance_signals)
-    for port in controller.applied_torque_inputs:
-        builder.Connect(command, port)
+    status = []  # the arm's status, where a controller reads it
+    if controller.ports.reported_torque_inputs:
+        status.append(add_arm_status(builder, command))
+    for port in controller.ports.reported_torque_inputs:
+        builder.Connect(status[0], port)
     actuation = _connect_actuation(builder, plant, command)
     applied = _connect_applied_forces(builder, plant, arm.applied_forces)
     plant_side = add_plant_side_outputs(builder, scenario, recipe, plant, applied)
@@ -160,9 +169,9 @@ def _build_diagram(scenario: Scenario, logs: Collection[str] | None) -> BuiltDia
         "state": plant.get_state_output_port(),
         "desired_state": wiring.desired_state,
         "tracking_error": error.get_output_port(),
-        "controller_torque": controller.generalized_force,
+        "controller_torque": controller.ports.generalized_force,
         "actuation": actuation,
-        **controller.diagnostics,
+        **controller.ports.diagnostics,
         **disturbance_signals,
         **plant_side.signals,
     }
@@ -180,8 +189,9 @@ def _build_diagram(scenario: Scenario, logs: Collection[str] | None) -> BuiltDia
     loggers = add_loggers(builder, selected, log_period)
     diagram = builder.Build()
     diagram.set_name(scenario.name or "sot2_drake")
+    controller.check(diagram, *status)
     return BuiltDiagram(scenario, diagram, plant, reference, loggers, error.get_output_port(),
-                        plant_side.switches, sink, log_period)
+                        plant_side.switches, sink, log_period, controller=controller)
 
 
 @dataclass
@@ -208,6 +218,8 @@ class LoopSide:
     """The plant's SceneGraph (arm side only), for visualization."""
     switches: list[tuple[float, Action]] = field(default_factory=list)
     """(time, action) on the root context between AdvanceTo calls (arm side: a payload)."""
+    controller: "AddedController | None" = None
+    """The controller's systems and what they may read (controller side only)."""
 
     def initial_state(self) -> np.ndarray:
         """[q(0), q̇(0)] as the scenario states it."""
@@ -215,7 +227,8 @@ class LoopSide:
 
 
 def add_loop_side(
-    builder: DiagramBuilder, scenario: Scenario, side: str, port: OutputPort
+    builder: DiagramBuilder, scenario: Scenario, side: str, port: OutputPort,
+    reported_torque: OutputPort | None = None,
 ) -> LoopSide:
     """Adds one side of ``scenario``'s loop to ``builder``, wired as :func:`build_diagram` does.
 
@@ -225,7 +238,10 @@ def add_loop_side(
     (it goes to ``actuation`` through the actuator map). ``side = "controller"``: the
     reference, the controller and its torque path (signal interference, command delay) but no
     outage gate, which the caller realizes by not sending commands; ``port`` is the arm's
-    ``estimated_state``. The caller bridges the two sides (e.g. over LCM). Use
+    ``estimated_state`` and ``reported_torque`` (optional) the torque the arm's status reports
+    applied (what the compensator's ``reported_torque`` reads). The caller bridges the two
+    sides (e.g. over LCM) and, once the diagram is built, checks what the controller reads
+    with ``side.controller.check(diagram)``. Use
     :func:`arm_joint_count` to size ``port`` before calling.
     """
     source = scenario.source or "<scenario>"
@@ -251,21 +267,23 @@ def add_loop_side(
             model = make_arm_plant(recipe, scenario.plant_time_step)
         n = model.num_velocities()
         reference = builder.AddSystem(_make_reference(scenario, n))
-        wiring, controller = _add_controller(builder, scenario, recipe, model, port, reference)
+        wiring, controller = add_controller(builder, scenario, recipe, model, port, reference)
         interference: dict[str, OutputPort] = {}
         with Section(source, "disturbances"):
-            command = _add_torque_path(builder, controller.generalized_force, scenario, n,
-                                       interference, outage=False)
-        for port in controller.applied_torque_inputs:  # what leaves for the arm
-            builder.Connect(command, port)
+            command = _add_torque_path(builder, controller.ports.generalized_force, scenario,
+                                       n, interference, outage=False)
+        if reported_torque is not None:
+            for input_port in controller.ports.reported_torque_inputs:
+                builder.Connect(reported_torque, input_port)
+            controller.readable.append(reported_torque)
         signals = {
             "desired_state": wiring.desired_state,
-            "controller_torque": controller.generalized_force,
+            "controller_torque": controller.ports.generalized_force,
             "command": command,
-            **controller.diagnostics,
+            **controller.ports.diagnostics,
             **interference,
         }
-        return LoopSide(scenario, recipe, n, reference, signals)
+        return LoopSide(scenario, recipe, n, reference, signals, controller=controller)
     raise ValueError(f"side must be 'arm' or 'controller', got {side!r}")
 
 
@@ -355,33 +373,6 @@ def _add_arm_forces(
         estimated_state = sensor.GetOutputPort("estimated_state")
         disturbance_signals["estimated_state"] = estimated_state
     return _ArmForces(applied_forces, disturbance_signals, estimated_state)
-
-
-def _add_controller(
-    builder: DiagramBuilder,
-    scenario: Scenario,
-    recipe: ArmRecipe,
-    plant: MultibodyPlant,
-    estimated_state: OutputPort,
-    reference: Reference,
-) -> tuple[Wiring, ControllerPorts]:
-    """The scenario's controller (from :data:`CONTROLLERS`), reading the reference and state;
-    ``smc.feedback_bandwidth`` is resolved here into P (what every controller then reads)."""
-    model = scenario.controller_model.model(recipe)
-    if scenario.smc.feedback_bandwidth:
-        with Section(scenario.source or "<scenario>", "smc"):
-            scenario = replace(scenario, smc=resolve_feedback_gain(scenario.smc, model))
-    wiring = Wiring(
-        builder=builder,
-        scenario=scenario,
-        recipe=recipe,
-        plant=plant,
-        estimated_state=estimated_state,
-        desired_state=reference.GetOutputPort("desired_state"),
-        desired_acceleration=reference.GetOutputPort("desired_acceleration"),
-        controller_model=model,
-    )
-    return wiring, CONTROLLERS[scenario.controller](wiring)
 
 
 def _add_uniform_noise(

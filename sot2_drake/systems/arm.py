@@ -467,3 +467,9 @@ def _check_friction_size(recipe: ArmRecipe, plant: MultibodyPlant) -> None:
 def _check_time_step(time_step: float) -> None:
     if not (math.isfinite(time_step) and time_step >= 0.0):
         raise ArmError(f"plant time_step must be finite and >= 0, got {time_step}")
+
+
+def joint_effort_limits(plant: MultibodyPlant) -> np.ndarray:
+    """Each joint's effort limit (N·m, joint/velocity order; inf where unlimited)."""
+    limits = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
+    return np.abs(plant.MakeActuationMatrix()) @ limits

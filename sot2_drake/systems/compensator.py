@@ -67,8 +67,10 @@ class FuzzyCompensator(LeafSystem):
 
     Every output is a state output port: no direct feedthrough. The bank starts empty, so the
     first update creates the first rule from the first data. ``desired_acceleration`` exists
-    only when an input kind needs it (q̈_d, q̈_r), ``applied_torque`` (the joint torque that
-    reaches the arm, read to freeze adaptation) only with ``effort_limits``.
+    only when an input kind needs it (q̈_d, q̈_r). With ``effort_limits`` or the residual fit:
+    ``commanded_torque`` (its own torque of the last period, the fit's τ_applied; saturated, it
+    freezes adaptation) and ``reported_torque`` (the arm's status, one status late; all zero:
+    nothing reached the arm, adaptation freezes and τ_applied is 0; unconnected: no check).
 
     .. pydrake_system::
 
@@ -77,7 +79,8 @@ class FuzzyCompensator(LeafSystem):
         - estimated_state
         - desired_state
         - desired_acceleration (optional)
-        - applied_torque (optional)
+        - commanded_torque (optional)
+        - reported_torque (optional)
         output_ports:
         - compensation
         - num_rules
@@ -139,8 +142,10 @@ class FuzzyCompensator(LeafSystem):
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
         self._desired_acceleration = (self.DeclareVectorInputPort("desired_acceleration", n)
                                       if self.input_map.needs_acceleration else None)
-        self._applied = (self.DeclareVectorInputPort("applied_torque", n)
-                         if self._effort is not None or self._model is not None else None)
+        self._commanded, self._reported = (
+            (self.DeclareVectorInputPort("commanded_torque", n),
+             self.DeclareVectorInputPort("reported_torque", n))
+            if self._effort is not None or self._model is not None else (None, None))
         self._memory_index = self.DeclareDiscreteState(self._layout.initial)
         self._compensation_index = self.DeclareDiscreteState(n)
         self._rules_index = self.DeclareDiscreteState(batch)
@@ -286,14 +291,21 @@ class FuzzyCompensator(LeafSystem):
         x_d = self._desired_state.Eval(context)
         a_d = (self._zeros if self._desired_acceleration is None
                else self._desired_acceleration.Eval(context))
-        applied = (self._applied.Eval(context)
-                   if self._applied is not None and self._applied.HasValue(context) else None)
+        applied = self._applied_torque(context)
         # Drake's buffer holds the current state on entry (LeafSystem's dispatch fills it)
         new_memory = discrete_state.get_mutable_value(self._memory_index)
         memory = new_memory if self._in_place else context.get_discrete_state(
             self._memory_index).get_value()
         status, change = self._period(x, x_d, a_d, applied, memory, new_memory)
         self._write_results(context, discrete_state, status, change, new_memory)
+
+    def _applied_torque(self, context: Context) -> np.ndarray | None:
+        """τ_applied of the last period as this controller knows it (None: not connected)."""
+        if self._commanded is None or not self._commanded.HasValue(context):
+            return None
+        if self._reported.HasValue(context) and not self._reported.Eval(context).any():
+            return self._zeros  # the arm reports that no command reached it
+        return self._commanded.Eval(context)
 
     def _write_results(self, context: Context, discrete_state: DiscreteValues, status: int,
                        change: np.ndarray, new_memory: np.ndarray) -> None:
@@ -315,12 +327,10 @@ class FuzzyCompensator(LeafSystem):
         a_d = (self._zeros if self._desired_acceleration is None
                else self._desired_acceleration.Eval(context))
         new_memory = discrete_state.get_mutable_value(self._memory_index)
-        if self._applied is not None and self._applied.HasValue(context):
-            status, change = self._kernel(x, x_d, a_d, self._applied.Eval(context),
-                                          self._check, new_memory, *self._constants)
-        else:
-            status, change = self._kernel(x, x_d, a_d, self._zeros, False, new_memory,
-                                          *self._constants)
+        applied = self._applied_torque(context)
+        status, change = self._kernel(x, x_d, a_d, self._zeros if applied is None else applied,
+                                      applied is not None and self._check, new_memory,
+                                      *self._constants)
         if status == NON_FINITE:  # the results inline: the paper preset's update is ~20 µs
             self._write_results(context, discrete_state, status, change, new_memory)
         output, rules, index = self._results
@@ -335,13 +345,11 @@ class FuzzyCompensator(LeafSystem):
         a_d = (self._zeros if self._desired_acceleration is None
                else self._desired_acceleration.Eval(context))
         new_memory = discrete_state.get_mutable_value(self._memory_index)  # the current memory
-        if self._applied.HasValue(context):  # the residual fit always has the port
-            status, change = self._kernel(x, x_d, a_d, self._applied.Eval(context), True,
-                                          self._check, new_memory, new_memory,
-                                          *self._constants)
-        else:
-            status, change = self._kernel(x, x_d, a_d, self._zeros, False, False, new_memory,
-                                          new_memory, *self._constants)
+        applied = self._applied_torque(context)  # the residual fit always has the ports
+        has = applied is not None
+        status, change = self._kernel(x, x_d, a_d, applied if has else self._zeros, has,
+                                      has and self._check, new_memory, new_memory,
+                                      *self._constants)
         self._write_results(context, discrete_state, status, change, new_memory)
 
     def period_call(self, context: Context) -> Callable[[], np.ndarray] | None:
@@ -352,10 +360,10 @@ class FuzzyCompensator(LeafSystem):
         by step. ``context`` is not changed."""
         if not self._compiled:
             return None
-        x, x_d, a_d, applied = (
+        x, x_d, a_d = (
             self.GetInputPort(name).Eval(context) if self.HasInputPort(name) else None
-            for name in ("estimated_state", "desired_state", "desired_acceleration",
-                         "applied_torque"))
+            for name in ("estimated_state", "desired_state", "desired_acceleration"))
+        applied = self._applied_torque(context)
         a_d = self._zeros if a_d is None else a_d
         memory = np.array(context.get_discrete_state(self._memory_index).get_value())
         scratch = memory.copy()

@@ -7,7 +7,6 @@ adds a controller of their own with :func:`register_controller`, without editing
 """
 
 
-import numpy as np
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Adder
 
@@ -69,7 +68,7 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
         smc = add_sliding_mode_controller(wiring)
         config = wiring.scenario.fuzzy
         with wiring.section("fuzzy"):
-            effort = joint_effort_limits(wiring.plant)
+            effort = wiring.effort_limits
             model = (None if config.resolved()["residual_learning"] == "none"
                      else wiring.controller_model.arm_model())
             compensator = config.make_compensator(
@@ -80,19 +79,14 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
         if compensator.HasInputPort("desired_acceleration"):
             wiring.builder.Connect(wiring.desired_acceleration,
                                    compensator.GetInputPort("desired_acceleration"))
-        if compensator.HasInputPort("applied_torque"):
-            ports.applied_torque_inputs.append(compensator.GetInputPort("applied_torque"))
+        if compensator.HasInputPort("commanded_torque"):
+            ports.commanded_torque_inputs.append(compensator.GetInputPort("commanded_torque"))
+            ports.reported_torque_inputs.append(compensator.GetInputPort("reported_torque"))
         ports.diagnostics["num_rules"] = compensator.GetOutputPort("num_rules")
         ports.diagnostics["index"] = compensator.GetOutputPort("index")
         return ports
 
     return build
-
-
-def joint_effort_limits(plant) -> np.ndarray:
-    """Each joint's effort limit (N·m, joint/velocity order; inf where unlimited)."""
-    limits = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
-    return np.abs(plant.MakeActuationMatrix()) @ limits
 
 
 def _smc_plus_compensation(
@@ -127,7 +121,7 @@ def _build_smc_i(wiring: Wiring) -> ControllerPorts:
     config, fuzzy = scenario.smc_i, scenario.fuzzy.resolved()
     with wiring.section("smc_i"):
         limit = (config.limit if config.limit is not None
-                 else scenario.fuzzy.weight_limits(joint_effort_limits(wiring.plant)))
+                 else scenario.fuzzy.weight_limits(wiring.effort_limits))
         integral = ErrorIntegral(
             n,
             gain=config.gain if config.gain else (

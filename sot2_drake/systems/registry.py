@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from pydrake.multibody.plant import MultibodyPlant
+import numpy as np
 from pydrake.systems.framework import (
     DiagramBuilder,
     InputPort,
@@ -29,22 +29,24 @@ from sot2_drake.systems.controller_model import ControllerModel
 
 @dataclass
 class Wiring:
-    """What a controller builder gets: the builder, the arm and the signals it may read."""
+    """What a controller builder gets: the builder, the arm's description and the signals it
+    may read: what a real controller has (its measured state, the reference, its own model),
+    never the simulated plant. The torque it commands and what the arm's status reports reach
+    it through the input ports it lists in :class:`ControllerPorts`."""
 
     builder: DiagramBuilder
     scenario: Any
     """The :class:`sot2_drake.scenario.wiring.Scenario` being built."""
     recipe: ArmRecipe
-    plant: MultibodyPlant
+    num_joints: int
+    effort_limits: np.ndarray
+    """Each joint's effort limit from the arm's description (N·m, joint order; inf where
+    unlimited)."""
     estimated_state: OutputPort
     desired_state: OutputPort
     desired_acceleration: OutputPort
     controller_model: ControllerModel
     """What the controllers believe about the arm (``controller_model:`` of the scenario)."""
-
-    @property
-    def num_joints(self) -> int:
-        return self.plant.num_velocities()
 
     def controller_config(self, name: str | None = None) -> Any:
         """The typed config of controller ``name`` (default: the scenario's controller, the one
@@ -63,9 +65,14 @@ class ControllerPorts:
 
     generalized_force: OutputPort
     diagnostics: dict[str, OutputPort] = field(default_factory=dict)
-    applied_torque_inputs: list[InputPort] = field(default_factory=list)
-    """Input ports that want the joint torque that reaches the arm (after interference, delay
-    and outage): the wiring connects them once the torque path is built."""
+    commanded_torque_inputs: list[InputPort] = field(default_factory=list)
+    """Input ports that want the torque this controller commanded for the last period: the
+    wiring connects them to :attr:`generalized_force`, delayed by the delay the controller
+    believes in (``controller_model.command_delay_periods``)."""
+    reported_torque_inputs: list[InputPort] = field(default_factory=list)
+    """Input ports that want the joint torque the arm's status reports applied, one status late
+    (all zero while no command reaches the arm): the wiring connects them to the arm's
+    status."""
 
 
 ControllerBuilder = Callable[[Wiring], ControllerPorts]

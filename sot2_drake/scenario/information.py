@@ -1,0 +1,154 @@
+"""The controller in a scenario's diagram, and what it may read, checked on the built diagram.
+
+:func:`add_controller` adds the scenario's controller (from the registry), its own commanded
+torque fed back to the inputs that want it through the delay it believes in;
+:func:`add_arm_status` the arm's status report of the applied torque.
+
+A controller reads only what a real controller has: its measured state, the reference, its own
+model, the commands it sent and what the arm's status reports. Never a disturbance, the outage
+gate, the true command delay or the simulated plant's other outputs. :func:`build_diagram
+<sot2_drake.scenario.wiring.build_diagram>` and the co-simulation's controller side call
+:func:`check_information` on every diagram they build: the controller's systems are those its
+builder added, and each of their input ports fed from outside them must be fed by one of the
+allowed ports, or the build fails naming the input and what feeds it.
+"""
+
+from collections.abc import Collection, Iterable
+from dataclasses import dataclass, replace
+
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort, System
+from pydrake.systems.primitives import PassThrough
+
+from sot2_drake.scenario.controller_config import resolve_feedback_gain
+from sot2_drake.scenario.schema import Scenario
+from sot2_drake.systems.arm import ArmRecipe, joint_effort_limits
+from sot2_drake.systems.controllers import CONTROLLERS
+from sot2_drake.systems.disturbances import add_command_delay
+from sot2_drake.systems.reference import Reference
+from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
+
+
+class InformationLeak(RuntimeError):
+    """A controller's input is fed by something a real controller could not read."""
+
+
+def _name(system: System, port_name: str) -> str:
+    return f"{system.get_name()}.{port_name}"
+
+
+def controller_sources(
+    diagram: Diagram, controller_systems: Iterable[System]
+) -> dict[str, tuple[System, OutputPort]]:
+    """Each input port of ``controller_systems`` fed from outside them (``"system.port"``),
+    with the system and output port that feeds it."""
+    ours = {id(system) for system in controller_systems}
+    sources = {}
+    for (system, input_index), (source, output_index) in diagram.connection_map().items():
+        if id(system) in ours and id(source) not in ours:
+            name = _name(system, system.get_input_port(input_index).get_name())
+            sources[name] = (source, source.get_output_port(output_index))
+    return sources
+
+
+def _upstream(diagram: Diagram, system: System) -> list[str]:
+    """The systems that feed ``system``, transitively (names, nearest first)."""
+    feeds: dict[int, list[System]] = {}
+    for (sink, _), (source, _) in diagram.connection_map().items():
+        feeds.setdefault(id(sink), []).append(source)
+    seen, order, pending = {id(system)}, [], [system]
+    while pending:
+        for source in feeds.get(id(pending.pop(0)), []):
+            if id(source) not in seen:
+                seen.add(id(source))
+                order.append(source.get_name())
+                pending.append(source)
+    return order
+
+
+def check_information(
+    diagram: Diagram, controller_systems: Collection[System], allowed: Iterable[OutputPort]
+) -> None:
+    """Raises :class:`InformationLeak` unless every input of ``controller_systems`` fed from
+    outside them is fed by one of ``allowed`` (the measured state, the reference's outputs, the
+    arm's status). The message names each offending input, what feeds it and what feeds that."""
+    permitted = {(id(port.get_system()), int(port.get_index())) for port in allowed}
+    leaks = []
+    for name, (source, port) in controller_sources(diagram, controller_systems).items():
+        if (id(source), int(port.get_index())) in permitted:
+            continue
+        behind = _upstream(diagram, source)
+        leaks.append(f"{name} reads {_name(source, port.get_name())}"
+                     + (f" (fed by {', '.join(behind[:6])}{', …' if len(behind) > 6 else ''})"
+                        if behind else ""))
+    if leaks:
+        raise InformationLeak(
+            "a controller may read only its measured state, the reference, its own commands "
+            "and the arm's status; " + "; ".join(leaks))
+
+
+@dataclass
+class AddedController:
+    """A controller in a diagram: its ports, the systems its builder added (the commanded
+    torque's believed delay among them) and the ports it may read from outside them."""
+
+    ports: ControllerPorts
+    systems: list[System]
+    readable: list[OutputPort]
+
+    def check(self, diagram: Diagram, *status: OutputPort) -> None:
+        """Raises :class:`~sot2_drake.scenario.information.InformationLeak` unless the
+        controller's systems read only :attr:`readable` and the arm's ``status``."""
+        check_information(diagram, self.systems, [*self.readable, *status])
+
+
+def add_controller(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    recipe: ArmRecipe,
+    plant: MultibodyPlant,
+    estimated_state: OutputPort,
+    reference: Reference,
+) -> tuple[Wiring, AddedController]:
+    """The scenario's controller (from :data:`CONTROLLERS`), reading the reference and state,
+    its ``commanded_torque`` inputs fed by its own torque (delayed by the delay it believes in);
+    ``smc.feedback_bandwidth`` is resolved here into P (what every controller then reads)."""
+    model = scenario.controller_model.model(recipe)
+    if scenario.smc.feedback_bandwidth:
+        with Section(scenario.source or "<scenario>", "smc"):
+            scenario = replace(scenario, smc=resolve_feedback_gain(scenario.smc, model))
+    wiring = Wiring(
+        builder=builder,
+        scenario=scenario,
+        recipe=recipe,
+        num_joints=plant.num_velocities(),
+        effort_limits=joint_effort_limits(plant),
+        estimated_state=estimated_state,
+        desired_state=reference.GetOutputPort("desired_state"),
+        desired_acceleration=reference.GetOutputPort("desired_acceleration"),
+        controller_model=model,
+    )
+    before = {id(system) for system in builder.GetSystems()}
+    ports = CONTROLLERS[scenario.controller](wiring)
+    if ports.commanded_torque_inputs:
+        with Section(scenario.source or "<scenario>", "controller_model"):
+            commanded = add_command_delay(
+                builder, ports.generalized_force,
+                scenario.controller_model.command_delay_periods, scenario.control_period,
+                name="believed_command_delay")
+        for port in ports.commanded_torque_inputs:
+            builder.Connect(commanded, port)
+    systems = [system for system in builder.GetSystems() if id(system) not in before]
+    readable = [estimated_state, wiring.desired_state, wiring.desired_acceleration]
+    return wiring, AddedController(ports, systems, readable)
+
+
+def add_arm_status(builder: DiagramBuilder, torque: OutputPort) -> OutputPort:
+    """The joint torque the arm's status reports applied: ``torque`` (what reaches the arm,
+    after the interference, the delay and the outage). The arm latches each command at a status
+    and reports it in that status; a controller updating at t_k reads the status of t_{k−1}
+    (one status late): the torque applied over the period that ends at t_k, zero while no
+    command reaches the arm."""
+    status = builder.AddNamedSystem("arm_status", PassThrough(torque.size()))
+    builder.Connect(torque, status.get_input_port())
+    return status.get_output_port()
