@@ -16,7 +16,8 @@ The names a user composes diagrams with, importable from here (loaded on first u
 - signals: :class:`SinusoidReference`, :class:`MinimumJerkReference`,
   :class:`UniformTorqueNoise`, :class:`ControlOutage`, :class:`CommandDelay`,
   :class:`MeasurementNoise`;
-- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`.
+- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`, and
+  :func:`check_information` (what a controller reads; :class:`InformationLeak` otherwise).
 
 The layers below (``core``, ``systems``, ``scenario``, ``experiments``, ``deploy``, ``views``)
 are described in their own package docstrings.
@@ -58,6 +59,8 @@ _PUBLIC = {
     "load_scenario": "sot2_drake.scenario.schema",
     "build_diagram": "sot2_drake.scenario.wiring",
     "simulate": "sot2_drake.scenario.wiring",
+    "check_information": "sot2_drake.scenario.information",
+    "InformationLeak": "sot2_drake.scenario.information",
 }
 
 __all__ = sorted(_PUBLIC)
