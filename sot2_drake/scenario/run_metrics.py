@@ -18,6 +18,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Context
 
 from sot2_drake.core.metrics import TrackingMetrics, saturated_fraction, tracking_metrics
+from sot2_drake.scenario.learned_memory import LearnedMemory
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.metrics_sink import MetricsSink
 
@@ -61,6 +62,11 @@ class RunResult:
     compile_time_s: float = 0.0
     """Seconds numba spent compiling kernels for this run (building it, or inside it): never
     part of :attr:`wall_time_s`."""
+    memory: LearnedMemory | None = None
+    """The learned memory the run ended with (every learning system's, see
+    :mod:`~sot2_drake.scenario.learned_memory`; ``memory.save(path)`` writes it, and
+    ``simulate(..., initial_memory=path)`` warm-starts a run from it); None when the controller
+    learns nothing."""
 
     @property
     def diverged(self) -> bool:

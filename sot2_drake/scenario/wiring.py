@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -34,6 +35,7 @@ from sot2_drake.core.checks import (
 )
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.divergence import divergence_monitor
+from sot2_drake.scenario.learned_memory import LearnedMemory, final_memory, warm_start
 from sot2_drake.scenario.loggers import (
     add_loggers,
     add_metrics_sink,
@@ -473,7 +475,8 @@ class SimulationError(RuntimeError):
 
 
 def simulate(
-    scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None
+    scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None,
+    *, initial_memory: str | Path | LearnedMemory | None = None,
 ) -> RunResult:
     """Builds (unless given) and simulates ``scenario``; returns its logs and metrics.
 
@@ -489,6 +492,11 @@ def simulate(
     once on a copy of the context (what a compiled kernel still compiles on its first call
     compiles then), and any time numba still spends compiling inside the run is taken out
     (:attr:`RunResult.compile_time_s` has it all).
+
+    ``initial_memory`` (a memory file, or a :class:`LearnedMemory`) warm-starts the learning
+    systems from it (:meth:`LearnedMemory.apply`: refused with a :class:`MemoryFileError`
+    naming what differs when it was made for another arm, joint count, control period or
+    compensator configuration); :attr:`RunResult.memory` is the memory the run ended with.
     """
     if built is not None and logs is not None:
         raise ValueError("simulate: pass logs to build_diagram when passing built")
@@ -502,6 +510,7 @@ def simulate(
         plant.GetMyMutableContextFromRoot(context), built.initial_state()
     )
     latch_initial_samples(diagram, context)  # a Drake-systems SMC's holds start at τ(x(0))
+    arm = warm_start(scenario, diagram, plant, context, initial_memory)
     diverged: list[tuple[float, str]] = []
     bound = scenario.metrics.divergence_bound
     if built.tracking_error is not None and bound != math.inf:
@@ -549,7 +558,8 @@ def simulate(
     transient, ended = scenario.metrics.transient, bool(diverged)
     outcome = (from_sums(plant, built.metrics_sink, context, transient, ended)
                if built.metrics_sink is not None else from_logs(plant, logs, transient, ended))
-    extra = {**timing, "rules": outcome.rules}
+    extra = {**timing, "rules": outcome.rules,
+             "memory": final_memory(scenario, diagram, context, arm)}
     if diverged:
         when, reason = diverged[0]
         return RunResult(scenario, logs, None, wall, "diverged", when, reason,
