@@ -15,9 +15,21 @@ from pathlib import Path
 import numpy as np
 
 from sot2_drake.core.checks import ReportError, ScenarioError
+from sot2_drake.scenario.learned_memory import (
+    LearnedMemory,
+    learning_systems,
+    load_memory,
+    warm_start,
+)
 from sot2_drake.scenario.overrides import ScenarioOverrides
 from sot2_drake.scenario.schema import load_scenario, with_overrides
-from sot2_drake.scenario.wiring import RunResult, SimulationError, build_diagram, simulate
+from sot2_drake.scenario.wiring import (
+    BuiltDiagram,
+    RunResult,
+    SimulationError,
+    build_diagram,
+    simulate,
+)
 from sot2_drake.systems.arm import ArmError
 from sot2_drake.views.graphviz import write_graph
 
@@ -88,6 +100,18 @@ def _add_override_arguments(parser: argparse.ArgumentParser, grid: bool = False)
                              "--scenario-text)")
 
 
+def _add_memory_arguments(parser: argparse.ArgumentParser) -> None:
+    """--load-memory and --save-memory (sot2_drake.scenario.learned_memory), for run and
+    cosim."""
+    parser.add_argument("--load-memory", metavar="FILE",
+                        help="warm-start the compensator from this learned-memory file (one "
+                             "--save-memory wrote, for the same arm, joint count, control "
+                             "period and compensator configuration)")
+    parser.add_argument("--save-memory", metavar="FILE",
+                        help="write the compensator's learned memory at the end of the run to "
+                             "this file (.npz)")
+
+
 def _overrides(args: argparse.Namespace) -> ScenarioOverrides:
     return ScenarioOverrides(getattr(args, "scenario_text", "") or "",
                              tuple(getattr(args, "sets", None) or ()))
@@ -122,12 +146,25 @@ def _load(args: argparse.Namespace):
     )
 
 
+def _memory_options(args: argparse.Namespace, built: BuiltDiagram) -> LearnedMemory | None:
+    """--load-memory read (the file's own errors, before the run) and --save-memory checked
+    (the controller must learn something); returns the memory to load, if any."""
+    if args.save_memory and not learning_systems(built.diagram):
+        raise UsageError(f"--save-memory: controller {built.scenario.controller} has no "
+                         "learned memory to save (t1 and t2 have)")
+    return load_memory(args.load_memory) if args.load_memory else None
+
+
 def command_run(args: argparse.Namespace) -> int:
     scenario = _load(args)
     wanted = scenario.logging.signals
     # --html replays the state log, whatever logging.signals keeps
-    result = simulate(scenario, logs=[*wanted, "state"] if wanted and args.html else None)
+    built = build_diagram(scenario, [*wanted, "state"] if wanted and args.html else None)
+    memory = _memory_options(args, built)
+    result = simulate(scenario, built, initial_memory=memory)
     summary = result.summary()
+    if result.diverged and args.save_memory:
+        print(f"sot2-drake: {args.save_memory} not written: the run diverged", file=sys.stderr)
     if result.diverged:
         if args.json:  # the record says diverged, with null metrics: not a number
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -174,6 +211,10 @@ def command_run(args: argparse.Namespace) -> int:
             print(f"note: the logs keep one sample every {result.log_period:g} s (logging.mode "
                   f"{scenario.logging.mode}: the metrics were kept as running sums over every "
                   "sample; --set logging.mode=full keeps every sample)")
+    if args.save_memory:
+        path = result.memory.save(args.save_memory)
+        print(f"wrote {path} (the learned memory of {', '.join(result.memory.memories)} at "
+              f"t = {scenario.duration:g} s)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
@@ -307,14 +348,21 @@ def command_cosim(args: argparse.Namespace) -> int:
     from sot2_drake.deploy.messages import check_lcm_url
 
     scenario = _load(args)
-    build_diagram(scenario)  # compiles (or loads) the controller's kernels before the processes
+    built = build_diagram(scenario)  # compiles (or loads) the kernels before the processes
+    memory = _memory_options(args, built)
+    if memory is not None:  # refused here, before the processes start, when made otherwise
+        warm_start(scenario, built.diagram, built.plant, built.diagram.CreateDefaultContext(),
+                   memory)
     options = CosimOptions(
         lcm_url=check_lcm_url(args.lcm), command_timeout=args.command_timeout,
         meshcat=args.meshcat, rt_priority=args.rt_priority, pin_cpus=args.pin_cpus,
-        overrides=_overrides(args),
+        overrides=_overrides(args), load_memory=args.load_memory,
+        save_memory=args.save_memory,
     )
     result = run_cosim(scenario, options)
     print(format_summary(result.summary))
+    if args.save_memory:
+        print(f"wrote {args.save_memory} (the controller's learned memory at the end)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result.summary, indent=2) + "\n")
@@ -360,6 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="directory for the logs (.npz) and the error plot (.png)")
     run.add_argument("--json", help="write a JSON summary of the run to this file")
     run.add_argument("--html", help="write a self-contained 3-D replay (Meshcat) to this file")
+    _add_memory_arguments(run)
     run.set_defaults(handler=command_run)
 
     graph = commands.add_parser("graph", help="export the scenario's diagram as Graphviz")
@@ -464,6 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "CAP_SYS_NICE; default 0: normal scheduling)")
     cosim.add_argument("--pin-cpus", action="store_true",
                        help="run the arm and the controller each on a CPU of its own")
+    _add_memory_arguments(cosim)
     cosim.set_defaults(handler=command_cosim)
     return parser
 
