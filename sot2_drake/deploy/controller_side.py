@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -25,6 +26,13 @@ from sot2_drake.deploy.messages import (
     summary_stats,
 )
 from sot2_drake.deploy.transport import LcmLink, as_link
+from sot2_drake.scenario.learned_memory import (
+    LearnedMemory,
+    final_memory,
+    learning_systems,
+    load_memory,
+    recipe_arm,
+)
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.scenario.wiring import (
     SimulationError,
@@ -55,6 +63,11 @@ class ControllerSide:
     utime (:func:`encode_torque_command`). Nothing is published for the statuses before
     ``outage_until − h`` (scenario 5.3/5.4): the first command answers tick
     ``first_tick`` = ⌈outage_until/h⌉ − 1, so the arm applies it from ``outage_until`` on.
+
+    ``initial_memory`` (a memory file or a :class:`LearnedMemory`) warm-starts the
+    compensator before the first status (refused, naming what differs, when made for another
+    arm, joint count, period or configuration; :mod:`sot2_drake.scenario.learned_memory`);
+    :meth:`memory` is the learned memory the controller holds now (e.g. to save at the end).
     """
 
     def __init__(
@@ -65,6 +78,7 @@ class ControllerSide:
         log: Callable[[str], None] = lambda message: log_line("controller", message),
         status_channel: str = STATUS_CHANNEL,
         command_channel: str = COMMAND_CHANNEL,
+        initial_memory: str | Path | LearnedMemory | None = None,
     ) -> None:
         self.scenario, self.link, self.log_line = scenario, as_link(lcm), log
         self._command_channel = command_channel
@@ -91,6 +105,13 @@ class ControllerSide:
         self._command = self.diagram.get_output_port()
         # A seed of its own: the signal interference must not replay the arm's base jitter.
         self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed + 1_000_003))
+        self._arm = None
+        if initial_memory is not None or learning_systems(self.diagram):
+            self._arm = recipe_arm(self.side.recipe)
+        if initial_memory is not None:
+            memory = (initial_memory if isinstance(initial_memory, LearnedMemory)
+                      else load_memory(initial_memory))
+            memory.apply(self.diagram, self.context, self._arm)
         # Room for every sample of the run: a log grows by doubling from 1000 (as the arm's).
         samples = math.ceil(scenario.duration / period) + 2
         for logger in self._loggers.values():
@@ -117,6 +138,11 @@ class ControllerSide:
     @property
     def time(self) -> float:
         return self.context.get_time()
+
+    def memory(self) -> LearnedMemory | None:
+        """The learned memory the controller holds now (None: its controller learns
+        nothing), with the scenario and the time as its provenance."""
+        return final_memory(self.scenario, self.diagram, self.context, self._arm)
 
     def on_status(self, data: bytes) -> None:
         """Takes one datagram of the status channel (the link's handler)."""

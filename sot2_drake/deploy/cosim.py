@@ -197,7 +197,10 @@ def run_in_process(
         arm_log.append(message)
         log_line("arm", message)
 
-    controller = ControllerSide(scenario, lcm, log=controller_log.append)
+    controller = ControllerSide(scenario, lcm, log=controller_log.append,
+                                initial_memory=options.load_memory)
+    if options.save_memory and controller.memory() is None:
+        raise ValueError(f"save_memory: controller {scenario.controller} has no learned memory")
     arm = ArmSide(scenario, lcm, options.command_timeout, meshcat, log=log_arm)
     steps = round(scenario.duration / scenario.control_period)
     collector = IdleCollector()
@@ -218,6 +221,8 @@ def run_in_process(
         collector.stop(unfreeze=True)
     wall = time.perf_counter() - start
     arm.finish()
+    if options.save_memory:
+        controller.memory().save(options.save_memory)
     logs = arm.logs()
     mode = {"lcm_url": "memq://", "processes": 1, "wall_time_s": wall,
             "realtime_factor": scenario.duration / wall if wall > 0 else math.inf}
@@ -374,6 +379,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cpu", type=int, help="run on this CPU only")
     parser.add_argument("--rt-priority", type=int, default=0,
                         help="run under SCHED_FIFO at this priority (1-99; 0: normal)")
+    parser.add_argument("--load-memory", metavar="FILE",
+                        help="controller: warm-start the compensator from this memory file")
+    parser.add_argument("--save-memory", metavar="FILE",
+                        help="controller: write the learned memory here at the end")
     args = parser.parse_args(argv)
     try:
         check_lcm_url(args.lcm)

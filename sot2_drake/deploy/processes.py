@@ -174,7 +174,8 @@ def run_controller(scenario: Scenario, args: argparse.Namespace) -> int:
     origin = None if args.time_origin == "first" else 0.0
     controller = ControllerSide(scenario, link, time_origin=origin,
                                 status_channel=args.status_channel,
-                                command_channel=args.command_channel)
+                                command_channel=args.command_channel,
+                                initial_memory=getattr(args, "load_memory", None))
     link.handle(0.0)  # joins the multicast group before the arm starts
     collector = IdleCollector()
     faults = page_faults()
@@ -230,6 +231,10 @@ def run_controller(scenario: Scenario, args: argparse.Namespace) -> int:
         report["stopped"] = {"reason": reason, "at": controller.status_time}
     Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
     link.close()
+    if reason is None and getattr(args, "save_memory", None):
+        memory = controller.memory()
+        if memory is not None:
+            log_line("controller", f"wrote {memory.save(args.save_memory)}")
     if reason is not None:
         log_line("controller", f"error: {reason}: stopping")
         return code

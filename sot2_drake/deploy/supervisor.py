@@ -53,6 +53,12 @@ class CosimOptions:
     overrides: ScenarioOverrides = field(default_factory=ScenarioOverrides)
     """The ``--scenario-text``/``--set`` the scenario was loaded with: the two processes
     reload its file, and layer these again, so they run the same scenario."""
+    load_memory: str | None = None
+    """A learned-memory file the controller warm-starts from
+    (:mod:`sot2_drake.scenario.learned_memory`)."""
+    save_memory: str | None = None
+    """Where the controller writes its learned memory at the end of a run that did not
+    fail."""
 
 
 
@@ -67,6 +73,10 @@ def _child_command(role: str, scenario: Scenario, options: CosimOptions, report:
     if role == "controller":
         command += ["--startup-timeout", repr(options.startup_timeout),
                     "--idle-timeout", repr(options.status_timeout)]
+        for flag, path in (("--load-memory", options.load_memory),
+                           ("--save-memory", options.save_memory)):
+            if path:
+                command += [flag, str(path)]
     if options.rt_priority:
         command += ["--rt-priority", str(options.rt_priority)]
     cpus = cosim_cpus() if options.pin_cpus else None
