@@ -13,6 +13,7 @@ from pydrake.lcm import DrakeLcm
 
 from sot2_drake.cli import main
 from sot2_drake.deploy.controller_side import ControllerSide
+from sot2_drake.deploy.supervisor import CosimOptions, _child_command
 from sot2_drake.scenario.learned_memory import (
     FRESH_PARTS,
     MemoryFileError,
@@ -189,3 +190,24 @@ def test_run_saves_and_loads_the_memory(tmp_path, capsys):
         assert code == 2 and out == "" and err.count("\n") == 1, (code, out, err)
         assert err.startswith("sot2-drake: error: ") and message in err, err
     assert not (tmp_path / "smc.npz").exists()
+
+
+def test_cosim_saves_and_loads_the_memory_in_process(saved, tmp_path, capsys):
+    short = ["--lcm", "memq://", "--set", "duration=0.5", "--set", "metrics.transient=0.25",
+             "--set", "fuzzy.leakage=0.0"]
+    path = tmp_path / "cosim.npz"
+    code, out, err = run_cli(capsys, "cosim", MASS_UNDER_30, *short, "--load-memory", saved,
+                             "--save-memory", path)
+    assert code == 0, err
+    assert f"wrote {path}" in out
+    memory = load_memory(path)
+    assert memory.mismatch(load_memory(saved)) is None  # the run's and the cosim's agree
+    assert memory.provenance["time"] == pytest.approx(0.5)
+    code, out, err = run_cli(capsys, "cosim", MASS_UNDER_30, *short, "--controller", "t1",
+                             "--load-memory", path)  # refused before the processes start
+    assert code == 2 and "this scenario learns in t1_compensator" in err and out == ""
+    # the two-process run hands both files to the controller process
+    options = CosimOptions(load_memory=str(saved), save_memory=str(path))
+    command = _child_command("controller", scenario(), options, tmp_path / "report.json")
+    assert command[-4:] == ["--load-memory", str(saved), "--save-memory", str(path)]
+    assert "--load-memory" not in _child_command("arm", scenario(), options, tmp_path / "a")
