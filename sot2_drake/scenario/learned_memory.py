@@ -61,9 +61,9 @@ from sot2_drake.systems.arm import ArmRecipe, make_arm_plant
 from sot2_drake.systems.compensator import FuzzyCompensator
 
 __all__ = ["FORMAT", "FRESH_PARTS", "VERSION", "ArmIdentity", "LearnedMemory",
-           "MemoryFileError", "arm_identity", "capture_memory", "compensator_configuration",
-           "final_memory", "learning_systems", "load_memory", "recipe_arm", "scenario_arm",
-           "warm_start"]
+           "MemoryFileError", "MemorySource", "arm_identity", "capture_memory",
+           "compensator_configuration", "final_memory", "learning_systems", "load_memory",
+           "recipe_arm", "scenario_arm", "warm_start"]
 
 FORMAT = "sot2-drake learned memory"
 VERSION = 1
@@ -412,8 +412,12 @@ def load_memory(path: str | Path) -> LearnedMemory:
 # A scenario's run (the hooks of :func:`~sot2_drake.scenario.wiring.simulate`)
 
 
+MemorySource = str | Path | LearnedMemory | None
+"""What a warm start takes: a memory file's path, a memory, or None (a cold start)."""
+
+
 def warm_start(scenario: Scenario, diagram: Diagram, plant: MultibodyPlant, context: Context,
-               initial_memory: str | Path | LearnedMemory | None = None) -> ArmIdentity | None:
+               initial_memory: MemorySource = None) -> ArmIdentity | None:
     """Loads ``initial_memory`` (a file, or a memory) into ``context`` before ``scenario``'s
     run, when given; returns the arm's identity (None when ``diagram`` learns nothing and no
     memory is given), what :func:`final_memory` then takes. ``plant``: the arm, simulated or

@@ -19,7 +19,6 @@ import math
 import time
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -35,7 +34,7 @@ from sot2_drake.core.checks import (
 )
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.divergence import divergence_monitor
-from sot2_drake.scenario.learned_memory import LearnedMemory, final_memory, warm_start
+from sot2_drake.scenario.learned_memory import MemorySource, final_memory, warm_start
 from sot2_drake.scenario.loggers import (
     add_loggers,
     add_metrics_sink,
@@ -476,7 +475,7 @@ class SimulationError(RuntimeError):
 
 def simulate(
     scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None,
-    *, initial_memory: str | Path | LearnedMemory | None = None,
+    *, initial_memory: MemorySource = None,
 ) -> RunResult:
     """Builds (unless given) and simulates ``scenario``; returns its logs and metrics.
 
@@ -493,10 +492,9 @@ def simulate(
     compiles then), and any time numba still spends compiling inside the run is taken out
     (:attr:`RunResult.compile_time_s` has it all).
 
-    ``initial_memory`` (a memory file, or a :class:`LearnedMemory`) warm-starts the learning
-    systems from it (:meth:`LearnedMemory.apply`: refused with a :class:`MemoryFileError`
-    naming what differs when it was made for another arm, joint count, control period or
-    compensator configuration); :attr:`RunResult.memory` is the memory the run ended with.
+    ``initial_memory`` (a file, or a ``LearnedMemory``) warm-starts the compensator, refused
+    when made for another arm or configuration; ``RunResult.memory`` is the memory the run
+    ended with (:mod:`sot2_drake.scenario.learned_memory`).
     """
     if built is not None and logs is not None:
         raise ValueError("simulate: pass logs to build_diagram when passing built")
