@@ -16,7 +16,9 @@ The names a user composes diagrams with, importable from here (loaded on first u
 - signals: :class:`SinusoidReference`, :class:`MinimumJerkReference`,
   :class:`UniformTorqueNoise`, :class:`ControlOutage`, :class:`CommandDelay`,
   :class:`MeasurementNoise`;
-- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`.
+- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`, and a run's
+  learned memory as a file, :class:`LearnedMemory` (saved at a run's end, loaded by
+  :func:`load_memory` to warm-start the next).
 
 The layers below (``core``, ``systems``, ``scenario``, ``experiments``, ``deploy``, ``views``)
 are described in their own package docstrings.
@@ -58,6 +60,8 @@ _PUBLIC = {
     "load_scenario": "sot2_drake.scenario.schema",
     "build_diagram": "sot2_drake.scenario.wiring",
     "simulate": "sot2_drake.scenario.wiring",
+    "LearnedMemory": "sot2_drake.scenario.learned_memory",
+    "load_memory": "sot2_drake.scenario.learned_memory",
 }
 
 __all__ = sorted(_PUBLIC)
