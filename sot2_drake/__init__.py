@@ -16,8 +16,10 @@ The names a user composes diagrams with, importable from here (loaded on first u
 - signals: :class:`SinusoidReference`, :class:`MinimumJerkReference`,
   :class:`UniformTorqueNoise`, :class:`ControlOutage`, :class:`CommandDelay`,
   :class:`MeasurementNoise`;
-- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`, and
-  :func:`check_information` (what a controller reads; :class:`InformationLeak` otherwise).
+- scenarios: :func:`load_scenario`, :func:`build_diagram`, :func:`simulate`,
+  :func:`check_information` (what a controller reads; :class:`InformationLeak` otherwise), and
+  a run's learned memory as a file, :class:`LearnedMemory` (saved at a run's end, loaded by
+  :func:`load_memory` to warm-start the next).
 
 The layers below (``core``, ``systems``, ``scenario``, ``experiments``, ``deploy``, ``views``)
 are described in their own package docstrings.
@@ -61,6 +63,8 @@ _PUBLIC = {
     "simulate": "sot2_drake.scenario.wiring",
     "check_information": "sot2_drake.scenario.information",
     "InformationLeak": "sot2_drake.scenario.information",
+    "LearnedMemory": "sot2_drake.scenario.learned_memory",
+    "load_memory": "sot2_drake.scenario.learned_memory",
 }
 
 __all__ = sorted(_PUBLIC)

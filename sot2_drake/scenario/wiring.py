@@ -34,6 +34,7 @@ from sot2_drake.core.checks import (
 )
 from sot2_drake.scenario.divergence import divergence_monitor
 from sot2_drake.scenario.information import AddedController, add_arm_status, add_controller
+from sot2_drake.scenario.learned_memory import MemorySource, final_memory, warm_start
 from sot2_drake.scenario.loggers import (
     add_loggers,
     add_metrics_sink,
@@ -464,7 +465,8 @@ class SimulationError(RuntimeError):
 
 
 def simulate(
-    scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None
+    scenario: Scenario, built: BuiltDiagram | None = None, logs: Collection[str] | None = None,
+    *, initial_memory: MemorySource = None,
 ) -> RunResult:
     """Builds (unless given) and simulates ``scenario``; returns its logs and metrics.
 
@@ -480,6 +482,10 @@ def simulate(
     once on a copy of the context (what a compiled kernel still compiles on its first call
     compiles then), and any time numba still spends compiling inside the run is taken out
     (:attr:`RunResult.compile_time_s` has it all).
+
+    ``initial_memory`` (a file, or a ``LearnedMemory``) warm-starts the compensator, refused
+    when made for another arm or configuration; ``RunResult.memory`` is the memory the run
+    ended with (:mod:`sot2_drake.scenario.learned_memory`).
     """
     if built is not None and logs is not None:
         raise ValueError("simulate: pass logs to build_diagram when passing built")
@@ -493,6 +499,7 @@ def simulate(
         plant.GetMyMutableContextFromRoot(context), built.initial_state()
     )
     latch_initial_samples(diagram, context)  # a Drake-systems SMC's holds start at τ(x(0))
+    arm = warm_start(scenario, diagram, plant, context, initial_memory)
     diverged: list[tuple[float, str]] = []
     bound = scenario.metrics.divergence_bound
     if built.tracking_error is not None and bound != math.inf:
@@ -540,7 +547,8 @@ def simulate(
     transient, ended = scenario.metrics.transient, bool(diverged)
     outcome = (from_sums(plant, built.metrics_sink, context, transient, ended)
                if built.metrics_sink is not None else from_logs(plant, logs, transient, ended))
-    extra = {**timing, "rules": outcome.rules}
+    extra = {**timing, "rules": outcome.rules,
+             "memory": final_memory(scenario, diagram, context, arm)}
     if diverged:
         when, reason = diverged[0]
         return RunResult(scenario, logs, None, wall, "diverged", when, reason,
