@@ -188,3 +188,14 @@ def test_the_status_reports_zero_and_the_compensator_freezes_on_it():
     np.testing.assert_array_equal(update(command, command), with_report)
     np.testing.assert_array_equal(update(command, np.zeros(3)), update(np.zeros(3), np.zeros(3)))
     assert not np.array_equal(update(command, np.zeros(3)), with_report)
+
+
+def test_a_driver_that_adds_gravity_and_limits_the_rate_is_the_arms_not_the_controllers():
+    scenario = with_text(scenario_from_text(EVERYTHING), "controller: t2\ndriver: "
+                         "{compensates_gravity: true, torque_rate_limit: [1.0e5]}")
+    built = build_diagram(scenario)
+    names = {system.get_name() for system in built.controller.systems}
+    assert {"model_gravity", "gravity_left_to_driver", "torque_rate_limiter"} <= names
+    assert not names & {"driver_gravity", "driver_adds_gravity", "driver_rate_check"}
+    for port, system, output in _sources(built.diagram, built.controller.systems):
+        assert (system, output) in MEASURED, f"{port} reads {system}.{output}"

@@ -191,3 +191,25 @@ def smc_gains_for_period(control_period: float) -> SmcConfig:
     surface = min(PERIOD_GAIN_CAP[0], PERIOD_SURFACE_STEP / control_period)
     bandwidth = min(PERIOD_GAIN_CAP[1], PERIOD_BANDWIDTH_STEP / control_period)
     return SmcConfig(surface_gain=[surface], feedback_bandwidth=bandwidth)
+
+
+@dataclass
+class DriverConfig:
+    """What the arm's driver does with each torque command, as a real torque-controlled arm's
+    driver does (the iiwa's FRI in torque mode, libfranka on the Panda). The driver is the
+    arm's: the controllers know only what this block says of it."""
+
+    compensates_gravity: bool = False
+    """The driver adds G(q) of its own model to every command (as the iiwa's cabinet and
+    libfranka do): every controller then sends its torque minus its own model's G(q_k)."""
+    gravity_mass_scale: float = 1.0
+    """The driver's own model: the arm's nominal link masses times this (the true plant may
+    differ from it, and from the controllers' ``controller_model``)."""
+    torque_rate_limit: list[float] = field(default_factory=list)
+    """The fastest torque change the driver accepts (N·m/s per joint, one value for every
+    joint; empty: no limit; libfranka: 1000). A command over it stops the run, naming the
+    joint, the rate and the time, as the driver would reject it."""
+    limit_rate: bool = True
+    """With ``torque_rate_limit``: the controller limits its command's rate before sending (as
+    libfranka's ``franka::limitRate``) and the run reports how many periods it had to
+    (``rate_limited_periods``); false: nothing limits it."""

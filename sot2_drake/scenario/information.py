@@ -18,13 +18,15 @@ from dataclasses import dataclass, replace
 
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort, System
-from pydrake.systems.primitives import PassThrough
+from pydrake.systems.primitives import Adder, PassThrough
 
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.arm import ArmRecipe, joint_effort_limits
+from sot2_drake.systems.controller_model import ControllerModel
 from sot2_drake.systems.controllers import CONTROLLERS
 from sot2_drake.systems.disturbances import add_command_delay
+from sot2_drake.systems.driver import TorqueRateLimiter, add_gravity_offload
 from sot2_drake.systems.reference import Reference
 from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
 
@@ -95,6 +97,10 @@ class AddedController:
     ports: ControllerPorts
     systems: list[System]
     readable: list[OutputPort]
+    sent: OutputPort
+    """The torque the controller sends to the arm's driver: ``ports.generalized_force``, minus
+    its model's gravity where the driver compensates it, rate-limited where the driver's limit
+    asks (``driver:``)."""
 
     def check(self, diagram: Diagram, *status: OutputPort) -> None:
         """Raises :class:`~sot2_drake.scenario.information.InformationLeak` unless the
@@ -130,17 +136,50 @@ def add_controller(
     )
     before = {id(system) for system in builder.GetSystems()}
     ports = CONTROLLERS[scenario.controller](wiring)
+    with Section(scenario.source or "<scenario>", "driver"):
+        sent, believed = _add_sent_torque(builder, scenario, ports, estimated_state, model)
     if ports.commanded_torque_inputs:
         with Section(scenario.source or "<scenario>", "controller_model"):
             commanded = add_command_delay(
-                builder, ports.generalized_force,
-                scenario.controller_model.command_delay_periods, scenario.control_period,
-                name="believed_command_delay")
+                builder, believed, scenario.controller_model.command_delay_periods,
+                scenario.control_period, name="believed_command_delay")
         for port in ports.commanded_torque_inputs:
             builder.Connect(commanded, port)
     systems = [system for system in builder.GetSystems() if id(system) not in before]
     readable = [estimated_state, wiring.desired_state, wiring.desired_acceleration]
-    return wiring, AddedController(ports, systems, readable)
+    return wiring, AddedController(ports, systems, readable, sent)
+
+
+def _add_sent_torque(builder: DiagramBuilder, scenario: Scenario, ports: ControllerPorts,
+                     estimated_state: OutputPort, model: ControllerModel
+                     ) -> tuple[OutputPort, OutputPort]:
+    """(sent, believed): what the controller sends for the driver the scenario's ``driver:``
+    describes (its torque minus its model's G(q_k) where the driver adds gravity, then
+    rate-limited where the driver has a limit and ``limit_rate``; the count of limited periods
+    as the diagnostic ``rate_limited_periods``), and the joint torque it believes that gives
+    (the sent torque plus the gravity it left to the driver)."""
+    driver, period = scenario.driver, scenario.control_period
+    sent = ports.generalized_force
+    left = None
+    if driver.compensates_gravity:
+        plant, context = model.plant_and_context()
+        sent, left = add_gravity_offload(builder, sent, estimated_state, plant, context, period)
+    if not (driver.torque_rate_limit and driver.limit_rate):
+        believed = ports.generalized_force
+    else:
+        limiter = builder.AddNamedSystem("torque_rate_limiter", TorqueRateLimiter(
+            sent.size(), driver.torque_rate_limit, period))
+        builder.Connect(sent, limiter.GetInputPort("generalized_force"))
+        sent = believed = limiter.GetOutputPort("generalized_force")
+        ports.diagnostics["rate_limited_periods"] = limiter.GetOutputPort("limited_periods")
+        if left is not None:
+            total = builder.AddNamedSystem("believed_joint_torque", Adder(2, sent.size()))
+            builder.Connect(sent, total.get_input_port(0))
+            builder.Connect(left, total.get_input_port(1))
+            believed = total.get_output_port()
+    if sent is not ports.generalized_force:
+        ports.diagnostics["sent_torque"] = sent
+    return sent, believed
 
 
 def add_arm_status(builder: DiagramBuilder, torque: OutputPort) -> OutputPort:

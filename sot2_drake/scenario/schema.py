@@ -28,6 +28,7 @@ from sot2_drake.core.checks import (
 from sot2_drake.scenario.controller_config import (
     AdaptiveConfig,
     ControllerModelConfig,
+    DriverConfig,
     IdcConfig,
     PidConfig,
     SmcConfig,
@@ -80,6 +81,9 @@ class Scenario:
     """h (s, > 0): every controller's update period, the noise samples' and the loggers'."""
     controller_model: ControllerModelConfig = field(default_factory=ControllerModelConfig)
     """What every model-based controller believes about the arm."""
+    driver: DriverConfig = field(default_factory=DriverConfig)
+    """What the arm's driver does with each command (gravity compensation, a torque-rate
+    limit), as a real torque-controlled arm's does."""
     smc: SmcConfig = field(default_factory=SmcConfig)
     """The sliding-mode controller's gains Λ, P (Section 3.1)."""
     smc_i: SmcIConfig = field(default_factory=SmcIConfig)
@@ -415,6 +419,8 @@ RANGES: dict[str, str] = {
     "controller_model.body_mass_scales": "positive",
     "controller_model.coulomb_friction": "nonnegative",
     "controller_model.viscous_friction": "nonnegative",
+    "driver.gravity_mass_scale": "positive",
+    "driver.torque_rate_limit": "positive",
     "simulator.max_step_size": "positive",
     "simulator.accuracy": "positive",
     "simulator.target_realtime_rate": "nonnegative",

@@ -31,11 +31,12 @@ from sot2_drake.systems.baselines import GravityCompensation
 def add_gravity_offload(
     builder: DiagramBuilder, torque: OutputPort, estimated_state: OutputPort,
     model_plant: MultibodyPlant, model_context: Context, period: float,
-) -> OutputPort:
-    """``torque`` minus the model's G(q_k), q_k the measured position sampled every ``period``
-    (with the controller's update): what a controller sends to a driver that adds gravity
-    compensation of its own. Adds the systems ``model_gravity`` (G(q) of the controller's model
-    plant), ``model_gravity_sample`` (held over each period) and ``gravity_left_to_driver``."""
+) -> tuple[OutputPort, OutputPort]:
+    """(``torque`` minus the model's G(q_k), G(q_k)), q_k the measured position sampled every
+    ``period`` (with the controller's update): what a controller sends to a driver that adds
+    gravity compensation of its own, and the gravity it leaves to it. Adds the systems
+    ``model_gravity`` (G(q) of the controller's model plant), ``model_gravity_sample`` (held
+    over each period) and ``gravity_left_to_driver``."""
     n = torque.size()
     gravity = builder.AddNamedSystem("model_gravity",
                                      GravityCompensation(model_plant, model_context))
@@ -47,7 +48,7 @@ def add_gravity_offload(
     sent = builder.AddNamedSystem("gravity_left_to_driver", Adder(2, n))
     builder.Connect(torque, sent.get_input_port(0))
     builder.Connect(negate.get_output_port(), sent.get_input_port(1))
-    return sent.get_output_port()
+    return sent.get_output_port(), sample.get_output_port()
 
 
 def add_driver_gravity(
@@ -163,7 +164,7 @@ class TorqueRateCheck(LeafSystem):
                     f"the driver rejected the command of t = "
                     f"{context.get_time() - self.period:.4f} s: joint {i + 1}'s torque "
                     f"changed at {rate[i]:.4g} N·m/s, above driver.torque_rate_limit "
-                    f"{self.rate_limit[i]:.4g} N·m/s (driver.limit_rate: true limits the "
+                    f"{self.rate_limit[i]:.6g} N·m/s (driver.limit_rate: true limits the "
                     f"command before it is sent)")
         discrete_state.set_value(self._state, np.concatenate(
             ([1.0 if arrived else 0.0], torque)))
