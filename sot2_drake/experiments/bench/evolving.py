@@ -96,7 +96,7 @@ def evolving_case(scenario: Scenario, model: ArmModel, active: int, seed: int
     activity = np.zeros(params.base.max_rules)
     activity[:active] = 0.5
     inputs = {"estimated_state": x, "desired_state": x_d, "desired_acceleration": a_d,
-              "commanded_torque": np.full(n, 10.0)}
+              "commanded_torque": np.full(n, 10.0), "reported_torque": np.full(n, 10.0)}
     diagram, context = in_diagram(compensator, inputs)
     local = compensator.GetMyMutableContextFromRoot(context)
     compensator.set_rule_bank(local, bank)
