@@ -67,6 +67,21 @@ def add_driver_gravity(
     return total.get_output_port()
 
 
+def _declare_rate_limited(system: LeafSystem, num_joints: int,
+                          rate_limit: Sequence[float] | float, period: float,
+                          extra_state: int) -> int:
+    """The checked limits and period, the ``generalized_force`` input, a state of n +
+    ``extra_state`` entries and the periodic update ``system._update`` of a rate system;
+    returns n."""
+    n = integer_at_least("num_joints", num_joints, 1)
+    system.rate_limit = per_joint("torque_rate_limit", rate_limit, n, bound="positive")
+    system.period = positive_scalar("period", period)
+    system._input = system.DeclareVectorInputPort("generalized_force", n)
+    system._state = system.DeclareDiscreteState(n + extra_state)
+    system.DeclarePeriodicDiscreteUpdateEvent(system.period, 0.0, system._update)
+    return n
+
+
 class TorqueRateLimiter(LeafSystem):
     """The command τ limited to change by at most r_i·h per period: y_k = clip(τ_k, y_{k−1} −
     r h, y_{k−1} + r h), as libfranka's ``franka::limitRate`` does before sending (the first
@@ -87,18 +102,12 @@ class TorqueRateLimiter(LeafSystem):
     def __init__(self, num_joints: int, rate_limit: Sequence[float] | float,
                  period: float) -> None:
         super().__init__()
-        n = integer_at_least("num_joints", num_joints, 1)
-        self.rate_limit = per_joint("torque_rate_limit", rate_limit, n, bound="positive")
-        self.period = positive_scalar("period", period)
-        self._step = self.rate_limit * self.period
-        self._input = self.DeclareVectorInputPort("generalized_force", n)
         # [started, y_{k−1} (n), limited periods]
-        self._state = self.DeclareDiscreteState(n + 2)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        n = _declare_rate_limited(self, num_joints, rate_limit, period, extra_state=2)
+        self._step = self.rate_limit * self.period
         self.DeclareVectorOutputPort("generalized_force", n, self._limited)
         self.DeclareVectorOutputPort("limited_periods", 1, self._count,
                                      prerequisites_of_calc={self.xd_ticket()})
-        self._n = n
 
     def _clip(self, context: Context) -> tuple[np.ndarray, bool]:
         torque = self._input.Eval(context)
@@ -141,12 +150,8 @@ class TorqueRateCheck(LeafSystem):
     def __init__(self, num_joints: int, rate_limit: Sequence[float] | float,
                  period: float) -> None:
         super().__init__()
-        n = integer_at_least("num_joints", num_joints, 1)
-        self.rate_limit = per_joint("torque_rate_limit", rate_limit, n, bound="positive")
-        self.period = positive_scalar("period", period)
-        self._input = self.DeclareVectorInputPort("generalized_force", n)
-        self._state = self.DeclareDiscreteState(n + 1)  # [have a previous command, τ_{k−1}]
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        # [have a previous command, τ_{k−1} (n)]
+        _declare_rate_limited(self, num_joints, rate_limit, period, extra_state=1)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         torque = self._input.Eval(context)  # the command applied over the period that ends
