@@ -83,6 +83,33 @@ disturbances: {outage_until: 0.4, command_delay_periods: %d}
     assert summary["arm"]["commands_accepted"] == round((1.2 - 0.4) / 0.001)
 
 
+@pytest.mark.parametrize("controller", ["smc", "t2"])
+def test_the_in_process_run_of_a_deployment_scenario_predicts_the_lockstep_loop(
+        tmp_path, controller):
+    """With ``driver: {command_at_next_status: true}`` the one scenario file predicts its own
+    co-simulated loop: ``simulate`` adds the period the driver takes to apply a command, the
+    link has it, and the controllers believe it in both (the same inputs reach the compensator:
+    its command one period back, the status one status late), so the two runs are the same to
+    rounding (frictionless: exact Coulomb friction would amplify the rounding differences)."""
+    text = f"""
+name: deployment
+arm: !PaperArmConfig {{coulomb_friction: [0.0, 0.0, 0.0]}}
+controller: {controller}
+initial_state: {{on_reference: false, positions: [0.3, -0.2, 0.4]}}
+duration: 1.2
+metrics: {{transient: 1.0}}
+disturbances: {{outage_until: 0.4}}
+driver: {{command_at_next_status: true, compensates_gravity: true}}
+"""
+    scenario = scenario_from_text(text, str(tmp_path / "deployment.yaml"))
+    single = simulate(scenario)
+    cosim = run_in_process(scenario)
+    times, state = cosim.logs["state"]
+    np.testing.assert_array_equal(times, single.logs["state"][0])
+    np.testing.assert_allclose(state, single.logs["state"][1], rtol=0, atol=1e-8)
+    assert cosim.summary["arm"]["first_command_applied_at"] == pytest.approx(0.4)
+
+
 def test_in_process_5_4_tracks_like_the_single_diagram():
     # Paper 5.4 (t2, 2 s without control, base jitter + signal interference), shortened to 5 s.
     scenario = load_scenario(PAPER_5_4)

@@ -33,7 +33,8 @@ disturbances:
 """
 BUILT_IN = ("smc", "t1", "t2", "smc_i", "idc", "pid", "adaptive")
 MEASURED = {("measurement_noise", "estimated_state"), ("reference", "desired_state"),
-            ("reference", "desired_acceleration"), ("arm_status", "y")}
+            ("reference", "desired_acceleration"), ("arm_status", "y"),
+            ("arm_status", "generalized_force")}
 """(system, output port) a controller may read from outside its own systems."""
 FORBIDDEN = {"base_jitter", "signal_interference", "add_interference", "command_delay",
              "control_outage", "plant", "coulomb_friction", "applied_forces"}
@@ -68,7 +69,8 @@ def test_every_controller_reads_only_the_measured_state_the_reference_and_the_st
         # the residual fit's torque is its own command, the outage known from the status only
         compensator = built.diagram.GetSubsystemByName(f"{controller}_compensator")
         assert isinstance(compensator, FuzzyCompensator)
-        assert (f"{controller}_compensator.reported_torque", "arm_status", "y") in sources
+        assert (f"{controller}_compensator.reported_torque", "arm_status",
+                "generalized_force") in sources  # EVERYTHING has an outage
         assert not any(port.endswith("commanded_torque") for port, _, _ in sources)
 
 

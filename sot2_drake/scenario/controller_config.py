@@ -209,6 +209,12 @@ class DriverConfig:
     """The fastest torque change the driver accepts (N·m/s per joint, one value for every
     joint; empty: no limit; libfranka: 1000). A command over it stops the run, naming the
     joint, the rate and the time, as the driver would reject it."""
+    command_at_next_status: bool = False
+    """The driver applies each command at its next status, one period after the status the
+    command answers (as a driver answering statuses over LCM does): the deployed loop's own
+    delay. In process the arm side adds it to the command path, so that ``sot2-drake run``
+    predicts the co-simulated and the deployed loop (where the link itself has it); the
+    controllers know it (a learning compensator takes its own command one more period back)."""
     limit_rate: bool = True
     """With ``torque_rate_limit``: the controller limits its command's rate before sending (as
     libfranka's ``franka::limitRate``) and the run reports how many periods it had to

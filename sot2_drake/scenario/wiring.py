@@ -155,7 +155,8 @@ def _build_diagram(scenario: Scenario, logs: Collection[str] | None) -> BuiltDia
                                    disturbance_signals)
     status = []  # the arm's status, where a controller reads it
     if controller.ports.reported_torque_inputs:
-        status.append(add_arm_status(builder, command))
+        status.append(add_arm_status(builder, command, scenario.disturbances.outage_until,
+                                     scenario.control_period))
     for port in controller.ports.reported_torque_inputs:
         builder.Connect(status[0], port)
     actuation = _connect_actuation(builder, plant, _add_driver(builder, scenario, recipe, plant,
@@ -405,7 +406,8 @@ def _add_torque_path(
 
     The delay comes before the gate, so after the outage the plant gets exactly the delayed
     command u(t − Nh) and nothing at all before it (the §5.4 wording). ``outage=False`` leaves
-    the gate out (co-simulation: the controller side sends nothing during the outage).
+    the gate out (co-simulation: the controller side sends nothing during the outage) and the
+    period of ``driver.command_at_next_status`` (the link has it).
     """
     config = scenario.disturbances
     period = scenario.control_period
@@ -419,9 +421,9 @@ def _add_torque_path(
         builder.Connect(torque, total.get_input_port(0))
         builder.Connect(interference, total.get_input_port(1))
         torque = total.get_output_port()
-    torque = add_command_delay(
-        builder, torque, config.command_delay_periods, period, name="command_delay"
-    )
+    # in process the arm side also has the period a driver takes to apply a command
+    delay = config.command_delay_periods + int(outage and scenario.driver.command_at_next_status)
+    torque = add_command_delay(builder, torque, delay, period, name="command_delay")
     if outage and config.outage_until > 0.0:
         gate = builder.AddNamedSystem("control_outage", ControlOutage(n, config.outage_until))
         builder.Connect(torque, gate.GetInputPort("generalized_force"))
