@@ -303,7 +303,8 @@ class FuzzyCompensator(LeafSystem):
         """τ_applied of the last period as this controller knows it (None: not connected)."""
         if self._commanded is None or not self._commanded.HasValue(context):
             return None
-        if self._reported.HasValue(context) and not self._reported.Eval(context).any():
+        # (the builtin any: numpy's reduction costs ~2 µs on a vector this small)
+        if self._reported.HasValue(context) and not any(self._reported.Eval(context)):
             return self._zeros  # the arm reports that no command reached it
         return self._commanded.Eval(context)
 
