@@ -193,6 +193,10 @@ def smc_gains_for_period(control_period: float) -> SmcConfig:
     return SmcConfig(surface_gain=[surface], feedback_bandwidth=bandwidth)
 
 
+DRIVER_MESSAGE_SETS = ("iiwa", "panda")
+"""The values of ``driver.messages``: the LCM message sets of :mod:`sot2_drake.deploy`."""
+
+
 @dataclass
 class DriverConfig:
     """What the arm's driver does with each torque command, as a real torque-controlled arm's
@@ -213,3 +217,11 @@ class DriverConfig:
     """With ``torque_rate_limit``: the controller limits its command's rate before sending (as
     libfranka's ``franka::limitRate``) and the run reports how many periods it had to
     (``rate_limited_periods``); false: nothing limits it."""
+    messages: str = "iiwa"
+    """The LCM message set the driver speaks (one of :data:`DRIVER_MESSAGE_SETS`), in the
+    co-simulation and for the controller facing a real driver: ``iiwa``
+    (``lcmt_iiwa_status`` / ``lcmt_iiwa_command``, torque only, as drake-iiwa-driver; channels
+    ``SOT2_ARM_STATUS`` / ``SOT2_ARM_COMMAND``) or ``panda`` (``lcmt_panda_status`` /
+    ``lcmt_panda_command`` in torque mode, as drake-franka-driver ``--control_mode=torque``;
+    channels ``PANDA_STATUS`` / ``PANDA_COMMAND``). Both carry any joint count. A run in one
+    diagram (``sot2-drake run``) has no messages and ignores it."""

@@ -26,6 +26,7 @@ from sot2_drake.core.checks import (
     positive_scalar,
 )
 from sot2_drake.scenario.controller_config import (
+    DRIVER_MESSAGE_SETS,
     AdaptiveConfig,
     ControllerModelConfig,
     DriverConfig,
@@ -380,6 +381,11 @@ def validate_scenario(scenario: Scenario) -> None:
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     _validate_controller_blocks(scenario, source)
+    if scenario.driver.messages not in DRIVER_MESSAGE_SETS:
+        raise ScenarioError(
+            f"{source}: driver.messages: unknown message set {scenario.driver.messages!r}; "
+            "expected one of " + ", ".join(DRIVER_MESSAGE_SETS)
+        )
     if scenario.controller not in CONTROLLERS:
         raise ScenarioError(
             f"{source}: controller: unknown controller {scenario.controller!r}; expected one of "
