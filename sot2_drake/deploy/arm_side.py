@@ -8,7 +8,6 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from drake import lcmt_iiwa_command
 from pydrake.common import RandomGenerator
 from pydrake.geometry import Meshcat
 from pydrake.lcm import DrakeLcm
@@ -19,14 +18,11 @@ from pydrake.systems.framework import (
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, ZeroOrderHold
 
 from sot2_drake.deploy.messages import (
-    COMMAND_CHANNEL,
     DEFAULT_COMMAND_TIMEOUT,
-    REJECTION_REASONS,
-    STATUS_CHANNEL,
     TorqueCommandReceiver,
-    encode_status,
     log_line,
     longest,
+    message_set,
     summary_stats,
     tracking_summary,
 )
@@ -44,16 +40,23 @@ class ArmSide:
     """The arm's diagram (plant, friction, disturbances, driver) and its simulator, on an LCM
     link (``lcm``: a ``DrakeLcm`` or an :class:`~.transport.LcmLink`).
 
-    :meth:`step` advances one control period (latch, sample, integrate, publish the status);
-    the caller paces the steps and delivers LCM messages in between (:meth:`poll`). The
-    status is the diagram's sample (a ``ZeroOrderHold`` of [q, q̇, τ] at t_k), encoded by
-    :func:`~.messages.encode_status` and published after the step. The command channel has
-    one subscriber, this side's own: it decodes each command, records its arrival (wall
-    clock) against the status it echoes, for the round-trip latency, and keeps the newest one
-    that decodes, which :meth:`step` sets on the diagram's ``lcmt_iiwa_command`` input. Bytes
-    that do not decode are counted (``undecodable``) and never replace it. (No LCM systems:
-    for a Python message type ``LcmSubscriberSystem`` deep-copies the message four times a
-    period, ~75 µs, and ``LcmPublisherSystem`` serializes through Python too.)
+    It speaks the scenario's ``driver.messages`` (:func:`~.messages.message_set`: the iiwa or
+    the Panda set; the channels default to the set's). :meth:`step` advances one control
+    period (latch, sample, integrate, publish the status); the caller paces the steps and
+    delivers LCM messages in between (:meth:`poll`). The status is the diagram's sample (a
+    ``ZeroOrderHold`` of [q, q̇, τ] at t_k), encoded by the set's ``encode_status``
+    (:func:`~.messages.encode_status`, :func:`~.panda_messages.encode_panda_status`) and
+    published after the step. The command channel has one subscriber, this side's own: it
+    decodes each command, records its arrival (wall clock) against the status it echoes, for
+    the round-trip latency, and keeps the newest one that decodes, which :meth:`step` sets on
+    the diagram's command input (``lcmt_iiwa_command`` or ``lcmt_panda_command``), checked
+    there by :class:`~.messages.TorqueCommandReceiver`. Bytes that do not decode are counted
+    (``undecodable``) and never replace it. (No LCM systems: for a Python message type
+    ``LcmSubscriberSystem`` deep-copies the message four times a period, ~75 µs, and
+    ``LcmPublisherSystem`` serializes through Python too. Nor Drake's ``PandaStatusSender`` /
+    ``PandaCommandReceiver``: the receiver takes the C++ message type, throws on a wrong
+    joint count and aborts the process on a command of another control mode, and the
+    sender stamps utime = ⌊t·1e6⌋, which is 1000999 at t = 1.001 s.)
     """
 
     def __init__(
@@ -63,19 +66,21 @@ class ArmSide:
         command_timeout: float = DEFAULT_COMMAND_TIMEOUT,
         meshcat: Meshcat | None = None,
         log: Callable[[str], None] = lambda message: log_line("arm", message),
-        status_channel: str = STATUS_CHANNEL,
-        command_channel: str = COMMAND_CHANNEL,
+        status_channel: str | None = None,
+        command_channel: str | None = None,
     ) -> None:
         self.scenario, self.link, self.log_line = scenario, as_link(lcm), log
-        self._status_channel = status_channel
+        self.messages = messages = message_set(scenario.driver.messages)
+        self.status_channel = status_channel or messages.status_channel
+        self.command_channel = command_channel or messages.command_channel
         self.period = h = scenario.control_period
         self.sent: dict[int, float] = {}
         n = arm_joint_count(scenario)
         builder = DiagramBuilder()
         self.receiver = builder.AddNamedSystem(
-            "command_receiver", TorqueCommandReceiver(n, h, command_timeout)
+            "command_receiver", TorqueCommandReceiver(n, h, command_timeout, messages)
         )
-        builder.ExportInput(self.receiver.get_input_port(), "lcmt_iiwa_command")
+        builder.ExportInput(self.receiver.get_input_port(), messages.command_port)
         torque = self.receiver.GetOutputPort("generalized_force")
         self.side: LoopSide = add_loop_side(builder, scenario, "arm", torque)
         # The status sample [q, q̇, τ] at t_k (after the receiver's latch at t_k: τ is the
@@ -104,10 +109,12 @@ class ArmSide:
         ApplySimulatorConfig(scenario.simulator, self.simulator)
         self.context = self.simulator.get_mutable_context()
         self._sample = self.diagram.GetOutputPort("status_sample")
-        self._command_input = self.diagram.GetInputPort("lcmt_iiwa_command").FixValue(
-            self.context, lcmt_iiwa_command()
+        self._command_input = self.diagram.GetInputPort(messages.command_port).FixValue(
+            self.context, messages.command_type()
         )
-        self._newest: lcmt_iiwa_command | None = None  # the newest command that decoded
+        self._decode_command = messages.decode_command
+        self._encode_status = messages.encode_status
+        self._newest: object | None = None  # the newest command that decoded
         self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed))
         plant = self.side.plant
         plant.SetPositionsAndVelocities(
@@ -124,7 +131,7 @@ class ArmSide:
         self.steps_cpu: list[float] = []  # and its thread CPU time
         self.losses: list[dict[str, float]] = []
         self._lost = False
-        self.link.subscribe(command_channel, self._on_command)
+        self.link.subscribe(self.command_channel, self._on_command)
         # Room for every sample of the run: a log grows by doubling from 1000, and copying
         # a dozen 8000-sample logs took 1.5 ms inside one step (at k = 7999).
         samples = math.ceil(scenario.duration / period) + 2
@@ -142,7 +149,7 @@ class ArmSide:
         now = self.link.arrival_time()
         self.commands_received += 1
         try:
-            message = lcmt_iiwa_command.decode(data)
+            message = self._decode_command(data)
         except Exception:  # garbage bytes: counted; the newest command that decoded is kept
             self.undecodable += 1
             return
@@ -202,9 +209,9 @@ class ArmSide:
             raise SimulationError(
                 f"arm: the state is not finite at t = {self.k * self.period:.4f} s "
                 f"(q, q̇, τ = {np.array2string(np.asarray(sample), precision=3)})")
-        status = encode_status(utime, sample)
+        status = self._encode_status(utime, sample)
         self.sent.setdefault(self.k, time.perf_counter())
-        self.link.publish(self._status_channel, status)
+        self.link.publish(self.status_channel, status)
         self.steps.append(time.perf_counter() - began)
         self.steps_cpu.append(time.thread_time() - began_cpu)
         self.k += 1
@@ -243,7 +250,8 @@ class ArmSide:
         """How many statuses went out and commands came in, accepted and rejected (what
         :meth:`report` says of the link, without the tracking)."""
         link = self.receiver.link(self._receiver_context)
-        rejected = sum(int(getattr(link, f"rejected_{reason}")) for reason in REJECTION_REASONS)
+        rejected = sum(int(getattr(link, f"rejected_{reason}"))
+                       for reason in self.messages.rejection_reasons)
         return {"statuses_sent": len(self.sent), "commands_received": self.commands_received,
                 "commands_accepted": int(link.accepted), "commands_rejected": rejected,
                 "statuses_answered": len(self.arrived)}
@@ -274,7 +282,7 @@ class ArmSide:
                     times < loss.get("recovered_at", math.inf) - 0.5 * self.period)
             after_loss = float(np.max(np.abs(torque[:, mask]))) if np.any(mask) else 0.0
         rejected = {reason: int(getattr(link, f"rejected_{reason}")) for reason in
-                    REJECTION_REASONS}
+                    self.messages.rejection_reasons}
         return {
             "tracking": tracking_summary(self.scenario, self.side, *logs["state"]),
             "statuses_sent": len(self.sent),

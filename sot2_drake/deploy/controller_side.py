@@ -1,6 +1,7 @@
 """The controller side of the co-simulation: the scenario's controller as a Diagram of the
 arm's estimated state, stepped once per status received from the arm, whose torque goes back
-as an ``lcmt_iiwa_command`` echoing the status's utime."""
+as a command echoing the status's utime (``lcmt_iiwa_command``, or ``lcmt_panda_command`` with
+``driver: {messages: panda}``)."""
 
 from __future__ import annotations
 
@@ -17,13 +18,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, PassThrough
 
 from sot2_drake.deploy.messages import (
-    COMMAND_CHANNEL,
-    STATUS_CHANNEL,
-    decode_status,
-    encode_torque_command,
     log_line,
     longest,
-    status_commanded_torque,
+    message_set,
     summary_stats,
 )
 from sot2_drake.deploy.transport import LcmLink, as_link
@@ -50,13 +47,16 @@ class ControllerSide:
     The diagram is :func:`~sot2_drake.scenario.wiring.add_loop_side`'s controller side behind
     ``PassThrough`` s of the exported inputs: no Python system besides the scenario's own (no
     LCM system: the Python message types would cost ~30 µs a cycle there); what its controller
-    reads is checked when built (:mod:`sot2_drake.scenario.information`). Its own subscription
-    decodes each status (:func:`decode_status`: the integer utime and [q, q̇]; and the
-    ``joint_torque_commanded`` it reports, which the next update reads as ``reported_torque``:
-    one status late, the torque applied over the period before the status it answers). Bytes
-    that do not decode as an ``lcmt_iiwa_status`` (a foreign publisher, a corrupted datagram)
-    are counted (``statuses_undecodable``) and ignored, never replacing the newest valid
-    status.
+    reads is checked when built (:mod:`sot2_drake.scenario.information`). It speaks the
+    scenario's ``driver.messages`` (:func:`~.messages.message_set`; the channels default to the
+    set's). Its own subscription decodes each status (the set's ``decode_status``,
+    :func:`~.messages.decode_status` for the iiwa: the integer utime and [q, q̇]; and the
+    commanded torque it reports, the iiwa's ``joint_torque_commanded`` or the Panda's
+    ``joint_torque_desired``, which the next update reads as ``reported_torque``: one status
+    late, the torque applied over the period before the status it answers). Bytes that do not
+    decode as the set's status (a foreign publisher, a corrupted datagram) are counted
+    (``statuses_undecodable``) and ignored, never replacing the newest valid status; a status
+    of another joint count than the arm's stops :meth:`step` with a ``ValueError`` naming both.
 
     Driven by the status, like Drake's ``LcmDrivenLoop``: :meth:`step` takes the newest status
     (after the caller delivered LCM messages) of tick k, k = round(t/h) with t = (utime −
@@ -65,8 +65,9 @@ class ControllerSide:
     input and advances the simulator to t_{k+1} = (k+1)·h: one step, in which the periodic
     updates at t_k compute τ_k from x(t_k) (the events at t_{k+1} stay pending for the next
     status). It then publishes τ_k, read from ``torque_command``, with the status's integer
-    utime (:func:`encode_torque_command`). Nothing is published for the statuses before
-    ``outage_until − h`` (scenario 5.3/5.4): the first command answers tick
+    utime (the set's ``encode_command``: :func:`~.messages.encode_torque_command`,
+    :func:`~.panda_messages.encode_panda_torque_command`). Nothing is published for the
+    statuses before ``outage_until − h`` (scenario 5.3/5.4): the first command answers tick
     ``first_tick`` = ⌈outage_until/h⌉ − 1, so the arm applies it from ``outage_until`` on.
 
     ``initial_memory`` (a memory file or a :class:`LearnedMemory`) warm-starts the
@@ -81,12 +82,17 @@ class ControllerSide:
         lcm: DrakeLcm | LcmLink,
         time_origin: float | None = 0.0,
         log: Callable[[str], None] = lambda message: log_line("controller", message),
-        status_channel: str = STATUS_CHANNEL,
-        command_channel: str = COMMAND_CHANNEL,
+        status_channel: str | None = None,
+        command_channel: str | None = None,
         initial_memory: str | Path | LearnedMemory | None = None,
     ) -> None:
         self.scenario, self.link, self.log_line = scenario, as_link(lcm), log
-        self._command_channel = command_channel
+        self.messages = messages = message_set(scenario.driver.messages)
+        self._decode_status = messages.decode_status
+        self._status_torque = messages.reported_torque
+        self._encode_command = messages.encode_command
+        self.status_channel = status_channel or messages.status_channel
+        self.command_channel = command_channel or messages.command_channel
         self.period = h = scenario.control_period
         self.num_joints = n = arm_joint_count(scenario)
         builder = DiagramBuilder()
@@ -135,7 +141,7 @@ class ControllerSide:
         # One update and one command on a copy: lazy imports and compiled kernels load now.
         warm = self.context.Clone()
         self.diagram.EvalUniquePeriodicDiscreteUpdate(warm)
-        encode_torque_command(0, self._command.Eval(warm))
+        self._encode_command(0, self._command.Eval(warm))
         self.first_tick = max(math.ceil(scenario.disturbances.outage_until / h - 1e-9) - 1, 0)
         self.time_origin = time_origin
         self._origin_utime = None if time_origin is None else round(time_origin * 1e6)
@@ -148,7 +154,7 @@ class ControllerSide:
         self.cycles_cpu: list[float] = []
         self.cycle_ticks: list[int] = []  # the status tick each cycle answered
         self.last_status_wall: float | None = None
-        self.link.subscribe(status_channel, self.on_status)
+        self.link.subscribe(self.status_channel, self.on_status)
 
     @property
     def time(self) -> float:
@@ -162,7 +168,7 @@ class ControllerSide:
     def on_status(self, data: bytes) -> None:
         """Takes one datagram of the status channel (the link's handler)."""
         try:
-            utime, state = decode_status(data)
+            utime, state = self._decode_status(data)
         except ValueError:  # garbage bytes: counted, and the newest valid status is kept
             self.statuses_undecodable += 1
             return
@@ -170,7 +176,7 @@ class ControllerSide:
             return  # the arm has not sampled yet
         self.statuses_received += 1
         self.last_status_wall = time.perf_counter()
-        self._latest = (utime, state, status_commanded_torque(data))
+        self._latest = (utime, state, self._status_torque(data))
 
     @property
     def status_time(self) -> float | None:
@@ -187,8 +193,8 @@ class ControllerSide:
         utime, state, torque = latest
         if state.size != 2 * self.num_joints:
             raise ValueError(
-                f"the arm's status has {state.size // 2} joints; the scenario's arm has "
-                f"{self.num_joints}"
+                f"the arm's status ({self.messages.status_type.__name__}) has "
+                f"{state.size // 2} joints; the scenario's arm has {self.num_joints}"
             )
         if not np.isfinite(state).all():
             origin = self._origin_utime if self._origin_utime is not None else utime
@@ -216,8 +222,8 @@ class ControllerSide:
                 f"controller: failed at t = {self.time:.4f} s: {str(error).splitlines()[0]}"
             ) from None
         if tick >= self.first_tick:
-            command = encode_torque_command(utime, self._command.Eval(self.context))
-            self.link.publish(self._command_channel, command)
+            command = self._encode_command(utime, self._command.Eval(self.context))
+            self.link.publish(self.command_channel, command)
             self.commands_sent += 1
         self.cycles_cpu.append(time.thread_time() - start_cpu)
         self.cycles.append(time.perf_counter() - start)

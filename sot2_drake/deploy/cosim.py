@@ -101,10 +101,8 @@ from pydrake.lcm import DrakeLcm
 from sot2_drake.deploy.arm_side import ArmSide
 from sot2_drake.deploy.controller_side import ControllerSide
 from sot2_drake.deploy.messages import (
-    COMMAND_CHANNEL,
     DEFAULT_COMMAND_TIMEOUT,
     DEFAULT_LCM_URL,
-    STATUS_CHANNEL,
     check_lcm_url,
     format_stats,
     log_line,
@@ -153,6 +151,7 @@ def _summary(
     return {
         **run_header(scenario),
         "outage_until": scenario.disturbances.outage_until,
+        "messages": scenario.driver.messages,
         **mode,
         **arm["tracking"],
         "controller_cycle_us": controller["controller_cycle_us"],
@@ -177,10 +176,12 @@ def run_in_process(
     Each period: the arm steps (and publishes its status), the messages are delivered, the
     controller answers, the messages are delivered. ``stop_controller_at`` (s) stops stepping
     the controller from then on (a dead controller); ``before_arm_step(arm, controller)`` runs
-    before each arm step, e.g. to inject commands on :data:`COMMAND_CHANNEL` of ``lcm`` (by
+    before each arm step, e.g. to inject commands on ``arm.command_channel`` of ``lcm`` (by
     default a new ``DrakeLcm("memq://")``); ``before_controller_step(arm, controller)`` after
     the arm's status was delivered, before the controller answers it (e.g. garbage on
-    :data:`STATUS_CHANNEL`).
+    ``arm.status_channel``). Both sides speak the scenario's ``driver.messages`` on its
+    channels (:data:`~.messages.STATUS_CHANNEL` / :data:`~.messages.COMMAND_CHANNEL` for the
+    iiwa set, ``PANDA_STATUS`` / ``PANDA_COMMAND`` for the Panda's).
     """
     options = options or CosimOptions(lcm_url="memq://")
     lcm = lcm or DrakeLcm("memq://")
@@ -368,8 +369,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--time-origin", choices=("zero", "first"), default="zero",
                         help="controller clock: status utime as is (zero), or from the first "
                              "status (first: a real driver)")
-    parser.add_argument("--status-channel", default=STATUS_CHANNEL)
-    parser.add_argument("--command-channel", default=COMMAND_CHANNEL)
+    parser.add_argument("--status-channel",
+                        help="default: the driver.messages set's (iiwa: SOT2_ARM_STATUS, "
+                             "panda: PANDA_STATUS)")
+    parser.add_argument("--command-channel",
+                        help="default: the driver.messages set's (iiwa: SOT2_ARM_COMMAND, "
+                             "panda: PANDA_COMMAND)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="controller: stop when no status came this many seconds after "
                              "starting")

@@ -1,10 +1,12 @@
 """The LCM side of the co-simulation: channels and URL, Drake's iiwa messages adapted to an
 n-joint arm (the arm's torque-command receiver that rejects and counts bad commands and its
 status sender; the controller's wire format: :func:`decode_status` to the estimated state and
-:func:`encode_torque_command`, which echoes the status utime exactly), and the helpers both
-sides share. Each side decodes the messages it receives in its own LCM subscription, which
-counts and drops garbage bytes: the arm sets the newest valid command on its diagram's input
-port, the controller the newest status's state."""
+:func:`encode_torque_command`, which echoes the status utime exactly), the message sets the
+scenario's ``driver.messages`` chooses between (:class:`MessageSet`: :data:`IIWA`, and
+:data:`PANDA` of :mod:`.panda_messages`), and the helpers both sides share. Each side
+decodes the messages it receives in its own LCM subscription, which counts and drops garbage
+bytes: the arm sets the newest valid command on its diagram's input port, the controller the
+newest status's state."""
 
 from __future__ import annotations
 
@@ -13,10 +15,11 @@ import re
 import struct
 import sys
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
-from drake import lcmt_iiwa_command, lcmt_iiwa_status
+from drake import lcmt_iiwa_command, lcmt_iiwa_status, lcmt_panda_command, lcmt_panda_status
 from pydrake.common.containers import namedview
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import (
@@ -26,6 +29,19 @@ from pydrake.systems.framework import (
 )
 
 from sot2_drake.core.metrics import rmse, tracking_metrics
+from sot2_drake.deploy.panda_messages import (
+    PANDA_COMMAND_CHANNEL,
+    PANDA_REJECTION_REASONS,
+    PANDA_STATUS_CHANNEL,
+    decode_panda_status,
+    encode_panda_status,
+    encode_panda_torque_command,
+    largest_panda_command,
+    panda_command_problem,
+    panda_status_reported_torque,
+    panda_status_size,
+)
+from sot2_drake.scenario.controller_config import DRIVER_MESSAGE_SETS
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.scenario.wiring import LoopSide
 
@@ -72,6 +88,7 @@ _Link = namedview(
         "rejected_joint_count",
         "rejected_non_finite",
         "rejected_time",
+        "rejected_control_mode",  # (the Panda set's: a command for another control mode)
         "lost",  # 1 while no valid command for >= timeout: zero torque
         "losses",  # how many times the link was lost
         "lost_since",  # when the last loss was detected (NaN: never)
@@ -79,6 +96,7 @@ _Link = namedview(
 )
 
 REJECTION_REASONS = ("joint_count", "non_finite", "time")
+"""The iiwa set's reasons (:func:`command_problem`); the Panda set adds ``control_mode``."""
 
 
 def command_problem(
@@ -107,7 +125,7 @@ def command_problem(
     return None
 
 
-def _fingerprint(message: lcmt_iiwa_command) -> float:
+def _fingerprint(message: object) -> float:
     return float(zlib.crc32(message.encode()))
 
 
@@ -115,14 +133,15 @@ class TorqueCommandReceiver(LeafSystem):
     """The arm driver's command input: the newest valid torque command, or zero torque.
 
     Every ``period`` (an unrestricted update at t_k = k·period, so the discrete updates at t_k,
-    e.g. the arm's status sample, see its result) it looks at the newest
-    ``lcmt_iiwa_command`` on its input (the arm side sets the newest it received). A command
-    it has not seen before is
-    checked by :func:`command_problem`; a valid one is latched into ``generalized_force`` (joint
-    order) and held, an invalid one is counted by reason and never applied. Its ``utime`` must
-    echo the status it answers (a status tick, ``round(utime·1e-6 / period)``). Zero torque is
-    output before the first valid command, and after ``timeout`` seconds (arm time) without
-    one: the link is then *lost* (``lost`` = 1) until a valid command arrives again.
+    e.g. the arm's status sample, see its result) it looks at the newest command of
+    ``messages`` (a :class:`MessageSet`, default :data:`IIWA`: ``lcmt_iiwa_command``; the input
+    port is named after the type) on its input (the arm side sets the newest it received). A
+    command it has not seen before is checked by the set's ``command_problem``
+    (:func:`command_problem` for the iiwa); a valid one is latched into ``generalized_force``
+    (joint order) and held, an invalid one is counted by reason and never applied. Its
+    ``utime`` must echo the status it answers (a status tick, ``round(utime·1e-6 / period)``).
+    Zero torque is output before the first valid command, and after ``timeout`` seconds (arm
+    time) without one: the link is then *lost* (``lost`` = 1) until a valid command arrives again.
     ``command_link`` is the bookkeeping vector (:data:`_Link` fields: counts, times, ``lost``).
 
     .. pydrake_system::
@@ -135,16 +154,20 @@ class TorqueCommandReceiver(LeafSystem):
         - command_link
     """
 
-    def __init__(self, num_joints: int, period: float, timeout: float) -> None:
+    def __init__(self, num_joints: int, period: float, timeout: float,
+                 messages: MessageSet | None = None) -> None:
         super().__init__()
         if not (timeout > 0.0 and math.isfinite(timeout)):
             raise ValueError(f"command timeout must be > 0 s, got {timeout}")
         self._n, self._period, self._timeout = int(num_joints), float(period), float(timeout)
+        self.messages = messages = messages or IIWA
+        self._problem = messages.command_problem
+        empty = messages.command_type()
         self._message = self.DeclareAbstractInputPort(
-            "lcmt_iiwa_command", AbstractValue.Make(lcmt_iiwa_command())
+            messages.command_port, AbstractValue.Make(empty)
         )
         link = _Link(np.zeros(len(_Link._fields)))
-        link.fingerprint = _fingerprint(lcmt_iiwa_command())
+        link.fingerprint = _fingerprint(empty)
         link.last_tick = -1.0
         link.first_time = link.lost_since = math.nan
         self._torque_index = self.DeclareDiscreteState(self._n)
@@ -174,7 +197,7 @@ class TorqueCommandReceiver(LeafSystem):
         if fingerprint != link.fingerprint:
             link.fingerprint = fingerprint
             tick = self.tick(message.utime)
-            problem = command_problem(
+            problem = self._problem(
                 message, self._n, tick, round(now / self._period), int(link.last_tick)
             )
             if problem is None:
@@ -259,6 +282,77 @@ def encode_torque_command(utime: int, torque: np.ndarray) -> bytes:
     torque = np.asarray(torque, dtype=">f8")
     header = struct.pack(">8sqii", _COMMAND_FINGERPRINT, utime, 0, torque.size)
     return header + torque.tobytes()
+
+
+def largest_command(num_joints: int) -> int:
+    """The largest well-formed ``lcmt_iiwa_command`` of ``num_joints`` joints."""
+    return command_size(num_joints, num_joints)
+
+
+# --------------------------------------------------------------------------------------------
+# The message sets: what ``driver.messages`` chooses
+
+
+@dataclass(frozen=True)
+class MessageSet:
+    """One LCM message set, both sides of it: the controller's (``decode_status`` → (utime,
+    [q, q̇] or None), ``reported_torque`` of a decoded status, ``encode_command(utime, τ)``)
+    and the simulated arm's (``encode_status(utime, [q, q̇, τ])``, ``command_type.decode``,
+    ``command_problem`` and its ``rejection_reasons``), the default channels and the sizes a
+    link must carry. Chosen by the scenario's ``driver.messages`` (:func:`message_set`)."""
+
+    name: str
+    status_type: type
+    command_type: type
+    status_channel: str
+    command_channel: str
+    encode_status: Callable[[int, np.ndarray], bytes]
+    decode_status: Callable[[bytes], tuple[int, np.ndarray | None]]
+    reported_torque: Callable[[bytes], np.ndarray]
+    encode_command: Callable[[int, np.ndarray], bytes]
+    command_problem: Callable[..., str | None]
+    rejection_reasons: tuple[str, ...]
+    status_size: Callable[[int], int]
+    largest_command: Callable[[int], int]
+
+    @property
+    def command_port(self) -> str:
+        """The name of the arm's command input (the command type's)."""
+        return self.command_type.__name__
+
+    def decode_command(self, data: bytes) -> object:
+        """The command message of ``data`` (raises on bytes that are not one)."""
+        return self.command_type.decode(data)
+
+
+IIWA = MessageSet(
+    "iiwa", lcmt_iiwa_status, lcmt_iiwa_command, STATUS_CHANNEL, COMMAND_CHANNEL,
+    encode_status, decode_status, status_commanded_torque, encode_torque_command,
+    command_problem, REJECTION_REASONS, status_size, largest_command,
+)
+"""Drake's iiwa set, torque only (:func:`decode_status`, :func:`encode_torque_command`, ...),
+on ``SOT2_ARM_STATUS`` / ``SOT2_ARM_COMMAND``."""
+
+PANDA = MessageSet(
+    "panda", lcmt_panda_status, lcmt_panda_command, PANDA_STATUS_CHANNEL, PANDA_COMMAND_CHANNEL,
+    encode_panda_status, decode_panda_status, panda_status_reported_torque,
+    encode_panda_torque_command, panda_command_problem, PANDA_REJECTION_REASONS,
+    panda_status_size, largest_panda_command,
+)
+"""Drake's Panda set in torque mode (:mod:`.panda_messages`), on drake-franka-driver's
+``PANDA_STATUS`` / ``PANDA_COMMAND``."""
+
+MESSAGE_SETS: dict[str, MessageSet] = {"iiwa": IIWA, "panda": PANDA}
+assert tuple(MESSAGE_SETS) == DRIVER_MESSAGE_SETS
+
+
+def message_set(name: str) -> MessageSet:
+    """The :class:`MessageSet` named ``name`` (a scenario's ``driver.messages``)."""
+    try:
+        return MESSAGE_SETS[name]
+    except KeyError:
+        raise ValueError(f"driver.messages: unknown message set {name!r}; expected one of "
+                         + ", ".join(MESSAGE_SETS)) from None
 
 
 # --------------------------------------------------------------------------------------------

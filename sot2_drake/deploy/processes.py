@@ -31,7 +31,7 @@ import numpy as np
 
 from sot2_drake.deploy.arm_side import ArmSide
 from sot2_drake.deploy.controller_side import ControllerSide
-from sot2_drake.deploy.messages import command_size, format_stats, log_line, status_size
+from sot2_drake.deploy.messages import MessageSet, format_stats, log_line, message_set
 from sot2_drake.deploy.realtime import (
     IdleCollector,
     apply_scheduling,
@@ -47,12 +47,23 @@ CATCH_UP_SPACING = 0.5
 the first is unanswered."""
 
 
+def channels(scenario: Scenario, args: argparse.Namespace) -> tuple[MessageSet, str, str]:
+    """The scenario's message set (``driver.messages``) and the status and command channels:
+    ``--status-channel`` / ``--command-channel``, else the set's (``SOT2_ARM_STATUS`` /
+    ``SOT2_ARM_COMMAND`` for the iiwa, ``PANDA_STATUS`` / ``PANDA_COMMAND`` for the Panda)."""
+    messages = message_set(scenario.driver.messages)
+    return (messages, args.status_channel or messages.status_channel,
+            args.command_channel or messages.command_channel)
+
+
 def _link(scenario: Scenario, args: argparse.Namespace) -> LcmLink:
     """This process's LCM link: a :class:`~.transport.UdpmLink` when every message of the run
-    fits one datagram (a status of n joints is 20 + 56·n bytes), else a ``DrakeLcm``."""
+    fits one datagram (an iiwa status of n joints is 20 + 56·n bytes, a Panda status
+    38 + 64·n), else a ``DrakeLcm``."""
     n = arm_joint_count(scenario)
-    largest = max(status_size(n) + len(args.status_channel),
-                  command_size(n, n) + len(args.command_channel))
+    messages, status_channel, command_channel = channels(scenario, args)
+    largest = max(messages.status_size(n) + len(status_channel),
+                  messages.largest_command(n) + len(command_channel))
     return make_link(args.lcm, largest, timestamps=args.role == "arm")  # round-trip ends
 
 
@@ -102,8 +113,9 @@ def run_arm(scenario: Scenario, args: argparse.Namespace) -> int:
                   status_channel=args.status_channel, command_channel=args.command_channel)
     steps = round(scenario.duration / scenario.control_period)
     first_command_by = scenario.disturbances.outage_until + args.first_command_timeout
-    log_line("arm", f"running {scenario.duration:g} s in real time, status on "
-                f"{args.status_channel}, commands on {args.command_channel}, {args.lcm}")
+    log_line("arm", f"running {scenario.duration:g} s in real time, {arm.messages.name} "
+                f"messages, status on {arm.status_channel}, commands on {arm.command_channel}, "
+                f"{args.lcm}")
     collector = IdleCollector()
     faults = page_faults()
     start = time.perf_counter()
