@@ -3,7 +3,10 @@
 The loop of :func:`sot2_drake.scenario.wiring.build_diagram` is cut where the controller reads
 the arm and where the torque reaches it (:func:`sot2_drake.scenario.wiring.add_loop_side`); each
 side is its own Diagram (:mod:`.arm_side`, :mod:`.controller_side`, messages in
-:mod:`.messages`), and the two talk through LCM with Drake's iiwa messages, for any n joints:
+:mod:`.messages`), and the two talk through LCM with Drake's iiwa messages, for any n joints,
+or with its Panda messages (``driver: {messages: panda}``: ``lcmt_panda_status`` /
+``lcmt_panda_command`` in torque mode on ``PANDA_STATUS`` / ``PANDA_COMMAND``,
+:mod:`.panda_messages`; the same loop bit for bit, tested; below, the iiwa's names):
 
 - **arm** (the simulated hardware): the MultibodyPlant with its Coulomb friction, base jitter
   and measurement noise, paced in real time. Every control period h it samples its state and
@@ -77,7 +80,10 @@ controller SCENARIO --lcm URL --status-channel IIWA_STATUS --command-channel IIW
 n, measured positions and velocities) every control period and apply torque-only
 ``lcmt_iiwa_command`` s (num_joints = 0, num_torques = n, utime = the utime of the status
 it answers, exactly; a KUKA iiwa's FRI torque mode also wants the positions, which
-:func:`~.messages.encode_torque_command` does not send); the scenario's arm must model the real one
+:func:`~.messages.encode_torque_command` does not send); with ``driver: {messages: panda}``
+drake-franka-driver's ``--control_mode=torque`` (its default channels, ``lcmt_panda_status``
+with ``utime`` from the wall clock, ``lcmt_panda_command`` in torque mode), see
+docs/deploy.md; the scenario's arm must model the real one
 (e.g. ``!ArmFileConfig`` with its URDF), with its reference starting where the arm is, and its
 disturbances off.
 """
@@ -303,7 +309,7 @@ def format_summary(summary: dict[str, object]) -> str:
     lines = [
         f"{summary['scenario']}: controller {summary['controller']}, seed {summary['seed']}, "
         f"{summary['duration']:g} s over {summary['lcm_url']} ({summary['processes']} "
-        f"process{'es' if summary['processes'] != 1 else ''})",
+        f"process{'es' if summary['processes'] != 1 else ''}, {summary['messages']} messages)",
         f"{'joint':>5}  {'RMSE (rad)':>12}  {f'RMSE t>={outage:g}s':>14}  "
         f"{f'RMSE t>={window:g}s':>14}",
     ]

@@ -86,10 +86,9 @@ def decode_panda_status(data: bytes) -> tuple[int, np.ndarray | None]:
         raise ValueError(f"not an lcmt_panda_status ({len(data)} bytes for {n} joints)")
     if n == 0:
         return utime, None
-    state = np.empty(2 * n)
-    state[:n] = np.frombuffer(data, dtype=">f8", count=n, offset=20)
-    state[n:] = np.frombuffer(data, dtype=">f8", count=n, offset=20 + _VELOCITY * 8 * n)
-    return utime, state
+    # joint_position, joint_position_desired, joint_velocity: rows 0 and 2 (one copy)
+    arrays = np.frombuffer(data, dtype=">f8", count=(_VELOCITY + 1) * n, offset=20)
+    return utime, arrays.reshape(_VELOCITY + 1, n)[::_VELOCITY].astype(np.float64).ravel()
 
 
 def panda_status_reported_torque(data: bytes) -> np.ndarray:
