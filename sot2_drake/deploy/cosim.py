@@ -3,7 +3,10 @@
 The loop of :func:`sot2_drake.scenario.wiring.build_diagram` is cut where the controller reads
 the arm and where the torque reaches it (:func:`sot2_drake.scenario.wiring.add_loop_side`); each
 side is its own Diagram (:mod:`.arm_side`, :mod:`.controller_side`, messages in
-:mod:`.messages`), and the two talk through LCM with Drake's iiwa messages, for any n joints:
+:mod:`.messages`), and the two talk through LCM with Drake's iiwa messages, for any n joints,
+or with its Panda messages (``driver: {messages: panda}``: ``lcmt_panda_status`` /
+``lcmt_panda_command`` in torque mode on ``PANDA_STATUS`` / ``PANDA_COMMAND``,
+:mod:`.panda_messages`; the same loop bit for bit, tested; below, the iiwa's names):
 
 - **arm** (the simulated hardware): the MultibodyPlant with its Coulomb friction, base jitter
   and measurement noise, paced in real time. Every control period h it samples its state and
@@ -77,7 +80,10 @@ controller SCENARIO --lcm URL --status-channel IIWA_STATUS --command-channel IIW
 n, measured positions and velocities) every control period and apply torque-only
 ``lcmt_iiwa_command`` s (num_joints = 0, num_torques = n, utime = the utime of the status
 it answers, exactly; a KUKA iiwa's FRI torque mode also wants the positions, which
-:func:`~.messages.encode_torque_command` does not send); the scenario's arm must model the real one
+:func:`~.messages.encode_torque_command` does not send); with ``driver: {messages: panda}``
+drake-franka-driver's ``--control_mode=torque`` (its default channels, ``lcmt_panda_status``
+with ``utime`` from the wall clock, ``lcmt_panda_command`` in torque mode), see
+docs/deploy.md; the scenario's arm must model the real one
 (e.g. ``!ArmFileConfig`` with its URDF), with its reference starting where the arm is, and its
 disturbances off.
 """
@@ -101,10 +107,8 @@ from pydrake.lcm import DrakeLcm
 from sot2_drake.deploy.arm_side import ArmSide
 from sot2_drake.deploy.controller_side import ControllerSide
 from sot2_drake.deploy.messages import (
-    COMMAND_CHANNEL,
     DEFAULT_COMMAND_TIMEOUT,
     DEFAULT_LCM_URL,
-    STATUS_CHANNEL,
     check_lcm_url,
     format_stats,
     log_line,
@@ -153,6 +157,7 @@ def _summary(
     return {
         **run_header(scenario),
         "outage_until": scenario.disturbances.outage_until,
+        "messages": scenario.driver.messages,
         **mode,
         **arm["tracking"],
         "controller_cycle_us": controller["controller_cycle_us"],
@@ -177,10 +182,12 @@ def run_in_process(
     Each period: the arm steps (and publishes its status), the messages are delivered, the
     controller answers, the messages are delivered. ``stop_controller_at`` (s) stops stepping
     the controller from then on (a dead controller); ``before_arm_step(arm, controller)`` runs
-    before each arm step, e.g. to inject commands on :data:`COMMAND_CHANNEL` of ``lcm`` (by
+    before each arm step, e.g. to inject commands on ``arm.command_channel`` of ``lcm`` (by
     default a new ``DrakeLcm("memq://")``); ``before_controller_step(arm, controller)`` after
     the arm's status was delivered, before the controller answers it (e.g. garbage on
-    :data:`STATUS_CHANNEL`).
+    ``arm.status_channel``). Both sides speak the scenario's ``driver.messages`` on its
+    channels (:data:`~.messages.STATUS_CHANNEL` / :data:`~.messages.COMMAND_CHANNEL` for the
+    iiwa set, ``PANDA_STATUS`` / ``PANDA_COMMAND`` for the Panda's).
     """
     options = options or CosimOptions(lcm_url="memq://")
     lcm = lcm or DrakeLcm("memq://")
@@ -302,7 +309,7 @@ def format_summary(summary: dict[str, object]) -> str:
     lines = [
         f"{summary['scenario']}: controller {summary['controller']}, seed {summary['seed']}, "
         f"{summary['duration']:g} s over {summary['lcm_url']} ({summary['processes']} "
-        f"process{'es' if summary['processes'] != 1 else ''})",
+        f"process{'es' if summary['processes'] != 1 else ''}, {summary['messages']} messages)",
         f"{'joint':>5}  {'RMSE (rad)':>12}  {f'RMSE t>={outage:g}s':>14}  "
         f"{f'RMSE t>={window:g}s':>14}",
     ]
@@ -368,8 +375,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--time-origin", choices=("zero", "first"), default="zero",
                         help="controller clock: status utime as is (zero), or from the first "
                              "status (first: a real driver)")
-    parser.add_argument("--status-channel", default=STATUS_CHANNEL)
-    parser.add_argument("--command-channel", default=COMMAND_CHANNEL)
+    parser.add_argument("--status-channel",
+                        help="default: the driver.messages set's (iiwa: SOT2_ARM_STATUS, "
+                             "panda: PANDA_STATUS)")
+    parser.add_argument("--command-channel",
+                        help="default: the driver.messages set's (iiwa: SOT2_ARM_COMMAND, "
+                             "panda: PANDA_COMMAND)")
     parser.add_argument("--startup-timeout", type=float, default=60.0,
                         help="controller: stop when no status came this many seconds after "
                              "starting")
