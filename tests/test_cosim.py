@@ -341,6 +341,80 @@ def test_the_udpm_link_speaks_lcm_and_delivers_every_datagram():
     assert isinstance(make_link("memq://", 10), DrakeLcmLink)
 
 
+def _handle_lcm(lc, done, seconds: float = 5.0) -> None:
+    """Runs the ``lcm.LCM`` ``lc`` until ``done()`` or ``seconds`` have passed."""
+    give_up = time.perf_counter() + seconds
+    while not done() and time.perf_counter() < give_up:
+        lc.handle_timeout(100)
+
+
+def test_the_udpm_link_and_the_lcm_package_speak_to_each_other_both_ways():
+    # LCM's reference implementation (`pip install lcm`) as the other participant: its
+    # publisher to our subscriber and ours to its subscriber, short messages, a large one in
+    # one datagram, and a fragmented one (LC03), which the UdpmLink drops (make_link gives a
+    # DrakeLcmLink for a side whose messages need fragments: checked against lcm both ways).
+    import lcm
+
+    url = random_udpm_url()
+    theirs, link = lcm.LCM(url), UdpmLink(url)
+    try:
+        to_link, to_lcm = [], []
+        link.subscribe("TO_LINK", to_link.append)
+        theirs.subscribe("TO_LCM", lambda channel, data: to_lcm.append(data))
+        link.handle(0.0)
+        for i in range(5):  # all five wait in the socket: each is handled, in order
+            theirs.publish("TO_LINK", bytes([i]) * 40)
+        theirs.publish("ELSEWHERE", b"not subscribed")
+        while len(to_link) < 5 and link.handle(1.0):
+            pass
+        assert to_link == [bytes([i]) * 40 for i in range(5)]
+        # lcm sends a message of up to 65499 bytes (1435 on macOS) in one LC02 datagram,
+        # which the kernel fragments: received whole
+        large = bytes(range(256)) * 20
+        if sys.platform.startswith("linux"):
+            theirs.publish("TO_LINK", large)
+            while len(to_link) < 6 and link.handle(1.0):
+                pass
+            assert to_link[5] == large
+        # an LC03 message (over 65499 bytes: fragments on every platform): dropped, counted
+        fragments_before = link.foreign_datagrams
+        theirs.publish("TO_LINK", bytes(70_000))
+        theirs.publish("TO_LINK", b"after the fragments")
+        while to_link[-1] != b"after the fragments" and link.handle(1.0):
+            pass
+        assert to_link[-1] == b"after the fragments"
+        assert all(len(data) < 70_000 for data in to_link)
+        assert link.foreign_datagrams - fragments_before == 2
+        # ours to lcm: queued messages all delivered in order, and the largest we publish
+        largest = bytes(SHORT_MESSAGE_MAX - 8 - len("TO_LCM") - 1)
+        for i in range(5):
+            link.publish("TO_LCM", bytes([i]) * 40)
+        link.publish("TO_LCM", largest)
+        _handle_lcm(theirs, lambda: len(to_lcm) == 6)
+        assert to_lcm == [bytes([i]) * 40 for i in range(5)] + [largest]
+    finally:
+        link.close()
+    # fragmented messages both ways on the link make_link gives for them
+    drake = make_link(url, 70_000)
+    assert isinstance(drake, DrakeLcmLink)
+    try:
+        to_drake, to_lcm = [], []
+        drake.subscribe("TO_DRAKE", to_drake.append)
+        theirs.subscribe("FROM_DRAKE", lambda channel, data: to_lcm.append(data))
+        drake.handle(0.0)
+        huge = bytes(range(256)) * 300  # 76800 bytes: 2 fragments
+        theirs.publish("TO_DRAKE", huge)
+        give_up = time.perf_counter() + 5.0
+        while not to_drake and time.perf_counter() < give_up:
+            drake.handle(0.1)
+        assert to_drake == [huge]
+        drake.publish("FROM_DRAKE", huge[::-1])
+        _handle_lcm(theirs, lambda: bool(to_lcm))
+        assert to_lcm == [huge[::-1]]
+    finally:
+        drake.close()
+
+
 class Node:
     itself: Node | None = None
 
