@@ -13,7 +13,19 @@ subscribe, handle with a timeout in seconds) and two implementations.
   the kernel queued is handled, in order, so the newest message is always seen and none is
   dropped by a one-slot queue; :meth:`UdpmLink.handle` waits on the socket itself, with a
   timeout in seconds (µs resolution): the arm paces its period in it and stamps a command's
-  arrival when it wakes.
+  arrival when it wakes. It reads an LC02 datagram of any size (LCM sends a message of up to
+  65499 bytes as one, 1435 on macOS) and sends at most :data:`SHORT_MESSAGE_MAX` bytes (no IP
+  fragments); a fragment (LC03: a message over LCM's limit) is counted and dropped, and a side
+  whose messages do not fit gets a :class:`DrakeLcmLink`. Tested both ways against LCM's
+  reference implementation, the ``lcm`` package.
+
+Why not the ``lcm`` package (``lcm.LCM(url)``: a socket to wait on, ``fileno()``, and a queue
+per subscription): its receive thread is one more wake-up between the socket and the handler,
+and measured side by side (``examples/bench_lcm_links.py``, docs/cosim.md) it costs the loop:
+a round trip 1.4 times as long (median; p99 4 times), ~15 % more CPU a period on either side,
+and in ``sot2-drake cosim`` a controller cycle whose p99 wall time is ~4 ms (one scheduler
+tick here, HZ = 250) where ours is 1.3–1.7 ms. Nor does its Python API give the kernel's
+receive time.
 
 :func:`make_link` picks the implementation for a URL and the largest message a side sends or
 receives.
