@@ -294,7 +294,9 @@ class ArmSide:
             "step_late_ms": summary_stats(self.late, 1e3),
             "step_ms": summary_stats(self.steps, 1e3),
             "step_cpu_ms": summary_stats(self.steps_cpu, 1e3),
-            "longest_late_ms": longest(self.late, ticks[:len(self.late)], scale=1e3),
+            # (a SIGTERM between a step's lateness and its end: one lateness more than steps)
+            "longest_late_ms": longest(self.late, [k * self.period for k in
+                                                   range(len(self.late))], scale=1e3),
             "longest_steps_ms": longest(self.steps, ticks, scale=1e3),
             "longest_round_trips_ms": longest(round_trips, [k * self.period for k in answered],
                                               scale=1e3),
