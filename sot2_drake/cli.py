@@ -357,7 +357,7 @@ def command_cosim(args: argparse.Namespace) -> int:
         lcm_url=check_lcm_url(args.lcm), command_timeout=args.command_timeout,
         meshcat=args.meshcat, rt_priority=args.rt_priority, pin_cpus=args.pin_cpus,
         overrides=_overrides(args), load_memory=args.load_memory,
-        save_memory=args.save_memory,
+        save_memory=args.save_memory, arm_side=args.arm_side,
     )
     result = run_cosim(scenario, options)
     print(format_summary(result.summary))
@@ -511,6 +511,11 @@ def build_parser() -> argparse.ArgumentParser:
     cosim.add_argument("--rt-priority", type=_nonnegative_int, default=0, metavar="N",
                        help="run both processes under SCHED_FIFO at priority N (1-99; needs "
                             "CAP_SYS_NICE; default 0: normal scheduling)")
+    cosim.add_argument("--arm-side", choices=("lockstep", "drake-iiwa"), default="lockstep",
+                       help="the arm: ours (lockstep: paced each period) or Drake's simulated "
+                            "iiwa driver stack (drake-iiwa: BuildIiwaControl torque_only, "
+                            "free-running in real time; a 7-joint arm, driver.messages iiwa, "
+                            "control_period 0.005; with --lcm memq:// stepped in lockstep)")
     cosim.add_argument("--pin-cpus", action="store_true",
                        help="run the arm and the controller each on a CPU of its own")
     _add_memory_arguments(cosim)

@@ -106,6 +106,11 @@ from pydrake.lcm import DrakeLcm
 
 from sot2_drake.deploy.arm_side import ArmSide
 from sot2_drake.deploy.controller_side import ControllerSide
+from sot2_drake.deploy.drake_iiwa_arm import (
+    ARM_SIDES,
+    drake_iiwa_problem,
+    run_drake_iiwa_in_process,
+)
 from sot2_drake.deploy.messages import (
     DEFAULT_COMMAND_TIMEOUT,
     DEFAULT_LCM_URL,
@@ -237,6 +242,18 @@ def run_in_process(
     return CosimResult(summary, logs, arm.side.recipe, arm_log, controller_log)
 
 
+def run_drake_iiwa_lockstep(scenario: Scenario) -> CosimResult:
+    """Drake's driver stack and our controller in lockstep in this process
+    (:func:`~.drake_iiwa_arm.run_drake_iiwa_in_process`)."""
+    start = time.perf_counter()
+    arm, controller = run_drake_iiwa_in_process(scenario)
+    wall = time.perf_counter() - start
+    mode = {"lcm_url": "memq://", "processes": 1, "arm_side": "drake-iiwa",
+            "wall_time_s": wall, "realtime_factor": scenario.duration / wall}
+    summary = _summary(scenario, arm.report(), controller.report(), mode)
+    return CosimResult(summary, arm.logs(), arm.side.recipe)
+
+
 # ---- two processes (started and watched by :mod:`.supervisor`)
 
 
@@ -294,8 +311,16 @@ def run_two_processes(scenario: Scenario, options: CosimOptions) -> CosimResult:
 
 
 def run_cosim(scenario: Scenario, options: CosimOptions) -> CosimResult:
-    """Runs in one process for ``memq://``, else as two processes."""
+    """Runs in one process for ``memq://``, else as two processes; ``options.arm_side``
+    ``drake-iiwa``: the arm is Drake's driver stack (:mod:`.drake_iiwa_arm`; in one process
+    stepped in lockstep, else free-running in real time)."""
     check_lcm_url(options.lcm_url)
+    if options.arm_side == "drake-iiwa":
+        problem = drake_iiwa_problem(scenario)
+        if problem is not None:
+            raise ValueError(problem)
+        if options.lcm_url == "memq://":
+            return run_drake_iiwa_lockstep(scenario)
     if options.lcm_url == "memq://":
         return run_in_process(scenario, options)
     return run_two_processes(scenario, options)
@@ -372,6 +397,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="arm: stop when no command has come this many seconds after "
                              "the outage's end (default: never)")
     parser.add_argument("--meshcat", action="store_true")
+    parser.add_argument("--arm-side", choices=ARM_SIDES, default="lockstep",
+                        help="arm: ours, paced each period (lockstep), or Drake's simulated "
+                             "iiwa driver stack free-running in real time (drake-iiwa: "
+                             "BuildIiwaControl torque_only, IIWA_STATUS / IIWA_COMMAND, a "
+                             "7-joint arm)")
     parser.add_argument("--time-origin", choices=("zero", "first"), default="zero",
                         help="controller clock: status utime as is (zero), or from the first "
                              "status (first: a real driver)")
@@ -401,6 +431,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = with_overrides(overrides.apply(load_scenario(args.scenario)),
                                   controller=args.controller, seed=args.seed,
                                   duration=args.duration)
+        if args.role == "arm" and args.arm_side == "drake-iiwa":
+            problem = drake_iiwa_problem(scenario)
+            if problem is not None:
+                raise ValueError(problem)
         run = run_arm if args.role == "arm" else run_controller
         return run(scenario, args)
     except (ValueError, SimulationError) as error:

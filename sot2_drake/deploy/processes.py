@@ -102,6 +102,10 @@ def run_arm(scenario: Scenario, args: argparse.Namespace) -> int:
     simulation and when no command has come ``args.first_command_timeout`` s after the
     outage's end (exit 1). Returns the exit code."""
     scheduling = prepare_process("arm", args)
+    if getattr(args, "arm_side", "lockstep") == "drake-iiwa":
+        from sot2_drake.deploy.drake_iiwa_arm import run_drake_iiwa_arm
+
+        return run_drake_iiwa_arm(scenario, args)
     link = _link(scenario, args)
     meshcat = None
     if args.meshcat:

@@ -59,6 +59,10 @@ class CosimOptions:
     save_memory: str | None = None
     """Where the controller writes its learned memory at the end of a run that did not
     fail."""
+    arm_side: str = "lockstep"
+    """``lockstep``: our arm (:class:`~.arm_side.ArmSide`); ``drake-iiwa``: Drake's simulated
+    iiwa driver stack (:mod:`.drake_iiwa_arm`), free-running; the controller then talks on
+    ``IIWA_STATUS`` / ``IIWA_COMMAND``."""
 
 
 
@@ -82,6 +86,11 @@ def _child_command(role: str, scenario: Scenario, options: CosimOptions, report:
     cpus = cosim_cpus() if options.pin_cpus else None
     if cpus is not None:
         command += ["--cpu", str(cpus[0] if role == "arm" else cpus[1])]
+    if options.arm_side == "drake-iiwa":
+        if role == "arm":
+            command += ["--arm-side", "drake-iiwa"]
+        else:  # Drake's channels; its clock starts at 0 as ours
+            command += ["--status-channel", "IIWA_STATUS", "--command-channel", "IIWA_COMMAND"]
     if role == "arm":
         command += ["--command-timeout", repr(options.command_timeout),
                     "--first-command-timeout", repr(options.first_command_timeout)]

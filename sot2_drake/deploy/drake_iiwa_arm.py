@@ -1,0 +1,270 @@
+"""The arm side as Drake's own simulated iiwa driver stack (``--arm-side drake-iiwa``).
+
+The scenario's plant (its Coulomb friction and disturbances, :func:`add_loop_side`'s arm side)
+driven by ``pydrake.manipulation.BuildIiwaControl`` with ``IiwaDriver(control_mode=
+"torque_only")`` and the driver's own model as ``controller_plant`` (the arm's nominal
+description, masses × ``driver.gravity_mass_scale``), on a ``DrakeLcm`` pumped by an
+``LcmInterfaceSystem``, as ``examples/hardware_sim`` runs it. What that stack does (Drake's
+``build_iiwa_control.cc``, ``sim_iiwa_driver.cc``, ``iiwa_command_receiver.cc``,
+``iiwa_status_sender.cc``):
+
+- ``IIWA_STATUS`` every ``kIiwaLcmStatusPeriod`` = 5 ms (a periodic publish event at t = 0,
+  5 ms, …; ``utime`` = ⌊t·1e6⌋, the simulator's clock), measured positions and velocities =
+  the plant's state at t_k; ``joint_torque_commanded`` = −(τ_cmd + G(q)) after the
+  saturation (the sign is *negative* w.r.t. manipulation/README's conventions, as Drake's own
+  comment says): never zero, so a compensator's outage check does not fire.
+- ``IIWA_COMMAND``: an ``LcmSubscriberSystem`` keeps the newest message; the receiver outputs
+  its torques (zero while none came, or when ``num_torques`` = 0) — no latch at the status,
+  no filter, no timeout: the command is applied from the first simulator step after it arrived.
+- torque only: actuation = saturate(τ_cmd + G(q), ± the driver model's effort limits), G from
+  ``InverseDynamics`` in gravity-compensation mode on the driver's model, of the plant's state
+  at every evaluation (continuous, as ``driver.compensates_gravity`` models it in process).
+  ``ext_joint_filter_tau`` low-pass filters only the *external* (contact) torque it reports,
+  never the command.
+
+So the command answering the status of t_k is applied one simulator step after t_k (the
+``LcmInterfaceSystem`` polls once a step, after the step's integration: RK3 at a fixed 1 ms,
+the scenario's default ``simulator``), not at the next status: in process
+``driver.command_latency`` (s) models exactly that (``command_at_next_status: false``).
+
+Two ways to run it: :meth:`DrakeIiwaArm.run_realtime` free-running under the Simulator at
+``target_realtime_rate`` 1 (hardware_sim's way, the two-process co-simulation), and
+:meth:`DrakeIiwaArm.advance` one status period at a time (lockstep with a
+:class:`~.controller_side.ControllerSide` on one ``memq://`` ``DrakeLcm``,
+:func:`run_drake_iiwa_in_process`: deterministic, the tests).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.lcm import LcmInterfaceSystem
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from sot2_drake.deploy.messages import summary_stats, tracking_summary
+from sot2_drake.scenario.schema import Scenario
+from sot2_drake.scenario.wiring import LoopSide, SimulationError, add_loop_side, arm_joint_count
+from sot2_drake.systems.controller_model import ControllerModel
+
+DRAKE_IIWA_STATUS_PERIOD = 0.005
+"""Drake's ``kIiwaLcmStatusPeriod``: ``BuildIiwaControl`` publishes ``IIWA_STATUS`` every 5 ms
+(whatever ``IiwaDriver.lcm_status_period`` says)."""
+DRAKE_IIWA_STATUS_CHANNEL = "IIWA_STATUS"
+DRAKE_IIWA_COMMAND_CHANNEL = "IIWA_COMMAND"
+ARM_SIDES = ("lockstep", "drake-iiwa")
+"""The arm sides of ``sot2-drake cosim --arm-side``: ours (``ArmSide``, paced each period)
+and Drake's driver stack (:class:`DrakeIiwaArm`)."""
+
+
+def drake_iiwa_problem(scenario: Scenario) -> str | None:
+    """Why ``scenario`` cannot run on Drake's iiwa driver stack (one line), or None."""
+    n = arm_joint_count(scenario)
+    needs = []
+    if n != 7:
+        needs.append(f"a 7-joint arm (this one has {n})")
+    if scenario.driver.messages != "iiwa":
+        needs.append(f"driver.messages: iiwa (not {scenario.driver.messages})")
+    if not math.isclose(scenario.control_period, DRAKE_IIWA_STATUS_PERIOD):
+        needs.append(f"control_period: {DRAKE_IIWA_STATUS_PERIOD:g} (its status period; not "
+                     f"{scenario.control_period:g})")
+    if scenario.driver.torque_rate_limit:
+        needs.append("no driver.torque_rate_limit (Drake's driver has none)")
+    if scenario.disturbances.outage_until > 0.0:
+        needs.append("no disturbances.outage_until (Drake's driver applies the last command "
+                     "forever: no outage to model)")
+    if scenario.disturbances.command_delay_periods:
+        needs.append("no disturbances.command_delay_periods")
+    if scenario.disturbances.signal_interference.enabled:
+        needs.append("no disturbances.signal_interference")
+    if not needs:
+        return None
+    return "--arm-side drake-iiwa needs " + ", ".join(needs)
+
+
+class DrakeIiwaArm:
+    """The scenario's plant under Drake's ``BuildIiwaControl`` (torque only) on ``lcm``."""
+
+    def __init__(self, scenario: Scenario, lcm: DrakeLcm, realtime: bool = False) -> None:
+        problem = drake_iiwa_problem(scenario)
+        if problem is not None:
+            raise ValueError(problem)
+        from pydrake.manipulation import BuildIiwaControl, IiwaDriver
+
+        self.scenario, self.lcm = scenario, lcm
+        self.status_channel = DRAKE_IIWA_STATUS_CHANNEL
+        self.command_channel = DRAKE_IIWA_COMMAND_CHANNEL
+        n = arm_joint_count(scenario)
+        builder = DiagramBuilder()
+        builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
+        # The plant and what acts on it besides the driver (friction, base jitter): the loop
+        # side without our driver model (Drake's driver adds its own gravity) and with no
+        # torque of ours on the whole-plant actuation port (MultibodyPlant sums it with the
+        # arm instance's, which BuildIiwaControl connects).
+        arm_scenario = dataclasses.replace(
+            scenario, driver=dataclasses.replace(scenario.driver, compensates_gravity=False))
+        zero = builder.AddNamedSystem("no_torque_of_ours", ConstantVectorSource(np.zeros(n)))
+        self.side: LoopSide = add_loop_side(builder, arm_scenario, "arm",
+                                            zero.get_output_port())
+        plant = self.side.plant
+        instance = plant.get_joint_actuator(plant.GetJointActuatorIndices()[0]).model_instance()
+        # The driver's own model: the arm's nominal description (masses × gravity_mass_scale).
+        self._driver_model = ControllerModel(
+            self.side.recipe, mass_scale=scenario.driver.gravity_mass_scale)
+        driver_plant = self._driver_model.plant_and_context()[0]
+        BuildIiwaControl(builder, lcm, plant, instance,
+                         IiwaDriver(control_mode="torque_only"), driver_plant)
+        name = plant.GetModelInstanceName(instance)
+        driver = builder.GetSubsystemByName(name)
+        signals = {"state": plant.get_state_output_port(),
+                   "actuation": driver.GetOutputPort("torque_commanded"),
+                   "tracking_error": self.side.signals.get("tracking_error")}
+        period = scenario.logging.period or scenario.control_period
+        self._loggers = {}
+        for key, port in signals.items():
+            if port is None:
+                continue
+            logger = LogVectorOutput(port, builder, period)
+            logger.set_name(f"log_{key}")
+            self._loggers[key] = logger
+        # Which status each applied command answers, sampled every integrator step: the
+        # command's utime (Drake's receiver outputs it) at the end of each step.
+        receiver = builder.GetSubsystemByName(f"{name}_iiwa_command_receiver")
+        step = scenario.simulator.max_step_size
+        self._command_time = LogVectorOutput(receiver.GetOutputPort("time"), builder, step)
+        self._command_time.set_name("log_command_time")
+        self.diagram = builder.Build()
+        self.diagram.set_name(f"{scenario.name or 'sot2_drake'}_drake_iiwa_arm")
+        self.simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(scenario.simulator, self.simulator)
+        self.simulator.set_target_realtime_rate(1.0 if realtime else 0.0)
+        self.context = self.simulator.get_mutable_context()
+        from pydrake.common import RandomGenerator
+
+        self.diagram.SetRandomContext(self.context, RandomGenerator(scenario.seed))
+        plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(self.context),
+                                        self.side.initial_state())
+        samples = math.ceil(scenario.duration / period) + 2
+        for logger in self._loggers.values():
+            logger.FindMutableLog(self.context).Reserve(samples)
+        self.wall_time_s = math.nan
+        self.realtime_rate = math.nan
+        self.simulator.Initialize()
+
+    @property
+    def time(self) -> float:
+        return self.context.get_time()
+
+    def advance(self, until: float) -> None:
+        """Advances the arm's simulator to ``until`` (its status of that time published at
+        the end, if one falls there)."""
+        try:
+            self.simulator.AdvanceTo(until)
+        except RuntimeError as error:
+            raise SimulationError(
+                f"arm: simulation failed at t = {self.time:.4f} s: {str(error).splitlines()[0]}"
+            ) from None
+
+    def run_realtime(self) -> None:
+        """Free-running for the scenario's duration at ``target_realtime_rate`` 1 (the
+        status of the duration's end included)."""
+        start = time.perf_counter()
+        self.advance(self.scenario.duration)
+        self.wall_time_s = time.perf_counter() - start
+        self.realtime_rate = self.simulator.get_actual_realtime_rate()
+
+    def logs(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        logs = {}
+        for key, logger in self._loggers.items():
+            log = logger.FindLog(self.context)
+            logs[key] = (log.sample_times().copy(), log.data().copy())
+        return logs
+
+    def command_latencies(self) -> np.ndarray:
+        """For each command applied, from the status time it answers to the start of the
+        first simulator step it was applied in (s): 0 when the command reached the driver
+        before the simulator's poll at the status time."""
+        log = self._command_time.FindLog(self.context)
+        times, answered = log.sample_times(), log.data()[0]
+        step = self.scenario.simulator.max_step_size
+        first = {}
+        for t, status in zip(times, answered, strict=True):
+            if status > 0.0 and status not in first:  # 0: none yet, or the t = 0 answer
+                first[status] = t - step
+        return np.array([start - status for status, start in first.items()])
+
+    def report(self) -> dict[str, object]:
+        """Tracking (as the in-process run's), and the run's pace."""
+        times, state = self.logs()["state"]
+        if not np.all(np.isfinite(state)):
+            raise SimulationError(
+                f"{self.scenario.source or '<scenario>'}: the arm's state is not finite")
+        return {"arm_side": "drake-iiwa",
+                "tracking": tracking_summary(self.scenario, self.side, times, state),
+                "wall_time_s": self.wall_time_s,
+                "actual_realtime_rate": self.realtime_rate,
+                "command_latency_ms": summary_stats(list(self.command_latencies()), 1e3),
+                "commands_applied": int(self.command_latencies().size),
+                "round_trip_ms": summary_stats([]), "messages_lost": 0,
+                "commands_rejected": 0, "commands_accepted": None,
+                "command_losses": []}
+
+
+def run_drake_iiwa_in_process(scenario: Scenario) -> tuple[DrakeIiwaArm, object]:
+    """Drake's driver stack and our controller in lockstep on one ``memq://`` ``DrakeLcm``:
+    each status period the arm advances to t_k (its status of t_k published at the end), the
+    controller answers it, and the arm's next advance applies the command from its first step
+    after t_k on, exactly as when free-running with a round trip shorter than one step."""
+    from sot2_drake.deploy.controller_side import ControllerSide
+    from sot2_drake.deploy.transport import as_link
+
+    lcm = DrakeLcm("memq://")
+    # The controller listens before the arm's simulator initializes: that publishes the
+    # status of t = 0.
+    controller = ControllerSide(scenario, as_link(lcm), log=lambda message: None,
+                                status_channel=DRAKE_IIWA_STATUS_CHANNEL,
+                                command_channel=DRAKE_IIWA_COMMAND_CHANNEL)
+    arm = DrakeIiwaArm(scenario, lcm)
+    h = scenario.control_period
+    for k in range(round(scenario.duration / h)):
+        arm.advance(k * h)
+        lcm.HandleSubscriptions(0)
+        controller.step()
+    arm.advance(scenario.duration)
+    return arm, controller
+
+
+def run_drake_iiwa_arm(scenario: Scenario, args) -> int:
+    """The arm process of ``--arm-side drake-iiwa``: Drake's driver stack free-running at
+    real time on ``DrakeLcm(args.lcm)`` for the scenario's duration, then its report
+    (``args.report``) and logs (``args.logs``, as the lockstep arm's). No SIGTERM handling:
+    a terminated run leaves no logs."""
+    import json
+    from pathlib import Path
+
+    from sot2_drake.deploy.messages import log_line
+
+    arm = DrakeIiwaArm(scenario, DrakeLcm(args.lcm), realtime=True)
+    log_line("arm", f"running {scenario.duration:g} s in real time: Drake's BuildIiwaControl "
+                    f"(torque_only), {arm.status_channel} every "
+                    f"{DRAKE_IIWA_STATUS_PERIOD * 1e3:g} ms, {arm.command_channel}, {args.lcm}")
+    try:
+        arm.run_realtime()
+    except SimulationError as error:
+        log_line("arm", f"error: {str(error).removeprefix('arm: ')}")
+        return 1
+    report = {**arm.report(), "realtime_factor": arm.realtime_rate}
+    if args.logs:
+        arrays = {}
+        for name, (times, data) in arm.logs().items():
+            arrays[f"{name}/times"], arrays[f"{name}/data"] = times, data
+        np.savez_compressed(args.logs, **arrays)
+    Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+    log_line("arm", f"done: {arm.wall_time_s:.2f} s wall for {scenario.duration:g} s "
+                    f"(realtime rate {arm.realtime_rate:.3f})")
+    return 0
