@@ -22,10 +22,15 @@ description, masses × ``driver.gravity_mass_scale``), on a ``DrakeLcm`` pumped 
   ``ext_joint_filter_tau`` low-pass filters only the *external* (contact) torque it reports,
   never the command.
 
-So the command answering the status of t_k is applied one simulator step after t_k (the
-``LcmInterfaceSystem`` polls once a step, after the step's integration: RK3 at a fixed 1 ms,
-the scenario's default ``simulator``), not at the next status: in process
-``driver.command_latency`` (s) models exactly that (``command_at_next_status: false``).
+So the command answering the status of t_k is applied from t_k itself when it arrived before
+the simulator's poll at t_k: the Simulator pauses for real time at the top of each step, then
+polls LCM, then integrates, then publishes, so the status of t_k leaves one integrator step
+(1 ms with the scenario's default ``simulator``) ahead of the wall clock and a round trip
+shorter than that lead is applied with no delay; a later one from the first step after it
+arrived. With no delay the loop is the single diagram of the scenario with ``driver:
+{compensates_gravity: true}`` and no ``command_at_next_status``: stepped in lockstep
+(:func:`run_drake_iiwa_in_process`) the two agree to rounding (tested);
+:meth:`DrakeIiwaArm.command_latencies` says how late each command was applied free-running.
 
 Two ways to run it: :meth:`DrakeIiwaArm.run_realtime` free-running under the Simulator at
 ``target_realtime_rate`` 1 (hardware_sim's way, the two-process co-simulation), and
