@@ -31,12 +31,15 @@ metrics: {transient: 0.3}
 """
 
 
-def test_drake_driver_stack_in_lockstep_is_the_in_process_run_to_rounding(tmp_path):
+@pytest.mark.parametrize("controller", ["smc", "t2"])
+def test_drake_driver_stack_in_lockstep_is_the_in_process_run_to_rounding(tmp_path, controller):
     """Drake's BuildIiwaControl (torque_only: τ + G(q) of the driver's model, applied from the
     simulator's first poll after the command arrived) stepped one status period at a time with
     our controller equals ``simulate`` of the same file with ``driver: {compensates_gravity:
-    true}`` and no command delay: the conventions, checked exactly."""
-    scenario = scenario_from_text(DEPLOYMENT, str(tmp_path / "drake_iiwa.yaml"))
+    true}`` and no command delay: the conventions, checked exactly, for the SMC and for t2
+    (whose compensator reads the status's commanded torque, one status late)."""
+    text = DEPLOYMENT.replace("controller: smc", f"controller: {controller}")
+    scenario = scenario_from_text(text, str(tmp_path / "drake_iiwa.yaml"))
     single = simulate(scenario)
     arm, controller = run_drake_iiwa_in_process(scenario)
     times, state = arm.logs()["state"]
@@ -47,6 +50,9 @@ def test_drake_driver_stack_in_lockstep_is_the_in_process_run_to_rounding(tmp_pa
     assert controller.commands_sent == round(0.6 / 0.005)
     assert np.max(np.abs(arm.command_latencies())) < 1e-9  # each applied at its status time
     assert np.max(np.abs(state[0] - 0.05)) > 1e-3  # the arm moved: not a trivial agreement
+    if controller == "t2":  # and t2 does better than the SMC there on every joint
+        smc = simulate(scenario_from_text(DEPLOYMENT, str(tmp_path / "smc.yaml")))
+        assert np.all(single.metrics.rmse_after_transient < smc.metrics.rmse_after_transient)
 
 
 PAPER_ARM = """
