@@ -187,6 +187,10 @@ def command_run(args: argparse.Namespace) -> int:
     if saturated is not None and np.any(saturated > 0.0):
         print("time at the effort limit (fraction, per joint): "
               + " ".join(f"{value:.3f}" for value in saturated))
+    if result.rate_limited_periods:
+        periods = round(scenario.duration / scenario.control_period)
+        print(f"the command's torque rate was limited in {result.rate_limited_periods} of "
+              f"{periods} periods (driver.torque_rate_limit)")
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

@@ -2,12 +2,15 @@
 controller sending its torque minus its model's gravity, and the torque-rate limit (limited
 by the controller before sending and reported, or refused by the driver, naming it)."""
 
+import re
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from sot2_drake.cli import main
 from sot2_drake.core.checks import ScenarioError
 from sot2_drake.scenario.schema import scenario_from_text, with_text
 from sot2_drake.scenario.wiring import SimulationError, build_diagram, simulate
@@ -108,6 +111,20 @@ def test_the_rate_limit_holds_in_the_sent_commands_and_is_reported():
     assert rate.max() <= 20000.0 + slack
     _, limited = run.logs["rate_limited_periods"]
     assert limited[0, -1] >= 1 and limited[0, -1] == limited.max()
+    # reported with the run, not silently clipped: the count of the periods it clipped
+    clipped = np.any(np.abs(np.diff(sent, axis=1)) >= 20000.0 * 0.001 * (1 - 1e-9), axis=0)
+    assert run.rate_limited_periods == run.summary()["rate_limited_periods"] >= clipped.sum()
+    assert free.rate_limited_periods is None and "rate_limited_periods" not in free.summary()
+
+
+def test_the_command_line_reports_the_limited_periods(tmp_path, capsys):
+    path = tmp_path / "rate.yaml"
+    path.write_text(BASE + RATE)
+    assert main(["run", str(path), "--controller", "t2", "--duration", "1.5",
+                 "--set", "metrics.transient=0.5"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"the command's torque rate was limited in [1-9]\d* of 1500 periods "
+                     r"\(driver\.torque_rate_limit\)", out)
 
 
 def test_a_command_over_the_rate_limit_is_refused_naming_the_joint_and_the_rate():

@@ -62,6 +62,9 @@ class RunResult:
     compile_time_s: float = 0.0
     """Seconds numba spent compiling kernels for this run (building it, or inside it): never
     part of :attr:`wall_time_s`."""
+    rate_limited_periods: int | None = None
+    """With ``driver.torque_rate_limit`` and ``limit_rate``: the periods in which the controller
+    clipped its command's rate before sending (None: no limiter)."""
     memory: LearnedMemory | None = None
     """The learned memory the run ended with (every learning system's, see
     :mod:`~sot2_drake.scenario.learned_memory`; ``memory.save(path)`` writes it, and
@@ -96,6 +99,8 @@ class RunResult:
                 None if self.saturated_fraction is None else self.saturated_fraction.tolist()
             ),
             **self.rule_counts(),
+            **({} if self.rate_limited_periods is None
+               else {"rate_limited_periods": self.rate_limited_periods}),
         }
 
     def rule_counts(self) -> dict[str, int]:

@@ -571,7 +571,8 @@ def simulate(
     outcome = (from_sums(plant, built.metrics_sink, context, transient, ended)
                if built.metrics_sink is not None else from_logs(plant, logs, transient, ended))
     extra = {**timing, "rules": outcome.rules,
-             "memory": final_memory(scenario, diagram, context, arm)}
+             "memory": final_memory(scenario, diagram, context, arm),
+             "rate_limited_periods": _rate_limited_periods(diagram, context)}
     if diverged:
         when, reason = diverged[0]
         return RunResult(scenario, logs, None, wall, "diverged", when, reason,
@@ -581,6 +582,15 @@ def simulate(
                          "the logged error is not finite", outcome.saturated, **extra)
     return RunResult(scenario, logs, outcome.metrics, wall, saturated_fraction=outcome.saturated,
                      **extra)
+
+
+def _rate_limited_periods(diagram: Diagram, context: Context) -> int | None:
+    """The controller's rate limiter's count of clipped periods at the run's end, or None."""
+    if not diagram.HasSubsystemNamed("torque_rate_limiter"):
+        return None
+    limiter = diagram.GetSubsystemByName("torque_rate_limiter")
+    local = limiter.GetMyContextFromRoot(context)
+    return int(limiter.GetOutputPort("limited_periods").Eval(local)[0])
 
 
 def _first_updates(diagram: Diagram, context: Context) -> None:
