@@ -133,13 +133,13 @@ SUITE_RUN = ("smc", "t1", "t2", "t2_one_rule", "t2_integral")
 
 
 @pytest.fixture(scope="module")
-def mass_over_30(tmp_path_factory):
+def mass_over_30(tmp_path_factory, dask_scheduler):
     """`sot2-drake suite` on mass_over_30 alone (20 s, no noise, so every seed gives the same
     run and one seed is the docs' five), for the controllers of SUITE_RUN, on the suite's
-    engine with two workers (five 20 s runs: ~30 s on 2 cores)."""
+    engine with two workers (the session's cluster; five 20 s runs: ~20 s on 2 cores)."""
     out = tmp_path_factory.mktemp("suite")
     records, _ = run_suite(out, str(DIAGRAMS / "suite" / "mass_over_30.yaml"),
-                           list(SUITE_RUN), seeds=1, jobs=2, progress=None)
+                           list(SUITE_RUN), seeds=1, scheduler=dask_scheduler, progress=None)
     return records
 
 

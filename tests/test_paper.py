@@ -19,9 +19,21 @@ DIAGRAMS = ROOT / "diagrams"
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
+    """`paper --quick --workers 2`, on the engine's own LocalCluster of 2 (the suite's one
+    check of that path against in-process runs: the test below). The engine's LocalCluster
+    spawns its workers: Python 3.12+ warns (DeprecationWarning) when a process with threads
+    forks, and 3.14 changes the default; no such warning is raised while the grid runs (every
+    one recorded: os.fork() only writes it, even with warnings as errors)."""
+    import warnings
+
     out = tmp_path_factory.mktemp("paper")
-    code = main(["paper", "--quick", "--workers", "2", "--out", str(out),
-                 "--diagrams", str(DIAGRAMS)])  # on the engine's LocalCluster of 2
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.filterwarnings("always", r".*multi-threaded, use of fork\(\)",
+                                DeprecationWarning)
+        code = main(["paper", "--quick", "--workers", "2", "--out", str(out),
+                     "--diagrams", str(DIAGRAMS)])
+    forks = [str(w.message) for w in caught if "use of fork()" in str(w.message)]
+    assert not forks, forks
     assert code == 0
     return out
 
@@ -74,20 +86,6 @@ def test_paper_on_two_workers_gives_the_numbers_of_in_process_serial_runs(quick_
             assert stored.get(key) == record.summary.get(key), (record.controller, key)
 
 
-def test_workers_do_not_change_the_numbers():
-    specs = [
-        RunSpec(str(DIAGRAMS / "paper_5_2_jitter_interference.yaml"), controller, seed, 2.5)
-        for controller in ("smc", "t2")
-        for seed in (0, 1)
-    ]
-    serial = run_grid(specs, jobs=1)
-    parallel = run_grid(specs, jobs=2)
-    for a, b in zip(serial, parallel, strict=True):
-        assert a.summary["rmse"] == b.summary["rmse"]
-    # different seeds, different noise
-    assert serial[0].summary["rmse"] != serial[1].summary["rmse"]
-
-
 def test_missing_diagrams_folder_is_a_clear_error(tmp_path, capsys):
     code = main(["paper", "--quick", "--out", str(tmp_path / "o"), "--diagrams", str(tmp_path)])
     assert code == 2
@@ -102,12 +100,16 @@ def test_run_one_keeps_thinned_logs_for_figures():
     assert "num_rules" in record.logs and "index" in record.logs
 
 
-def test_t2_beats_smc_on_every_joint_in_5_2_over_five_seeds():
+def test_t2_beats_smc_on_every_joint_in_5_2_over_five_seeds(dask_scheduler):
     path = str(DIAGRAMS / "paper_5_2_jitter_interference.yaml")
     specs = [RunSpec(path, c, seed, 8.0) for c in ("smc", "t2") for seed in range(5)]
-    records = run_grid(specs, jobs=2)
+    records = run_grid(specs, scheduler=dask_scheduler)
+    assert [(r.controller, r.seed) for r in records] == [(s.controller, s.seed) for s in specs]
     smc = np.array([r.summary["rmse_after_transient"] for r in records[:5]])
     t2 = np.array([r.summary["rmse_after_transient"] for r in records[5:]])
+    # different seeds, different noise (each pair of seeds, either controller)
+    for runs in (smc, t2):
+        assert len({tuple(rmse) for rmse in runs}) == 5, runs
     print("5.2 after transient, smc:", smc.mean(axis=0), "t2:", t2.mean(axis=0))
     assert np.all(t2 < smc), (smc, t2)
     assert np.all(t2.mean(axis=0) < 0.3 * smc.mean(axis=0))
@@ -150,17 +152,3 @@ def test_negative_delay_fails_with_exit_code_2(tmp_path, capsys):
     code = main(["run", str(path), "--duration", "0.05"])
     err = capsys.readouterr().err
     assert code == 2 and "num_periods" in err and "Traceback" not in err
-
-
-def test_parallel_runs_do_not_fork_a_threaded_process():
-    """The engine's LocalCluster spawns its workers: Python 3.12+ warns (DeprecationWarning)
-    when a process with threads forks, and 3.14 changes the default; with warnings as errors
-    the grid still runs."""
-    import warnings
-
-    specs = [RunSpec(str(DIAGRAMS / "paper_5_1_base_jitter.yaml"), "smc", seed, 0.3,
-                     transient=0.1) for seed in range(2)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", DeprecationWarning)
-        records = run_grid(specs, jobs=2)
-    assert [r.seed for r in records] == [0, 1] and all(not r.diverged for r in records)

@@ -14,12 +14,12 @@ from images import assert_png_drawn
 
 from sot2_drake.cli import main
 from sot2_drake.core.checks import ScenarioError
-from sot2_drake.experiments.runner import RunRecord, mean_std, run_grid
+from sot2_drake.experiments.runner import RunRecord, mean_std
 from sot2_drake.experiments.suite import (
+    QUICK_DURATION,
     format_suite,
     geometric_mean,
     ratios_to_reference,
-    suite_grid,
 )
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text
 from sot2_drake.scenario.wiring import simulate
@@ -189,30 +189,23 @@ def test_suite_writes_every_run_before_the_table(tmp_path, monkeypatch, capsys):
     assert not (out / "suite.md").exists()
 
 
-def test_suite_quick_end_to_end(tmp_path, capsys):
-    """On a running 2-worker Dask cluster by its address (``--scheduler``): the same numbers as
-    the same runs one after another in this process."""
-    from dask.distributed import LocalCluster
-
+def test_suite_quick_end_to_end(tmp_path, capsys, dask_scheduler):
+    """On a running 2-worker Dask cluster by its address (``--scheduler``). That a cluster's
+    numbers are those of the same runs in this process is checked once, for the engine every
+    command shares, in tests/test_paper.py (paper's grid on two workers against serial
+    runs)."""
     out = tmp_path / "suite"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        code = main(["suite", "--quick", "--scheduler", cluster.scheduler_address,
-                     "--out", str(out), "--controllers", "smc,smc_i,t2",
-                     "--scenarios", str(DIAGRAMS / "suite" / "mass_*.yaml")])
+    code = main(["suite", "--quick", "--scheduler", dask_scheduler,
+                 "--out", str(out), "--controllers", "smc,smc_i,t2",
+                 "--scenarios", str(DIAGRAMS / "suite" / "mass_*.yaml")])
     printed = capsys.readouterr().out
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     assert len(results["runs"]) == 2 * 3 and results["seeds"] == 1
-    assert results["scheduler"] == cluster.scheduler_address
-    paths = [DIAGRAMS / "suite" / "mass_under_30.yaml"]
-    serial = run_grid(suite_grid(paths, [("t2", "t2", ""), ("smc_i", "smc_i", "")], 1, True),
-                      jobs=1)
-    for record in serial:
-        stored = next(r for r in results["runs"]
-                      if (r["scenario"], r["controller"]) == (record.scenario, record.controller))
-        for key in ("rmse", "rmse_after_transient", "max_abs_error", "final_rules"):
-            assert stored.get(key) == record.summary.get(key), (record.controller, key)
+    assert results["scheduler"] == dask_scheduler
+    assert {(r["scenario"], r["controller"]) for r in results["runs"]} == {
+        (name, c) for name in ("mass_over_30", "mass_under_30") for c in ("smc", "smc_i", "t2")}
+    assert all(r["status"] == "ok" and r["duration"] == QUICK_DURATION for r in results["runs"])
     assert (out / "suite.md").read_text() in printed
     for name in ("mass_over_30", "mass_under_30"):
         assert_png_drawn(out / f"{name}_errors.png")

@@ -124,10 +124,10 @@ def serial_rmse(gain: float, seed: int) -> list[float]:
     return simulate(scenario).summary()["rmse"]
 
 
-def test_a_sweep_on_two_workers_matches_serial_runs_and_resumes(tmp_path):
+def test_a_sweep_on_two_workers_matches_serial_runs_and_resumes(tmp_path, dask_scheduler):
     path = write_study(tmp_path, SMALL)
     out = tmp_path / "out"
-    first = run_sweep(path, out, workers=2, progress=None)
+    first = run_sweep(path, out, scheduler=dask_scheduler, progress=None)  # the session's 2
     assert (first.executed, first.skipped) == (6, 0)
     records = {(r["params"]["smc.feedback_gain"], r["seed"]): r
                for r in first.store.records.values()}
