@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -29,14 +30,26 @@ def positive(value) -> bool:
     return isinstance(value, int | float) and math.isfinite(value) and value > 0
 
 
+SMOKE = common.BenchSettings(update_samples=40, block=10, duration=0.5, rounds=2,
+                             pyit2fls_samples=4, agreement_inputs=8, scaling_samples=40)
+"""Less of everything than `--quick` (300 samples, 2 s runs, 3 rounds): the tests check the
+output's shape, every part and case present, not the numbers, which need no more samples
+or rounds than these (two rounds: per-round lists and medians over rounds still checked; the
+pyit2fls agreement on as many inputs as `--quick`)."""
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    """One `bench --quick` run, shared by the tests of this module."""
+    """One `bench --quick` run with the SMOKE settings, shared by the tests of this module."""
     out = tmp_path_factory.mktemp("bench")
-    code = main([
-        "bench", "--quick", "--json", str(out / "bench.json"), "--out", str(out / "report"),
-        "--diagrams", str(DIAGRAMS),
-    ])
+    with pytest.MonkeyPatch.context() as patch:
+        made = common.BenchSettings.make
+        patch.setattr(common.BenchSettings, "make",
+                      classmethod(lambda cls, quick: SMOKE if quick else made(quick)))
+        code = main([
+            "bench", "--quick", "--json", str(out / "bench.json"), "--out",
+            str(out / "report"), "--diagrams", str(DIAGRAMS),
+        ])
     results = json.loads((out / "bench.json").read_text()) if code == 0 else None
     return code, out, results
 
@@ -48,6 +61,7 @@ def test_quick_bench_json_has_every_part(quick):
                 "scaling", "floor", "targets"):
         assert key in results
     assert results["meta"]["quick"] is True
+    assert results["meta"]["settings"] == dataclasses.asdict(SMOKE)
 
 
 def test_quick_bench_update_costs(quick):
