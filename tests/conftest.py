@@ -6,6 +6,27 @@ import logging
 
 import pytest
 
+_BACKGROUND: list = []  # the modules whose start_in_background() was called
+
+
+def pytest_collection_finish(session):
+    """A module that defines ``start_in_background()`` (a slow subprocess its test waits for,
+    tests/test_portable_numerics.py) has it started now, when one of its tests is selected, so
+    that it runs beside the rest of the suite; ``stop_in_background()`` at the session's end."""
+    for item in session.items:
+        module = getattr(item, "module", None)
+        start = getattr(module, "start_in_background", None)
+        if start is not None and module not in _BACKGROUND:
+            _BACKGROUND.append(module)
+            start()
+
+
+def pytest_sessionfinish(session):
+    while _BACKGROUND:
+        stop = getattr(_BACKGROUND.pop(), "stop_in_background", None)
+        if stop is not None:
+            stop()
+
 
 @pytest.fixture(scope="session")
 def dask_scheduler():

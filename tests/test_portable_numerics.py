@@ -34,17 +34,64 @@ def test_the_kernels_are_compiled_for_the_host_by_default():
     assert numba.config.CPU_NAME is None and numba.config.CPU_FEATURES is None
 
 
-def test_kernel_comparisons_pass_on_the_generic_target(tmp_path):
-    env = {**os.environ, "NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
-           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    env.pop("NUMBA_CPU_FEATURES", None)
+class GenericRun:
+    """The generic-target run, a fresh process that compiles the kernels into an empty cache
+    (the slowest single check of the suite, a minute of compilation on one core): started in
+    the background as soon as the session has collected the test (tests/conftest.py calls
+    :func:`start_in_background`), so that it compiles beside the rest of the suite on the
+    machine's other core, and waited for by the test."""
+
+    def __init__(self) -> None:
+        import tempfile
+
+        self.folder = Path(tempfile.mkdtemp(prefix="sot2_generic_"))
+        self.cache = self.folder / "cache"
+        self.env = {**os.environ, "NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(self.cache),
+                    "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+        self.env.pop("NUMBA_CPU_FEATURES", None)
+        self.output = open(self.folder / "output.txt", "w+")  # closed by stop()
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *GENERIC_TESTS],
+            cwd=ROOT, env=self.env, stdout=self.output, stderr=subprocess.STDOUT, text=True)
+
+    def wait(self, timeout: float) -> tuple[int, str]:
+        code = self.process.wait(timeout=timeout)
+        self.output.seek(0)
+        return code, self.output.read()
+
+    def stop(self) -> None:
+        import shutil
+
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+        self.output.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+_RUN: list[GenericRun] = []
+
+
+def start_in_background() -> None:
+    """Called by tests/conftest.py once the session has selected a test of this module."""
+    if not _RUN:
+        _RUN.append(GenericRun())
+
+
+def stop_in_background() -> None:
+    """Called by tests/conftest.py at the end of the session."""
+    while _RUN:
+        _RUN.pop().stop()
+
+
+def test_kernel_comparisons_pass_on_the_generic_target():
+    start_in_background()  # a no-op when tests/conftest.py has started it
+    run = _RUN[0]
     check = subprocess.run(
-        [sys.executable, "-c", "import numba; print(numba.config.CPU_NAME)"], env=env,
+        [sys.executable, "-c", "import numba; print(numba.config.CPU_NAME)"], env=run.env,
         capture_output=True, text=True, timeout=120, check=False)
     assert check.stdout.strip() == "generic", check.stderr
-    run = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *GENERIC_TESTS],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200, check=False)
-    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert f"{len(GENERIC_TESTS)} passed" in run.stdout, run.stdout[-2000:]
-    assert any((tmp_path / "cache").rglob("*.nbi")), "nothing was compiled into the new cache"
+    code, output = run.wait(timeout=1200)
+    assert code == 0, output[-6000:]
+    assert f"{len(GENERIC_TESTS)} passed" in output, output[-2000:]
+    assert any(run.cache.rglob("*.nbi")), "nothing was compiled into the new cache"
