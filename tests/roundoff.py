@@ -36,13 +36,21 @@ EPS = float(np.finfo(float).eps)
 """Machine epsilon of float64, 2.2e-16 (twice the unit round-off u)."""
 
 
+def assert_equal(got, want, err_msg: str = "") -> None:
+    """``np.testing.assert_array_equal(got, want)`` (NaN equal to NaN, a scalar broadcast, its
+    message on failure) with a fast path for a comparison called thousands of times a test:
+    arrays of one shape equal entry by entry pass at once; anything else is NumPy's check."""
+    if not (np.shape(got) == np.shape(want) and np.array_equal(got, want)):
+        np.testing.assert_array_equal(got, want, err_msg=err_msg)
+
+
 def within(got, want, bound, name: str = "") -> float:
     """Asserts |got − want| ≤ ``bound`` element by element (``bound`` broadcasts), NaN exactly
     where the other has NaN and equal infinities; returns the largest |got − want| / bound
     (the fraction of the bound used; 0 where both are 0) for the caller to report."""
     got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
     assert got.shape == want.shape, (name, got.shape, want.shape)
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg=f"{name}: NaN")
+    assert_equal(np.isnan(got), np.isnan(want), err_msg=f"{name}: NaN")
     bound = np.broadcast_to(np.asarray(bound, dtype=float), want.shape)
     same = (got == want) | np.isnan(want)
     gap = np.where(same, 0.0, np.abs(got - want))

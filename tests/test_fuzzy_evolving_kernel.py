@@ -11,6 +11,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from roundoff import assert_equal, cycle_bounds, within
 
 from sot2_drake.core.fuzzy import cycle, cycle_kernel
 from sot2_drake.core.fuzzy.composite import RESIDUAL_LEARNING
@@ -108,8 +109,6 @@ def random_input(params: EvolvingParameters, rng: np.random.Generator, far: bool
 
 def bounds(params: EvolvingParameters, vectors, x, sigma, xi, cycles: int = 1):
     """roundoff.cycle_bounds of the banks in ``vectors`` (packed): (bank, y)."""
-    from roundoff import cycle_bounds
-
     base = params.base
     banks = [RuleBank.unpack(v, base.batch, base.max_rules, base.n_inputs, params.weight_width)
              for v in vectors]
@@ -120,33 +119,34 @@ def assert_same(ref: PackedEvolvingResult, got: PackedEvolvingResult,
                 params: EvolvingParameters, bound: tuple[float, float]) -> None:
     """Same structure exactly, same numbers to round-off: ``bound`` = (bank, activity and
     index; y) from :func:`bounds`."""
-    from roundoff import within
-
     assert isinstance(got, PackedEvolvingResult)
     base = params.base
     b, r = base.batch, base.max_rules
-    np.testing.assert_array_equal(got.change, ref.change)
+    assert_equal(got.change, ref.change)
     assert got.change.dtype == np.int8
-    np.testing.assert_array_equal(got.num_rules, ref.num_rules)
+    assert_equal(got.num_rules, ref.num_rules)
     assert got.num_rules.dtype == float
     active = slice(2 * b * r * base.n_inputs + b * r * params.weight_width, None)
-    np.testing.assert_array_equal(got.vector[active][: b * r], ref.vector[active][: b * r])
-    np.testing.assert_array_equal(got.vector[-1], ref.vector[-1])  # the cycle
+    assert_equal(got.vector[active][: b * r], ref.vector[active][: b * r])
+    assert_equal(got.vector[-1], ref.vector[-1])  # the cycle
     within(got.k_d, ref.k_d, bound[0], "k_d")
     within(got.vector, ref.vector, bound[0], "vector")
     within(got.activity, ref.activity, bound[0], "activity")
     within(got.y, ref.y, bound[1], "y")
 
 
-def run_pair(ref_p, ker_p, vector, activity, x, sigma, xi, frozen):
+def run_pair(ref_p, ker_p, vector, activity, x, sigma, xi, frozen, ref=None, copies=None):
     """One cycle on both paths from the same state, checking that no input is modified and
-    nothing returned shares memory with them."""
+    nothing returned shares memory with them. ``ref``: the reference's result from these very
+    inputs when the caller has it already (NumPy's cycle is deterministic: the same result),
+    with ``copies`` of the inputs taken before it ran."""
     inputs = (vector, activity, x, sigma, xi)
-    copies = [a.copy() for a in inputs]
-    ref = evolving_step_packed(vector, activity, x, sigma, xi, ref_p, frozen)
+    if ref is None:
+        copies = [a.copy() for a in inputs]
+        ref = evolving_step_packed(vector, activity, x, sigma, xi, ref_p, frozen)
     got = evolving_step_packed(vector, activity, x, sigma, xi, ker_p, frozen)
     for a, c in zip(inputs, copies, strict=True):
-        np.testing.assert_array_equal(a, c)
+        assert_equal(a, c)
     for out in (got.vector, got.activity, got.y, got.k_d, got.num_rules):
         assert not any(np.shares_memory(out, a) for a in inputs)
     assert_same(ref, got, ref_p, bounds(ref_p, (vector, ref.vector), x, sigma, xi))
@@ -181,6 +181,7 @@ def test_long_random_runs_match_numpy(batch):
             rules = RuleBank.unpack(vec_ref, batch, r, ref_p.base.n_inputs,
                                     ref_p.weight_width).num_rules
             try:
+                copies = [a.copy() for a in (vec_ref, act_ref, x, sigma, xi)]
                 ref = evolving_step_packed(vec_ref, act_ref, x, sigma, xi, ref_p, frozen)
                 got = evolving_step_packed(vec_ker, act_ker, x, sigma, xi, ker_p, frozen)
                 try:  # each side from its own state: t + 1 cycles of round-off
@@ -192,7 +193,7 @@ def test_long_random_runs_match_numpy(batch):
                         raise
                     flips, fed = flips + 1, 0  # a decision at its threshold: resynchronise
                 # the kernel from the reference's own state (no accumulated round-off)
-                run_pair(ref_p, ker_p, vec_ref, act_ref, x, sigma, xi, frozen)
+                run_pair(ref_p, ker_p, vec_ref, act_ref, x, sigma, xi, frozen, ref, copies)
             except AssertionError as err:
                 raise AssertionError(f"options {options}, P {p}, cycle {t}: {err}") from None
             grew = (ref.change > 0) & (rules > 0)
@@ -399,7 +400,6 @@ def test_the_kernel_runs_the_composite_fit_and_the_normalised_rate_as_numpy_does
     from sot2_drake.core.fuzzy.composite import CompositeSample
 
     rng = np.random.default_rng(11)
-    from roundoff import within
 
     used = 0.0  # the largest fraction of a round-off bound used
     for _ in range(24):
