@@ -95,7 +95,7 @@ def test_the_readme_table_2_is_the_paper_pages_and_the_paper_columns_are_the_pap
     assert len(rows) == 3
 
 
-def test_table_2_seed_0_of_sot2_drake_paper_agrees_with_the_docs():
+def test_table_2_seed_0_of_sot2_drake_paper_agrees_with_the_docs(dask_scheduler):
     """The same 20 s runs as `sot2-drake paper` (its grid, its runner, its short-table
     formatter, `table2_5_2.md`) for seed 0 of the five the docs average: the table it makes
     has the docs' layout and paper columns, and each "ours" cell of the docs holds the seed's
@@ -108,7 +108,7 @@ def test_table_2_seed_0_of_sot2_drake_paper_agrees_with_the_docs():
     columns = {"smc": "SMC ours", "t2": "T2 ours", "idc": "IDC ours", "pid": "PID ours"}
     specs = [spec for spec in experiment_grid(DIAGRAMS, list(columns), 1, None)
              if "5_2" in spec.scenario_path]
-    runs = run_grid(specs, jobs=1)
+    runs = run_grid(specs, scheduler=dask_scheduler)  # the four 20 s runs, two at a time
     records = {record.controller: record for record in runs}
     assert set(records) == set(columns)
     made_header, *made_rows = table_after("\n" + format_table2_summary(runs), "")

@@ -24,7 +24,7 @@ OUTAGE = 1.0  # s: diagrams/paper_5_3_outage.yaml, outage_until
 
 
 @pytest.fixture(scope="module")
-def figures(tmp_path_factory):
+def figures(tmp_path_factory, dask_scheduler):
     """The records of 5.2 and 5.3 (seed 0, every figure's controller) and the figures
     write_figures draws from them, kept open as matplotlib Figures by name."""
     import matplotlib.pyplot as plt
@@ -34,7 +34,7 @@ def figures(tmp_path_factory):
     specs = [dataclasses.replace(s, transient=TRANSIENT)
              for s in experiment_grid(DIAGRAMS, CONTROLLERS, 1, DURATION)
              if "5_1" not in s.scenario_path]
-    records = run_grid(specs, jobs=1)
+    records = run_grid(specs, scheduler=dask_scheduler)
     drawn: dict[str, plt.Figure] = {}
 
     def keep(figure, path):
