@@ -42,9 +42,19 @@ def screenshot(html: Path, png: Path, attempts: int = 2) -> np.ndarray:
     return matplotlib.image.imread(png)[..., :3]
 
 
+@pytest.fixture(scope="module")
+def blank(tmp_path_factory) -> np.ndarray:
+    """The empty scene's screenshot (the same HTML for every replay), taken once: what a
+    replay with no arm drawn looks like."""
+    folder = tmp_path_factory.mktemp("empty")
+    empty = folder / "empty.html"
+    empty.write_text(empty_scene_html())
+    return screenshot(empty, folder / "empty.png")
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (apt-get install chromium;"
                     " .ci/run installs it when apt-get is available)")
-def test_run_html_replay_draws_the_arm_in_headless_chromium(tmp_path, capsys):
+def test_run_html_replay_draws_the_arm_in_headless_chromium(tmp_path, capsys, blank):
     html = tmp_path / "replay.html"
     scenario = tmp_path / "short.yaml"
     scenario.write_text("name: short\nduration: 1.0\nmetrics: {transient: 0.5}\n"
@@ -53,10 +63,7 @@ def test_run_html_replay_draws_the_arm_in_headless_chromium(tmp_path, capsys):
     assert code == 0 and f"wrote {html}" in capsys.readouterr().out
     text = html.read_text()
     assert "<script" in text and 'src="http' not in text  # self-contained: offline
-    empty = tmp_path / "empty.html"
-    empty.write_text(empty_scene_html())
     arm = screenshot(html, tmp_path / "arm.png")
-    blank = screenshot(empty, tmp_path / "empty.png")
     assert arm.shape == blank.shape == (600, 800, 3)
     assert arm.std() > 0.02, "the replay screenshot is blank"
     differs = np.abs(arm - blank).max(axis=2) > 0.1
@@ -134,16 +141,13 @@ def test_without_trimesh_the_stl_meshes_are_left_out_with_one_line(monkeypatch):
 
 @pytest.mark.skipif(CHROMIUM is None or not (HAVE_ROBOTS and HAVE_TRIMESH),
                     reason="needs chromium and the extra robots")
-def test_run_html_replay_of_xarm7_draws_its_converted_meshes(tmp_path, capsys):
+def test_run_html_replay_of_xarm7_draws_its_converted_meshes(tmp_path, capsys, blank):
     html = tmp_path / "xarm7.html"
     code = main(["run", str(_short_robot_scenario(tmp_path, "xarm7")), "--controller", "smc",
                  "--html", str(html)])
     captured = capsys.readouterr()
     assert code == 0 and f"wrote {html}" in captured.out
     assert "converted to .obj with trimesh" in captured.err
-    empty = tmp_path / "empty.html"
-    empty.write_text(empty_scene_html())
     arm = screenshot(html, tmp_path / "arm.png")
-    blank = screenshot(empty, tmp_path / "empty.png")
     differs = np.abs(arm - blank).max(axis=2) > 0.1
     assert differs.mean() > 0.002, "no arm drawn"  # observed 0.0030 (0.0 without the meshes)
