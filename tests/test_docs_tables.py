@@ -95,7 +95,7 @@ def test_the_readme_table_2_is_the_paper_pages_and_the_paper_columns_are_the_pap
     assert len(rows) == 3
 
 
-def test_table_2_seed_0_of_sot2_drake_paper_agrees_with_the_docs():
+def test_table_2_seed_0_of_sot2_drake_paper_agrees_with_the_docs(dask_scheduler):
     """The same 20 s runs as `sot2-drake paper` (its grid, its runner, its short-table
     formatter, `table2_5_2.md`) for seed 0 of the five the docs average: the table it makes
     has the docs' layout and paper columns, and each "ours" cell of the docs holds the seed's
@@ -108,7 +108,7 @@ def test_table_2_seed_0_of_sot2_drake_paper_agrees_with_the_docs():
     columns = {"smc": "SMC ours", "t2": "T2 ours", "idc": "IDC ours", "pid": "PID ours"}
     specs = [spec for spec in experiment_grid(DIAGRAMS, list(columns), 1, None)
              if "5_2" in spec.scenario_path]
-    runs = run_grid(specs, jobs=1)
+    runs = run_grid(specs, scheduler=dask_scheduler)  # the four 20 s runs, two at a time
     records = {record.controller: record for record in runs}
     assert set(records) == set(columns)
     made_header, *made_rows = table_after("\n" + format_table2_summary(runs), "")
@@ -133,13 +133,13 @@ SUITE_RUN = ("smc", "t1", "t2", "t2_one_rule", "t2_integral")
 
 
 @pytest.fixture(scope="module")
-def mass_over_30(tmp_path_factory):
+def mass_over_30(tmp_path_factory, dask_scheduler):
     """`sot2-drake suite` on mass_over_30 alone (20 s, no noise, so every seed gives the same
     run and one seed is the docs' five), for the controllers of SUITE_RUN, on the suite's
-    engine with two workers (five 20 s runs: ~30 s on 2 cores)."""
+    engine with two workers (the session's cluster; five 20 s runs: ~20 s on 2 cores)."""
     out = tmp_path_factory.mktemp("suite")
     records, _ = run_suite(out, str(DIAGRAMS / "suite" / "mass_over_30.yaml"),
-                           list(SUITE_RUN), seeds=1, jobs=2, progress=None)
+                           list(SUITE_RUN), seeds=1, scheduler=dask_scheduler, progress=None)
     return records
 
 
