@@ -257,7 +257,7 @@ def test_a_panda_status_of_another_joint_count_stops_the_controller_in_one_line(
 
 def test_driver_messages_is_checked_on_load_and_chooses_the_channels(tmp_path):
     scenario = load_scenario(short_5_4(tmp_path, outage=0.1, duration=0.3, transient=0.2))
-    with pytest.raises(ScenarioError, match=r"driver\.messages: unknown message set 'kuka'; "
+    with pytest.raises(ScenarioError, match=r"driver: messages: unknown message set 'kuka'; "
                                             r"expected one of iiwa, panda$"):
         with_text(scenario, "driver: {messages: kuka}")
     with pytest.raises(ValueError, match="expected one of iiwa, panda"):

@@ -4,6 +4,7 @@ fuzzy compensator's parameters (Section 3 of the paper)."""
 import dataclasses
 from dataclasses import dataclass, field
 
+from sot2_drake.core.checks import integer_at_least
 from sot2_drake.systems.arm import ArmRecipe
 from sot2_drake.systems.baselines import nominal_inertias
 from sot2_drake.systems.controller_model import ControllerModel
@@ -31,6 +32,10 @@ class ControllerModelConfig:
     """The command delay (control periods) the controllers believe in: a learning
     compensator takes its own command this many periods back as the torque the arm applied.
     The true delay (``disturbances.command_delay_periods``) never reaches a controller."""
+
+    def check(self) -> None:
+        """Raises ``ValueError`` naming the key of a value the controllers could not use."""
+        integer_at_least("command_delay_periods", self.command_delay_periods, 0)
 
     def model(self, recipe: ArmRecipe) -> ControllerModel:
         """The :class:`ControllerModel` of the arm made by ``recipe``."""
@@ -231,3 +236,9 @@ class DriverConfig:
     ``lcmt_panda_command`` in torque mode, as drake-franka-driver ``--control_mode=torque``;
     channels ``PANDA_STATUS`` / ``PANDA_COMMAND``). Both carry any joint count. A run in one
     diagram (``sot2-drake run``) has no messages and ignores it."""
+
+    def check(self) -> None:
+        """Raises ``ValueError`` for a message set this library does not speak."""
+        if self.messages not in DRIVER_MESSAGE_SETS:
+            raise ValueError(f"messages: unknown message set {self.messages!r}; expected one "
+                             "of " + ", ".join(DRIVER_MESSAGE_SETS))

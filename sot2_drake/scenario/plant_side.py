@@ -1,9 +1,10 @@
-"""The wiring of ``plant_uncertainty:`` and ``logging.model_residual`` (called from
-:mod:`sot2_drake.scenario.wiring`): what only the simulated arm has, and the logged torque the
-controllers' model misses.
+"""The wiring of ``plant_uncertainty:``, ``driver:`` (the arm's side of it) and
+``logging.model_residual`` (called from :mod:`sot2_drake.scenario.wiring`): what only the
+simulated arm has, and the logged torque the controllers' model misses.
 
-Nothing is added unless the scenario asks: without a payload, viscous friction or
-``logging.model_residual`` a scenario's diagram is exactly what it was.
+Nothing is added unless the scenario asks: without a payload, viscous friction, a driver that
+adds gravity or checks the torque's rate, or ``logging.model_residual`` a scenario's diagram is
+exactly what it was.
 
 A payload picked up during the run (``t_on`` > 0) is a change of a parameter of the plant's
 context, which Drake's events cannot make: :func:`run_segments` cuts the run at the switch
@@ -20,6 +21,8 @@ from pydrake.systems.framework import Context, DiagramBuilder, OutputPort
 
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.arm import ArmRecipe, make_arm_plant
+from sot2_drake.systems.controller_model import ControllerModel
+from sot2_drake.systems.driver import TorqueRateCheck, add_driver_gravity
 from sot2_drake.systems.model_residual import ModelResidual
 from sot2_drake.systems.plant_uncertainty import (
     WithPayload,
@@ -64,6 +67,23 @@ class PlantSideOutputs:
     """``model_residual`` and ``acceleration`` when ``logging.model_residual`` is set."""
     switches: list[tuple[float, Action]] = field(default_factory=list)
     """(time, action) to apply once the run reaches ``time`` (the payload's pick-up)."""
+
+
+def add_driver(builder: DiagramBuilder, scenario: Scenario, recipe: ArmRecipe,
+                plant: MultibodyPlant, command: OutputPort) -> OutputPort:
+    """The arm's driver between the command it receives and the joints (``driver:``): its
+    check of the torque's rate, and the gravity compensation it adds from its own model."""
+    driver = scenario.driver
+    with Section(scenario.source or "<scenario>", "driver"):
+        if driver.torque_rate_limit:
+            check = builder.AddNamedSystem("driver_rate_check", TorqueRateCheck(
+                command.size(), driver.torque_rate_limit, scenario.control_period))
+            builder.Connect(command, check.GetInputPort("generalized_force"))
+        if driver.compensates_gravity:
+            own = ControllerModel(recipe, mass_scale=driver.gravity_mass_scale)
+            command = add_driver_gravity(builder, command, plant.get_state_output_port(),
+                                         *own.plant_and_context())
+    return command
 
 
 def add_plant_side_outputs(

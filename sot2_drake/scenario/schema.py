@@ -26,7 +26,6 @@ from sot2_drake.core.checks import (
     positive_scalar,
 )
 from sot2_drake.scenario.controller_config import (
-    DRIVER_MESSAGE_SETS,
     AdaptiveConfig,
     ControllerModelConfig,
     DriverConfig,
@@ -360,10 +359,6 @@ def validate_scenario(scenario: Scenario) -> None:
         integer_at_least(
             "command_delay_periods (num_periods)", disturbances.command_delay_periods, 0
         )
-        field_name = "controller_model"
-        integer_at_least("command_delay_periods", scenario.controller_model.command_delay_periods,
-                         0)
-        field_name = "disturbances"
         nonnegative_scalar("outage_until", disturbances.outage_until)
         for name in ("base_jitter", "signal_interference"):
             field_name = f"disturbances.{name}"
@@ -373,7 +368,8 @@ def validate_scenario(scenario: Scenario) -> None:
                 check_range(*np.broadcast_arrays(noise.low, noise.high))
     except ValueError as error:
         raise ScenarioError(f"{source}: {field_name}: {error}") from None
-    for name in ("reference", "plant_uncertainty", "fuzzy", "logging"):  # check themselves
+    for name in ("reference", "plant_uncertainty", "fuzzy", "logging", "controller_model",
+                 "driver"):  # check themselves
         try:
             getattr(scenario, name).check()
         except ValueError as error:
@@ -381,11 +377,6 @@ def validate_scenario(scenario: Scenario) -> None:
     if scenario.seed < 0:
         raise ScenarioError(f"{source}: seed must be >= 0, got {scenario.seed}")
     _validate_controller_blocks(scenario, source)
-    if scenario.driver.messages not in DRIVER_MESSAGE_SETS:
-        raise ScenarioError(
-            f"{source}: driver.messages: unknown message set {scenario.driver.messages!r}; "
-            "expected one of " + ", ".join(DRIVER_MESSAGE_SETS)
-        )
     if scenario.controller not in CONTROLLERS:
         raise ScenarioError(
             f"{source}: controller: unknown controller {scenario.controller!r}; expected one of "

@@ -44,6 +44,7 @@ from sot2_drake.scenario.loggers import (
 from sot2_drake.scenario.plant_config import UniformNoiseConfig
 from sot2_drake.scenario.plant_side import (
     Action,
+    add_driver,
     add_plant_side_outputs,
     add_viscous_friction,
     run_segments,
@@ -62,14 +63,12 @@ from sot2_drake.systems.arm import (
     coulomb_friction_vector,
     make_arm_plant,
 )
-from sot2_drake.systems.controller_model import ControllerModel
 from sot2_drake.systems.disturbances import (
     ControlOutage,
     MeasurementNoise,
     UniformTorqueNoise,
     add_command_delay,
 )
-from sot2_drake.systems.driver import TorqueRateCheck, add_driver_gravity
 from sot2_drake.systems.friction import CoulombFriction
 from sot2_drake.systems.kernels import CompileWatch
 from sot2_drake.systems.metrics_sink import MetricsSink
@@ -159,7 +158,7 @@ def _build_diagram(scenario: Scenario, logs: Collection[str] | None) -> BuiltDia
                                      scenario.control_period))
     for port in controller.ports.reported_torque_inputs:
         builder.Connect(status[0], port)
-    actuation = _connect_actuation(builder, plant, _add_driver(builder, scenario, recipe, plant,
+    actuation = _connect_actuation(builder, plant, add_driver(builder, scenario, recipe, plant,
                                                               command))
     applied = _connect_applied_forces(builder, plant, arm.applied_forces)
     plant_side = add_plant_side_outputs(builder, scenario, recipe, plant, applied)
@@ -255,7 +254,7 @@ def add_loop_side(
         n = plant.num_velocities()
         arm = _add_arm_forces(builder, scenario, recipe, plant)
         actuation = _connect_actuation(builder, plant,
-                                       _add_driver(builder, scenario, recipe, plant, port))
+                                       add_driver(builder, scenario, recipe, plant, port))
         applied = _connect_applied_forces(builder, plant, arm.applied_forces)
         plant_side = add_plant_side_outputs(builder, scenario, recipe, plant, applied)
         signals = {
@@ -429,23 +428,6 @@ def _add_torque_path(
         builder.Connect(torque, gate.GetInputPort("generalized_force"))
         torque = gate.GetOutputPort("generalized_force")
     return torque
-
-
-def _add_driver(builder: DiagramBuilder, scenario: Scenario, recipe: ArmRecipe,
-                plant: MultibodyPlant, command: OutputPort) -> OutputPort:
-    """The arm's driver between the command it receives and the joints (``driver:``): its
-    check of the torque's rate, and the gravity compensation it adds from its own model."""
-    driver = scenario.driver
-    with Section(scenario.source or "<scenario>", "driver"):
-        if driver.torque_rate_limit:
-            check = builder.AddNamedSystem("driver_rate_check", TorqueRateCheck(
-                command.size(), driver.torque_rate_limit, scenario.control_period))
-            builder.Connect(command, check.GetInputPort("generalized_force"))
-        if driver.compensates_gravity:
-            own = ControllerModel(recipe, mass_scale=driver.gravity_mass_scale)
-            command = add_driver_gravity(builder, command, plant.get_state_output_port(),
-                                         *own.plant_and_context())
-    return command
 
 
 def _connect_actuation(
