@@ -67,6 +67,19 @@ ARM_SIDES = ("lockstep", "drake-iiwa")
 and Drake's driver stack (:class:`DrakeIiwaArm`)."""
 
 
+def untested_drake() -> str | None:
+    """Why this drake cannot run the arm side (None: it can). Under drake 1.58 (Python 3.13)
+    the first step of the BuildIiwaControl stack built here crashed the process (a
+    segmentation fault, not yet understood); drake 1.51 runs it, tested."""
+    from importlib.metadata import version
+
+    found = tuple(int(part) for part in version("drake").split(".")[:2])
+    if found > (1, 51):
+        return (f"drake 1.51 (drake {version('drake')} crashed in its first step; not yet "
+                "understood)")
+    return None
+
+
 def drake_iiwa_problem(scenario: Scenario) -> str | None:
     """Why ``scenario`` cannot run on Drake's iiwa driver stack (one line), or None."""
     n = arm_joint_count(scenario)
@@ -78,6 +91,12 @@ def drake_iiwa_problem(scenario: Scenario) -> str | None:
     if not math.isclose(scenario.control_period, DRAKE_IIWA_STATUS_PERIOD):
         needs.append(f"control_period: {DRAKE_IIWA_STATUS_PERIOD:g} (its status period; not "
                      f"{scenario.control_period:g})")
+    crashes = untested_drake()
+    if crashes:
+        needs.append(crashes)
+    if scenario.driver.gravity_mass_scale != 1.0:
+        needs.append("driver.gravity_mass_scale: 1 (Drake's driver computes gravity from its "
+                     "model plant's default masses)")
     if scenario.driver.torque_rate_limit:
         needs.append("no driver.torque_rate_limit (Drake's driver has none)")
     if scenario.disturbances.outage_until > 0.0:
@@ -118,12 +137,14 @@ class DrakeIiwaArm:
                                             zero.get_output_port())
         plant = self.side.plant
         instance = plant.get_joint_actuator(plant.GetJointActuatorIndices()[0]).model_instance()
-        # The driver's own model: the arm's nominal description (masses × gravity_mass_scale).
+        # The driver's own model: the arm's nominal description.
         self._driver_model = ControllerModel(
             self.side.recipe, mass_scale=scenario.driver.gravity_mass_scale)
-        driver_plant = self._driver_model.plant_and_context()[0]
-        BuildIiwaControl(builder, lcm, plant, instance,
-                         IiwaDriver(control_mode="torque_only"), driver_plant)
+        # BuildIiwaControl keeps a bare reference to its controller_plant: it must outlive the
+        # diagram (a plant collected early crashed Python 3.13 + drake 1.58 in the first step)
+        self._driver_plant = self._driver_model.plant_and_context()[0]
+        self._driver_config = IiwaDriver(control_mode="torque_only")
+        BuildIiwaControl(builder, lcm, plant, instance, self._driver_config, self._driver_plant)
         name = plant.GetModelInstanceName(instance)
         driver = builder.GetSubsystemByName(name)
         signals = {"state": plant.get_state_output_port(),
