@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 
 _BACKGROUND: list = []  # the modules whose start_in_background() was called
 
@@ -29,18 +35,30 @@ def pytest_sessionfinish(session):
 
 
 @pytest.fixture(scope="session")
-def dask_scheduler():
+def dask_scheduler(tmp_path_factory):
     """The address of one Dask LocalCluster of two single-threaded worker processes, started
-    once for the session (as the engine starts its own: processes, no dashboard) and shared by
-    the tests that only need *a* cluster to run their grid on (``--scheduler``): each start of
-    a cluster is its workers' interpreters, Drake and numba's cached kernels loaded again, a
-    few seconds each. A test that kills a worker or checks the engine's own LocalCluster
+    once for the session (as the engine starts its own: processes, no dashboard, the kernels
+    warmed first) and shared by the tests that only need *a* cluster to run their grid on
+    (``--scheduler``): each start of a cluster is its workers' interpreters, Drake and
+    numba's cached kernels loaded again, a few seconds each. It runs in a process of its own
+    (tests/session_cluster.py), so that its scheduler's thread does not allocate inside the
+    tests that follow. A test that kills a worker or checks the engine's own LocalCluster
     starts its own."""
-    from dask.distributed import LocalCluster
-
-    from sot2_drake.experiments.engine import warm_worker
-
-    warm_worker()  # as the engine does: a cold numba cache filled here, the workers load it
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster:
-        yield cluster.scheduler_address
+    log = tmp_path_factory.mktemp("dask") / "session_cluster.log"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    with open(log, "w") as errors:
+        process = subprocess.Popen(
+            [sys.executable, str(HERE / "session_cluster.py")], cwd=ROOT, env=env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
+    try:
+        address = process.stdout.readline().strip()
+        assert address.startswith("tcp://"), (address, log.read_text()[-3000:])
+        yield address
+    finally:
+        process.stdin.close()  # the cluster closes, then the process ends
+        try:
+            process.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
