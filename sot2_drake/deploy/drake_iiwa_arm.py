@@ -270,10 +270,8 @@ def run_drake_iiwa_arm(scenario: Scenario, args) -> int:
     real time on ``DrakeLcm(args.lcm)`` for the scenario's duration, then its report
     (``args.report``) and logs (``args.logs``, as the lockstep arm's). No SIGTERM handling:
     a terminated run leaves no logs."""
-    import json
-    from pathlib import Path
 
-    from sot2_drake.deploy.messages import log_line
+    from sot2_drake.deploy.messages import log_line, write_side_files
 
     arm = DrakeIiwaArm(scenario, DrakeLcm(args.lcm), realtime=True)
     log_line("arm", f"running {scenario.duration:g} s in real time: Drake's BuildIiwaControl "
@@ -285,12 +283,7 @@ def run_drake_iiwa_arm(scenario: Scenario, args) -> int:
         log_line("arm", f"error: {str(error).removeprefix('arm: ')}")
         return 1
     report = {**arm.report(), "realtime_factor": arm.realtime_rate}
-    if args.logs:
-        arrays = {}
-        for name, (times, data) in arm.logs().items():
-            arrays[f"{name}/times"], arrays[f"{name}/data"] = times, data
-        np.savez_compressed(args.logs, **arrays)
-    Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+    write_side_files(args.logs, arm.logs(), args.report, report)
     log_line("arm", f"done: {arm.wall_time_s:.2f} s wall for {scenario.duration:g} s "
                     f"(realtime rate {arm.realtime_rate:.3f})")
     return 0

@@ -10,6 +10,7 @@ newest status's state."""
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import struct
@@ -17,6 +18,7 @@ import sys
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from drake import lcmt_iiwa_command, lcmt_iiwa_status, lcmt_panda_command, lcmt_panda_status
@@ -390,6 +392,18 @@ def format_stats(stats: dict[str, float | int | None], spec: str, unit: str) -> 
 
 def log_line(role: str, message: str) -> None:
     print(f"[{role}] {message}", file=sys.stderr, flush=True)
+
+
+def write_side_files(logs_path: str | None, logs: dict[str, tuple[np.ndarray, np.ndarray]],
+                     report_path: str, report: dict[str, object]) -> None:
+    """One side's files at its end: its logs as ``NAME/times`` and ``NAME/data`` arrays of a
+    compressed ``.npz`` (when ``logs_path`` is given) and its report as JSON."""
+    if logs_path:
+        arrays = {}
+        for name, (times, data) in logs.items():
+            arrays[f"{name}/times"], arrays[f"{name}/data"] = times, data
+        np.savez_compressed(logs_path, **arrays)
+    Path(report_path).write_text(json.dumps(report, indent=2) + "\n")
 
 
 def tracking_summary(

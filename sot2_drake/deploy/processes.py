@@ -27,11 +27,15 @@ import signal
 import time
 from pathlib import Path
 
-import numpy as np
-
 from sot2_drake.deploy.arm_side import ArmSide
 from sot2_drake.deploy.controller_side import ControllerSide
-from sot2_drake.deploy.messages import MessageSet, format_stats, log_line, message_set
+from sot2_drake.deploy.messages import (
+    MessageSet,
+    format_stats,
+    log_line,
+    message_set,
+    write_side_files,
+)
 from sot2_drake.deploy.realtime import (
     IdleCollector,
     apply_scheduling,
@@ -164,12 +168,7 @@ def run_arm(scenario: Scenario, args: argparse.Namespace) -> int:
               "scheduling": scheduling}
     if stopped is not None:
         report["stopped"] = {"reason": stopped[0], "at": arm.time}
-    if args.logs:
-        arrays = {}
-        for name, (times, data) in arm.logs().items():
-            arrays[f"{name}/times"], arrays[f"{name}/data"] = times, data
-        np.savez_compressed(args.logs, **arrays)
-    Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+    write_side_files(args.logs, arm.logs(), args.report, report)
     link.close()
     if stopped is not None:
         kept = f"; its logs up to then in {args.logs}" if args.logs else ""

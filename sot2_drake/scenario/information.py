@@ -1,8 +1,8 @@
 """The controller in a scenario's diagram, and what it may read, checked on the built diagram.
 
 :func:`add_controller` adds the scenario's controller (from the registry), its own commanded
-torque fed back to the inputs that want it through the delay it believes in;
-:func:`add_arm_status` the arm's status report of the applied torque.
+torque fed back to the inputs that want it through the delay it believes in (the arm's status
+it may read is :func:`sot2_drake.scenario.plant_side.add_arm_status`).
 
 A controller reads only what a real controller has: its measured state, the reference, its own
 model, the commands it sent and what the arm's status reports. Never a disturbance, the outage
@@ -13,20 +13,19 @@ builder added, and each of their input ports fed from outside them must be fed b
 allowed ports, or the build fails naming the input and what feeds it.
 """
 
-import math
 from collections.abc import Collection, Iterable
 from dataclasses import dataclass, replace
 
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort, System
-from pydrake.systems.primitives import Adder, PassThrough
+from pydrake.systems.primitives import Adder
 
 from sot2_drake.scenario.controller_config import resolve_feedback_gain
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.arm import ArmRecipe, joint_effort_limits
 from sot2_drake.systems.controller_model import ControllerModel
 from sot2_drake.systems.controllers import CONTROLLERS
-from sot2_drake.systems.disturbances import ControlOutage, add_command_delay
+from sot2_drake.systems.disturbances import add_command_delay
 from sot2_drake.systems.driver import TorqueRateLimiter, add_gravity_offload
 from sot2_drake.systems.reference import Reference
 from sot2_drake.systems.registry import ControllerPorts, Section, Wiring
@@ -182,23 +181,3 @@ def _add_sent_torque(builder: DiagramBuilder, scenario: Scenario, ports: Control
     if sent is not ports.generalized_force:
         ports.diagnostics["sent_torque"] = sent
     return sent, believed
-
-
-def add_arm_status(builder: DiagramBuilder, torque: OutputPort, outage_until: float,
-                   period: float) -> OutputPort:
-    """The joint torque the arm's status reports applied: ``torque`` (what reaches the arm,
-    after the interference, the delay and the outage). The arm latches each command at a status
-    and reports it in that status; a controller updating at t_k reads the status of t_{k−1}
-    (one status late): the torque applied over the period that ends at t_k, zero while no
-    command reaches the arm. After an outage that ends at t_e the first period applied in full
-    ends one period later, so the report stays zero until then (the outage gate itself opens
-    at t_e, before the updates of that instant)."""
-    n = torque.size()
-    if outage_until > 0.0:
-        first = (math.ceil(outage_until / period - 1e-9) + 1) * period  # as Drake's event times
-        status = builder.AddNamedSystem("arm_status", ControlOutage(n, first))
-        builder.Connect(torque, status.GetInputPort("generalized_force"))
-        return status.GetOutputPort("generalized_force")
-    status = builder.AddNamedSystem("arm_status", PassThrough(n))
-    builder.Connect(torque, status.get_input_port())
-    return status.get_output_port()

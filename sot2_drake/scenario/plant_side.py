@@ -13,15 +13,18 @@ times, and the caller applies each switch's action between ``Simulator.AdvanceTo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Context, DiagramBuilder, OutputPort
+from pydrake.systems.primitives import PassThrough
 
 from sot2_drake.scenario.schema import Scenario
 from sot2_drake.systems.arm import ArmRecipe, make_arm_plant
 from sot2_drake.systems.controller_model import ControllerModel
+from sot2_drake.systems.disturbances import ControlOutage
 from sot2_drake.systems.driver import TorqueRateCheck, add_driver_gravity
 from sot2_drake.systems.model_residual import ModelResidual
 from sot2_drake.systems.plant_uncertainty import (
@@ -84,6 +87,26 @@ def add_driver(builder: DiagramBuilder, scenario: Scenario, recipe: ArmRecipe,
             command = add_driver_gravity(builder, command, plant.get_state_output_port(),
                                          *own.plant_and_context())
     return command
+
+
+def add_arm_status(builder: DiagramBuilder, torque: OutputPort, outage_until: float,
+                   period: float) -> OutputPort:
+    """The joint torque the arm's status reports applied: ``torque`` (what reaches the arm,
+    after the interference, the delay and the outage). The arm latches each command at a status
+    and reports it in that status; a controller updating at t_k reads the status of t_{k−1}
+    (one status late): the torque applied over the period that ends at t_k, zero while no
+    command reaches the arm. After an outage that ends at t_e the first period applied in full
+    ends one period later, so the report stays zero until then (the outage gate itself opens
+    at t_e, before the updates of that instant)."""
+    n = torque.size()
+    if outage_until > 0.0:
+        first = (math.ceil(outage_until / period - 1e-9) + 1) * period  # as Drake's event times
+        status = builder.AddNamedSystem("arm_status", ControlOutage(n, first))
+        builder.Connect(torque, status.GetInputPort("generalized_force"))
+        return status.GetOutputPort("generalized_force")
+    status = builder.AddNamedSystem("arm_status", PassThrough(n))
+    builder.Connect(torque, status.get_input_port())
+    return status.get_output_port()
 
 
 def add_plant_side_outputs(

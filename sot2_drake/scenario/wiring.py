@@ -33,7 +33,7 @@ from sot2_drake.core.checks import (
     per_joint,
 )
 from sot2_drake.scenario.divergence import divergence_monitor
-from sot2_drake.scenario.information import AddedController, add_arm_status, add_controller
+from sot2_drake.scenario.information import AddedController, add_controller
 from sot2_drake.scenario.learned_memory import MemorySource, final_memory, warm_start
 from sot2_drake.scenario.loggers import (
     add_loggers,
@@ -44,6 +44,7 @@ from sot2_drake.scenario.loggers import (
 from sot2_drake.scenario.plant_config import UniformNoiseConfig
 from sot2_drake.scenario.plant_side import (
     Action,
+    add_arm_status,
     add_driver,
     add_plant_side_outputs,
     add_viscous_friction,
