@@ -127,6 +127,37 @@ def test_the_command_line_reports_the_limited_periods(tmp_path, capsys):
                      r"\(driver\.torque_rate_limit\)", out)
 
 
+TIGHT_RATE = """
+reference: {amplitude: [1.0, 0.8, 0.8], angular_frequency: [1.0, 1.5, 2.0], phase: [0.0],
+            offset: [0.0, 0.3, -0.3]}
+initial_state: {on_reference: true}
+controller_model: {mass_scale: 0.7}
+driver: {torque_rate_limit: [2000.0]}
+metrics: {transient: 1.5}
+"""
+
+
+def test_the_compensator_stops_learning_while_its_command_is_rate_limited():
+    """Anti-windup: on the paper arm with masses 30 % wrong and 2000 N·m/s, the commands are
+    clipped in about half the periods. Learning on through them (the weights adapt to an error
+    the clipped torque leaves) diverged at 2.3 s; frozen in those periods, as while saturated,
+    t2 ends 40-60× below smc (observed 0.001-0.008 rad against 0.05-0.38)."""
+    scenario = with_text(scenario_from_text(BASE), TIGHT_RATE)
+    smc = simulate(scenario)
+    built = build_diagram(with_text(scenario, "controller: t2"))
+    compensator = built.diagram.GetSubsystemByName("t2_compensator")
+    limiter = built.diagram.GetSubsystemByName("torque_rate_limiter")
+    feeds = built.diagram.connection_map()
+    port = compensator.GetInputPort("command_limited")
+    assert feeds[(compensator, port.get_index())] == (  # the controller's own limiter
+        limiter, limiter.GetOutputPort("limited").get_index())
+    frozen = simulate(with_text(scenario, "controller: t2"), built=built)
+    free = simulate(with_text(scenario, "controller: t2\nfuzzy: {freeze_when_saturated: false}"))
+    assert smc.status == frozen.status == "ok" and free.status == "diverged"
+    assert frozen.rate_limited_periods > 500
+    assert np.all(frozen.metrics.rmse_after_transient < 0.1 * smc.metrics.rmse_after_transient)
+
+
 def test_a_command_over_the_rate_limit_is_refused_naming_the_joint_and_the_rate():
     scenario = with_text(with_text(scenario_from_text(BASE), RATE + "controller: t2"),
                          "driver: {torque_rate_limit: [20000.0], limit_rate: false}")
@@ -140,15 +171,17 @@ def test_the_limiter_clips_each_step_to_the_rate_times_the_period():
     limiter = TorqueRateLimiter(2, [100.0, 1000.0], 0.001)
     sub = limiter.CreateDefaultContext()
     port = limiter.GetInputPort("generalized_force")
-    outputs = []
+    outputs, flags = [], []
     for value in ([5.0, 5.0], [5.0, 5.0], [9.0, 9.0], [-9.0, 9.0]):
         port.FixValue(sub, np.array(value))
         outputs.append(limiter.GetOutputPort("generalized_force").Eval(sub).copy())
+        flags.append(limiter.GetOutputPort("limited").Eval(sub)[0])
         state = limiter.EvalUniquePeriodicDiscreteUpdate(sub)
         sub.SetDiscreteState(state)
         sub.SetTime(sub.get_time() + 0.001)
     # the first command passes; then each step is at most 0.1 and 1.0 N·m
     np.testing.assert_allclose(outputs, [[5.0, 5.0], [5.0, 5.0], [5.1, 6.0], [5.0, 7.0]])
+    assert flags == [0.0, 0.0, 1.0, 1.0]  # the command it passes now is clipped
     assert limiter.GetOutputPort("limited_periods").Eval(sub)[0] == 2.0
 
 

@@ -157,7 +157,8 @@ def _add_sent_torque(builder: DiagramBuilder, scenario: Scenario, ports: Control
     """(sent, believed): what the controller sends for the driver the scenario's ``driver:``
     describes (its torque minus its model's G(q_k) where the driver adds gravity, then
     rate-limited where the driver has a limit and ``limit_rate``; the count of limited periods
-    as the diagnostic ``rate_limited_periods``), and the joint torque it believes that gives
+    as the diagnostic ``rate_limited_periods``, and whether the last command was limited fed
+    to the controller's ``command_limited_inputs``), and the joint torque it believes that gives
     (the sent torque plus the gravity it left to the driver)."""
     driver, period = scenario.driver, scenario.control_period
     sent = ports.generalized_force
@@ -173,6 +174,8 @@ def _add_sent_torque(builder: DiagramBuilder, scenario: Scenario, ports: Control
         builder.Connect(sent, limiter.GetInputPort("generalized_force"))
         sent = believed = limiter.GetOutputPort("generalized_force")
         ports.diagnostics["rate_limited_periods"] = limiter.GetOutputPort("limited_periods")
+        for port in ports.command_limited_inputs:
+            builder.Connect(limiter.GetOutputPort("limited"), port)
         if left is not None:
             total = builder.AddNamedSystem("believed_joint_torque", Adder(2, sent.size()))
             builder.Connect(sent, total.get_input_port(0))

@@ -42,8 +42,8 @@ from sot2_drake.systems.smc import ArmModel
 Structure = Literal["whole_arm", "per_joint"]
 
 Period = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray,
-                   np.ndarray], tuple[int, np.ndarray]]
-"""One period: (x, x_d, q̈_d, applied or None, memory, next memory) → (status, change)."""
+                   np.ndarray, bool], tuple[int, np.ndarray]]
+"""One period: (x, x_d, q̈_d, applied or None, memory, next memory, hold) → (status, change)."""
 
 
 class FuzzyCompensator(LeafSystem):
@@ -70,7 +70,9 @@ class FuzzyCompensator(LeafSystem):
     only when an input kind needs it (q̈_d, q̈_r). With ``effort_limits`` or the residual fit:
     ``commanded_torque`` (its own torque of the last period, the fit's τ_applied; saturated, it
     freezes adaptation) and ``reported_torque`` (the arm's status, one status late; all zero:
-    nothing reached the arm, adaptation freezes and τ_applied is 0; unconnected: no check).
+    nothing reached the arm, adaptation freezes and τ_applied is 0; unconnected: no check) and
+    ``command_limited`` (1 when the driver's rate limit clipped the last command: adaptation
+    freezes that period; unconnected: never).
 
     .. pydrake_system::
 
@@ -81,6 +83,7 @@ class FuzzyCompensator(LeafSystem):
         - desired_acceleration (optional)
         - commanded_torque (optional)
         - reported_torque (optional)
+        - command_limited (optional)
         output_ports:
         - compensation
         - num_rules
@@ -142,10 +145,11 @@ class FuzzyCompensator(LeafSystem):
         self._desired_state = self.DeclareVectorInputPort("desired_state", 2 * n)
         self._desired_acceleration = (self.DeclareVectorInputPort("desired_acceleration", n)
                                       if self.input_map.needs_acceleration else None)
-        self._commanded, self._reported = (
+        self._commanded, self._reported, self._limited = (
             (self.DeclareVectorInputPort("commanded_torque", n),
-             self.DeclareVectorInputPort("reported_torque", n))
-            if self._effort is not None or self._model is not None else (None, None))
+             self.DeclareVectorInputPort("reported_torque", n),
+             self.DeclareVectorInputPort("command_limited", 1))
+            if self._effort is not None or self._model is not None else (None, None, None))
         self._memory_index = self.DeclareDiscreteState(self._layout.initial)
         self._compensation_index = self.DeclareDiscreteState(n)
         self._rules_index = self.DeclareDiscreteState(batch)
@@ -213,10 +217,10 @@ class FuzzyCompensator(LeafSystem):
             plain = self._kernel = period_kernel.plain_period
             self._constants = constants
 
-            def run(x, x_d, a_d, applied, memory, new_memory):
+            def run(x, x_d, a_d, applied, memory, new_memory, hold=False):
                 if applied is None:
-                    return plain(x, x_d, a_d, zeros, False, new_memory, *constants)
-                return plain(x, x_d, a_d, applied, check, new_memory, *constants)
+                    return plain(x, x_d, a_d, zeros, False, hold, new_memory, *constants)
+                return plain(x, x_d, a_d, applied, check, hold, new_memory, *constants)
 
             return run
         sampler = self._sampler
@@ -226,10 +230,12 @@ class FuzzyCompensator(LeafSystem):
         full = self._kernel = period_kernel.evolving_period
         self._constants = constants
 
-        def run(x, x_d, a_d, applied, memory, new_memory):
+        def run(x, x_d, a_d, applied, memory, new_memory, hold=False):
             if applied is None:
-                return full(x, x_d, a_d, zeros, False, False, memory, new_memory, *constants)
-            return full(x, x_d, a_d, applied, True, check, memory, new_memory, *constants)
+                return full(x, x_d, a_d, zeros, False, False, hold, memory, new_memory,
+                            *constants)
+            return full(x, x_d, a_d, applied, True, check, hold, memory, new_memory,
+                        *constants)
 
         return run
 
@@ -296,7 +302,8 @@ class FuzzyCompensator(LeafSystem):
         new_memory = discrete_state.get_mutable_value(self._memory_index)
         memory = new_memory if self._in_place else context.get_discrete_state(
             self._memory_index).get_value()
-        status, change = self._period(x, x_d, a_d, applied, memory, new_memory)
+        status, change = self._period(x, x_d, a_d, applied, memory, new_memory,
+                                      self._held(context))
         self._write_results(context, discrete_state, status, change, new_memory)
 
     def _applied_torque(self, context: Context) -> np.ndarray | None:
@@ -307,6 +314,12 @@ class FuzzyCompensator(LeafSystem):
         if self._reported.HasValue(context) and not any(self._reported.Eval(context)):
             return self._zeros  # the arm reports that no command reached it
         return self._commanded.Eval(context)
+
+    def _held(self, context: Context) -> bool:
+        """Whether the driver's rate limit clipped the last command (no adaptation then, as
+        while saturated: the compensation asked for did not reach the arm)."""
+        return self._check and self._limited.HasValue(context) and (
+            self._limited.Eval(context)[0] != 0.0)
 
     def _write_results(self, context: Context, discrete_state: DiscreteValues, status: int,
                        change: np.ndarray, new_memory: np.ndarray) -> None:
@@ -330,8 +343,8 @@ class FuzzyCompensator(LeafSystem):
         new_memory = discrete_state.get_mutable_value(self._memory_index)
         applied = self._applied_torque(context)
         status, change = self._kernel(x, x_d, a_d, self._zeros if applied is None else applied,
-                                      applied is not None and self._check, new_memory,
-                                      *self._constants)
+                                      applied is not None and self._check,
+                                      self._held(context), new_memory, *self._constants)
         if status == NON_FINITE:  # the results inline: the paper preset's update is ~20 µs
             self._write_results(context, discrete_state, status, change, new_memory)
         output, rules, index = self._results
@@ -349,8 +362,8 @@ class FuzzyCompensator(LeafSystem):
         applied = self._applied_torque(context)  # the residual fit always has the ports
         has = applied is not None
         status, change = self._kernel(x, x_d, a_d, applied if has else self._zeros, has,
-                                      has and self._check, new_memory, new_memory,
-                                      *self._constants)
+                                      has and self._check, self._held(context), new_memory,
+                                      new_memory, *self._constants)
         self._write_results(context, discrete_state, status, change, new_memory)
 
     def period_call(self, context: Context) -> Callable[[], np.ndarray] | None:
@@ -371,7 +384,7 @@ class FuzzyCompensator(LeafSystem):
 
         def call() -> np.ndarray:
             scratch[:] = memory
-            self._period(x, x_d, a_d, applied, scratch, scratch)
+            self._period(x, x_d, a_d, applied, scratch, scratch, False)
             return scratch
 
         return call

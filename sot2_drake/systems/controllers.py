@@ -82,6 +82,7 @@ def _fuzzy_controller(type2: bool) -> ControllerBuilder:
         if compensator.HasInputPort("commanded_torque"):
             ports.commanded_torque_inputs.append(compensator.GetInputPort("commanded_torque"))
             ports.reported_torque_inputs.append(compensator.GetInputPort("reported_torque"))
+            ports.command_limited_inputs.append(compensator.GetInputPort("command_limited"))
         ports.diagnostics["num_rules"] = compensator.GetOutputPort("num_rules")
         ports.diagnostics["index"] = compensator.GetOutputPort("index")
         return ports

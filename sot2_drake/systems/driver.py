@@ -85,7 +85,9 @@ def _declare_rate_limited(system: LeafSystem, num_joints: int,
 class TorqueRateLimiter(LeafSystem):
     """The command τ limited to change by at most r_i·h per period: y_k = clip(τ_k, y_{k−1} −
     r h, y_{k−1} + r h), as libfranka's ``franka::limitRate`` does before sending (the first
-    command is not limited). ``limited_periods`` counts the periods in which it clipped a joint.
+    command is not limited). ``limited_periods`` counts the periods in which it clipped a joint;
+    ``limited`` is 1 while the command it passes now is clipped (for a learning compensator's
+    anti-windup), else 0.
 
     ``generalized_force`` is direct feedthrough of the (held) command: no delay is added.
 
@@ -97,6 +99,7 @@ class TorqueRateLimiter(LeafSystem):
         output_ports:
         - generalized_force
         - limited_periods
+        - limited
     """
 
     def __init__(self, num_joints: int, rate_limit: Sequence[float] | float,
@@ -108,6 +111,7 @@ class TorqueRateLimiter(LeafSystem):
         self.DeclareVectorOutputPort("generalized_force", n, self._limited)
         self.DeclareVectorOutputPort("limited_periods", 1, self._count,
                                      prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("limited", 1, self._flag)
 
     def _clip(self, context: Context) -> tuple[np.ndarray, bool]:
         torque = self._input.Eval(context)
@@ -120,6 +124,9 @@ class TorqueRateLimiter(LeafSystem):
 
     def _limited(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._clip(context)[0])
+
+    def _flag(self, context: Context, output: BasicVector) -> None:
+        output.SetAtIndex(0, 1.0 if self._clip(context)[1] else 0.0)
 
     def _count(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[-1])

@@ -73,6 +73,10 @@ class ControllerPorts:
     """Input ports that want the joint torque the arm's status reports applied, one status late
     (all zero while no command reaches the arm): the wiring connects them to the arm's
     status."""
+    command_limited_inputs: list[InputPort] = field(default_factory=list)
+    """Input ports that want to know whether the driver's rate limit clipped the last command
+    (1 or 0): the wiring connects them to the controller's own rate limiter, where the
+    scenario's ``driver:`` has one."""
 
 
 ControllerBuilder = Callable[[Wiring], ControllerPorts]

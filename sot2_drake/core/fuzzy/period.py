@@ -59,7 +59,8 @@ class MemoryLayout:
 
 def evolving_period(
     x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, applied: np.ndarray | None,
-    memory: np.ndarray, new_memory: np.ndarray, *, layout: MemoryLayout, inputs: InputMap,
+    memory: np.ndarray, new_memory: np.ndarray, hold: bool = False, *, layout: MemoryLayout,
+    inputs: InputMap,
     params: EvolvingParameters, limits: np.ndarray, check_applied: bool,
     form: Callable[..., tuple], sampler: ResidualSampler | None = None,
     inverse_dynamics: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
@@ -70,14 +71,15 @@ def evolving_period(
     memory into ``new_memory`` (which may be ``memory``; nothing when ``status`` is
     ``NON_FINITE``). ``applied`` (None: no value) is checked against ``limits`` when
     ``check_applied``: saturated, or cut off while the last output was not zero, freezes the
-    learning."""
+    learning, as does ``hold`` (the last command was rate-limited)."""
     check = check_applied and applied is not None
     torque = applied if check else np.zeros(a_d.size)
     features, signal, xi, status = form(x, x_d, a_d, inputs.matrix, inputs.k_in,
                                         inputs.whole_arm, torque, limits, check)
     if status == NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
-    frozen = status == SATURATED or (status == CUT_OFF and bool(memory[layout["output"]].any()))
+    frozen = hold or status == SATURATED or (
+        status == CUT_OFF and bool(memory[layout["output"]].any()))
     sample = None
     if sampler is not None:
         where = layout["sample"]

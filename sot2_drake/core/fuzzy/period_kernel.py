@@ -26,13 +26,14 @@ __all__ = ["AVAILABLE", "evolving_period", "plain_period", "warm_up"]
 
 
 
-def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, memory,
-            cuts):
-    """``form_inputs`` and whether the learning freezes: saturated, or cut off while the last
-    output (``memory``'s y) was not zero; ξ a fresh ``(B, 0)`` array without regressors."""
+def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, hold,
+            memory, cuts):
+    """``form_inputs`` and whether the learning freezes: held by the caller (``hold``: the
+    command was rate-limited), saturated, or cut off while the last output (``memory``'s y)
+    was not zero; ξ a fresh ``(B, 0)`` array without regressors."""
     features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
                                                limits, check_applied)
-    frozen = status == inputs_kernel.SATURATED
+    frozen = hold or status == inputs_kernel.SATURATED
     if status == inputs_kernel.CUT_OFF:
         for value in memory[cuts[1]:cuts[2]]:
             if value != 0.0:
@@ -42,7 +43,8 @@ def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied
     return features, signal, xi, status, frozen
 
 
-def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, new_learning,
+def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, hold, learning,
+                    new_learning,
                     matrix, k_in, whole_arm, limits, options, vectors, cuts, size, period, alpha,
                     filtered, rows, tree_ints, tree_floats):
     """One period with the residual fit (:func:`plain_period` is the one without); returns
@@ -52,7 +54,8 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
 
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
-    ``has_applied`` is false). The rest are the compensator's constants: options, vectors,
+    ``has_applied`` is false); ``hold``: no adaptation this period (the last command was
+    rate-limited). The rest are the compensator's constants: options, vectors,
     cuts: the cycle's (``cycle.compiled_layout``), which the memory's first ``size`` entries
     follow (the sampler's memory after them); period, alpha, filtered, rows: the sampler's
     (``ResidualSampler``); tree_ints, tree_floats: the model's ``TreeArrays.packed()``.
@@ -61,8 +64,8 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     b, d, m, p = o.batch, o.inputs, o.outputs, o.regressors
     n = a_d.size
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
-                                                   applied, limits, check_applied, learning,
-                                                   cuts)
+                                                   applied, limits, check_applied, hold,
+                                                   learning, cuts)
     if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
     bank = learning[:cuts[0]]
@@ -91,13 +94,14 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, learning, 
     return status, change
 
 
-def plain_period(x, x_d, a_d, applied, check_applied, memory, matrix, k_in, whole_arm, limits,
-                 options, vectors, cuts):
+def plain_period(x, x_d, a_d, applied, check_applied, hold, memory, matrix, k_in, whole_arm,
+                 limits, options, vectors, cuts):
     """:func:`evolving_period` without the residual fit (the paper preset's case: fewer
     arguments, for the call's cost), in place: ``memory`` becomes the next one (the cycle reads
     the bank's mask, q and cycle count before it writes any of them, and nothing else)."""
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
-                                                   applied, limits, check_applied, memory, cuts)
+                                                   applied, limits, check_applied, hold, memory,
+                                                   cuts)
     if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
     none = np.zeros(0)
