@@ -11,7 +11,6 @@ from sot2_drake.cli import main
 from sot2_drake.deploy.drake_iiwa_arm import (
     drake_iiwa_problem,
     run_drake_iiwa_in_process,
-    untested_drake,
 )
 from sot2_drake.scenario.schema import scenario_from_text
 from sot2_drake.scenario.wiring import simulate
@@ -35,7 +34,6 @@ metrics: {transient: 0.3}
 """
 
 
-@pytest.mark.skipif(untested_drake() is not None, reason=str(untested_drake()))
 @pytest.mark.parametrize("controller", ["smc", "t2"])
 def test_drake_driver_stack_in_lockstep_is_the_in_process_run_to_rounding(tmp_path, controller):
     """Drake's BuildIiwaControl (torque_only: τ + G(q) of the driver's model, applied from the

@@ -36,7 +36,10 @@ Two ways to run it: :meth:`DrakeIiwaArm.run_realtime` free-running under the Sim
 ``target_realtime_rate`` 1 (hardware_sim's way, the two-process co-simulation), and
 :meth:`DrakeIiwaArm.advance` one status period at a time (lockstep with a
 :class:`~.controller_side.ControllerSide` on one ``memq://`` ``DrakeLcm``,
-:func:`run_drake_iiwa_in_process`: deterministic, the tests).
+:func:`run_drake_iiwa_in_process`: deterministic, the tests). In lockstep the diagram has no
+``LcmInterfaceSystem`` and the loop pumps the ``DrakeLcm`` between advances: the controller's
+handler is Python's, and pydrake calls such a handler from an ``LcmInterfaceSystem`` inside
+``AdvanceTo`` without the GIL (a crash under Python 3.13; :class:`DrakeIiwaArm`).
 """
 
 from __future__ import annotations
@@ -67,19 +70,6 @@ ARM_SIDES = ("lockstep", "drake-iiwa")
 and Drake's driver stack (:class:`DrakeIiwaArm`)."""
 
 
-def untested_drake() -> str | None:
-    """Why this drake cannot run the arm side (None: it can). Under drake 1.58 (Python 3.13)
-    the first step of the BuildIiwaControl stack built here crashed the process (a
-    segmentation fault, not yet understood); drake 1.51 runs it, tested."""
-    from importlib.metadata import version
-
-    found = tuple(int(part) for part in version("drake").split(".")[:2])
-    if found > (1, 51):
-        return (f"drake 1.51 (drake {version('drake')} crashed in its first step; not yet "
-                "understood)")
-    return None
-
-
 def drake_iiwa_problem(scenario: Scenario) -> str | None:
     """Why ``scenario`` cannot run on Drake's iiwa driver stack (one line), or None."""
     n = arm_joint_count(scenario)
@@ -91,9 +81,6 @@ def drake_iiwa_problem(scenario: Scenario) -> str | None:
     if not math.isclose(scenario.control_period, DRAKE_IIWA_STATUS_PERIOD):
         needs.append(f"control_period: {DRAKE_IIWA_STATUS_PERIOD:g} (its status period; not "
                      f"{scenario.control_period:g})")
-    crashes = untested_drake()
-    if crashes:
-        needs.append(crashes)
     if scenario.driver.gravity_mass_scale != 1.0:
         needs.append("driver.gravity_mass_scale: 1 (Drake's driver computes gravity from its "
                      "model plant's default masses)")
@@ -112,9 +99,19 @@ def drake_iiwa_problem(scenario: Scenario) -> str | None:
 
 
 class DrakeIiwaArm:
-    """The scenario's plant under Drake's ``BuildIiwaControl`` (torque only) on ``lcm``."""
+    """The scenario's plant under Drake's ``BuildIiwaControl`` (torque only) on ``lcm``.
 
-    def __init__(self, scenario: Scenario, lcm: DrakeLcm, realtime: bool = False) -> None:
+    ``pumps_lcm``: an ``LcmInterfaceSystem`` in the diagram polls ``lcm`` at every step
+    (free-running, hardware_sim's way). It calls ``lcm``'s handlers from inside
+    ``Simulator.AdvanceTo``, which pydrake runs with the GIL released, so ``lcm`` must then
+    carry no subscription of Python's (``DrakeLcm.Subscribe``): pydrake's handler wrapper
+    builds its ``bytes`` before taking the GIL, which crashes Python 3.13 (drake 1.58; Python
+    3.11 survived it by chance; ``examples/drake_lcm_python_handler_crash.py``). Without it
+    (lockstep, :func:`run_drake_iiwa_in_process`) whoever steps the arm delivers the commands
+    with ``lcm.HandleSubscriptions`` between :meth:`advance` calls, holding the GIL."""
+
+    def __init__(self, scenario: Scenario, lcm: DrakeLcm, realtime: bool = False,
+                 pumps_lcm: bool = True) -> None:
         problem = drake_iiwa_problem(scenario)
         if problem is not None:
             raise ValueError(problem)
@@ -125,7 +122,8 @@ class DrakeIiwaArm:
         self.command_channel = DRAKE_IIWA_COMMAND_CHANNEL
         n = arm_joint_count(scenario)
         builder = DiagramBuilder()
-        builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
+        if pumps_lcm:
+            builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
         # The plant and what acts on it besides the driver (friction, base jitter): the loop
         # side without our driver model (Drake's driver adds its own gravity) and with no
         # torque of ours on the whole-plant actuation port (MultibodyPlant sums it with the
@@ -141,7 +139,7 @@ class DrakeIiwaArm:
         self._driver_model = ControllerModel(
             self.side.recipe, mass_scale=scenario.driver.gravity_mass_scale)
         # BuildIiwaControl keeps a bare reference to its controller_plant: it must outlive the
-        # diagram (a plant collected early crashed Python 3.13 + drake 1.58 in the first step)
+        # diagram (build_iiwa_control.h says so)
         self._driver_plant = self._driver_model.plant_and_context()[0]
         self._driver_config = IiwaDriver(control_mode="torque_only")
         BuildIiwaControl(builder, lcm, plant, instance, self._driver_config, self._driver_plant)
@@ -255,12 +253,17 @@ def run_drake_iiwa_in_process(scenario: Scenario) -> tuple[DrakeIiwaArm, object]
     controller = ControllerSide(scenario, as_link(lcm), log=lambda message: None,
                                 status_channel=DRAKE_IIWA_STATUS_CHANNEL,
                                 command_channel=DRAKE_IIWA_COMMAND_CHANNEL)
-    arm = DrakeIiwaArm(scenario, lcm)
+    # The controller's handler is Python's: the arm's diagram must not poll this lcm from
+    # inside AdvanceTo (DrakeIiwaArm's pumps_lcm); the loop delivers both ways here instead.
+    arm = DrakeIiwaArm(scenario, lcm, pumps_lcm=False)
     h = scenario.control_period
     for k in range(round(scenario.duration / h)):
         arm.advance(k * h)
-        lcm.HandleSubscriptions(0)
+        lcm.HandleSubscriptions(0)  # the status of t_k, to the controller
         controller.step()
+        # its command, to the driver's LcmSubscriberSystem: it updates from t_k on, in the
+        # next advance's first step (as an LcmInterfaceSystem's poll there would deliver it)
+        lcm.HandleSubscriptions(0)
     arm.advance(scenario.duration)
     return arm, controller
 
