@@ -58,6 +58,22 @@ def panda_status(utime: int, q, v, tau) -> lcmt_panda_status:
     return message
 
 
+def test_a_status_not_under_torque_control_reports_no_torque_applied():
+    """A Panda idle, in a reflex or stopped by the user (robot_mode other than kMove), or in
+    another control mode, applies no command: its reported torque is zero, as in an outage."""
+    q, v, tau = np.full(7, 0.1), np.full(7, 0.2), np.arange(1.0, 8.0)
+    message = panda_status(5, q, v, tau)
+    np.testing.assert_array_equal(panda_status_reported_torque(message.encode()), tau)
+    for mode in (lcmt_panda_status.kIdle, lcmt_panda_status.kReflex,
+                 lcmt_panda_status.kUserStopped, lcmt_panda_status.kOther):
+        message.robot_mode = mode
+        np.testing.assert_array_equal(panda_status_reported_torque(message.encode()),
+                                      np.zeros(7))
+    message.robot_mode = lcmt_panda_status.kMove
+    message.control_mode = lcmt_panda_status.CONTROL_MODE_POSITION
+    np.testing.assert_array_equal(panda_status_reported_torque(message.encode()), np.zeros(7))
+
+
 def test_the_panda_status_is_lcm_encode_and_what_drakes_status_sender_sends():
     rng = np.random.default_rng(3)
     for n in (1, 3, 7):

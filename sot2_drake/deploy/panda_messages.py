@@ -94,8 +94,14 @@ def decode_panda_status(data: bytes) -> tuple[int, np.ndarray | None]:
 def panda_status_reported_torque(data: bytes) -> np.ndarray:
     """``joint_torque_desired`` (libfranka's τ_J_d: the commanded torque, without the gravity
     the driver adds) of an encoded ``lcmt_panda_status`` that :func:`decode_panda_status`
-    accepted and found not empty: the torque the arm applies from that status on."""
+    accepted and found not empty: the torque the arm applies from that status on. Zero when
+    the arm is not under torque control (``robot_mode`` other than ``kMove``, e.g. idle, a
+    reflex or the user stop, or ``control_mode`` other than torque): no command is applied
+    then, so a compensator reading it stops learning as in an outage."""
     n = _STATUS_HEADER.unpack_from(data, 8)[1]
+    _, robot_mode, _, control_mode = _STATUS_TAIL.unpack_from(data, len(data) - _STATUS_TAIL.size)
+    if robot_mode != ROBOT_MODE_MOVE or control_mode != CONTROL_MODE_TORQUE:
+        return np.zeros(n)
     return np.frombuffer(data, dtype=">f8", count=n,
                          offset=20 + _TORQUE_DESIRED * 8 * n).astype(np.float64)
 
