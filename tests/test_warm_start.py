@@ -93,6 +93,21 @@ def test_a_warm_start_beats_the_cold_start_over_its_first_4_s(cold, saved):
                                                             cold.metrics.rmse)
 
 
+def test_with_the_defaults_a_warm_start_beats_the_cold_start_on_unmodelled_friction(tmp_path):
+    """The defaults (leakage 0.003 per period, forgetting 0.999) learn the residual within a
+    fraction of a second, so a warm start has little to win. Where the cold start's
+    transient is large against the tracking floor, unmodelled viscous friction, it still wins
+    on every joint. Measured over 0-4 s, warm / cold: 0.31, 0.44, 0.39. (On the mass errors
+    a warm start wins 2 of 3 joints and loses the third, 0.85-1.34; docs/python.md.)"""
+    friction = with_text(load_scenario(ROOT / "diagrams" / "suite" / "viscous_friction.yaml"),
+                         "{duration: 4.0, metrics: {transient: 1.0}}")
+    first = simulate(friction)
+    warm = simulate(friction, initial_memory=first.memory.save(tmp_path / "friction.npz"))
+    assert warm.status == first.status == "ok"
+    assert np.all(warm.metrics.rmse < first.metrics.rmse), (warm.metrics.rmse,
+                                                             first.metrics.rmse)
+
+
 @pytest.mark.parametrize(("text", "message"), [
     ("{arm: !SerialChainConfig {num_links: 7}, smc: {surface_gain: [5.0], "
      "feedback_gain: [50.0]}, reference: {amplitude: [0.5], angular_frequency: [1.0], "
