@@ -344,3 +344,43 @@ def test_the_family_table_pools_family_runs(tmp_path, capsys):
     assert "2 members (2 arms, seed 1, 2)" in out
     assert "| exact (2) | 1 / 1 | 0.375 / 0.5 |" in out
     assert "| t2 | 0.3536 | 0 of 4 | 0 |" in out  # sqrt(0.5 * 0.25)
+
+
+def test_the_learning_loops_damping_is_the_recursions_and_the_docs_tables():
+    """examples/learning_loop_damping.py (docs/fuzzy.md, "The loop's damping"): its transfer
+    function is the one-joint recursion's, measured by driving the recursion with a sinusoid
+    (the steady-state gain of s with the weights over without), its κ = 0 roots are the
+    quadratic's, μ < 1 is stable and μ > 1 not (the Jury bound), and the docs print its
+    output."""
+    module = example_module("learning_loop_damping")
+    c, leakage = 0.05, 0.003
+    for mu, lead in ((0.7, 0.0), (0.3, 0.0), (0.7, 5.0)):
+        for theta in (0.05, 0.189, 0.6):
+            k = np.arange(20000)
+            residual = np.sin(theta * k)
+            s, u, s_alone = np.zeros(k.size), 0.0, np.zeros(k.size)
+            previous = 0.0
+            for i in range(k.size - 1):  # gains per unit h/h_ii: P_i h / h_ii = c
+                sigma = s[i] + lead * (s[i] - previous)
+                previous = s[i]
+                s[i + 1] = (1 - c) * s[i] + residual[i] - u
+                u = (1 - leakage) * u + mu * c * sigma
+                s_alone[i + 1] = (1 - c) * s_alone[i] + residual[i]
+            tail = slice(k.size // 2, None)  # the transient gone (|z| ≤ 0.992: e^-80)
+            measured = np.abs(s[tail]).max() / np.abs(s_alone[tail]).max()
+            expected = module.sensitivity(c, leakage, mu, lead, np.array([theta]))[0]
+            # the peaks of a sampled sinusoid differ from its amplitude by ≤ 1 − cos(θ/2)
+            assert measured == pytest.approx(expected, rel=2 * (1 - np.cos(theta / 2)) + 1e-6)
+    quadratic = np.roots([1.0, -(2.0 - c - leakage), (1 - c) * (1 - leakage) + 0.7 * c])
+    cubic = np.roots(module.characteristic(c, leakage, 0.7))
+    assert sorted(np.abs(cubic))[0] < 1e-12  # the lead's z factor
+    np.testing.assert_allclose(np.sort_complex(cubic[np.abs(cubic) > 1e-6]),
+                               np.sort_complex(quadratic), rtol=1e-12)
+    for mu, stable in ((0.99, True), (1.01, False)):
+        assert (np.abs(np.roots(module.characteristic(c, 0.0, mu))).max() < 1) == stable
+    printed = subprocess.run([sys.executable, str(ROOT / "examples" / "learning_loop_damping.py")],
+                             capture_output=True, text=True, check=True).stdout
+    docs = (ROOT / "docs" / "fuzzy.md").read_text()
+    for line in printed.splitlines():
+        if line.startswith("| "):
+            assert line in docs, f"docs/fuzzy.md lacks {line!r}: rerun the example"
