@@ -13,6 +13,8 @@ from sot2_drake.core.checks import ScenarioError
 from sot2_drake.core.fuzzy.cycle import evolving_step
 from sot2_drake.core.fuzzy.network import RuleBank
 from sot2_drake.core.fuzzy.options import EvolvingParameters
+from sot2_drake.core.fuzzy.period import lead_signal
+from sot2_drake.scenario.family import FamilyConfig, family_members
 from sot2_drake.scenario.fuzzy_config import OPTIONAL_IN_PRESETS, PRESETS, FuzzyConfig
 from sot2_drake.scenario.schema import load_scenario, scenario_from_text, with_text
 from sot2_drake.scenario.wiring import build_diagram, simulate
@@ -31,7 +33,8 @@ def default_compensator(structure: str = "whole_arm", **config) -> FuzzyCompensa
     v = fuzzy.resolved()
     return FuzzyCompensator(3, params, 0.001, structure, inputs=v["inputs"],
                             regressors=v["consequent_inputs"],
-                            learning_signal=v["learning_signal"], surface_gain=LAMBDA)
+                            learning_signal=v["learning_signal"], surface_gain=LAMBDA,
+                            learning_lead=v["learning_lead"])
 
 
 def test_every_preset_is_the_self_evolving_cycle():
@@ -276,3 +279,54 @@ def test_the_rate_in_the_arms_units_helps_a_light_arm_at_any_period(extra, bound
     assert all(r.status == "ok" for r in rmse.values())
     smc, t2 = (rmse[c].metrics.rmse_after_transient for c in ("smc", "t2"))
     assert np.all(t2 <= bound * smc), (t2 / smc)
+
+
+def test_the_lead_teaches_sigma_plus_kappa_times_its_change():
+    """fuzzy.learning_lead κ: the weights learn from σ_k + κ (σ_k − σ_{k−1}) (none in the first
+    period), compiled and in NumPy alike, and the adapter is the core cycle fed that signal."""
+    previous = np.zeros(4)
+    first = lead_signal(np.array([[1.0, 2.0, 3.0]]), 5.0, previous)
+    np.testing.assert_array_equal(first, [[1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(previous, [1.0, 1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(lead_signal(np.array([[2.0, 2.0, 1.0]]), 5.0, previous),
+                                  [[7.0, 2.0, -9.0]])
+    systems = [default_compensator(max_rules=6, kernel=kernel, learning_lead=5.0)
+               for kernel in ("auto", "numpy")]
+    contexts = [system.CreateDefaultContext() for system in systems]
+    params = systems[0].params
+    bank, activity, last = params.new_bank(), np.zeros((1, 6)), None
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        x, x_d, a_d = rng.normal(size=6), rng.normal(size=6), rng.normal(size=3)
+        for system, context in zip(systems, contexts, strict=True):
+            for name, value in (("estimated_state", x), ("desired_state", x_d),
+                                ("desired_acceleration", a_d)):
+                system.GetInputPort(name).FixValue(context, value)
+            context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+        features, signal = systems[0].network_input(x, x_d, a_d)
+        led = signal if last is None else signal + 5.0 * (signal - last)
+        last = signal
+        expected = evolving_step(bank, activity, features, led,
+                                 systems[0].regressor_input(x, x_d, a_d), params)
+        bank, activity = expected.bank, expected.activity
+        for system, context in zip(systems, contexts, strict=True):
+            np.testing.assert_allclose(system.rule_bank(context).weights, bank.weights,
+                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(system.GetOutputPort("compensation").Eval(context),
+                                       expected.y[0], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="learning_lead must be a finite number >= 0"):
+        FuzzyConfig(learning_lead=-1.0).check()
+
+
+def test_the_lead_keeps_the_weights_from_harming_an_exact_model():
+    """The family's worst exact-model member (seed 2, arm 5: 6 joints, 5 ms, minimum-jerk
+    moves): the weights' loop rings at μ = 0.7 (docs/fuzzy.md, "The loop's damping") and t2 ends
+    above smc on joints 5 and 6 (observed 1.74×, 1.82×); with the lead κ = 5 it is below smc on
+    every joint (observed 0.08-0.55×)."""
+    member = next(m for m in family_members(FamilyConfig(arms=8, seed=2))
+                  if m.name == "f2_arm05_6dof_5ms_mj_exact")
+    runs = {text: simulate(with_text(member, text)) for text in (
+        "controller: smc", "controller: t2", "{controller: t2, fuzzy: {learning_lead: 5.0}}")}
+    smc, t2, led = (run.metrics.rmse_after_transient for run in runs.values())
+    assert np.any(t2 > smc)  # the harm the lead removes
+    assert np.all(led < smc), led / smc

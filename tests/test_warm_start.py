@@ -121,6 +121,8 @@ def test_with_the_defaults_a_warm_start_beats_the_cold_start_on_unmodelled_frict
      "t2_compensator was configured otherwise: max_rules 40 in the file, 10 here"),
     ("{fuzzy: {leakage: 0.001}}",
      "t2_compensator was configured otherwise: leakage 0 in the file, 0.001 here"),
+    ("{fuzzy: {learning_lead: 5.0}}",
+     "t2_compensator was configured otherwise: learning_lead .+ in the file, 5(\\.0)? here"),
     ("{control_period: 0.002}",
      "made at a control period of 0.001 s, this scenario's is 0.002 s"),
     ("{controller: smc}", "this scenario's controller has no learned memory"),

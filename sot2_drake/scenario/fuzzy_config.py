@@ -164,6 +164,10 @@ class FuzzyConfig:
     weight_sharing: float | None = None
     """β in [0, 1]: ΔW_j = η (β + (1 − β) φ_j) ξ̃ σ on every active rule, a W shared by all
     rules (the one-rule net's at β = 1) plus the rules' own; 0: the rules' own alone."""
+    learning_lead: float | None = None
+    """κ >= 0: the weights learn from σ_k + κ (σ_k − σ_{k−1}) instead of σ_k, a lead that
+    damps the loop the weights close with the SMC (docs/fuzzy.md, "The loop's damping");
+    0: none."""
     residual_learning: str | None = None
     """"none", "local_rls": each rule's consequent also fitted, by firing-weighted
     recursive least squares, to the residual torque the controller's model misses, measured
@@ -226,7 +230,7 @@ class FuzzyConfig:
                               ("residual_regressors", RESIDUAL_REGRESSORS)):
             if v[name] not in options:
                 raise ValueError(f"{name} must be one of {options}, got {v[name]!r}")
-        for name in ("global_forgetting", "width_overlap", "weight_sharing"):
+        for name in ("global_forgetting", "width_overlap", "weight_sharing", "learning_lead"):
             value = v[name]
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"{name} must be a number, got {value!r}")
@@ -242,6 +246,9 @@ class FuzzyConfig:
                                  f"(got {v['weight_rate']!r}): its bound holds for that rate")
         elif v["eta_weight"] is None:
             raise ValueError("eta_weight or learning_fraction: one sets the weights' rate")
+        lead = v["learning_lead"]
+        if not (math.isfinite(lead) and lead >= 0.0):
+            raise ValueError(f"learning_lead must be a finite number >= 0, got {lead!r}")
         tau = v["residual_filter"]
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (
                 math.isfinite(tau) and tau >= 0.0):
@@ -366,7 +373,7 @@ class FuzzyConfig:
             surface_gain=surface_gain,
             effort_limits=effort_limits if v["freeze_when_saturated"] else None,
             residual_model=None if v["residual_learning"] == "none" else model,
-            signal_gain=signal_gain,
+            signal_gain=signal_gain, learning_lead=float(v["learning_lead"]),
         )
 
     def signal_gains(self, num_joints: int, params: EvolvingParameters,
@@ -394,7 +401,7 @@ PAPER = FuzzyConfig(
     weight_rate="firing", leakage_modification="sigma", residual_learning="none",
     forgetting=0.999, initial_covariance=10.0, residual_regressors="reference",
     residual_filter=0.0, global_forgetting=0.999, width_overlap=0.0, weight_sharing=0.0,
-    learning_fraction=None,
+    learning_fraction=None, learning_lead=0.0,
 )
 """``preset: paper``: the paper's pipeline, every field written out (the one place)."""
 

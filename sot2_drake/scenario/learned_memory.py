@@ -187,6 +187,8 @@ def compensator_configuration(compensator: FuzzyCompensator) -> dict[str, object
         record[name] = _plain(getattr(params, name))
     record["surface_gain"] = _plain(compensator.input_map.surface_gain)
     record["signal_gain"] = _plain(compensator.input_map.signal_gain)
+    if compensator.learning_lead:  # (absent at 0, so the files made before it still load)
+        record["learning_lead"] = compensator.learning_lead
     record["layout"] = {part: _size(compensator.learning_slice(part))
                         for part in compensator.learning_parts}
     return record

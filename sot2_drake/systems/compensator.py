@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from sot2_drake.core.checks import per_joint, positive_scalar
+from sot2_drake.core.checks import nonnegative_scalar, per_joint, positive_scalar
 from sot2_drake.core.fuzzy import cycle, inputs_kernel, period_kernel
 from sot2_drake.core.fuzzy.inputs import (
     NON_FINITE,
@@ -42,8 +42,9 @@ from sot2_drake.systems.smc import ArmModel
 Structure = Literal["whole_arm", "per_joint"]
 
 Period = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray,
-                   np.ndarray, bool], tuple[int, np.ndarray]]
-"""One period: (x, x_d, q̈_d, applied or None, memory, next memory, hold) → (status, change)."""
+                   np.ndarray, bool, np.ndarray], tuple[int, np.ndarray]]
+"""One period: (x, x_d, q̈_d, applied or None, memory, next memory, hold, the teaching
+signal's last value) → (status, change)."""
 
 
 class FuzzyCompensator(LeafSystem):
@@ -104,6 +105,7 @@ class FuzzyCompensator(LeafSystem):
         effort_limits: Sequence[float] | None = None,
         residual_model: ArmModel | None = None,
         signal_gain: Sequence[float] | float = 1.0,
+        learning_lead: float = 0.0,
     ) -> None:
         super().__init__()
         n = int(num_joints)
@@ -154,6 +156,11 @@ class FuzzyCompensator(LeafSystem):
         self._compensation_index = self.DeclareDiscreteState(n)
         self._rules_index = self.DeclareDiscreteState(batch)
         self._kd_index = self.DeclareDiscreteState(batch)
+        self.learning_lead = nonnegative_scalar("learning_lead", learning_lead)
+        # [1 once there, the last teaching signal]: a state group only with a lead
+        self._previous_index = (self.DeclareDiscreteState(n + 1) if self.learning_lead
+                                else None)
+        self._no_previous = np.zeros(n + 1)
         self._single = batch == 1
         self._zeros = np.zeros(n)
         self._limits = self._effort if self._effort is not None else np.full(n, math.inf)
@@ -185,6 +192,7 @@ class FuzzyCompensator(LeafSystem):
         model = self._model
         return functools.partial(
             evolving_period, layout=self._layout, inputs=self.input_map, params=self.params,
+            lead=self.learning_lead,
             limits=self._limits, check_applied=self._effort is not None,
             form=inputs_kernel.form_inputs if numba_inputs else form_inputs,
             sampler=self._sampler,
@@ -211,16 +219,19 @@ class FuzzyCompensator(LeafSystem):
                                          and self._layout["covariance"].stop != cuts[5]):
             raise AssertionError("the learning memory's layout is not the compiled cycle's")
         m = self.input_map
-        zeros = self._zeros
+        zeros, lead = self._zeros, self.learning_lead
         if model is None:
             constants = (m.matrix, m.k_in, m.whole_arm, limits, options, vectors, cuts)
             plain = self._kernel = period_kernel.plain_period
             self._constants = constants
 
-            def run(x, x_d, a_d, applied, memory, new_memory, hold=False):
+            def run(x, x_d, a_d, applied, memory, new_memory, hold=False, previous=None):
+                previous = self._no_previous.copy() if previous is None else previous
                 if applied is None:
-                    return plain(x, x_d, a_d, zeros, False, hold, new_memory, *constants)
-                return plain(x, x_d, a_d, applied, check, hold, new_memory, *constants)
+                    return plain(x, x_d, a_d, zeros, False, hold, lead, previous, new_memory,
+                                 *constants)
+                return plain(x, x_d, a_d, applied, check, hold, lead, previous, new_memory,
+                             *constants)
 
             return run
         sampler = self._sampler
@@ -230,12 +241,13 @@ class FuzzyCompensator(LeafSystem):
         full = self._kernel = period_kernel.evolving_period
         self._constants = constants
 
-        def run(x, x_d, a_d, applied, memory, new_memory, hold=False):
+        def run(x, x_d, a_d, applied, memory, new_memory, hold=False, previous=None):
+            previous = self._no_previous.copy() if previous is None else previous
             if applied is None:
-                return full(x, x_d, a_d, zeros, False, False, hold, memory, new_memory,
-                            *constants)
-            return full(x, x_d, a_d, applied, True, check, hold, memory, new_memory,
-                        *constants)
+                return full(x, x_d, a_d, zeros, False, False, hold, lead, previous, memory,
+                            new_memory, *constants)
+            return full(x, x_d, a_d, applied, True, check, hold, lead, previous, memory,
+                        new_memory, *constants)
 
         return run
 
@@ -303,7 +315,7 @@ class FuzzyCompensator(LeafSystem):
         memory = new_memory if self._in_place else context.get_discrete_state(
             self._memory_index).get_value()
         status, change = self._period(x, x_d, a_d, applied, memory, new_memory,
-                                      self._held(context))
+                                      self._held(context), self._previous(discrete_state))
         self._write_results(context, discrete_state, status, change, new_memory)
 
     def _applied_torque(self, context: Context) -> np.ndarray | None:
@@ -314,6 +326,13 @@ class FuzzyCompensator(LeafSystem):
         if self._reported.HasValue(context) and not any(self._reported.Eval(context)):
             return self._zeros  # the arm reports that no command reached it
         return self._commanded.Eval(context)
+
+    def _previous(self, discrete_state: DiscreteValues) -> np.ndarray:
+        """The teaching signal's last value, written over with this one (Drake's update buffer
+        holds the current state on entry); a scratch array without a lead."""
+        if self._previous_index is None:
+            return self._no_previous
+        return discrete_state.get_mutable_value(self._previous_index)
 
     def _held(self, context: Context) -> bool:
         """Whether the driver's rate limit clipped the last command (no adaptation then, as
@@ -344,7 +363,9 @@ class FuzzyCompensator(LeafSystem):
         applied = self._applied_torque(context)
         status, change = self._kernel(x, x_d, a_d, self._zeros if applied is None else applied,
                                       applied is not None and self._check,
-                                      self._held(context), new_memory, *self._constants)
+                                      self._held(context), self.learning_lead,
+                                      self._previous(discrete_state), new_memory,
+                                      *self._constants)
         if status == NON_FINITE:  # the results inline: the paper preset's update is ~20 µs
             self._write_results(context, discrete_state, status, change, new_memory)
         output, rules, index = self._results
@@ -362,8 +383,9 @@ class FuzzyCompensator(LeafSystem):
         applied = self._applied_torque(context)  # the residual fit always has the ports
         has = applied is not None
         status, change = self._kernel(x, x_d, a_d, applied if has else self._zeros, has,
-                                      has and self._check, self._held(context), new_memory,
-                                      new_memory, *self._constants)
+                                      has and self._check, self._held(context),
+                                      self.learning_lead, self._previous(discrete_state),
+                                      new_memory, new_memory, *self._constants)
         self._write_results(context, discrete_state, status, change, new_memory)
 
     def period_call(self, context: Context) -> Callable[[], np.ndarray] | None:
@@ -384,7 +406,8 @@ class FuzzyCompensator(LeafSystem):
 
         def call() -> np.ndarray:
             scratch[:] = memory
-            self._period(x, x_d, a_d, applied, scratch, scratch, False)
+            self._period(x, x_d, a_d, applied, scratch, scratch, False,
+                         self._no_previous.copy())
             return scratch
 
         return call

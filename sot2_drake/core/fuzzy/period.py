@@ -21,7 +21,7 @@ from sot2_drake.core.fuzzy.inputs import CUT_OFF, NON_FINITE, SATURATED, InputMa
 from sot2_drake.core.fuzzy.options import EvolvingParameters
 from sot2_drake.core.fuzzy.sample import ResidualSampler
 
-__all__ = ["MemoryLayout", "evolving_period"]
+__all__ = ["MemoryLayout", "evolving_period", "lead_signal"]
 
 
 class MemoryLayout:
@@ -57,10 +57,23 @@ class MemoryLayout:
         return self.slices[part]
 
 
+def lead_signal(signal: np.ndarray, lead: float, previous: np.ndarray) -> np.ndarray:
+    """The teaching signal with a lead, σ_k + κ (σ_k − σ_{k−1}) (``fuzzy.learning_lead`` κ:
+    docs/fuzzy.md, "The loop's damping"); ``previous`` = [1 once σ_{k−1} is there, σ_{k−1}
+    (flat)] becomes [1, σ_k] in place. The first period has no σ_{k−1} and no lead."""
+    value = np.asarray(signal, dtype=float)
+    flat = value.reshape(-1)
+    led = flat + lead * (flat - previous[1:]) if previous[0] == 1.0 else flat.copy()
+    previous[1:] = flat
+    previous[0] = 1.0
+    return led.reshape(value.shape)
+
+
 def evolving_period(
     x: np.ndarray, x_d: np.ndarray, a_d: np.ndarray, applied: np.ndarray | None,
-    memory: np.ndarray, new_memory: np.ndarray, hold: bool = False, *, layout: MemoryLayout,
-    inputs: InputMap,
+    memory: np.ndarray, new_memory: np.ndarray, hold: bool = False,
+    previous: np.ndarray | None = None, *, layout: MemoryLayout, inputs: InputMap,
+    lead: float = 0.0,
     params: EvolvingParameters, limits: np.ndarray, check_applied: bool,
     form: Callable[..., tuple], sampler: ResidualSampler | None = None,
     inverse_dynamics: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
@@ -71,13 +84,16 @@ def evolving_period(
     memory into ``new_memory`` (which may be ``memory``; nothing when ``status`` is
     ``NON_FINITE``). ``applied`` (None: no value) is checked against ``limits`` when
     ``check_applied``: saturated, or cut off while the last output was not zero, freezes the
-    learning, as does ``hold`` (the last command was rate-limited)."""
+    learning, as does ``hold`` (the last command was rate-limited). ``lead`` κ ≠ 0 leads the
+    teaching signal (:func:`lead_signal`, its memory ``previous``)."""
     check = check_applied and applied is not None
     torque = applied if check else np.zeros(a_d.size)
     features, signal, xi, status = form(x, x_d, a_d, inputs.matrix, inputs.k_in,
                                         inputs.whole_arm, torque, limits, check)
     if status == NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
+    if lead != 0.0:
+        signal = lead_signal(signal, lead, previous)
     frozen = hold or status == SATURATED or (
         status == CUT_OFF and bool(memory[layout["output"]].any()))
     sample = None

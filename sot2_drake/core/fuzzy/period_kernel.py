@@ -26,13 +26,30 @@ __all__ = ["AVAILABLE", "evolving_period", "plain_period", "warm_up"]
 
 
 
-def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, hold,
-            memory, cuts):
-    """``form_inputs`` and whether the learning freezes: held by the caller (``hold``: the
-    command was rate-limited), saturated, or cut off while the last output (``memory``'s y)
-    was not zero; ξ a fresh ``(B, 0)`` array without regressors."""
+def _lead(signal, lead, previous):
+    """The teaching signal with a lead, σ_k + κ (σ_k − σ_{k−1}), in place; ``previous`` =
+    [1 once σ_{k−1} is there, σ_{k−1} (flat)] becomes [1, σ_k] (the twin of
+    :func:`sot2_drake.core.fuzzy.period.lead_signal`)."""
+    flat = signal.reshape(-1)
+    started = previous[0] == 1.0
+    for i in range(flat.size):
+        value = flat[i]
+        if started:
+            flat[i] = value + lead * (value - previous[1 + i])
+        previous[1 + i] = value
+    previous[0] = 1.0
+
+
+def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied, hold, lead,
+            previous, memory, cuts):
+    """``form_inputs``, the teaching signal's lead (``lead`` κ ≠ 0, with ``previous``: see
+    :func:`_lead`) and whether the learning freezes: held by the caller (``hold``: the command
+    was rate-limited), saturated, or cut off while the last output (``memory``'s y) was not
+    zero; ξ a fresh ``(B, 0)`` array without regressors."""
     features, signal, xi, status = form_inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied,
                                                limits, check_applied)
+    if lead != 0.0 and status != inputs_kernel.NON_FINITE:
+        _lead(signal, lead, previous)
     frozen = hold or status == inputs_kernel.SATURATED
     if status == inputs_kernel.CUT_OFF:
         for value in memory[cuts[1]:cuts[2]]:
@@ -43,8 +60,8 @@ def _inputs(x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied
     return features, signal, xi, status, frozen
 
 
-def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, hold, learning,
-                    new_learning,
+def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, hold, lead, previous,
+                    learning, new_learning,
                     matrix, k_in, whole_arm, limits, options, vectors, cuts, size, period, alpha,
                     filtered, rows, tree_ints, tree_floats):
     """One period with the residual fit (:func:`plain_period` is the one without); returns
@@ -55,9 +72,10 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, hold, lear
     x, x_d, a_d, matrix, k_in, whole_arm, applied, limits, check_applied: as
     :func:`~sot2_drake.core.fuzzy.inputs_kernel.form_inputs` (``applied`` zeros when
     ``has_applied`` is false); ``hold``: no adaptation this period (the last command was
-    rate-limited). The rest are the compensator's constants: options, vectors,
-    cuts: the cycle's (``cycle.compiled_layout``), which the memory's first ``size`` entries
-    follow (the sampler's memory after them); period, alpha, filtered, rows: the sampler's
+    rate-limited); ``lead``, ``previous``: the teaching signal's lead (:func:`_lead`). The
+    rest are the compensator's constants: options, vectors, cuts: the cycle's
+    (``cycle.compiled_layout``), which the memory's first ``size`` entries follow (the
+    sampler's memory after them); period, alpha, filtered, rows: the sampler's
     (``ResidualSampler``); tree_ints, tree_floats: the model's ``TreeArrays.packed()``.
     """
     o = options[0]
@@ -65,7 +83,7 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, hold, lear
     n = a_d.size
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
                                                    applied, limits, check_applied, hold,
-                                                   learning, cuts)
+                                                   lead, previous, learning, cuts)
     if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
     bank = learning[:cuts[0]]
@@ -94,14 +112,14 @@ def evolving_period(x, x_d, a_d, applied, has_applied, check_applied, hold, lear
     return status, change
 
 
-def plain_period(x, x_d, a_d, applied, check_applied, hold, memory, matrix, k_in, whole_arm,
-                 limits, options, vectors, cuts):
+def plain_period(x, x_d, a_d, applied, check_applied, hold, lead, previous, memory, matrix,
+                 k_in, whole_arm, limits, options, vectors, cuts):
     """:func:`evolving_period` without the residual fit (the paper preset's case: fewer
     arguments, for the call's cost), in place: ``memory`` becomes the next one (the cycle reads
     the bank's mask, q and cycle count before it writes any of them, and nothing else)."""
     features, signal, xi, status, frozen = _inputs(x, x_d, a_d, matrix, k_in, whole_arm,
-                                                   applied, limits, check_applied, hold, memory,
-                                                   cuts)
+                                                   applied, limits, check_applied, hold, lead,
+                                                   previous, memory, cuts)
     if status == inputs_kernel.NON_FINITE:
         return status, np.zeros(0, dtype=np.int8)
     none = np.zeros(0)
@@ -113,6 +131,7 @@ def plain_period(x, x_d, a_d, applied, check_applied, hold, memory, matrix, k_in
 
 
 if AVAILABLE:
+    _lead = numba.njit(cache=True)(_lead)
     _inputs = numba.njit(cache=True, inline="always")(_inputs)
     evolving_period = numba.njit(cache=True)(evolving_period)
     plain_period = numba.njit(cache=True)(plain_period)
