@@ -140,8 +140,8 @@ metrics: {transient: 1.5}
 def test_the_compensator_stops_learning_while_its_command_is_rate_limited():
     """Anti-windup: on the paper arm with masses 30 % wrong and 2000 N·m/s, the commands are
     clipped in about half the periods. Learning on through them (the weights adapt to an error
-    the clipped torque leaves) diverged at 2.3 s; frozen in those periods, as while saturated,
-    t2 ends 40-60× below smc (observed 0.001-0.008 rad against 0.05-0.38)."""
+    the clipped torque leaves) diverged at 1.79 s; frozen in those periods, as while saturated,
+    t2 ends 26-62× below smc (observed 0.001-0.008 rad against 0.05-0.38)."""
     scenario = with_text(scenario_from_text(BASE), TIGHT_RATE)
     smc = simulate(scenario)
     built = build_diagram(with_text(scenario, "controller: t2"))
