@@ -12,9 +12,11 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
+from parallel import shared_folder, wait_for, write_whole
 
 numba = pytest.importorskip("numba")
 
@@ -39,43 +41,59 @@ class GenericRun:
     (the slowest single check of the suite, a minute of compilation on one core): started in
     the background as soon as the session has collected the test (tests/conftest.py calls
     :func:`start_in_background`), so that it compiles beside the rest of the suite on the
-    machine's other core, and waited for by the test."""
+    machine's other core, and waited for by the test. On several workers the controller starts
+    it, in the folder it shares with them, and the worker whose test it is only waits for it
+    (``start=False``): its output and then its exit code appear in ``folder``."""
 
-    def __init__(self) -> None:
+    def __init__(self, folder: Path | None = None, start: bool = True) -> None:
         import tempfile
 
-        self.folder = Path(tempfile.mkdtemp(prefix="sot2_generic_"))
+        self.folder = folder or Path(tempfile.mkdtemp(prefix="sot2_generic_"))
+        self.owned = folder is None  # its folder removed by stop()
         self.cache = self.folder / "cache"
         self.env = {**os.environ, "NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(self.cache),
                     "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
         self.env.pop("NUMBA_CPU_FEATURES", None)
-        self.output = open(self.folder / "output.txt", "w+")  # closed by stop()
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *GENERIC_TESTS],
-            cwd=ROOT, env=self.env, stdout=self.output, stderr=subprocess.STDOUT, text=True)
+        self.process = None
+        if start:
+            self.folder.mkdir(exist_ok=True)
+            with open(self.folder / "output.txt", "w") as output:
+                self.process = subprocess.Popen(
+                    [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                     "-p", "no:xdist", *GENERIC_TESTS],
+                    cwd=ROOT, env=self.env, stdout=output, stderr=subprocess.STDOUT, text=True)
+            threading.Thread(target=self._record, daemon=True).start()
+
+    def _record(self) -> None:
+        write_whole(self.folder / "returncode", str(self.process.wait()))
 
     def wait(self, timeout: float) -> tuple[int, str]:
-        code = self.process.wait(timeout=timeout)
-        self.output.seek(0)
-        return code, self.output.read()
+        code = wait_for(self.folder / "returncode", timeout, "the generic-target run")
+        return int(code), (self.folder / "output.txt").read_text()
 
     def stop(self) -> None:
         import shutil
 
-        if self.process.poll() is None:
+        if self.process is not None and self.process.poll() is None:
             self.process.kill()
             self.process.wait()
-        self.output.close()
-        shutil.rmtree(self.folder, ignore_errors=True)
+        if self.owned:
+            shutil.rmtree(self.folder, ignore_errors=True)
 
 
 _RUN: list[GenericRun] = []
 
 
-def start_in_background() -> None:
-    """Called by tests/conftest.py once the session has selected a test of this module."""
+def start_in_background(shared: Path | None = None) -> GenericRun:
+    """Called by tests/conftest.py once the session has selected a test of this module (by
+    the controller of several workers with the folder it shares with them), and by the test."""
+    if shared is not None:  # the controller's: stopped by it
+        return GenericRun(shared / "generic")
     if not _RUN:
-        _RUN.append(GenericRun())
+        folder = shared_folder()
+        started = folder is not None and (folder / "generic").exists()
+        _RUN.append(GenericRun(folder / "generic", start=False) if started else GenericRun())
+    return _RUN[0]
 
 
 def stop_in_background() -> None:
@@ -85,8 +103,7 @@ def stop_in_background() -> None:
 
 
 def test_kernel_comparisons_pass_on_the_generic_target():
-    start_in_background()  # a no-op when tests/conftest.py has started it
-    run = _RUN[0]
+    run = start_in_background()  # the run tests/conftest.py has started, if it has
     check = subprocess.run(
         [sys.executable, "-c", "import numba; print(numba.config.CPU_NAME)"], env=run.env,
         capture_output=True, text=True, timeout=120, check=False)

@@ -1,0 +1,121 @@
+"""The suite on several worker processes (pytest-xdist), the default where the machine has two
+cores or more (tests/conftest.py): what the controller does once for its workers.
+
+Each worker is a fresh interpreter. Left alone, each would compile numba's kernels into a
+cold cache itself (the same minute and a half twice, and a "compiling …" line on the stderr
+of whichever test got there first), start its own session Dask cluster and its own
+generic-target run (tests/test_portable_numerics.py). So the controller, before its workers
+run a test:
+
+* compiles every kernel once (``warm_up_kernels``, what ``sot2-drake warm-up`` does) in a
+  process of its own; the workers wait for it before their first test
+  (:func:`wait_for_warm_up`), so the cache they load is warm;
+* starts the generic-target run beside it, on the other core (it compiles into a cache of its
+  own), and the session's Dask cluster once the kernels are warm;
+* tells its workers where all that is through one folder, :data:`SHARED` in the environment
+  they inherit.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+SHARED = "SOT2_TESTS_SHARED"
+"""The environment variable that names the controller's folder for its workers."""
+
+WARM = "warm-up.done"
+CLUSTER = "cluster.address"
+
+
+def shared_folder() -> Path | None:
+    """The controller's folder, in one of its workers (None outside pytest-xdist)."""
+    folder = os.environ.get(SHARED)
+    return Path(folder) if folder else None
+
+
+def child_env() -> dict[str, str]:
+    """The environment of a helper process: this one's, with the tree on PYTHONPATH."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
+def wait_for(path: Path, timeout: float, what: str) -> str:
+    """The text of ``path`` once it exists (files here are written whole, then renamed)."""
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{what}: {path} did not appear within {timeout:.0f} s")
+        time.sleep(0.2)
+    return path.read_text()
+
+
+def write_whole(path: Path, text: str) -> None:
+    """``text`` into ``path`` so that a reader never sees half of it."""
+    part = path.with_name(path.name + ".part")
+    part.write_text(text)
+    part.replace(path)
+
+
+def wait_for_warm_up(timeout: float = 1800.0) -> None:
+    """In a worker: returns once the controller's warm-up has ended (whatever its outcome: a
+    kernel that fails to compile fails the tests that use it)."""
+    folder = shared_folder()
+    if folder is not None:
+        wait_for(folder / WARM, timeout, "the controller's numba warm-up")
+
+
+class Controller:
+    """The controller's share of the session: the warm-up, the session cluster and the
+    background runs, started by :meth:`start`, ended by :meth:`stop`."""
+
+    def __init__(self, folder: Path, background: list) -> None:
+        self.folder = folder
+        self.background = background  # objects with stop(), started beside the warm-up
+        self.processes: list[subprocess.Popen] = []
+        self.cluster: subprocess.Popen | None = None
+        self.thread = threading.Thread(target=self._warm_then_cluster, daemon=True)
+
+    def start(self) -> None:
+        os.environ[SHARED] = str(self.folder)  # the workers, started next, inherit it
+        self.thread.start()
+
+    def _run(self, args: list[str], log: str, **kwargs) -> subprocess.Popen:
+        with open(self.folder / log, "w") as errors:
+            process = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=child_env(),
+                                       stderr=errors, text=True, **kwargs)
+        self.processes.append(process)
+        return process
+
+    def _warm_then_cluster(self) -> None:
+        warm = self._run(["-c", "from sot2_drake.scenario.warmup import warm_up_kernels\n"
+                                "warm_up_kernels()"], "warm-up.log", stdout=subprocess.DEVNULL)
+        write_whole(self.folder / WARM, str(warm.wait()))
+        self.cluster = self._run([str(HERE / "session_cluster.py")], "session_cluster.log",
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        write_whole(self.folder / CLUSTER, self.cluster.stdout.readline().strip())
+
+    def stop(self) -> None:
+        import shutil
+
+        for item in self.background:
+            item.stop()
+        for process in self.processes:
+            if process is self.cluster:
+                process.stdin.close()  # the cluster closes, then its process ends
+            elif process.poll() is None:
+                process.kill()  # a warm-up still compiling when the session was stopped
+        for process in self.processes:
+            try:
+                process.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        shutil.rmtree(self.folder, ignore_errors=True)
