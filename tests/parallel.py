@@ -7,11 +7,11 @@ of whichever test got there first), start its own session Dask cluster and its o
 generic-target run (tests/test_portable_numerics.py). So the controller, before its workers
 run a test:
 
-* compiles every kernel once (``warm_up_kernels``, what ``sot2-drake warm-up`` does) in a
-  process of its own; the workers wait for it before their first test
-  (:func:`wait_for_warm_up`), so the cache they load is warm;
-* starts the generic-target run beside it, on the other core (it compiles into a cache of its
-  own), and the session's Dask cluster once the kernels are warm;
+* compiles every kernel once (``warm_up_kernels``, what ``sot2-drake warm-up`` does), in
+  processes of its own, two modules at a time on the two cores; the workers wait for it
+  before their first test (:func:`wait_for_warm_up`), so the cache they load is warm;
+* starts the generic-target run (it compiles into a cache of its own, at the lowest priority:
+  on the CPU time the rest leaves), and the session's Dask cluster once the kernels are warm;
 * tells its workers where all that is through one folder, :data:`SHARED` in the environment
   they inherit.
 """
@@ -25,6 +25,8 @@ import threading
 import time
 from pathlib import Path
 
+from sot2_drake.systems.kernels import WARM_UP_MODULES
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
@@ -32,6 +34,8 @@ SHARED = "SOT2_TESTS_SHARED"
 """The environment variable that names the controller's folder for its workers."""
 
 WARM = "warm-up.done"
+SLOWEST = "sot2_drake.core.fuzzy.cycle_kernel"
+PERIOD = "sot2_drake.core.fuzzy.period_kernel"  # its warm_up() warms the cycle too
 CLUSTER = "cluster.address"
 
 
@@ -95,9 +99,17 @@ class Controller:
         return process
 
     def _warm_then_cluster(self) -> None:
+        # The fuzzy cycle (half of the compilation) and the other modules on a core each,
+        # then the rest (the compensator's period, ``warm_up_kernels``) once they are cached.
+        split = [[SLOWEST], [name for name in WARM_UP_MODULES if name not in (SLOWEST, PERIOD)]]
+        parts = [self._run(["-c", "from sot2_drake.systems.kernels import warm_up_modules\n"
+                                  f"warm_up_modules(only={names!r})"],
+                           f"warm-up-{index}.log", stdout=subprocess.DEVNULL)
+                 for index, names in enumerate(split)]
+        codes = [part.wait() for part in parts]
         warm = self._run(["-c", "from sot2_drake.scenario.warmup import warm_up_kernels\n"
                                 "warm_up_kernels()"], "warm-up.log", stdout=subprocess.DEVNULL)
-        write_whole(self.folder / WARM, str(warm.wait()))
+        write_whole(self.folder / WARM, str([*codes, warm.wait()]))
         self.cluster = self._run([str(HERE / "session_cluster.py")], "session_cluster.log",
                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         write_whole(self.folder / CLUSTER, self.cluster.stdout.readline().strip())
