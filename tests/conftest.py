@@ -9,10 +9,19 @@ import sys
 from pathlib import Path
 
 import pytest
-from parallel import CLUSTER, Controller, child_env, shared_folder, wait_for, wait_for_warm_up
+from parallel import (
+    CLUSTER,
+    Controller,
+    put_tree_on_path,
+    shared_folder,
+    wait_for,
+    wait_for_warm_up,
+)
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+
+put_tree_on_path()
 
 _BACKGROUND: list = []  # the modules whose start_in_background() was called
 _CONTROLLER: list[Controller] = []
@@ -66,15 +75,15 @@ def pytest_sessionstart(session):
         return
     import tempfile
     folder = Path(tempfile.mkdtemp(prefix="sot2_tests_"))
-    background = []
+    starters = []
     for name in BACKGROUND_MODULES:
         if _selected(config, name):
             try:
                 module = importlib.import_module(name.removesuffix(".py"))
             except pytest.skip.Exception:  # its importorskip: the module skips on the workers
                 continue
-            background.append(module.start_in_background(folder))
-    controller = Controller(folder, background)
+            starters.append(lambda module=module: module.start_in_background(folder))
+    controller = Controller(folder, starters)
     controller.start()
     _CONTROLLER.append(controller)
 
@@ -136,7 +145,7 @@ def dask_scheduler(tmp_path_factory):
     log = tmp_path_factory.mktemp("dask") / "session_cluster.log"
     with open(log, "w") as errors:
         process = subprocess.Popen(
-            [sys.executable, str(HERE / "session_cluster.py")], cwd=ROOT, env=child_env(),
+            [sys.executable, str(HERE / "session_cluster.py")], cwd=ROOT,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
     try:
         address = process.stdout.readline().strip()

@@ -10,8 +10,8 @@ run a test:
 * compiles every kernel once (``warm_up_kernels``, what ``sot2-drake warm-up`` does), in
   processes of its own, two modules at a time on the two cores; the workers wait for it
   before their first test (:func:`wait_for_warm_up`), so the cache they load is warm;
-* starts the generic-target run (it compiles into a cache of its own, at the lowest priority:
-  on the CPU time the rest leaves), and the session's Dask cluster once the kernels are warm;
+* starts the generic-target run (it compiles into a cache of its own) once the first half of
+  the warm-up is done, and the session's Dask cluster once all of it is;
 * tells its workers where all that is through one folder, :data:`SHARED` in the environment
   they inherit.
 """
@@ -23,7 +23,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from sot2_drake.systems.kernels import WARM_UP_MODULES
 
@@ -45,10 +47,14 @@ def shared_folder() -> Path | None:
     return Path(folder) if folder else None
 
 
-def child_env() -> dict[str, str]:
-    """The environment of a helper process: this one's, with the tree on PYTHONPATH."""
-    return {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+def put_tree_on_path() -> None:
+    """Every process the tests start (the CLI, the co-simulation's sides, the workers, the
+    helpers here) imports the tree under test, as the tests do, and so loads the kernels its
+    numba cache holds, not those of an installed copy (``pip install .``), whose cache is
+    cold: ``PYTHONPATH`` starts with the tree."""
+    paths = [path for path in os.environ.get("PYTHONPATH", "").split(os.pathsep) if path]
+    if str(ROOT) not in paths:
+        os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT), *paths])
 
 
 def wait_for(path: Path, timeout: float, what: str) -> str:
@@ -80,9 +86,10 @@ class Controller:
     """The controller's share of the session: the warm-up, the session cluster and the
     background runs, started by :meth:`start`, ended by :meth:`stop`."""
 
-    def __init__(self, folder: Path, background: list) -> None:
+    def __init__(self, folder: Path, starters: list[Callable[[], Any]]) -> None:
         self.folder = folder
-        self.background = background  # objects with stop(), started beside the warm-up
+        self.starters = starters  # each starts a background run, returns it (with its stop())
+        self.background: list = []
         self.processes: list[subprocess.Popen] = []
         self.cluster: subprocess.Popen | None = None
         self.thread = threading.Thread(target=self._warm_then_cluster, daemon=True)
@@ -93,7 +100,7 @@ class Controller:
 
     def _run(self, args: list[str], log: str, **kwargs) -> subprocess.Popen:
         with open(self.folder / log, "w") as errors:
-            process = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=child_env(),
+            process = subprocess.Popen([sys.executable, *args], cwd=ROOT,
                                        stderr=errors, text=True, **kwargs)
         self.processes.append(process)
         return process
@@ -107,6 +114,7 @@ class Controller:
                            f"warm-up-{index}.log", stdout=subprocess.DEVNULL)
                  for index, names in enumerate(split)]
         codes = [part.wait() for part in parts]
+        self.background = [start() for start in self.starters]
         warm = self._run(["-c", "from sot2_drake.scenario.warmup import warm_up_kernels\n"
                                 "warm_up_kernels()"], "warm-up.log", stdout=subprocess.DEVNULL)
         write_whole(self.folder / WARM, str([*codes, warm.wait()]))

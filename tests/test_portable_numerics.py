@@ -61,8 +61,7 @@ class GenericRun:
                 self.process = subprocess.Popen(
                     [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                      "-p", "no:xdist", *GENERIC_TESTS],
-                    cwd=ROOT, env=self.env, stdout=output, stderr=subprocess.STDOUT, text=True,
-                    preexec_fn=lambda: os.nice(19))  # on the CPU time the suite leaves
+                    cwd=ROOT, env=self.env, stdout=output, stderr=subprocess.STDOUT, text=True)
             threading.Thread(target=self._record, daemon=True).start()
 
     def _record(self) -> None:
