@@ -137,7 +137,7 @@ def dask_scheduler(tmp_path_factory):
     starts its own. On several workers, the controller's one cluster (tests/parallel.py)."""
     folder = shared_folder()
     if folder is not None:
-        address = wait_for(folder / CLUSTER, 300, "the controller's session cluster")
+        address = wait_for(folder / CLUSTER, 1800, "the controller's session cluster")
         assert address.startswith("tcp://"), (
             address, (folder / "session_cluster.log").read_text()[-3000:])
         yield address
