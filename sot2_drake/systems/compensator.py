@@ -181,7 +181,7 @@ class FuzzyCompensator(LeafSystem):
             # period, for the arrays Drake passes (its writable buffer as both memories)
             buffer = self._layout.initial.copy()
             self._period(self._zeros.repeat(2), self._zeros.repeat(2), self._zeros, None, buffer,
-                         buffer)
+                         buffer, False, self._no_previous.copy())
 
     def _step_period(self) -> Period:
         """The NumPy reference of the period, step by step (each step compiled where numba is
@@ -225,8 +225,7 @@ class FuzzyCompensator(LeafSystem):
             plain = self._kernel = period_kernel.plain_period
             self._constants = constants
 
-            def run(x, x_d, a_d, applied, memory, new_memory, hold=False, previous=None):
-                previous = self._no_previous.copy() if previous is None else previous
+            def run(x, x_d, a_d, applied, memory, new_memory, hold, previous):
                 if applied is None:
                     return plain(x, x_d, a_d, zeros, False, hold, lead, previous, new_memory,
                                  *constants)
@@ -241,8 +240,7 @@ class FuzzyCompensator(LeafSystem):
         full = self._kernel = period_kernel.evolving_period
         self._constants = constants
 
-        def run(x, x_d, a_d, applied, memory, new_memory, hold=False, previous=None):
-            previous = self._no_previous.copy() if previous is None else previous
+        def run(x, x_d, a_d, applied, memory, new_memory, hold, previous):
             if applied is None:
                 return full(x, x_d, a_d, zeros, False, False, hold, lead, previous, memory,
                             new_memory, *constants)
@@ -401,13 +399,16 @@ class FuzzyCompensator(LeafSystem):
             for name in ("estimated_state", "desired_state", "desired_acceleration"))
         applied = self._applied_torque(context)
         a_d = self._zeros if a_d is None else a_d
+        held = self._held(context)
         memory = np.array(context.get_discrete_state(self._memory_index).get_value())
-        scratch = memory.copy()
+        last = (self._no_previous if self._previous_index is None
+                else np.array(context.get_discrete_state(self._previous_index).get_value()))
+        scratch, previous = memory.copy(), last.copy()
 
         def call() -> np.ndarray:
             scratch[:] = memory
-            self._period(x, x_d, a_d, applied, scratch, scratch, False,
-                         self._no_previous.copy())
+            previous[:] = last  # the lead's memory too, as Drake's buffer holds it
+            self._period(x, x_d, a_d, applied, scratch, scratch, held, previous)
             return scratch
 
         return call
